@@ -1,0 +1,8 @@
+"""driverwom: absolute indoor position from the WLAN access points already in the building.
+
+The modern version of the DriverWOM scanner (Univ. of Twente, 2008). See README.md for the map
+of the package: ``config`` (site files), ``scan`` (the data every stage passes on), ``radios``
+(where scans come from), ``io`` (where they go), ``scanner`` (the 10 Hz loop), ``cli``.
+"""
+
+__version__ = "0.1.0"

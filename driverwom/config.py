@@ -1,0 +1,327 @@
+"""Site configuration: the ``<AP-config>`` file of listing 3.1, parsed into typed objects.
+
+A file written for the 2008 program must load unchanged, so every element of listing 3.1 keeps
+its name (``ID``, ``Name``, ``Desc``, ``X``, ``Y``, ``Z``, ``AntenneGain``, ``Power``). What later
+stages need beyond it is optional and additive:
+
+* root attribute ``units="m|cm|mm"`` (default ``m``): the unit of X/Y/Z and of every coordinate
+  in the file. Listing B.1's values (1612, 992, 200) are centimetres, so floor8.xml says ``cm``.
+  Everything in memory is metres; ``SiteConfig.units`` remembers the file's unit so writers can
+  echo coordinates the way the user wrote them.
+* root attribute ``environment="residential|office|commercial"`` (default ``office``) for the
+  ITU model's tables.
+* per AP: ``<Freq>`` (channel centre, Hz, as in listing B.1), ``<Floors>`` (floors/walls between
+  AP and the usual receiver area, ITU n), ``<PathLoss model=... exponent=... d0=... pl0=...
+  sigma=.../>`` (fitted by ``driverwom calibrate``).
+* site level: ``<Receiver gain="2"/>`` (GainRx, dBi), ``<Walls>`` of ``<Wall x1 y1 x2 y2
+  loss/>`` (the simulated radio's wall losses), ``<Zones>`` of ``<Zone name>`` polygons of
+  ``<Point x y/>``, and ``<Places>`` of named ``<Place name x y [z]/>`` points.
+
+Every problem is reported as a ``ConfigError`` naming file, line and field.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lxml import etree
+
+from .errors import ConfigError
+
+UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+ENVIRONMENTS = ("residential", "office", "commercial")
+DEFAULT_RX_GAIN_DBI = 2.0  # the GainRx column of listing B.1
+_MAC_RE = re.compile(r"^[0-9A-Fa-f]{2}([:-][0-9A-Fa-f]{2}){5}$")
+
+
+@dataclass(frozen=True, slots=True)
+class PathLossParams:
+    """Per-AP path-loss parameters; any field left None falls back to the model's default."""
+
+    model: str | None = None  # "log-distance" | "itu"
+    exponent: float | None = None  # log-distance N (dimensionless, as in 10*N*log10(d/d0))
+    d0: float | None = None  # reference distance, metres
+    pl0: float | None = None  # loss at d0, dB
+    sigma: float | None = None  # shadowing standard deviation, dB
+
+
+@dataclass(frozen=True, slots=True)
+class AccessPoint:
+    mac: str
+    name: str
+    desc: str
+    x: float  # metres
+    y: float
+    z: float
+    gain_dbi: float  # AntenneGain
+    power_dbm: float  # Power
+    freq_hz: int | None = None
+    floors: int = 0
+    pathloss: PathLossParams = field(default_factory=PathLossParams)
+    line: int | None = None  # where it was defined, for messages
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        return (self.x, self.y, self.z)
+
+
+@dataclass(frozen=True, slots=True)
+class Wall:
+    x1: float
+    y1: float
+    x2: float
+    y2: float
+    loss_db: float
+
+
+@dataclass(frozen=True, slots=True)
+class Zone:
+    name: str
+    polygon: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Place:
+    name: str
+    x: float
+    y: float
+    z: float = 0.0
+
+
+@dataclass(frozen=True)
+class SiteConfig:
+    path: str
+    aps: tuple[AccessPoint, ...]
+    units: str = "m"
+    environment: str = "office"
+    rx_gain_dbi: float = DEFAULT_RX_GAIN_DBI
+    walls: tuple[Wall, ...] = ()
+    zones: tuple[Zone, ...] = ()
+    places: tuple[Place, ...] = ()
+
+    @property
+    def unit_scale(self) -> float:
+        """Metres per file unit."""
+        return UNIT_SCALE[self.units]
+
+    def ap(self, mac: str) -> AccessPoint | None:
+        mac = mac.upper()
+        for ap in self.aps:
+            if ap.mac == mac:
+                return ap
+        return None
+
+    def macs(self) -> list[str]:
+        return [ap.mac for ap in self.aps]
+
+    def __iter__(self) -> Iterator[AccessPoint]:
+        return iter(self.aps)
+
+    def __len__(self) -> int:
+        return len(self.aps)
+
+
+def normalize_mac(text: str) -> str | None:
+    """``00-07-0e-15-a4-90`` -> ``00:07:0E:15:A4:90``; None if it is not a MAC."""
+    text = text.strip()
+    if not _MAC_RE.match(text):
+        return None
+    return text.replace("-", ":").upper()
+
+
+class _Parser:
+    """Walks the lxml tree once, converting and checking each field with its line number."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self.scale = 1.0
+
+    def fail(self, node: etree._Element | None, fld: str, problem: str) -> ConfigError:
+        return ConfigError(self.path, node.sourceline if node is not None else None, fld, problem)
+
+    def number(self, text: str | None, node: etree._Element, fld: str) -> float:
+        if text is None or not text.strip():
+            raise self.fail(node, fld, "missing value")
+        try:
+            value = float(text)
+        except ValueError:
+            raise self.fail(node, fld, f"{text.strip()!r} is not a number") from None
+        if not math.isfinite(value):
+            raise self.fail(node, fld, f"{text.strip()!r} is not a finite number")
+        return value
+
+    def child_number(
+        self, ap: etree._Element, tag: str, label: str, default: float | None = None
+    ) -> float:
+        node = ap.find(tag)
+        if node is None:
+            if default is not None:
+                return default
+            raise self.fail(ap, f"{label} <{tag}>", "missing element")
+        return self.number(node.text, node, f"{label} <{tag}>")
+
+    def attr_number(
+        self, node: etree._Element, name: str, label: str, default: float | None = None
+    ) -> float | None:
+        raw = node.get(name)
+        if raw is None:
+            return default
+        return self.number(raw, node, f"{label} @{name}")
+
+    def coord(self, node: etree._Element, name: str, label: str) -> float:
+        value = self.attr_number(node, name, label)
+        if value is None:
+            raise self.fail(node, f"{label} @{name}", "missing attribute")
+        return value * self.scale
+
+    def parse(self, root: etree._Element) -> SiteConfig:
+        if root.tag != "AP-config":
+            raise self.fail(root, "root", f"expected <AP-config>, found <{root.tag}>")
+        units = root.get("units", "m").strip().lower()
+        if units not in UNIT_SCALE:
+            raise self.fail(root, "AP-config @units", f"{units!r} is not one of m, cm, mm")
+        self.scale = UNIT_SCALE[units]
+        environment = root.get("environment", "office").strip().lower()
+        if environment not in ENVIRONMENTS:
+            raise self.fail(
+                root, "AP-config @environment", f"{environment!r} is not one of {ENVIRONMENTS}"
+            )
+        aps = self.access_points(root)
+        receiver = root.find("Receiver")
+        rx_gain = DEFAULT_RX_GAIN_DBI
+        if receiver is not None:
+            rx_gain = self.attr_number(receiver, "gain", "Receiver", DEFAULT_RX_GAIN_DBI)
+        return SiteConfig(
+            path=self.path,
+            aps=aps,
+            units=units,
+            environment=environment,
+            rx_gain_dbi=rx_gain,
+            walls=tuple(self.wall(w) for w in root.iterfind("Walls/Wall")),
+            zones=tuple(self.zone(z) for z in root.iterfind("Zones/Zone")),
+            places=tuple(self.place(p) for p in root.iterfind("Places/Place")),
+        )
+
+    def access_points(self, root: etree._Element) -> tuple[AccessPoint, ...]:
+        nodes = root.findall("AP")
+        if not nodes:
+            raise self.fail(root, "AP-config", "no <AP> entries: the config is empty")
+        seen: dict[str, int | None] = {}
+        aps = []
+        for index, node in enumerate(nodes, start=1):
+            ap = self.access_point(node, index)
+            if ap.mac in seen:
+                raise self.fail(
+                    node.find("ID"), f"AP[{index}] <ID>",
+                    f"duplicate ID {ap.mac} (first defined on line {seen[ap.mac]})",
+                )
+            seen[ap.mac] = ap.line
+            aps.append(ap)
+        return tuple(aps)
+
+    def access_point(self, node: etree._Element, index: int) -> AccessPoint:
+        label = f"AP[{index}]"
+        id_node = node.find("ID")
+        if id_node is None or not (id_node.text or "").strip():
+            raise self.fail(id_node if id_node is not None else node, f"{label} <ID>",
+                            "missing MAC address")
+        mac = normalize_mac(id_node.text)
+        if mac is None:
+            raise self.fail(id_node, f"{label} <ID>", f"{id_node.text.strip()!r} is not a MAC")
+        name = (node.findtext("Name") or "").strip() or mac
+        label = f"AP[{index}] ({name})"
+        freq = None
+        freq_node = node.find("Freq")
+        if freq_node is not None:
+            freq_value = self.number(freq_node.text, freq_node, f"{label} <Freq>")
+            if freq_value < 1e6:  # given in MHz: accept it, the files store Hz
+                freq_value *= 1e6
+            freq = int(round(freq_value))
+        floors = int(self.child_number(node, "Floors", label, default=0))
+        if floors < 0:
+            raise self.fail(node.find("Floors"), f"{label} <Floors>", "must be >= 0")
+        return AccessPoint(
+            mac=mac,
+            name=name,
+            desc=(node.findtext("Desc") or "").strip(),
+            x=self.child_number(node, "X", label) * self.scale,
+            y=self.child_number(node, "Y", label) * self.scale,
+            z=self.child_number(node, "Z", label) * self.scale,
+            gain_dbi=self.child_number(node, "AntenneGain", label),
+            power_dbm=self.child_number(node, "Power", label),
+            freq_hz=freq,
+            floors=floors,
+            pathloss=self.pathloss(node.find("PathLoss"), label),
+            line=node.sourceline,
+        )
+
+    def pathloss(self, node: etree._Element | None, label: str) -> PathLossParams:
+        if node is None:
+            return PathLossParams()
+        where = f"{label} <PathLoss>"
+        model = node.get("model")
+        if model is not None and model not in ("log-distance", "itu"):
+            raise self.fail(node, f"{where} @model", f"{model!r} is not log-distance or itu")
+        d0 = self.attr_number(node, "d0", where)
+        if d0 is not None and d0 <= 0:
+            raise self.fail(node, f"{where} @d0", "must be > 0")
+        return PathLossParams(
+            model=model,
+            exponent=self.attr_number(node, "exponent", where),
+            d0=d0,
+            pl0=self.attr_number(node, "pl0", where),
+            sigma=self.attr_number(node, "sigma", where),
+        )
+
+    def wall(self, node: etree._Element) -> Wall:
+        return Wall(
+            *(self.coord(node, k, "Wall") for k in ("x1", "y1", "x2", "y2")),
+            loss_db=self.attr_number(node, "loss", "Wall", default=5.0),
+        )
+
+    def zone(self, node: etree._Element) -> Zone:
+        name = (node.get("name") or "").strip()
+        if not name:
+            raise self.fail(node, "Zone @name", "missing attribute")
+        points = tuple(
+            (self.coord(p, "x", f"Zone {name} Point"), self.coord(p, "y", f"Zone {name} Point"))
+            for p in node.iterfind("Point")
+        )
+        if len(points) < 3:
+            raise self.fail(node, f"Zone {name}", "a zone needs at least 3 <Point>s")
+        return Zone(name, points)
+
+    def place(self, node: etree._Element) -> Place:
+        name = (node.get("name") or "").strip()
+        if not name:
+            raise self.fail(node, "Place @name", "missing attribute")
+        z = self.attr_number(node, "z", f"Place {name}", default=0.0) * self.scale
+        return Place(name, self.coord(node, "x", f"Place {name}"),
+                     self.coord(node, "y", f"Place {name}"), z)
+
+
+def load_config(path: str | Path) -> SiteConfig:
+    """Read and check a site config; raises ``ConfigError`` with file, line and field."""
+    path = str(path)
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as e:
+        raise ConfigError(path, None, "file", e.strerror or str(e)) from None
+    return parse_config(data, path)
+
+
+def parse_config(data: bytes, path: str = "<config>") -> SiteConfig:
+    if not data.strip():
+        raise ConfigError(path, None, "file", "the file is empty")
+    parser = etree.XMLParser(remove_comments=True, resolve_entities=False, no_network=True)
+    try:
+        root = etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as e:
+        line = e.lineno if e.lineno else None
+        raise ConfigError(path, line, "XML", e.msg or str(e)) from None
+    return _Parser(path).parse(root)

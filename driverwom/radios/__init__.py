@@ -1,0 +1,45 @@
+"""Radio backends, chosen by the ``-w`` argument (like python-can's ``interfaces``).
+
+``-w sim`` / ``-w sim:<scenario>``  simulated radio environment built from the config
+``-w replay:<file>``                  a CSV or XML recording played back
+``-w <ifname>`` (e.g. ``wlan0``)      a real interface through nl80211 (pyroute2)
+
+Backends are imported only when chosen, so a missing optional piece of one never breaks another.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from ..config import SiteConfig
+from .base import DEFAULT_PERIOD_S, Radio
+
+# prefix -> "module:class"; anything without a known prefix is a network interface name
+BACKENDS = {
+    "sim": "driverwom.radios.sim:SimRadio",
+    "replay": "driverwom.radios.replay:ReplayRadio",
+    "nl80211": "driverwom.radios.nl80211:Nl80211Radio",
+}
+
+
+def parse_device(spec: str) -> tuple[str, str]:
+    """``sim`` -> (sim, ""), ``sim:walk`` -> (sim, walk), ``replay:x.csv`` -> (replay, x.csv),
+    ``wlan0`` -> (nl80211, wlan0)."""
+    prefix, _, arg = spec.partition(":")
+    if prefix in BACKENDS:
+        return prefix, arg
+    return "nl80211", spec
+
+
+def open_radio(
+    spec: str, config: SiteConfig, period: float = DEFAULT_PERIOD_S, **options: Any
+) -> Radio:
+    """Build the backend ``spec`` names; ``options`` are passed to its constructor."""
+    backend, arg = parse_device(spec)
+    module_name, _, class_name = BACKENDS[backend].partition(":")
+    cls = getattr(importlib.import_module(module_name), class_name)
+    return cls(config, arg, period=period, **options)
+
+
+__all__ = ["BACKENDS", "DEFAULT_PERIOD_S", "Radio", "open_radio", "parse_device"]

@@ -1,0 +1,38 @@
+"""The data every stage passes on: one scan = the APs heard at one instant.
+
+Radios produce ``Scan`` objects, writers consume them, the positioning engine turns them into
+positions. A reading is only ever a *fresh* one: radios drop cached entries older than the scan
+period, so an AP missing from ``readings`` was not heard in this scan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, slots=True)
+class Reading:
+    """One access point heard in one scan."""
+
+    mac: str  # upper-case, colon separated: "00:07:0E:15:A4:90"
+    rssi_dbm: float
+    freq_hz: int  # Hz, as the files of listing B.1 store it
+    ssid: str = ""
+    age_s: float = 0.0  # how old the reading was when the scan was taken (nl80211 cache age)
+
+
+@dataclass(frozen=True, slots=True)
+class Scan:
+    """The fresh readings of one scan, stamped with wall-clock time (Unix seconds)."""
+
+    timestamp: float
+    readings: tuple[Reading, ...] = field(default_factory=tuple)
+
+    def by_mac(self) -> dict[str, Reading]:
+        return {r.mac: r for r in self.readings}
+
+    def get(self, mac: str) -> Reading | None:
+        for r in self.readings:
+            if r.mac == mac:
+                return r
+        return None
