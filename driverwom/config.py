@@ -240,7 +240,7 @@ class _Parser:
             freq_value = self.number(freq_node.text, freq_node, f"{label} <Freq>")
             if freq_value < 1e6:  # given in MHz: accept it, the files store Hz
                 freq_value *= 1e6
-            freq = int(round(freq_value))
+            freq = round(freq_value)
         floors = int(self.child_number(node, "Floors", label, default=0))
         if floors < 0:
             raise self.fail(node.find("Floors"), f"{label} <Floors>", "must be >= 0")
