@@ -1,0 +1,383 @@
+"""The Zenoh bus: session setup, the key space and the JSON v1 payloads, in one place.
+
+Every process that talks on the bus (``driverwom daemon``, ``driverwom listen``, ``jiwyd``,
+user scripts) builds its keys and payloads here, so the documented contract (docs/daemon.md)
+has exactly one implementation.
+
+Key space, one robot = one ``<robot>`` segment::
+
+    driverwom/<robot>/position     put, JSON v1, filtered position (congestion control DROP)
+    driverwom/<robot>/scan         put, JSON v1, the raw scan
+    driverwom/<robot>/room         put, JSON v1, only when the zone changes
+    driverwom/<robot>/status       queryable, JSON v1, the daemon's status and config
+    driverwom/<robot>/alive        liveliness token of the positioning daemon
+    driverwom/<robot>/jiwy/status  JIWY camera daemon status
+    driverwom/<robot>/jiwy/alive   liveliness token of the JIWY daemon
+
+Payloads carry ``"v": 1``; a decoder refuses any other version instead of misreading it, and
+ignores fields it does not know, so v1 can grow fields without breaking old readers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import socket
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import zenoh
+
+from .errors import ConfigError, DriverWomError
+from .scan import Scan
+
+PAYLOAD_VERSION = 1
+ROOT = "driverwom"
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+# Used when no --zenoh file is given: the same safe choice as etc/driverwom/zenoh.json5 (peer,
+# loopback only, no multicast), so a robot never exposes itself on the network by accident.
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+SAFE_DEFAULTS: dict[str, Any] = {
+    "mode": "peer",
+    "listen/endpoints": [DEFAULT_LISTEN],
+    "scouting/multicast/enabled": False,
+}
+# Reconnect quickly (the default back-off takes seconds): a restarted peer is back in < 0.5 s.
+FAST_RETRY: dict[str, Any] = {
+    "period_init_ms": 100,
+    "period_max_ms": 500,
+    "period_increase_factor": 2,
+}
+
+_ROBOT_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+_RUST_LOCATION_RE = re.compile(r"\s*at /\S+\.rs:\d+\.?")
+_JSON5_LOCATION_RE = re.compile(r"-->\s*(\d+):(\d+)")
+
+
+class BusError(DriverWomError):
+    """The Zenoh session cannot be opened or used (port taken, bad endpoint, bad key)."""
+
+    exit_code = 5
+
+
+class PayloadError(DriverWomError):
+    """A sample whose payload is not a v1 driverwom message of the expected kind."""
+
+    exit_code = 6
+
+
+# ---------------------------------------------------------------------------------------------
+# session
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """Zenoh's errors span lines and end in Rust source locations; keep one readable line."""
+    text = _RUST_LOCATION_RE.sub("", str(exc))
+    return " ".join(text.split())
+
+
+def load_zenoh_config(
+    config_path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+) -> zenoh.Config:
+    """Build a zenoh.Config from a JSON5 file (or the safe defaults) plus ``overrides``.
+
+    ``overrides`` maps config paths to Python values, e.g. ``{"connect/endpoints":
+    ["tcp/10.0.0.1:7447"]}``; each is inserted as JSON after the file, so it wins.
+    """
+    if config_path is None:
+        where = "<zenoh defaults>"
+        config = zenoh.Config()
+        _insert_all(config, SAFE_DEFAULTS, where)
+    else:
+        where = str(config_path)
+        try:
+            text = Path(config_path).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(where, None, "zenoh config", f"cannot read: {exc}") from None
+        try:
+            config = zenoh.Config.from_json5(text)
+        except zenoh.ZError as exc:
+            message = zenoh_message(exc)
+            found = _JSON5_LOCATION_RE.search(message)
+            line = int(found.group(1)) if found else None
+            if found:  # the message then is a caret drawing; its last part is the reason
+                message = message.rsplit("=", 1)[-1].strip()
+            raise ConfigError(where, line, "zenoh config", message) from None
+    _insert_all(config, overrides or {}, where)
+    return config
+
+
+def _insert_all(config: zenoh.Config, values: Mapping[str, Any], where: str) -> None:
+    for key, value in values.items():
+        try:
+            config.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as exc:
+            raise ConfigError(where, None, key, zenoh_message(exc)) from None
+
+
+def open_session(
+    config_path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+) -> zenoh.Session:
+    """Open a session; use it as ``with open_session(...) as session:`` so it always closes.
+
+    Open sessions only after any fork(): a child inheriting a session hangs.
+    """
+    config = load_zenoh_config(config_path, overrides)
+    zenoh.try_init_log_from_env()  # RUST_LOG=debug shows zenoh's own view when debugging
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        where = str(config_path) if config_path is not None else "<zenoh defaults>"
+        raise BusError(f"{where}: cannot open zenoh session: {zenoh_message(exc)}") from None
+
+
+def client_overrides(connect: Sequence[str] = (DEFAULT_LISTEN,)) -> dict[str, Any]:
+    """A subscriber next to the daemon: listen nowhere, connect to the daemon, retry fast."""
+    return {
+        "mode": "peer",
+        "listen/endpoints": [],
+        "connect/endpoints": list(connect),
+        "connect/retry": FAST_RETRY,
+        "scouting/multicast/enabled": False,
+    }
+
+
+def declare_json_publisher(
+    session: zenoh.Session, key: str, *, drop: bool = True
+) -> zenoh.Publisher:
+    """A publisher that stamps every sample as JSON; ``drop`` (the default) means a slow or
+    frozen subscriber costs us samples, never a stalled scan loop."""
+    congestion = zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK
+    return session.declare_publisher(
+        key, encoding=JSON, congestion_control=congestion, express=True
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# key space
+
+
+def default_robot_name() -> str:
+    """The host name's first label, cleaned into a valid key segment."""
+    host = socket.gethostname().split(".")[0]
+    return re.sub(r"[^A-Za-z0-9_\-]", "_", host) or "robot"
+
+
+def check_robot(robot: str) -> str:
+    """A robot name must be one plain key segment (no '/', wildcards, '@', '#', '?', '$')."""
+    if robot == "*" or _ROBOT_RE.match(robot):
+        return robot
+    raise BusError(f"robot name {robot!r}: use letters, digits, '_', '-', '.' only")
+
+
+def robot_prefix(robot: str) -> str:
+    return f"{ROOT}/{check_robot(robot)}"
+
+
+def position_key(robot: str) -> str:
+    return f"{robot_prefix(robot)}/position"
+
+
+def scan_key(robot: str) -> str:
+    return f"{robot_prefix(robot)}/scan"
+
+
+def room_key(robot: str) -> str:
+    return f"{robot_prefix(robot)}/room"
+
+
+def status_key(robot: str) -> str:
+    return f"{robot_prefix(robot)}/status"
+
+
+def alive_key(robot: str) -> str:
+    return f"{robot_prefix(robot)}/alive"
+
+
+def jiwy_status_key(robot: str) -> str:
+    return f"{robot_prefix(robot)}/jiwy/status"
+
+
+def jiwy_alive_key(robot: str) -> str:
+    return f"{robot_prefix(robot)}/jiwy/alive"
+
+
+def all_keys(robot: str = "*") -> str:
+    """Everything published for ``robot`` ("*" = every robot): what ``listen`` subscribes to."""
+    return f"{robot_prefix(robot)}/**"
+
+
+def robot_of(key: str) -> str | None:
+    """``driverwom/r1/position`` -> ``r1``; None for keys outside our space."""
+    parts = str(key).split("/")
+    return parts[1] if len(parts) >= 3 and parts[0] == ROOT else None
+
+
+def kind_of(key: str) -> str | None:
+    """The message kind a key carries: position, scan, room, status, alive, jiwy/status, ..."""
+    parts = str(key).split("/")
+    return "/".join(parts[2:]) if len(parts) >= 3 and parts[0] == ROOT else None
+
+
+# ---------------------------------------------------------------------------------------------
+# payloads
+
+
+class PositionLike(Protocol):
+    """What ``encode_position`` reads: the engine's Estimate fits."""
+
+    timestamp: float
+    fix: bool
+    x: float | None
+    y: float | None
+    z: float | None
+    cov: Any  # 2x2 (or larger, the xy block is used) nested sequence / array, or None
+    method: str
+    aps: Sequence[str]
+    zone: str | None
+
+
+def _number(value: Any) -> float | None:
+    """JSON has no NaN/inf: a missing coordinate is null."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _cov_xy(cov: Any) -> list[list[float | None]] | None:
+    if cov is None:
+        return None
+    return [[_number(cov[0][0]), _number(cov[0][1])], [_number(cov[1][0]), _number(cov[1][1])]]
+
+
+def _dump(message: dict[str, Any]) -> bytes:
+    return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+
+
+def encode_position(robot: str, est: PositionLike) -> bytes:
+    return _dump(
+        {
+            "v": PAYLOAD_VERSION,
+            "robot": robot,
+            "t": float(est.timestamp),
+            "fix": bool(est.fix),
+            "x": _number(est.x),
+            "y": _number(est.y),
+            "z": _number(est.z),
+            "cov": _cov_xy(est.cov),
+            "method": str(est.method),
+            "aps": [str(mac) for mac in est.aps],
+            "zone": est.zone,
+        }
+    )
+
+
+def encode_scan(robot: str, scan: Scan) -> bytes:
+    return _dump(
+        {
+            "v": PAYLOAD_VERSION,
+            "robot": robot,
+            "t": float(scan.timestamp),
+            "readings": [
+                {
+                    "mac": r.mac,
+                    "rssi_dbm": float(r.rssi_dbm),
+                    "freq_hz": int(r.freq_hz),
+                    "ssid": r.ssid,
+                    "age_s": float(r.age_s),
+                }
+                for r in scan.readings
+            ],
+        }
+    )
+
+
+def encode_room(robot: str, t: float, zone: str | None, previous: str | None) -> bytes:
+    return _dump(
+        {"v": PAYLOAD_VERSION, "robot": robot, "t": float(t), "zone": zone, "previous": previous}
+    )
+
+
+def encode_status(robot: str, fields: Mapping[str, Any]) -> bytes:
+    """Status replies are free-form beyond ``v`` and ``robot`` (documented in docs/daemon.md)."""
+    return _dump({"v": PAYLOAD_VERSION, "robot": robot, **fields})
+
+
+# field -> accepted types; None in a tuple means the field may be null
+_REQUIRED: dict[str, dict[str, tuple[type | None, ...]]] = {
+    "position": {
+        "robot": (str,),
+        "t": (int, float),
+        "fix": (bool,),
+        "x": (int, float, None),
+        "y": (int, float, None),
+        "z": (int, float, None),
+        "cov": (list, None),
+        "method": (str,),
+        "aps": (list,),
+        "zone": (str, None),
+    },
+    "scan": {"robot": (str,), "t": (int, float), "readings": (list,)},
+    "room": {"robot": (str,), "t": (int, float), "zone": (str, None), "previous": (str, None)},
+    "status": {"robot": (str,)},
+}
+KINDS = tuple(_REQUIRED)
+
+
+def decode(kind: str, payload: bytes | bytearray | memoryview | str) -> dict[str, Any]:
+    """Parse and check one message of ``kind`` (position, scan, room, status)."""
+    if kind not in _REQUIRED:
+        raise PayloadError(f"unknown message kind {kind!r} (known: {', '.join(KINDS)})")
+    try:
+        message = json.loads(bytes(payload) if not isinstance(payload, str) else payload)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise PayloadError(f"{kind}: not JSON: {exc}") from None
+    if not isinstance(message, dict):
+        raise PayloadError(f"{kind}: expected a JSON object, got {type(message).__name__}")
+    version = message.get("v")
+    if version != PAYLOAD_VERSION:
+        raise PayloadError(f"{kind}: payload version {version!r}, this reader knows v1")
+    for name, types in _REQUIRED[kind].items():
+        if name not in message:
+            raise PayloadError(f"{kind}: missing field {name!r}")
+        value = message[name]
+        if value is None and None in types:
+            continue
+        allowed = tuple(t for t in types if t is not None)
+        if not isinstance(value, allowed) or (isinstance(value, bool) and bool not in allowed):
+            raise PayloadError(f"{kind}: field {name!r} has type {type(value).__name__}")
+    return message
+
+
+def decode_position(payload: bytes) -> dict[str, Any]:
+    return decode("position", payload)
+
+
+def decode_scan(payload: bytes) -> dict[str, Any]:
+    return decode("scan", payload)
+
+
+def decode_room(payload: bytes) -> dict[str, Any]:
+    return decode("room", payload)
+
+
+def decode_status(payload: bytes) -> dict[str, Any]:
+    return decode("status", payload)
+
+
+def decode_sample(key: str, payload: bytes) -> dict[str, Any]:
+    """Decode by key: checked for our kinds, plain JSON for others (e.g. jiwy/status)."""
+    kind = kind_of(key)
+    if kind in _REQUIRED:
+        return decode(kind, payload)
+    try:
+        message = json.loads(bytes(payload))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise PayloadError(f"{key}: not JSON: {exc}") from None
+    if not isinstance(message, dict):
+        raise PayloadError(f"{key}: expected a JSON object")
+    return message

@@ -1,0 +1,176 @@
+"""The bus contract: keys, JSON v1 payloads, config errors, and a real loopback round trip."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+import pytest
+import zenoh
+from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
+
+from driverwom import bus
+from driverwom.errors import ConfigError
+from driverwom.scan import Reading, Scan
+
+
+@dataclass
+class Est:
+    timestamp: float = 1700000000.25
+    fix: bool = True
+    x: float | None = 1.5
+    y: float | None = -2.0
+    z: float | None = 1.0
+    cov: Any = ((0.25, 0.01, 0.0), (0.01, 0.36, 0.0), (0.0, 0.0, 9.0))
+    method: str = "trilateration"
+    aps: tuple[str, ...] = ("00:07:0E:15:A4:90", "00:07:0E:15:A4:91")
+    zone: str | None = "hallway"
+
+
+def test_keys_follow_the_documented_space() -> None:
+    assert bus.position_key("r1") == "driverwom/r1/position"
+    assert bus.scan_key("r1") == "driverwom/r1/scan"
+    assert bus.room_key("r1") == "driverwom/r1/room"
+    assert bus.status_key("r1") == "driverwom/r1/status"
+    assert bus.alive_key("r1") == "driverwom/r1/alive"
+    assert bus.jiwy_status_key("r1") == "driverwom/r1/jiwy/status"
+    assert bus.jiwy_alive_key("r1") == "driverwom/r1/jiwy/alive"
+    assert bus.all_keys() == "driverwom/*/**"
+    assert bus.robot_of("driverwom/r1/jiwy/status") == "r1"
+    assert bus.kind_of("driverwom/r1/jiwy/status") == "jiwy/status"
+    assert bus.kind_of("other/r1/position") is None
+    for key in (bus.position_key("a.b-c_1"), bus.all_keys("r2")):
+        zenoh.KeyExpr(key)  # zenoh itself accepts every key we build
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "r*", "@r", "r#", "r?", "r$", "r 1"])
+def test_robot_names_that_would_break_the_key_space_are_refused(bad: str) -> None:
+    with pytest.raises(bus.BusError, match="robot name"):
+        bus.position_key(bad)
+
+
+def test_default_robot_name_is_a_valid_segment() -> None:
+    assert bus.check_robot(bus.default_robot_name())
+
+
+def test_position_round_trip_keeps_every_field_and_only_the_xy_covariance() -> None:
+    message = bus.decode_position(bus.encode_position("r1", Est()))
+    assert message == {
+        "v": 1,
+        "robot": "r1",
+        "t": 1700000000.25,
+        "fix": True,
+        "x": 1.5,
+        "y": -2.0,
+        "z": 1.0,
+        "cov": [[0.25, 0.01], [0.01, 0.36]],
+        "method": "trilateration",
+        "aps": ["00:07:0E:15:A4:90", "00:07:0E:15:A4:91"],
+        "zone": "hallway",
+    }
+
+
+def test_no_fix_with_nan_coordinates_is_still_valid_json() -> None:
+    est = Est(fix=False, x=math.nan, y=math.inf, z=None, cov=None, aps=(), zone=None)
+    raw = bus.encode_position("r1", est)
+    strict = json.loads(raw, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    assert strict["x"] is None and strict["y"] is None and strict["cov"] is None
+    assert bus.decode_position(raw)["fix"] is False
+
+
+def test_scan_and_room_round_trip() -> None:
+    scan = Scan(12.5, (Reading("00:07:0E:15:A4:90", -61.0, 2412000000, "uni", 0.05),))
+    message = bus.decode_scan(bus.encode_scan("r1", scan))
+    assert message["t"] == 12.5
+    assert message["readings"] == [
+        {"mac": "00:07:0E:15:A4:90", "rssi_dbm": -61.0, "freq_hz": 2412000000, "ssid": "uni",
+         "age_s": 0.05}
+    ]
+    room = bus.decode_room(bus.encode_room("r1", 3.0, "lab", None))
+    assert (room["zone"], room["previous"]) == ("lab", None)
+
+
+@pytest.mark.parametrize(
+    ("payload", "problem"),
+    [
+        (b"not json", "not JSON"),
+        (b"[1, 2]", "JSON object"),
+        (b'{"v": 2, "robot": "r1"}', "version 2"),
+        (b'{"robot": "r1"}', "version None"),
+        (b'{"v": 1, "robot": "r1", "t": 1, "zone": null}', "missing field 'previous'"),
+        (b'{"v": 1, "robot": "r1", "t": true, "zone": null, "previous": null}', "'t'"),
+    ],
+)
+def test_decoders_refuse_what_is_not_v1(payload: bytes, problem: str) -> None:
+    with pytest.raises(bus.PayloadError, match=problem):
+        bus.decode_room(payload)
+
+
+def test_unknown_fields_are_ignored_so_v1_can_grow() -> None:
+    raw = json.dumps({"v": 1, "robot": "r1", "t": 1, "zone": None, "previous": None, "new": 1})
+    assert bus.decode_room(raw.encode())["new"] == 1
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ('{\n  mode: "peer",,\n}\n', r":2: zenoh config: expected identifier or string$"),
+        ('{mode: "pear"}', r": zenoh config: unknown variant `pear`"),
+        ('{listen: {endpoints: ["nonsense"]}}', r": zenoh config: .*Endpoints must be"),
+        ('{bogus: 1}', r": zenoh config: unknown field `bogus`"),
+    ],
+)
+def test_bad_zenoh_config_is_one_line_naming_the_file(tmp_path, text: str, expected: str) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=expected) as caught:
+        bus.load_zenoh_config(path)
+    message = str(caught.value)
+    assert message.startswith(str(path)) and "\n" not in message and ".rs:" not in message
+
+
+def test_missing_zenoh_config_file_is_one_line() -> None:
+    with pytest.raises(ConfigError, match="cannot read"):
+        bus.load_zenoh_config("/nonexistent/zenoh.json5")
+
+
+def test_unopenable_session_is_a_bus_error() -> None:
+    with pytest.raises(bus.BusError, match="cannot open zenoh session: invalid port"):
+        bus.open_session(None, {"listen/endpoints": ["tcp/127.0.0.1:99999"]})
+
+
+def test_shipped_config_is_loopback_peer_without_multicast() -> None:
+    config = bus.load_zenoh_config("etc/driverwom/zenoh.json5")
+    assert json.loads(config.get_json("mode")) == "peer"
+    assert json.loads(config.get_json("listen/endpoints")) == [bus.DEFAULT_LISTEN]
+    assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+    defaults = bus.load_zenoh_config(None)
+    for key in ("mode", "listen/endpoints", "scouting/multicast/enabled"):
+        assert config.get_json(key) == defaults.get_json(key)
+
+
+def test_publisher_stamps_json_and_a_client_receives_it() -> None:
+    port = free_port()
+    got: list[zenoh.Sample] = []
+    arrived = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        got.append(sample)
+        arrived.set()
+
+    client = bus.client_overrides([endpoint(port)])
+    client["scouting/gossip/enabled"] = False
+    with bus.open_session(None, listener_overrides(port)) as daemon_side, \
+            bus.open_session(None, client) as listen_side:
+        publisher = bus.declare_json_publisher(daemon_side, bus.position_key("r1"))
+        with listen_side.declare_subscriber(bus.all_keys(), on_sample):
+            # the subscription needs a moment to propagate: publish until one arrives
+            payload = bus.encode_position("r1", Est())
+            assert wait_for(lambda: publisher.put(payload) or arrived.is_set())
+    sample = got[0]
+    assert str(sample.key_expr) == "driverwom/r1/position"
+    assert sample.encoding == zenoh.Encoding.APPLICATION_JSON
+    assert bus.decode_sample(str(sample.key_expr), sample.payload.to_bytes())["x"] == 1.5
