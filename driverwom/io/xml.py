@@ -1,0 +1,229 @@
+"""The XML recording of listing B.2: incremental writer and a reader that survives a kill.
+
+One ``<Measurement timestamp=...>`` per AP heard (the 2008 layout), a ``<!-- Next measurement
+-->`` comment between scans, and an empty ``<Measurement timestamp=.../>`` for a scan in which no
+configured AP was heard, so the file keeps every scan's timestamp.
+
+The writer streams with lxml's ``etree.xmlfile`` and flushes after every scan; the document is
+valid once ``close()`` has written ``</ScanEvent>``. A killed scanner leaves a truncated file:
+``XmlReader`` feeds a pull parser and, when the data ends early, keeps exactly the measurements
+whose end tag was complete (no libxml2 "recover" mode, which would invent values from cut-off
+text such as ``-5`` for ``-54``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import TypeVar
+
+from lxml import etree
+
+from ..config import SiteConfig, normalize_mac
+from ..errors import RecordingError
+from ..scan import Reading, Scan
+from .base import Listener
+from .csv import format_number, open_output
+
+DECLARATION = b'<?xml version="1.0" ?>\n'
+NEXT_COMMENT = " Next measurement "
+_CHUNK = 1 << 16
+T = TypeVar("T")
+
+
+class XmlWriter(Listener):
+    def __init__(
+        self,
+        config: SiteConfig,
+        path: str | Path,
+        *,
+        created: float | None = None,
+        fsync: bool = False,
+    ) -> None:
+        self.path = str(path)
+        self._fsync = fsync
+        self._aps = config.aps
+        self._scans = 0
+        self._file = open_output(path, "XML")
+        # lxml writes its declaration with single quotes and an encoding; listing B.2 has
+        # the bare double-quoted form, so we write that one ourselves (UTF-8 is the default).
+        self._file.write(DECLARATION)
+        self._stack = contextlib.ExitStack()
+        self._xf = self._stack.enter_context(etree.xmlfile(self._file, encoding="utf-8"))
+        self._stack.enter_context(self._xf.element("ScanEvent"))
+        options = etree.Element("ScanOptions")
+        options.text = "\n    "
+        etree.SubElement(options, "Time").text = time.ctime(
+            time.time() if created is None else created
+        )
+        options[-1].tail = "\n    "
+        etree.SubElement(options, "FileName").text = self.path
+        options[-1].tail = "\n  "
+        self._xf.write("\n  ", etree.Comment(" Options of this ScanEvent "), "\n  ")
+        self._xf.write(options, "\n  ", etree.Comment(" Scan measurements from here "))
+        self._flush()
+        self._closed = False
+
+    def _flush(self) -> None:
+        self._xf.flush()
+        self._file.flush()
+        if self._fsync:
+            os.fsync(self._file.fileno())
+
+    def on_scan(self, scan: Scan) -> None:
+        xf = self._xf
+        if self._scans:
+            xf.write("\n  ", etree.Comment(NEXT_COMMENT))
+        self._scans += 1
+        stamp = f"{scan.timestamp:.6f}"
+        heard = scan.by_mac()
+        written = False
+        for ap in self._aps:
+            reading = heard.get(ap.mac)
+            if reading is None:
+                continue
+            measurement = etree.Element("Measurement", timestamp=stamp)
+            measurement.text = "\n    "
+            entry = etree.SubElement(measurement, "AP", ID=ap.mac)
+            entry.text = "\n      "
+            entry.tail = "\n  "
+            rssi = etree.SubElement(entry, "RSSI")
+            rssi.text = format_number(reading.rssi_dbm)
+            freq = reading.freq_hz or ap.freq_hz
+            if freq:
+                rssi.tail = "\n      "
+                etree.SubElement(entry, "Freq").text = str(freq)
+            entry[-1].tail = "\n    "
+            xf.write("\n  ", measurement)
+            written = True
+        if not written:
+            xf.write("\n  ", etree.Element("Measurement", timestamp=stamp))
+        self._flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._xf.write("\n")
+        self._stack.close()  # writes </ScanEvent>
+        self._file.write(b"\n")
+        self._file.close()
+
+
+class XmlReader:
+    """Iterates the scans of a listing-B.2 file.
+
+    Consecutive ``Measurement`` elements with the same timestamp form one scan; a ``Next
+    measurement`` comment also ends a scan (so two scans that share a clock tick stay two).
+    ``created`` and ``filename`` come from ``ScanOptions``; ``macs`` lists the AP IDs in order of
+    first appearance (the XML has no names, so ``names`` holds empty strings). ``truncated`` is
+    set when the file ends early, as after a kill.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = str(path)
+        self.created = ""
+        self.filename = ""
+        self.comment = ""
+        self.truncated = False
+        self._macs: list[str] | None = None
+        for event, node in self._events():
+            if event == "end" and node.tag == "ScanOptions":
+                self.created = (node.findtext("Time") or "").strip()
+                self.filename = (node.findtext("FileName") or "").strip()
+                break
+            if event == "end" and node.tag == "Measurement":
+                break
+
+    @property
+    def macs(self) -> list[str]:
+        if self._macs is None:
+            seen: dict[str, None] = {}
+            for scan in self:
+                seen.update((r.mac, None) for r in scan.readings)
+            self._macs = list(seen)
+        return self._macs
+
+    @property
+    def names(self) -> list[str]:
+        return [""] * len(self.macs)
+
+    def _fail(self, line: int | None, problem: str) -> RecordingError:
+        return RecordingError(f"{self.path}:{line}: {problem}" if line else f"{self.path}: {problem}")
+
+    def _events(self) -> Iterator[tuple[str, etree._Element]]:
+        """Parse events of complete elements only; sets ``truncated`` if the data ends early."""
+        self.truncated = False
+        parser = etree.XMLPullParser(events=("end", "comment"), remove_blank_text=True)
+        try:
+            source = open(self.path, "rb")  # noqa: SIM115 - closed by the with below
+        except OSError as err:
+            raise RecordingError(f"cannot read recording {self.path}: {err.strerror}") from err
+        with source:
+            while chunk := source.read(_CHUNK):
+                try:
+                    parser.feed(chunk)
+                except etree.XMLSyntaxError as err:
+                    yield from parser.read_events()
+                    raise self._fail(err.lineno, f"malformed XML: {err.msg}") from None
+                yield from parser.read_events()
+        try:
+            parser.close()
+        except etree.XMLSyntaxError:
+            # The data stopped inside an element: everything complete was already yielded;
+            # the events close() produces for the cut-off elements are discarded on purpose.
+            self.truncated = True
+
+    def __iter__(self) -> Iterator[Scan]:
+        stamp_text: str | None = None
+        readings: list[Reading] = []
+        timestamp = 0.0
+        for event, node in self._events():
+            if event == "comment":
+                if node.text == NEXT_COMMENT and stamp_text is not None:
+                    yield Scan(timestamp, tuple(readings))
+                    stamp_text, readings = None, []
+                continue
+            if node.tag != "Measurement":
+                continue
+            text = node.get("timestamp")
+            if text is None:
+                raise self._fail(node.sourceline, "<Measurement> without timestamp")
+            if text != stamp_text:
+                if stamp_text is not None:
+                    yield Scan(timestamp, tuple(readings))
+                stamp_text, readings = text, []
+                timestamp = self._number(text, node, "timestamp", float)
+            readings.extend(self._reading(entry) for entry in node.iterchildren("AP"))
+            node.clear()  # drop what is parsed: memory stays flat on long recordings
+            while node.getprevious() is not None:
+                del node.getparent()[0]
+        if stamp_text is not None:
+            yield Scan(timestamp, tuple(readings))
+
+    def _reading(self, entry: etree._Element) -> Reading:
+        mac = normalize_mac(entry.get("ID", ""))
+        if mac is None:
+            raise self._fail(entry.sourceline, f"<AP ID={entry.get('ID')!r}> is not a MAC")
+        rssi = entry.findtext("RSSI")
+        if rssi is None:
+            raise self._fail(entry.sourceline, f"<AP ID={mac!r}> without <RSSI>")
+        freq = entry.findtext("Freq")
+        return Reading(
+            mac,
+            self._number(rssi, entry, "RSSI", float),
+            self._number(freq, entry, "Freq", _hz) if freq and freq.strip() else 0,
+        )
+
+    def _number(self, text: str, node: etree._Element, what: str, kind: Callable[[str], T]) -> T:
+        try:
+            return kind(text)
+        except ValueError:
+            raise self._fail(node.sourceline, f"{what} {text!r} is not a number") from None
+
+
+def _hz(text: str) -> int:
+    return round(float(text))
