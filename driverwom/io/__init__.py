@@ -1,0 +1,53 @@
+"""Output channels (writers, one ``Listener`` each) and the recording readers.
+
+``open_writers(mask, config, ...)`` builds the writers of a ``-C`` mask; ``read_scans(path)``
+replays a CSV or XML recording, whichever the file holds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+from ..errors import RecordingError
+from ..scan import Scan
+from .base import Listener
+from .channels import CSV, SCREEN, UDP, XML, open_writers, output_paths
+from .csv import CsvReader, CsvWriter, open_input
+from .screen import ScreenWriter
+from .udp import DatagramError, UdpWriter, decode_datagram
+from .xml import XmlReader, XmlWriter
+
+__all__ = [
+    "CSV",
+    "SCREEN",
+    "UDP",
+    "XML",
+    "CsvReader",
+    "CsvWriter",
+    "DatagramError",
+    "Listener",
+    "ScreenWriter",
+    "UdpWriter",
+    "XmlReader",
+    "XmlWriter",
+    "decode_datagram",
+    "open_recording",
+    "open_writers",
+    "output_paths",
+    "read_scans",
+]
+
+
+def open_recording(path: str | Path) -> CsvReader | XmlReader:
+    """The reader for a recording, chosen by content (first non-blank character ``<`` = XML),
+    since a recording's name need not say what it holds."""
+    with open_input(path, binary=True) as source:
+        head = source.read(4096).lstrip(b"\xef\xbb\xbf \t\r\n")
+    if not head:
+        raise RecordingError(f"{path}: empty recording")
+    return XmlReader(path) if head.startswith(b"<") else CsvReader(path)
+
+
+def read_scans(path: str | Path) -> Iterator[Scan]:
+    return iter(open_recording(path))

@@ -49,9 +49,24 @@ def format_number(value: float) -> str:
 def open_output(path: str | Path, what: str) -> IO[bytes]:
     """Open a recording for writing, or fail with one line the user can act on."""
     try:
-        return open(path, "wb")  # noqa: SIM115 - owned by the writer until close()
+        return open(path, "wb")
     except OSError as err:
         raise DriverWomError(f"cannot write {what} file {path}: {err.strerror}") from err
+
+
+def open_input(path: str | Path, binary: bool = False) -> IO:
+    """Open a recording for reading; undecodable bytes become U+FFFD rather than a traceback."""
+    try:
+        if binary:
+            return open(path, "rb")
+        return open(path, encoding="utf-8", errors="replace")
+    except OSError as err:
+        raise RecordingError(f"cannot read recording {path}: {err.strerror}") from err
+
+
+def recording_error(path: str, line: int | None, problem: str) -> RecordingError:
+    where = f"{path}:{line}" if line else path
+    return RecordingError(f"{where}: {problem}")
 
 
 class CsvWriter(Listener):
@@ -142,16 +157,10 @@ class CsvReader:
         self._read_header()
 
     def _fail(self, line: int | None, problem: str) -> RecordingError:
-        return RecordingError(f"{self.path}:{line}: {problem}" if line else f"{self.path}: {problem}")
-
-    def _open(self) -> IO[str]:
-        try:
-            return open(self.path, encoding="utf-8", errors="replace")  # noqa: SIM115
-        except OSError as err:
-            raise RecordingError(f"cannot read recording {self.path}: {err.strerror}") from err
+        return recording_error(self.path, line, problem)
 
     def _read_header(self) -> None:
-        with self._open() as lines:
+        with open_input(self.path) as lines:
             column_text = ""
             for number, line in enumerate(lines, 1):
                 stripped = line.strip()
@@ -197,7 +206,7 @@ class CsvReader:
         expected = self._columns
         macs = self.macs
         rssi_at = range(7, expected, FIELDS_PER_AP)
-        with self._open() as lines:
+        with open_input(self.path) as lines:
             pending: list[str] = []
             start = 0
             for number, line in enumerate(lines, 1):
@@ -216,9 +225,7 @@ class CsvReader:
                 fields = "".join(pending).split(",")
                 pending = []
                 if len(fields) != expected:
-                    raise self._fail(
-                        start, f"row has {len(fields)} fields, expected {expected}"
-                    )
+                    raise self._fail(start, f"row has {len(fields)} fields, expected {expected}")
                 try:
                     timestamp = float(fields[0])
                     readings = tuple(

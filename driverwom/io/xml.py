@@ -26,7 +26,7 @@ from ..config import SiteConfig, normalize_mac
 from ..errors import RecordingError
 from ..scan import Reading, Scan
 from .base import Listener
-from .csv import format_number, open_output
+from .csv import format_number, open_input, open_output, recording_error
 
 DECLARATION = b'<?xml version="1.0" ?>\n'
 NEXT_COMMENT = " Next measurement "
@@ -152,17 +152,13 @@ class XmlReader:
         return [""] * len(self.macs)
 
     def _fail(self, line: int | None, problem: str) -> RecordingError:
-        return RecordingError(f"{self.path}:{line}: {problem}" if line else f"{self.path}: {problem}")
+        return recording_error(self.path, line, problem)
 
     def _events(self) -> Iterator[tuple[str, etree._Element]]:
         """Parse events of complete elements only; sets ``truncated`` if the data ends early."""
         self.truncated = False
         parser = etree.XMLPullParser(events=("end", "comment"), remove_blank_text=True)
-        try:
-            source = open(self.path, "rb")  # noqa: SIM115 - closed by the with below
-        except OSError as err:
-            raise RecordingError(f"cannot read recording {self.path}: {err.strerror}") from err
-        with source:
+        with open_input(self.path, binary=True) as source:
             while chunk := source.read(_CHUNK):
                 try:
                     parser.feed(chunk)
