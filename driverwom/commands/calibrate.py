@@ -1,0 +1,33 @@
+"""``driverwom calibrate``: fit the path-loss parameters of each AP from recordings with truth."""
+
+from __future__ import annotations
+
+import click
+
+from ..cli import UserError
+from ..config import load_config
+from ..errors import DriverWomError
+from ..positioning.calibrate import calibrate as fit_site
+from ..positioning.calibrate import format_fits, write_calibrated_config
+from ..positioning.dataset import load_recordings
+
+
+@click.command("calibrate")
+@click.option("-c", "--config", "config_path", required=True, metavar="FILE",
+              type=click.Path(dir_okay=False), help="Site config (AP-config XML).")
+@click.option("-o", "--output", required=True, metavar="FILE", type=click.Path(dir_okay=False),
+              help="Where to write the calibrated config (a copy of -c with <PathLoss> per AP).")
+@click.argument("recordings", nargs=-1, required=True, metavar="REC...")
+def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> None:
+    """Fit log-distance path loss per AP (pl0 at 1 m, exponent, sigma) from recordings with a
+    <rec>.truth.csv beside them (folders: every such recording inside), print the fit quality
+    and write a new config."""
+    try:
+        config = load_config(config_path)
+        loaded = load_recordings(config, recordings)
+        result = fit_site(config, loaded)
+        write_calibrated_config(config_path, result, output)
+    except DriverWomError as error:
+        raise UserError(error) from None
+    click.echo(format_fits(result))
+    click.echo(f"wrote {output}")

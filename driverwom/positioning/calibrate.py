@@ -1,0 +1,271 @@
+"""Fit log-distance path-loss parameters per AP from recordings with ground truth.
+
+The observed loss of every heard AP in every scan follows from eq. 3.1 (Prx - Grx = Ptx + Gtx -
+L, so L = Ptx + Gtx + Grx - Prx) and is regressed on the log of the true distance, eq. 3.3a::
+
+    L = pl0 + 10 * exponent * log10(d / d0) + b_rec,    d0 = 1 m
+
+Three choices make the fit transfer to sites and receivers it has not seen:
+
+* ``b_rec`` is one receiver offset per recording (centred over all samples). Recordings are
+  often taken with different devices (or held differently), whose RSSI differs by several dB
+  regardless of distance; without the offset that difference is read as distance and bends the
+  per-AP exponents (a walk near one AP with a "loud" phone makes that AP look flat).
+* Consecutive scans of a slow receiver are not independent (shadowing is correlated over metres),
+  so every sample is weighted by 1 / (samples of the same AP and recording within the same
+  ``CELL_M`` square): a minute spent standing still counts as one place, not 600.
+* Each AP's exponent has a Gaussian prior centred on the common (all-AP) exponent with standard
+  deviation ``EXPONENT_PRIOR_SD``: an AP seen over a narrow range of distances keeps the common
+  slope and only gets its own pl0, instead of a wild slope that the data cannot pin down.
+
+An AP heard fewer than ``MIN_SAMPLES_PER_AP`` times gets the common fit unchanged. Exponents are
+clamped to ``EXPONENT_RANGE`` (pl0 is then refitted with the clamped slope) and sigma to
+``SIGMA_RANGE_DB``. The plain pooled fit (all APs, no offsets) is kept as well: it is what the
+evaluation's baseline uses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from lxml import etree
+
+from ..config import PathLossParams, SiteConfig, normalize_mac
+from ..errors import DriverWomError
+from .dataset import Recording
+from .pathloss import link_loss_db
+
+D0_M = 1.0
+MIN_DISTANCE_M = 0.5  # closer than this the far-field model does not hold; clamp, don't drop
+MIN_SAMPLES_PER_AP = 30  # heard scans below which an AP gets the common fit
+CELL_M = 1.0  # decorrelation cell for sample weighting
+EXPONENT_PRIOR_SD = 0.5  # spread of exponents between APs of one building (literature 1.6-3.5)
+EXPONENT_RANGE = (1.2, 6.0)  # corridor wave-guiding .. heavily obstructed (Rappaport table 4.2)
+SIGMA_RANGE_DB = (1.0, 20.0)
+_OFFSET_ITERATIONS = 25
+
+
+@dataclass(frozen=True)
+class ApFit:
+    """The fitted parameters of one AP (or of the pooled/common fit)."""
+
+    mac: str
+    name: str
+    n: int  # heard scans used
+    exponent: float
+    pl0: float  # dB at D0_M
+    sigma: float  # residual RMS (dB) after offsets, clamped to SIGMA_RANGE_DB
+    rms_db: float  # residual RMS before clamping, the fit quality shown to the user
+    source: str  # "per-AP" | "common (too few samples)" | "pooled"
+    clamped: bool = False
+
+    def params(self) -> PathLossParams:
+        return PathLossParams(
+            model="log-distance", exponent=self.exponent, d0=D0_M, pl0=self.pl0, sigma=self.sigma
+        )
+
+
+@dataclass(frozen=True)
+class Calibration:
+    aps: tuple[ApFit, ...]  # config order
+    pooled: ApFit  # one fit for all APs, no offsets: the baseline
+    common: ApFit  # all APs with receiver offsets: the prior and the fallback
+    offsets_db: dict[str, float]  # recording path -> receiver offset
+    recordings: tuple[str, ...]
+
+    def apply(self, config: SiteConfig) -> SiteConfig:
+        """``config`` with every AP's path loss replaced by its fit."""
+        fits = {f.mac: f for f in self.aps}
+        aps = tuple(dataclasses.replace(ap, pathloss=fits[ap.mac].params()) for ap in config.aps)
+        return dataclasses.replace(config, aps=aps)
+
+    def apply_pooled(self, config: SiteConfig) -> SiteConfig:
+        """``config`` with one pooled log-distance fit for every AP (the baseline's view)."""
+        params = self.pooled.params()
+        aps = tuple(dataclasses.replace(ap, pathloss=params) for ap in config.aps)
+        return dataclasses.replace(config, aps=aps)
+
+
+@dataclass(frozen=True)
+class _Samples:
+    loss: np.ndarray  # dB
+    x: np.ndarray  # 10 * log10(d / d0)
+    ap: np.ndarray  # AP index
+    rec: np.ndarray  # recording index
+    weight: np.ndarray  # 1 / samples in the same (ap, rec, cell)
+
+
+def observed_loss(config: SiteConfig, rssi: np.ndarray) -> np.ndarray:
+    """L of eq. 3.1 for an (m, n) RSSI array in config AP order."""
+    return np.column_stack([
+        link_loss_db(ap, config.rx_gain_dbi, rssi[:, j]) for j, ap in enumerate(config.aps)
+    ])
+
+
+def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
+    anchors = np.array([ap.position for ap in config.aps])
+    parts = []
+    for r, rec in enumerate(recordings):
+        heard = ~np.isnan(rec.rssi)
+        scan, ap = np.nonzero(heard)
+        dist = np.linalg.norm(rec.truth[scan] - anchors[ap], axis=1)
+        cells = np.floor(rec.truth[scan, :2] / CELL_M).astype(np.int64)
+        keys = np.column_stack([ap, cells])
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        parts.append((
+            observed_loss(config, rec.rssi)[heard],
+            10.0 * np.log10(np.maximum(dist, MIN_DISTANCE_M) / D0_M),
+            ap,
+            np.full(len(ap), r),
+            1.0 / counts[inverse.ravel()],
+        ))
+    if not parts or sum(len(p[0]) for p in parts) < 2:
+        raise DriverWomError("calibration needs recordings in which APs were heard")
+    return _Samples(*(np.concatenate(column) for column in zip(*parts, strict=True)))
+
+
+def _line(x: np.ndarray, y: np.ndarray, w: np.ndarray, slope_prior: tuple[float, float] | None
+          ) -> tuple[float, float, bool]:
+    """Weighted least squares y = a + b x (b with an optional Gaussian prior (mean, weight)),
+    b clamped to EXPONENT_RANGE with a refitted for the clamped b; returns (a, b, clamped)."""
+    sw, sx, sy = w.sum(), (w * x).sum(), (w * y).sum()
+    sxx, sxy = (w * x * x).sum(), (w * x * y).sum()
+    prior_mean, prior_weight = slope_prior if slope_prior else (0.0, 0.0)
+    det = sw * (sxx + prior_weight) - sx * sx
+    slope = (sw * (sxy + prior_weight * prior_mean) - sx * sy) / det if det > 0 else np.nan
+    low, high = EXPONENT_RANGE
+    if not np.isfinite(slope):
+        slope = prior_mean if slope_prior else 2.0  # no distance spread at all: free space
+    clamped = not low <= slope <= high
+    slope = float(np.clip(slope, low, high))
+    return float((sy - slope * sx) / sw), slope, clamped
+
+
+def _fit(name: str, mac: str, s: _Samples, mask: np.ndarray, offsets: np.ndarray, source: str,
+         slope_prior: tuple[float, float] | None = None) -> ApFit:
+    y = s.loss[mask] - offsets[s.rec[mask]]
+    x, w = s.x[mask], s.weight[mask]
+    pl0, slope, clamped = _line(x, y, w, slope_prior)
+    rms = float(np.sqrt(np.mean((y - pl0 - slope * x) ** 2)))
+    return ApFit(
+        mac=mac, name=name, n=int(mask.sum()), exponent=slope, pl0=pl0,
+        sigma=float(np.clip(rms, *SIGMA_RANGE_DB)), rms_db=rms, source=source, clamped=clamped,
+    )
+
+
+def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibration:
+    """Fit every AP of ``config`` from ``recordings`` (see the module docstring)."""
+    s = _samples(config, recordings)
+    everything = np.ones(len(s.loss), dtype=bool)
+    no_offsets = np.zeros(len(recordings))
+    pooled = _fit("pooled", "*", s, everything, no_offsets, "pooled")
+    offsets = no_offsets
+    counts = np.bincount(s.ap, minlength=len(config.aps))
+    for _ in range(_OFFSET_ITERATIONS):
+        common = _fit("common", "*", s, everything, offsets, "common")
+        prior = (common.exponent, (common.sigma / EXPONENT_PRIOR_SD) ** 2)
+        fits = [
+            _fit(ap.name, ap.mac, s, s.ap == j, offsets, "per-AP", prior)
+            if counts[j] >= MIN_SAMPLES_PER_AP else
+            dataclasses.replace(common, mac=ap.mac, name=ap.name, n=int(counts[j]),
+                                source="common (too few samples)")
+            for j, ap in enumerate(config.aps)
+        ]
+        pl0 = np.array([f.pl0 for f in fits])
+        slope = np.array([f.exponent for f in fits])
+        residual = s.loss - pl0[s.ap] - slope[s.ap] * s.x
+        new = np.bincount(s.rec, residual, len(recordings)) / np.maximum(
+            np.bincount(s.rec, minlength=len(recordings)), 1)
+        new -= np.average(new, weights=np.bincount(s.rec, minlength=len(recordings)))
+        converged = np.max(np.abs(new - offsets)) < 0.01
+        offsets = new
+        if converged:
+            break
+    return Calibration(
+        aps=tuple(fits), pooled=pooled, common=common,
+        offsets_db={rec.path: float(b) for rec, b in zip(recordings, offsets, strict=True)},
+        recordings=tuple(rec.path for rec in recordings),
+    )
+
+
+def _format(value: float) -> str:
+    return f"{value:.3f}".rstrip("0").rstrip(".")
+
+
+def write_calibrated_config(source: str | Path, calibration: Calibration, target: str | Path
+                            ) -> None:
+    """Copy ``source`` (comments, order, unknown elements and all) with each ``<AP>``'s
+    ``<PathLoss>`` replaced by its fit."""
+    parser = etree.XMLParser(remove_blank_text=False, resolve_entities=False, no_network=True)
+    try:
+        tree = etree.parse(str(source), parser)
+    except (OSError, etree.XMLSyntaxError) as err:
+        raise DriverWomError(f"cannot re-read config {source}: {err}") from None
+    fits = {f.mac: f for f in calibration.aps}
+    for node in tree.getroot().iterfind("AP"):
+        fit = fits.get(normalize_mac(node.findtext("ID") or "") or "")
+        if fit is None:
+            continue
+        element = etree.Element("PathLoss", {
+            "model": "log-distance", "exponent": _format(fit.exponent), "d0": _format(D0_M),
+            "pl0": _format(fit.pl0), "sigma": _format(fit.sigma),
+        })
+        previous = node.findall("PathLoss")
+        for extra in previous[1:]:
+            node.remove(extra)
+        if previous:  # in place, keeping the file's layout
+            element.tail = previous[0].tail
+            node.replace(previous[0], element)
+        elif len(node):
+            last = node[-1]
+            element.tail, last.tail = last.tail, node.text
+            node.append(element)
+        else:
+            node.append(element)
+    try:
+        with open(target, "wb") as out:
+            out.write(_serialize(tree))
+    except OSError as err:
+        raise DriverWomError(f"cannot write {target}: {err.strerror}") from None
+
+
+def _serialize(tree: etree._ElementTree) -> bytes:
+    """The document with its top-level comments on their own lines (lxml's ``write`` glues
+    them to the root tag)."""
+    root = tree.getroot()
+    before, after = [], []
+    node = root.getprevious()
+    while node is not None:
+        before.insert(0, node)
+        node = node.getprevious()
+    node = root.getnext()
+    while node is not None:
+        after.append(node)
+        node = node.getnext()
+    pieces = [b"<?xml version='1.0' encoding='UTF-8'?>"]
+    pieces += [etree.tostring(n, with_tail=False) for n in before]
+    pieces.append(etree.tostring(root, encoding="UTF-8", with_tail=False))
+    pieces += [etree.tostring(n, with_tail=False) for n in after]
+    return b"\n".join(pieces) + b"\n"
+
+
+def format_fits(calibration: Calibration) -> str:
+    """The fit-quality table ``driverwom calibrate`` prints."""
+    header = f"{'AP':<18} {'MAC':<17} {'n':>6} {'rms dB':>7} {'exponent':>8} {'pl0 dB':>7}  fit"
+    lines = [header, "-" * len(header)]
+    for f in (*calibration.aps, calibration.common, calibration.pooled):
+        note = f.source + (", exponent clamped" if f.clamped else "")
+        lines.append(
+            f"{f.name:<18.18} {f.mac:<17} {f.n:>6} {f.rms_db:>7.2f} {f.exponent:>8.2f} "
+            f"{f.pl0:>7.1f}  {note}"
+        )
+    spread = np.std(list(calibration.offsets_db.values())) if calibration.offsets_db else 0.0
+    lines.append(
+        f"{len(calibration.recordings)} recordings; receiver offsets spread {spread:.1f} dB "
+        f"(d0 = {_format(D0_M)} m; 'common' = all APs with offsets, 'pooled' = plain global fit)"
+    )
+    return "\n".join(lines)

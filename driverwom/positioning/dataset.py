@@ -1,0 +1,156 @@
+"""A recording with its ground truth, as the arrays calibration and evaluation work on.
+
+Evaluation is vectorised across scans, so a recording is turned once into dense arrays in the
+config's AP order (NaN = not heard) instead of being walked scan by scan. The truth file
+(``<rec>.truth.csv``: ``timestamp,x,y,z`` in seconds and metres, see
+``../shared/datasets/README.md``) is interpolated at the scan timestamps; a single row is a
+static point. A folder stands for every recording in it that has a truth file beside it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import SiteConfig
+from ..errors import RecordingError
+from ..io import read_scans
+
+TRUTH_SUFFIX = ".truth.csv"
+RECORDING_SUFFIXES = (".csv", ".xml")
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One recording in config AP order; every array has one row per scan."""
+
+    path: str
+    timestamps: np.ndarray  # (m,) unix seconds
+    rssi: np.ndarray  # (m, n) dBm, NaN = not heard
+    freq: np.ndarray  # (m, n) Hz; the AP's configured frequency where the scan did not say
+    truth: np.ndarray  # (m, 3) metres, interpolated at the scan timestamps
+    static: bool  # the truth file held a single point
+
+    @property
+    def name(self) -> str:
+        return Path(self.path).stem
+
+    def __len__(self) -> int:
+        return len(self.timestamps)
+
+
+def truth_path(recording: str | Path) -> Path:
+    """``walk1.csv`` -> ``walk1.truth.csv`` beside it."""
+    path = Path(recording)
+    return path.with_name(path.stem + TRUTH_SUFFIX)
+
+
+def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
+    """Recordings named by ``paths``; a folder gives its recordings that have a truth file.
+
+    Files are taken as given (a missing truth file is then an error at load time), so a typo
+    is reported rather than silently skipped.
+    """
+    found: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            inside = sorted(
+                p for p in path.iterdir()
+                if p.suffix in RECORDING_SUFFIXES and not p.name.endswith(TRUTH_SUFFIX)
+                and truth_path(p).is_file()
+            )
+            if not inside:
+                raise RecordingError(f"{path}: no recordings with a {TRUTH_SUFFIX} beside them")
+            found.extend(inside)
+        elif path.is_file():
+            found.append(path)
+        else:
+            raise RecordingError(f"{path}: no such recording or folder")
+    return found
+
+
+def load_truth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read ``timestamp,x,y,z`` rows -> (times (k,), xyz (k, 3)), sorted by time."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: ground-truth file missing (needed beside the recording)")
+    rows: list[tuple[float, float, float, float]] = []
+    with open(path, encoding="utf-8", errors="replace") as lines:
+        for number, line in enumerate(lines, 1):
+            text = line.strip()
+            if not text or text.startswith("#") or text.lower().startswith("timestamp"):
+                continue
+            fields = text.split(",")
+            if len(fields) != 4:
+                raise RecordingError(f"{path}:{number}: expected timestamp,x,y,z")
+            try:
+                row = tuple(float(f) for f in fields)
+            except ValueError:
+                raise RecordingError(f"{path}:{number}: not a number in {text!r}") from None
+            if not all(math.isfinite(v) for v in row):
+                raise RecordingError(f"{path}:{number}: non-finite value in {text!r}")
+            rows.append(row)  # type: ignore[arg-type]
+    if not rows:
+        raise RecordingError(f"{path}: ground-truth file has no rows")
+    table = np.array(rows)
+    table = table[np.argsort(table[:, 0], kind="stable")]
+    return table[:, 0], table[:, 1:]
+
+
+def interpolate_truth(times: np.ndarray, xyz: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Truth at ``at``: linear between rows, held at the ends; a single row is a static point."""
+    if len(times) == 1:
+        return np.repeat(xyz, len(at), axis=0)
+    return np.stack([np.interp(at, times, xyz[:, k]) for k in range(3)], axis=1)
+
+
+def load_recording(config: SiteConfig, path: str | Path) -> Recording:
+    """Read a recording and its truth into arrays; APs unknown to ``config`` are an error
+    (their positions are unknown, so neither calibration nor scoring can use them)."""
+    path = Path(path)
+    truth_times, truth_xyz = load_truth(truth_path(path))
+    column = {mac: j for j, mac in enumerate(config.macs())}
+    nominal = np.array([ap.freq_hz or np.nan for ap in config.aps], dtype=float)
+    timestamps: list[float] = []
+    rssi_rows: list[np.ndarray] = []
+    freq_rows: list[np.ndarray] = []
+    unknown: set[str] = set()
+    for scan in read_scans(path):
+        rssi = np.full(len(column), np.nan)
+        freq = nominal.copy()
+        for reading in scan.readings:
+            j = column.get(reading.mac)
+            if j is None:
+                unknown.add(reading.mac)
+                continue
+            rssi[j] = reading.rssi_dbm
+            if reading.freq_hz:
+                freq[j] = reading.freq_hz
+        timestamps.append(scan.timestamp)
+        rssi_rows.append(rssi)
+        freq_rows.append(freq)
+    if unknown:
+        raise RecordingError(
+            f"{path}: APs not in the config {config.path}: {', '.join(sorted(unknown))}"
+        )
+    if not timestamps:
+        raise RecordingError(f"{path}: the recording has no scans")
+    stamps = np.array(timestamps)
+    return Recording(
+        path=str(path),
+        timestamps=stamps,
+        rssi=np.array(rssi_rows),
+        freq=np.array(freq_rows),
+        truth=interpolate_truth(truth_times, truth_xyz, stamps),
+        static=len(truth_times) == 1,
+    )
+
+
+def load_recordings(config: SiteConfig, paths: Sequence[str | Path]) -> list[Recording]:
+    """Expand folders and load every recording (see ``expand_paths``)."""
+    return [load_recording(config, p) for p in expand_paths(paths)]
