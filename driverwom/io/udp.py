@@ -101,7 +101,9 @@ def _reading(entry: dict[str, Any]) -> Reading:
 
 class UdpWriter(Listener):
     """Sends each scan to ``address:port``; a multicast group (224.0.0.0/4, ff00::/8) gets
-    ``ttl`` hops and loopback on, so receivers on the robot itself see it too."""
+    ``ttl`` hops and loopback on, so receivers on the robot itself see it too. ``interface``
+    (an IPv4 address of this host) picks the interface multicast leaves by; default: the route's.
+    """
 
     def __init__(
         self,
@@ -109,6 +111,7 @@ class UdpWriter(Listener):
         address: str = DEFAULT_ADDRESS,
         port: int = DEFAULT_PORT,
         ttl: int = 1,
+        interface: str | None = None,
     ) -> None:
         if not 0 < port < 65536:
             raise DriverWomError(f"UDP port {port} is out of range 1..65535")
@@ -128,6 +131,8 @@ class UdpWriter(Listener):
         if self.multicast and family == socket.AF_INET:
             self._sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, ttl)
             self._sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            if interface is not None:
+                self._multicast_interface(interface)
         elif self.multicast:
             self._sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, ttl)
             self._sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_LOOP, 1)
@@ -136,6 +141,14 @@ class UdpWriter(Listener):
         self.errors = 0
         self.oversize = 0
         self.last_error = ""
+
+    def _multicast_interface(self, interface: str) -> None:
+        try:
+            packed = socket.inet_aton(interface)
+            self._sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, packed)
+        except OSError as err:
+            self._sock.close()
+            raise DriverWomError(f"cannot send multicast via {interface!r}: {err}") from err
 
     def on_scan(self, scan: Scan) -> None:
         payload = encode_scan(self._config, scan, self.seq)
