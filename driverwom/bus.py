@@ -125,7 +125,11 @@ def open_session(
 
     Open sessions only after any fork(): a child inheriting a session hangs.
     """
-    config = load_zenoh_config(config_path, overrides)
+    return open_session_from(load_zenoh_config(config_path, overrides), config_path)
+
+
+def open_session_from(config: zenoh.Config, config_path: str | Path | None = None) -> zenoh.Session:
+    """Open an already loaded config, so a program can check its config first and open later."""
     zenoh.try_init_log_from_env()  # RUST_LOG=debug shows zenoh's own view when debugging
     try:
         return zenoh.open(config)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -38,3 +39,17 @@ def wait_for(predicate: Callable[[], bool], timeout: float = 10.0, step: float =
             return True
         time.sleep(step)
     return predicate()
+
+
+# The real CLI group (one-line errors, exit codes); registers our subcommands if cli.py does not
+# yet, so these tests run the same code path as the installed ``driverwom`` command.
+_LAUNCH = (
+    "from driverwom import cli\n"
+    "cli.SUBCOMMANDS.setdefault('daemon', 'driverwom.commands.daemon:daemon')\n"
+    "cli.SUBCOMMANDS.setdefault('listen', 'driverwom.commands.listen:listen')\n"
+    "cli.main()\n"
+)
+
+
+def driverwom_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-c", _LAUNCH, *args]

@@ -1,0 +1,86 @@
+"""``driverwom daemon``: the positioning service (see driverwom/daemon/service.py).
+
+Every option can also come from the environment (``DRIVERWOM_CONFIG``, ``DRIVERWOM_DEVICE``,
+``DRIVERWOM_ROBOT``, ``DRIVERWOM_ZENOH``, ...), which is how systemd's
+``EnvironmentFile=/etc/default/driverwom`` configures the unit without editing it.
+"""
+
+from __future__ import annotations
+
+import click
+
+from ..bus import default_robot_name
+from ..daemon import Daemon, DaemonOptions
+from ..daemon.service import configure_logging
+from ..radios.base import DEFAULT_PERIOD_S
+from ..scanner import stop_on_signals
+
+CHANNEL_HELP = "Extra outputs, as the scanner's -C: 1 screen, 2 UDP, 4 XML, 8 CSV [default: 0]."
+
+
+def _env(name: str) -> str:
+    return f"DRIVERWOM_{name}"
+
+
+@click.command(
+    "daemon",
+    context_settings={"show_default": True, "max_content_width": 100},
+    epilog="Examples:\n\n"
+    "\b\n"
+    "  driverwom daemon -c etc/driverwom/floor8.xml -w sim --robot r1\n"
+    "  driverwom daemon -c /etc/driverwom/site.xml -w wlan0 --zenoh /etc/driverwom/zenoh.json5\n"
+    "  driverwom daemon -c site.xml -w wlan0 --connect tcp/10.0.0.2:7447 -C 8 -o /var/log/r1\n",
+)
+@click.option("-c", "--config", "config_path", required=True, envvar=_env("CONFIG"),
+              type=click.Path(dir_okay=False), metavar="FILE", help="Site config (AP-config XML).")
+@click.option("-w", "--device", required=True, envvar=_env("DEVICE"), metavar="DEVICE",
+              help="WLAN interface (wlan0), 'sim[:scenario]' or 'replay:FILE'.")
+@click.option("--robot", envvar=_env("ROBOT"), default=default_robot_name, metavar="NAME",
+              help="Robot name, the <robot> in driverwom/<robot>/... [default: host name].",
+              show_default=False)
+@click.option("--zenoh", "zenoh_config", envvar=_env("ZENOH"), type=click.Path(dir_okay=False),
+              metavar="FILE", help="Zenoh JSON5 config [default: peer on tcp/127.0.0.1:7447].")
+@click.option("--listen", multiple=True, envvar=_env("LISTEN"), metavar="ENDPOINT",
+              help="Listen here instead of the config's endpoints (repeatable).")
+@click.option("--connect", multiple=True, envvar=_env("CONNECT"), metavar="ENDPOINT",
+              help="Connect here (a router, another peer) instead of the config's (repeatable).")
+@click.option("--period", type=click.FloatRange(min=0.001), default=DEFAULT_PERIOD_S,
+              envvar=_env("PERIOD"), metavar="SECONDS", help="Scan period of live radios.")
+@click.option("--model", envvar=_env("MODEL"), help="Path-loss model [default: engine's].",
+              show_default=False)
+@click.option("--method", envvar=_env("METHOD"), help="Position method [default: engine's].",
+              show_default=False)
+@click.option("--filter", "filter_", envvar=_env("FILTER"),
+              help="Position filter [default: engine's].", show_default=False)
+@click.option("-C", "--channels", "mask", type=click.IntRange(0, 15), default=0,
+              envvar=_env("CHANNELS"), metavar="MASK", help=CHANNEL_HELP, show_default=False)
+@click.option("-o", "--output", envvar=_env("OUTPUT"), metavar="FILE",
+              help="Output file (base name when both XML and CSV are on).")
+@click.option("-p", "--port", type=click.IntRange(1, 65535), metavar="PORT",
+              help="UDP port of the network channel [default: 5555].", show_default=False)
+@click.option("-a", "--address", metavar="ADDR",
+              help="UDP address of the network channel [default: 127.0.0.1].", show_default=False)
+@click.option("--comment", default="", metavar="TEXT", help="Comment for CSV/XML outputs.")
+@click.option("-l", "--loops", type=click.IntRange(min=1), metavar="N",
+              help="Stop after N scans [default: run until SIGTERM].", show_default=False)
+def daemon(config_path: str, device: str, robot: str, zenoh_config: str | None,
+           listen: tuple[str, ...], connect: tuple[str, ...], period: float, model: str | None,
+           method: str | None, filter_: str | None, mask: int, output: str | None,
+           port: int | None, address: str | None, comment: str, loops: int | None) -> None:
+    """Scan, estimate the position and publish it on Zenoh, until SIGTERM.
+
+    Publishes driverwom/<robot>/position, /scan and /room (JSON v1), answers queries on
+    driverwom/<robot>/status and holds the liveliness token driverwom/<robot>/alive.
+    Under systemd (Type=notify) it reports READY, STATUS and WATCHDOG.
+    """
+    configure_logging()
+    options = DaemonOptions(
+        config_path=config_path, device=device, robot=robot, zenoh_config=zenoh_config,
+        listen=listen, connect=connect, period=period, mask=mask, output=output,
+        address=address, port=port, comment=comment, loops=loops,
+        engine={"model": model, "method": method, "filter": filter_},
+    )
+    service = Daemon(options)
+    with stop_on_signals(service.stop):
+        code = service.run()
+    click.get_current_context().exit(code)

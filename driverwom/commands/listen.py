@@ -1,0 +1,188 @@
+"""``driverwom listen``: watch the bus, as JSON lines for scripts or a live table for people.
+
+Zenoh calls our callbacks on its own threads; they only queue the raw sample (tiny, never
+blocking), and the main thread decodes and prints, so a slow terminal never stalls zenoh.
+Liveliness tokens (daemons coming and going) are shown as ``alive`` events next to the data.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import click
+import zenoh
+
+from .. import bus
+from ..scanner import stop_on_signals
+
+REDRAW_EVERY_S = 0.2  # table refresh: 5 Hz is plenty for eyes
+CLEAR = "\x1b[H\x1b[2J"
+
+
+@dataclass(frozen=True, slots=True)
+class Arrival:
+    key: str
+    kind: str  # "sample" or "alive"
+    payload: bytes
+    received: float
+    alive: bool = True
+
+
+def event(arrival: Arrival) -> dict[str, Any]:
+    """The JSON line for one arrival: key, kind, receive time, then the decoded message."""
+    line: dict[str, Any] = {
+        "key": arrival.key,
+        "kind": "alive" if arrival.kind == "alive" else bus.kind_of(arrival.key),
+        "received": arrival.received,
+    }
+    if arrival.kind == "alive":
+        line["data"] = {"alive": arrival.alive}
+        return line
+    try:
+        line["data"] = bus.decode_sample(arrival.key, arrival.payload)
+    except bus.PayloadError as exc:
+        line["error"] = str(exc)
+    return line
+
+
+def summary(line: dict[str, Any]) -> str:
+    """One table cell saying what a message means, by kind."""
+    data = line.get("data")
+    if data is None:
+        return f"! {line.get('error', '')}"
+    kind = line["kind"]
+    if kind == "alive":
+        return "alive" if data["alive"] else "GONE"
+    if kind == "position":
+        if not data["fix"]:
+            return f"no fix ({data['method']}, {len(data['aps'])} APs)"
+        cov = data.get("cov")
+        spread = ""
+        if cov and cov[0][0] is not None and cov[1][1] is not None:
+            spread = f" ±{max(cov[0][0], 0.0) ** 0.5:.2f}/{max(cov[1][1], 0.0) ** 0.5:.2f}"
+        return (f"x={data['x']:.2f} y={data['y']:.2f} z={data['z'] or 0.0:.2f} m{spread} "
+                f"{data['method']} {len(data['aps'])} APs zone={data['zone'] or '-'}")
+    if kind == "scan":
+        heard = " ".join(f"{r['mac'][-5:]}:{r['rssi_dbm']:.0f}" for r in data["readings"])
+        return f"{len(data['readings'])} APs {heard}"
+    if kind == "room":
+        return f"{data['previous'] or '-'} -> {data['zone'] or '-'}"
+    return json.dumps(data, separators=(",", ":"))
+
+
+@dataclass
+class Table:
+    """The latest message per key, with its arrival rate, redrawn in place."""
+
+    rows: dict[str, dict[str, Any]] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+    first: dict[str, float] = field(default_factory=dict)
+
+    def add(self, line: dict[str, Any]) -> None:
+        key = line["key"]
+        self.rows[key] = line
+        self.counts[key] = self.counts.get(key, 0) + 1
+        self.first.setdefault(key, line["received"])
+
+    def render(self, now: float, width: int = 120) -> str:
+        lines = [f"{'key':<34} {'age s':>6} {'Hz':>5}  what", "-" * min(width, 100)]
+        for key in sorted(self.rows):
+            line = self.rows[key]
+            span = line["received"] - self.first[key]
+            rate = (self.counts[key] - 1) / span if span > 0 else 0.0
+            text = f"{key:<34} {now - line['received']:>6.1f} {rate:>5.1f}  {summary(line)}"
+            lines.append(text[:width])
+        if not self.rows:
+            lines.append("(waiting for driverwom daemons...)")
+        return "\n".join(lines)
+
+
+class Printer:
+    """JSON lines (flushed each, so a pipe sees them at once) or the live table."""
+
+    def __init__(self, out: TextIO, table: bool) -> None:
+        self.out = out
+        self.table = Table() if table else None
+        self._drawn = 0.0
+
+    def show(self, line: dict[str, Any]) -> None:
+        if self.table is None:
+            self.out.write(json.dumps(line, separators=(",", ":")) + "\n")
+            self.out.flush()
+        else:
+            self.table.add(line)
+
+    def tick(self, now: float) -> None:
+        if self.table is not None and now - self._drawn >= REDRAW_EVERY_S:
+            self._drawn = now
+            width = click.get_terminal_size()[0] if self.out.isatty() else 120
+            self.out.write(CLEAR + self.table.render(now, width) + "\n")
+            self.out.flush()
+
+
+@click.command("listen", context_settings={"max_content_width": 100},
+               epilog="Examples:\n\n"
+               "\b\n"
+               "  driverwom listen                          # every robot, via the local daemon\n"
+               "  driverwom listen --robot r1 | jq -c .data  # JSON lines\n"
+               "  driverwom listen --key 'driverwom/*/position' --connect tcp/10.0.0.2:7447\n")
+@click.option("--robot", default="*", show_default=True, metavar="NAME",
+              help="Only this robot's keys.")
+@click.option("--key", "keys", multiple=True, metavar="KEYEXPR",
+              help="Key expression(s) to subscribe to [default: driverwom/<robot>/**].")
+@click.option("--zenoh", "zenoh_config", type=click.Path(dir_okay=False), metavar="FILE",
+              help="Zenoh JSON5 config of this listener (not the daemon's: it must not listen "
+                   "on the daemon's port).")
+@click.option("--connect", multiple=True, metavar="ENDPOINT",
+              help="Connect here [default without --zenoh: tcp/127.0.0.1:7447] (repeatable).")
+@click.option("--json", "as_json", flag_value=True, default=None,
+              help="JSON lines even on a terminal.")
+@click.option("--table", "as_json", flag_value=False, help="The live table even when piped.")
+@click.option("--no-alive", is_flag=True, help="Leave out liveliness (alive/gone) events.")
+@click.option("-n", "--count", type=click.IntRange(min=1), metavar="N",
+              help="Exit after N messages [default: until Ctrl-C / SIGTERM].")
+def listen(robot: str, keys: tuple[str, ...], zenoh_config: str | None,
+           connect: tuple[str, ...], as_json: bool | None, no_alive: bool,
+           count: int | None) -> None:
+    """Print what driverwom daemons publish: positions, scans, room changes, who is alive."""
+    keys = keys or (bus.all_keys(robot),)
+    overrides: dict[str, Any] = {}
+    if zenoh_config is None:
+        overrides = bus.client_overrides(connect or (bus.DEFAULT_LISTEN,))
+    elif connect:
+        overrides = {"connect/endpoints": list(connect), "connect/retry": bus.FAST_RETRY}
+    out = sys.stdout
+    printer = Printer(out, table=out.isatty() if as_json is None else not as_json)
+    arrivals: queue.SimpleQueue[Arrival] = queue.SimpleQueue()
+    stop = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        arrivals.put(Arrival(str(sample.key_expr), "sample", sample.payload.to_bytes(),
+                             time.time()))
+
+    def on_token(sample: zenoh.Sample) -> None:
+        arrivals.put(Arrival(str(sample.key_expr), "alive", b"", time.time(),
+                             alive=sample.kind == zenoh.SampleKind.PUT))
+
+    with stop_on_signals(stop), bus.open_session(zenoh_config, overrides) as session:
+        subscribers = [session.declare_subscriber(key, on_sample) for key in keys]
+        if not no_alive:
+            subscribers += [session.liveliness().declare_subscriber(key, on_token, history=True)
+                            for key in keys]
+        shown = 0
+        while not stop.is_set() and (count is None or shown < count):
+            printer.tick(time.time())
+            try:
+                arrival = arrivals.get(timeout=REDRAW_EVERY_S / 2)
+            except queue.Empty:
+                continue
+            printer.show(event(arrival))
+            shown += 1
+        for subscriber in subscribers:
+            subscriber.undeclare()
