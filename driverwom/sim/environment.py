@@ -1,0 +1,76 @@
+"""The deterministic part of the radio world: mean received power at any receiver position.
+
+Eq. 3.1 gives P_rx = P_tx + G_tx + G_rx - L; L is the log-distance model of eq. 3.3b plus the
+losses of the walls the direct ray crosses and of the floors between AP and receiver. The random
+parts (shadowing, fading, dropouts) live in ``channel``, so this stays a pure function of
+position that tests can check against the formulas.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import AccessPoint, SiteConfig
+from ..positioning.pathloss import free_space_pl0, itu_n, itu_pf
+from .geometry import WallMap
+from .params import DEFAULT_CHANNELS_HZ, SimParams
+
+
+def ap_frequencies(aps: tuple[AccessPoint, ...]) -> np.ndarray:
+    """Each AP's channel centre in Hz: its <Freq>, else the next of channels 6, 1, 11."""
+    return np.array(
+        [ap.freq_hz or DEFAULT_CHANNELS_HZ[i % len(DEFAULT_CHANNELS_HZ)]
+         for i, ap in enumerate(aps)],
+        dtype=np.int64,
+    )
+
+
+def _given(value: float | None, default: float) -> float:
+    return default if value is None else value
+
+
+class RadioEnvironment:
+    """Per-AP constants of the link budget, and the mean power they give at given positions."""
+
+    def __init__(self, config: SiteConfig, params: SimParams) -> None:
+        self.config = config
+        self.params = params
+        aps = config.aps
+        self.macs = [ap.mac for ap in aps]
+        self.positions = np.array([ap.position for ap in aps], float)
+        self.freq_hz = ap_frequencies(aps)
+        freq_mhz = self.freq_hz / 1e6
+        env = config.environment
+        # N: the config's, else the SimParams one, else ITU table 3.3's N / 10, since eq. 3.3b
+        # writes 10*N*log10(d/d0) where eq. 3.2 writes N*log10(d) (2.4 GHz office: 3.0)
+        self.exponent = np.array([
+            _given(ap.pathloss.exponent, _given(params.exponent, itu_n(f, env) / 10))
+            for ap, f in zip(aps, freq_mhz, strict=True)
+        ])
+        self.d0 = np.array([_given(ap.pathloss.d0, params.d0_m) for ap in aps])
+        self.pl0 = np.array([  # PL(d0): free space at the AP's own frequency (eq. 3.3a)
+            _given(ap.pathloss.pl0, float(free_space_pl0(f, d0)))
+            for ap, f, d0 in zip(aps, freq_mhz, self.d0, strict=True)
+        ])
+        self.sigma = np.array([_given(ap.pathloss.sigma, params.shadow_sigma_db) for ap in aps])
+        self.budget_db = np.array(
+            [ap.power_dbm + ap.gain_dbi + config.rx_gain_dbi for ap in aps]
+        ) - np.array([  # ITU table 3.4 floor penetration, P_f(n)
+            itu_pf(f, ap.floors, env) for ap, f in zip(aps, freq_mhz, strict=True)
+        ])
+        self.walls = WallMap(config.walls)
+
+    def distances(self, rx: np.ndarray) -> np.ndarray:
+        """3-D distance (n, m) from each receiver position (n, 3) to each AP."""
+        return np.linalg.norm(rx[:, None, :] - self.positions[None, :, :], axis=2)
+
+    def path_loss_db(self, d: np.ndarray) -> np.ndarray:
+        """Eq. 3.3b without X_g: PL(d0) + 10*N*log10(d/d0)."""
+        d = np.maximum(d, self.params.min_distance_m)
+        return self.pl0 + 10 * self.exponent * np.log10(d / self.d0)
+
+    def mean_power(self, rx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean received power (n, m) in dBm and whether each ray is line of sight (n, m)."""
+        wall_db, walls_crossed = self.walls.losses(self.positions[:, :2], rx[:, :2])
+        power = self.budget_db - self.path_loss_db(self.distances(rx)) - wall_db
+        return power, walls_crossed == 0

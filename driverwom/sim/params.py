@@ -1,0 +1,99 @@
+"""Every knob of the simulated radio environment, in one place, with where its default comes from.
+
+The defaults are textbook values for a 2.4 GHz office floor (the report's setting), not fitted to
+any recording: the point of the simulator is a plausible, repeatable world to test the pipeline
+against, not a replica of one building. Per-AP values in the config (``<PathLoss exponent d0 pl0
+sigma/>``, ``<Freq>``, ``<Floors>``) take precedence over these, so a calibrated site simulates
+the way it was measured.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from ..errors import RadioError
+
+# 2.4 GHz channels 6, 1, 11 (the three that do not overlap, figure 3.3(a)), handed out in this
+# order to APs without <Freq>; channel 6 first so a lone AP gets the 2437 MHz the models assume.
+DEFAULT_CHANNELS_HZ = (2_437_000_000, 2_412_000_000, 2_462_000_000)
+
+
+@dataclass(frozen=True, slots=True)
+class SimParams:
+    """Parameters of the synthetic radio world and of the receiver's motion.
+
+    Propagation (eq. 3.1 and 3.3): received power = Power + AntenneGain + rx gain - L, with
+    L = PL(d0) + 10*N*log10(d/d0) + walls + floors + shadowing - fading.
+    """
+
+    # --- path loss (eq. 3.3) ---
+    exponent: float | None = None  # N; None: ITU table 3.3's N / 10 (2.4 GHz office: 3.0)
+    d0_m: float = 1.0  # reference distance; PL(d0) is free space at the AP's frequency
+    min_distance_m: float = 0.5  # closer than this the far-field formula is meaningless
+    # --- log-normal shadowing (Gudmundson 1991: AR(1) in distance travelled) ---
+    shadow_sigma_db: float = 5.0  # indoor same-floor measurements report 4-7 dB (Rappaport)
+    shadow_decorr_m: float = 3.0  # indoor decorrelation distances are 1-5 m
+    shadow_decorr_s: float = 120.0  # slow drift at a standstill: people, doors, furniture
+    # --- fast fading per scan (Rician; K in dB) ---
+    rician_k_los_db: float = 6.0  # line of sight: a strong direct ray, ~2-3 dB spread
+    rician_k_nlos_db: float = 0.0  # through a wall: direct ray as strong as the scatter
+    # (-inf gives Rayleigh fading, K = 0)
+    # --- receiver ---
+    rx_sensitivity_dbm: float = -92.0  # typical 802.11b/g card at 1-2 Mbit/s beacons
+    dropout: float = 0.03  # beacons missed even at good signal (collisions, busy channel)
+    weak_dropout: float = 0.25  # extra miss probability reached at the sensitivity floor
+    weak_start_dbm: float = -80.0  # below this the extra misses ramp up linearly
+    rx_height_m: float = 1.0  # a laptop on a table or a small robot
+    ssid: str = "driverwom-sim"
+    # --- scenarios ---
+    place: str = ""  # static: the <Place> to stand at (name); empty: the first place
+    hallway_speed: float = 1.0  # m/s, walking pace of the report's hallway walk
+    walk_speed_min: float = 0.5  # m/s, random waypoint walk: speed drawn per leg
+    walk_speed_max: float = 1.5
+    walk_min_extent_m: float = 4.0  # the APs' bounding box is widened to at least this
+
+    def __post_init__(self) -> None:
+        checks = {
+            "d0_m": self.d0_m > 0,
+            "min_distance_m": self.min_distance_m > 0,
+            "shadow_sigma_db": self.shadow_sigma_db >= 0,
+            "shadow_decorr_m": self.shadow_decorr_m > 0,
+            "shadow_decorr_s": self.shadow_decorr_s > 0,
+            "dropout": 0 <= self.dropout <= 1,
+            "weak_dropout": 0 <= self.weak_dropout <= 1,
+            "hallway_speed": self.hallway_speed > 0,
+            "walk_speed_min": 0 < self.walk_speed_min <= self.walk_speed_max,
+            "walk_min_extent_m": self.walk_min_extent_m > 0,
+        }
+        if self.exponent is not None:
+            checks["exponent"] = self.exponent > 0
+        for name, ok in checks.items():
+            if not ok:
+                raise RadioError(f"sim: {name}={getattr(self, name)} is out of range")
+
+    def with_options(self, options: dict[str, str]) -> SimParams:
+        """Override fields from ``key=value`` text (the ``sim:`` device options)."""
+        known = {f.name: f for f in fields(self)}
+        changes: dict[str, Any] = {}
+        for key, text in options.items():
+            if key not in known:
+                raise RadioError(
+                    f"sim: unknown option {key!r}; known: seed, speed, {', '.join(known)}"
+                )
+            changes[key] = _convert(key, text, getattr(self, key))
+        return replace(self, **changes)
+
+
+def _convert(key: str, text: str, current: object) -> object:
+    if isinstance(current, str):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise RadioError(f"sim: option {key}={text!r} is not a number") from None
+    rayleigh = key.startswith("rician_k") and value == -math.inf  # K = 0: pure scatter
+    if not (math.isfinite(value) or rayleigh):
+        raise RadioError(f"sim: option {key}={text!r} is not a finite number")
+    return value

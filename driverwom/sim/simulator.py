@@ -1,0 +1,113 @@
+"""A scenario and a channel together: receiver truth in, the scans a WLAN card would report out.
+
+``Simulator`` is stateful so a live radio can ask for one scan at a time and still get one
+continuous walk with continuous shadowing; ``simulate`` asks it for a whole recording at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import SiteConfig
+from ..scan import Reading, Scan
+from .channel import Channel
+from .environment import RadioEnvironment
+from .params import SimParams
+from .scenarios import SCENARIOS
+from .spec import SimSpec, parse_spec
+
+# A fixed instant in the report's year (2008-08-29 09:46:40 UTC), so that a seed alone fixes
+# every byte of a simulated recording, timestamps included.
+DEFAULT_T0 = 1_220_000_000.0
+DEFAULT_SEED = 0
+
+
+class Simulator:
+    """One simulated receiver moving through one simulated site.
+
+    ``spec`` is the text after ``sim:`` (see ``driverwom.sim.spec``) or a parsed ``SimSpec``; a
+    ``seed=`` inside it wins over the ``seed`` argument. ``period`` only bounds the readings'
+    ages (a live card's cache is at most one scan old).
+    """
+
+    def __init__(
+        self,
+        config: SiteConfig,
+        spec: str | SimSpec = "",
+        seed: int | None = None,
+        period: float = 0.1,
+        params: SimParams | None = None,
+    ) -> None:
+        self.spec = parse_spec(spec, params) if isinstance(spec, str) else spec
+        given = self.spec.seed if self.spec.seed is not None else seed
+        self.seed = DEFAULT_SEED if given is None else given
+        self.period = period
+        self.env = RadioEnvironment(config, self.spec.params)
+        motion, radio, ages = np.random.SeedSequence(self.seed).spawn(3)
+        self.scenario = SCENARIOS[self.spec.scenario](
+            config, self.spec.params, np.random.default_rng(motion)
+        )
+        self.channel = Channel(self.env, radio)
+        self._age_rng = np.random.default_rng(ages)
+        self._freqs = [int(f) for f in self.env.freq_hz]
+
+    def run(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (n, 3) and reported RSSI (n, m, NaN = not heard) at ``t`` seconds since
+        the start; successive calls must not go back in time."""
+        t = np.asarray(t, float)
+        rx = self.scenario.positions(t)
+        return rx, self.channel.sample(t, rx)
+
+    def scans(self, timestamps: np.ndarray, rssi: np.ndarray) -> list[Scan]:
+        """Wrap RSSI rows into ``Scan`` objects exactly like a real radio's."""
+        ages = np.round(self._age_rng.uniform(0, self.period / 2, rssi.shape), 3).tolist()
+        macs, freqs, ssid = self.env.macs, self._freqs, self.spec.params.ssid
+        out = []
+        for stamp, row, row_ages in zip(np.asarray(timestamps).tolist(), rssi.tolist(), ages,
+                                        strict=True):
+            readings = tuple(
+                Reading(macs[j], value, freqs[j], ssid, row_ages[j])
+                for j, value in enumerate(row)
+                if value == value  # not NaN
+            )
+            out.append(Scan(stamp, readings))
+        return out
+
+
+@dataclass(frozen=True)
+class SimulatedRecording:
+    """A simulated recording and its ground truth, scan for scan."""
+
+    scans: list[Scan]
+    truth: np.ndarray  # (n, 4): t, x, y, z (Unix s, metres)
+    rssi: np.ndarray  # (n, m) dBm in config AP order, NaN where not heard
+    macs: list[str]  # the columns of ``rssi``
+
+
+def simulate(
+    config: SiteConfig,
+    scenario: str = "static",
+    n_scans: int = 600,
+    period: float = 0.1,
+    t0: float = DEFAULT_T0,
+    seed: int = DEFAULT_SEED,
+    params: SimParams | None = None,
+) -> SimulatedRecording:
+    """``n_scans`` scans ``period`` apart from ``t0``, unpaced: for evaluation and tests.
+
+    ``scenario`` accepts the whole ``sim:`` syntax (``"hallway,speed=1.2"``).
+    """
+    if n_scans < 0 or period <= 0:
+        raise ValueError(f"need n_scans >= 0 and period > 0, not {n_scans}, {period}")
+    sim = Simulator(config, scenario, seed=seed, period=period, params=params)
+    elapsed = np.arange(n_scans) * period
+    rx, rssi = sim.run(elapsed)
+    timestamps = t0 + elapsed
+    return SimulatedRecording(
+        scans=sim.scans(timestamps, rssi),
+        truth=np.column_stack([timestamps, rx]),
+        rssi=rssi,
+        macs=list(sim.env.macs),
+    )
