@@ -1,0 +1,94 @@
+"""The live simulated radio: paced, wall-clock stamped scans that look like a real radio's."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from driverwom.config import load_config
+from driverwom.errors import RadioError
+from driverwom.radios import open_radio
+from driverwom.radios.sim import SimRadio
+from driverwom.scanner import run_scan_loop
+
+FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
+PERIOD = 0.01
+
+
+@pytest.fixture(scope="module")
+def floor8():
+    return load_config(FLOOR8)
+
+
+def take(radio, n):
+    """The scans a radio yields when told to stop after the n-th."""
+    stop = threading.Event()
+    got = []
+    for scan in radio.scans(stop):
+        got.append(scan)
+        if len(got) == n:
+            stop.set()
+    return got
+
+
+def test_yields_n_scans_for_a_stop_after_n_with_increasing_stamps(floor8):
+    with SimRadio(floor8, "hallway", period=PERIOD) as radio:
+        scans = take(radio, 25)
+    assert len(scans) == 25
+    stamps = np.array([s.timestamp for s in scans])
+    assert np.all(np.diff(stamps) > 0)
+    # absolute deadlines: never early, however loaded the machine is
+    assert stamps[-1] - stamps[0] >= 24 * PERIOD * 0.9
+
+
+def test_scans_look_like_a_real_radio(floor8):
+    with SimRadio(floor8, "static", period=PERIOD) as radio:
+        scans = take(radio, 40)
+    freqs = {ap.mac: ap.freq_hz for ap in floor8.aps}
+    readings = [r for s in scans for r in s.readings]
+    assert len(readings) > 0.8 * 40 * 3  # a few dropouts, not many, at the workplace
+    for r in readings:
+        assert r.freq_hz == freqs[r.mac]
+        assert r.ssid
+        assert 0 <= r.age_s <= PERIOD
+        assert r.rssi_dbm == int(r.rssi_dbm) and r.rssi_dbm >= -92
+
+
+def test_truth_file_has_one_row_per_scan_on_the_same_clock(floor8, tmp_path):
+    truth = tmp_path / "live.truth.csv"
+    with SimRadio(floor8, "hallway,speed=1.5", period=PERIOD, truth_path=str(truth)) as radio:
+        scans = take(radio, 15)
+    lines = truth.read_text().splitlines()
+    assert lines[0] == "timestamp,x,y,z" and len(lines) == 16
+    rows = np.loadtxt(truth, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(rows[:, 0], [s.timestamp for s in scans], atol=1e-6)
+    np.testing.assert_allclose(rows[0, 1:3], [37.20, 9.92])  # starts at AP-8252
+    assert np.all(np.diff(rows[:, 1]) < 0)  # heading for AP-8242
+
+
+def test_scan_loop_with_loops_counts_scans(floor8):
+    with open_radio("sim:walk,seed=4", floor8, period=PERIOD) as radio:
+        stats = run_scan_loop(radio, [], threading.Event(), loops=12)
+    assert stats.scans == 12
+
+
+def test_the_spec_seed_and_the_argument_seed(floor8):
+    a = SimRadio(floor8, "walk,seed=4", period=PERIOD, seed=99)
+    b = SimRadio(floor8, "walk", period=PERIOD, seed=4)
+    c = SimRadio(floor8, "walk", period=PERIOD)
+    assert a.simulator.seed == b.simulator.seed == 4
+    assert c.simulator.seed == 0
+
+
+def test_unknown_scenario_lists_the_known_ones(floor8):
+    with pytest.raises(RadioError, match="unknown scenario 'lift'; known: static, hallway, walk"):
+        open_radio("sim:lift", floor8)
+
+
+def test_a_stop_set_before_the_first_scan_yields_nothing(floor8):
+    stop = threading.Event()
+    stop.set()
+    assert list(SimRadio(floor8, "", period=PERIOD).scans(stop)) == []
