@@ -1,12 +1,26 @@
 """The positioning engine: RSSI -> distance -> position -> filtered position -> room.
 
 Report sections 3.5-3.7 as a library used alike by the daemon (``Engine.update`` per scan) and
-by ``driverwom evaluate``/``calibrate`` (the vectorised ``distances``/``solve_batch``/
-``filter_batch``).
+by ``driverwom evaluate``/``calibrate`` (the vectorised ``distances``, ``solve_batch`` and
+``filter_batch``). ``DEFAULT_*`` name the recommended combination (what ``evaluate`` measured
+best on real recordings); ``Engine`` uses them when not told otherwise.
 """
 
-from .pathloss import MODELS, ITUIndoor, LogDistance, distances, link_loss_db, model_for
-from .trilateration import (
+DEFAULT_MODEL = "itu"
+DEFAULT_METHOD = "gauss-newton"
+DEFAULT_FILTER = "kalman"
+
+from .engine import Engine, Estimate  # noqa: E402  (Engine reads the defaults above lazily)
+from .kalman import FILTERS, ConstantVelocityKF, RssiEKF, filter_batch  # noqa: E402
+from .pathloss import (  # noqa: E402
+    MODELS,
+    ITUIndoor,
+    LogDistance,
+    distances,
+    link_loss_db,
+    model_for,
+)
+from .trilateration import (  # noqa: E402
     METHODS,
     BatchResult,
     Fix,
@@ -16,27 +30,32 @@ from .trilateration import (
     ml_rssi,
     solve_batch,
 )
-
-DEFAULT_MODEL = "itu"
-DEFAULT_METHOD = "gauss-newton"
-DEFAULT_FILTER = "kalman"
+from .zones import nearest_place, zone_of  # noqa: E402
 
 __all__ = [
     "DEFAULT_FILTER",
     "DEFAULT_METHOD",
     "DEFAULT_MODEL",
+    "FILTERS",
     "METHODS",
     "MODELS",
     "BatchResult",
+    "ConstantVelocityKF",
+    "Engine",
+    "Estimate",
     "Fix",
     "ITUIndoor",
     "LogDistance",
+    "RssiEKF",
     "coordinate_free",
     "distances",
+    "filter_batch",
     "gauss_newton",
     "linear",
     "link_loss_db",
     "ml_rssi",
     "model_for",
+    "nearest_place",
     "solve_batch",
+    "zone_of",
 ]

@@ -1,0 +1,112 @@
+"""The per-scan positioning path: Scan -> distances -> fix -> filtered estimate -> zone.
+
+The daemon calls ``Engine.update`` once per scan (10 Hz); everything that does not change per
+scan (path-loss model per AP, anchor matrix, MAC -> column map, filter) is built once here, so
+a scan costs a row of the same vectorised code ``evaluate`` runs on whole recordings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import SiteConfig
+from ..scan import Scan
+from .kalman import FILTERS, ConstantVelocityKF, RssiEKF
+from .pathloss import distances, model_for
+from .trilateration import METHODS, solve_batch
+from .zones import zone_of
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One scan's answer. ``fix`` is True when x, y hold a usable position: a fresh fix, or the
+    filter's prediction when the scan gave none (then ``reason`` says why). x, y, z are NaN
+    when unknown (z always in 2-D: the receiver height is not observable from coplanar APs)."""
+
+    timestamp: float
+    fix: bool
+    x: float
+    y: float
+    z: float
+    cov: np.ndarray  # (2, 2) m^2, NaN when unknown
+    method: str
+    aps: tuple[str, ...]  # MACs of the configured APs heard in this scan
+    zone: str | None
+    reason: str
+
+
+class Engine:
+    """``Engine(site, model, method, filter, dim)``; None picks the package's ``DEFAULT_*``."""
+
+    def __init__(self, site: SiteConfig, model: str | None = None, method: str | None = None,
+                 filter: str | None = None, dim: int = 2, **filter_params) -> None:
+        from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL
+
+        self.site = site
+        self.model = model or DEFAULT_MODEL
+        self.method = method or DEFAULT_METHOD
+        self.filter_name = filter or DEFAULT_FILTER
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}, expected one of {tuple(METHODS)}")
+        if self.filter_name not in FILTERS:
+            raise ValueError(
+                f"unknown filter {self.filter_name!r}, expected one of {tuple(FILTERS)}")
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim}")
+        if self.filter_name != "raw" and dim != 2:
+            raise ValueError("the Kalman filters track x, y: use dim=2 or filter='raw'")
+        self.dim = dim
+        self.models = [model_for(ap, site, self.model) for ap in site.aps]
+        self.anchors = np.array([ap.position for ap in site.aps], dtype=float)
+        self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
+        self.filter = self._make_filter(filter_params)
+        self.label = self.method if self.filter_name == "raw" else (
+            f"{self.method}+{self.filter_name}")
+
+    def _make_filter(self, params: dict) -> ConstantVelocityKF | RssiEKF | None:
+        if self.filter_name == "ekf-rssi":
+            return RssiEKF(self.anchors, init_method=self.method, **params)
+        cls = FILTERS[self.filter_name]
+        return None if cls is None else cls(**params)
+
+    def _row(self, scan: Scan) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+        n = len(self.site.aps)
+        rssi = np.full((1, n), np.nan)
+        freq = np.full((1, n), np.nan)
+        heard = []
+        for reading in scan.readings:
+            j = self.column.get(reading.mac)
+            if j is not None and math.isfinite(reading.rssi_dbm):
+                rssi[0, j] = reading.rssi_dbm
+                freq[0, j] = reading.freq_hz
+                heard.append(reading.mac)
+        return rssi, freq, tuple(heard)
+
+    def update(self, scan: Scan) -> Estimate:
+        rssi, freq, heard = self._row(scan)
+        d, sigma = distances(self.site, self.model, rssi, freq, models=self.models)
+        t = scan.timestamp
+        if self.filter_name == "ekf-rssi":
+            pos, cov = self.filter.update(t, d[0], sigma[0])
+            return self._estimate(t, pos, np.nan, cov, heard, self.filter.status)
+        res = solve_batch(self.method, self.anchors, d, self.dim, sigma)
+        ok, why = bool(res.ok[0]), res.reasons[0]
+        if self.filter is None:
+            z = res.positions[0, 2] if self.dim == 3 else np.nan
+            return self._estimate(t, res.positions[0, :2], z, res.cov[0, :2, :2], heard, why)
+        pos, cov = self.filter.update(t, res.positions[0] if ok else None,
+                                      res.cov[0] if ok else None)
+        reason = self.filter.status if ok else f"predicted: {why}"
+        return self._estimate(t, pos, np.nan, cov, heard, reason)
+
+    def _estimate(self, t, pos, z, cov, heard, reason) -> Estimate:
+        x, y = float(pos[0]), float(pos[1])
+        fix = math.isfinite(x) and math.isfinite(y)
+        zone = zone_of(self.site, x, y) if fix else None
+        if not fix and not reason:
+            reason = "no fix yet"
+        return Estimate(t, fix, x, y, float(z), np.asarray(cov, dtype=float), self.label,
+                        heard, zone.name if zone else None, reason)

@@ -1,0 +1,319 @@
+"""The Matlab scripts of appendix D as a library: score every path-loss model x trilateration
+method x filter on recordings with ground truth.
+
+For each recording the RSSI is turned into distances once per model (``pathloss.distances``,
+vectorised), every method solves all scans at once (``trilateration.solve_batch``), and only the
+filters walk the scans one by one (they are recursive). Errors are horizontal (x, y), as the
+datasets' truth is.
+
+Counting, per row of ``n`` scans:
+
+* ``failed`` - scans without a position. For ``raw`` rows: the solver gave no fix (too few APs,
+  out of reach, degenerate, ...); ``out_of_reach`` counts the report's own failure kind apart.
+  For filtered rows: scans where the filter had no estimate yet (before its first fix). A filter
+  coasting on its prediction through scans without a usable fix DOES give a position there and
+  it is scored like any other; the report's "null positions using Kalman" are the same count.
+* ``mean_m``/``median_m``/``p90_m`` - over the scans that have a position (the report averaged
+  failures in as zero error, which flatters the method that fails most; we do not).
+* the aggregate pools every scan of every recording (a long walk weighs more than a short one).
+
+Calibration never sees the recording it scores: ``calibrate_on`` recordings are fitted and left
+out of scoring, ``cv="leave-one-out"`` fits on all the others per recording, ``cv=K`` (k-fold)
+on the other folds. The ``baseline`` row is the plain method the issue sets as the bar: one
+pooled log-distance fit for all APs (same calibration data) plus unfiltered Gauss-Newton.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config import SiteConfig
+from ..errors import DriverWomError
+from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, kalman, pathloss, trilateration
+from .calibrate import Calibration, calibrate
+from .dataset import Recording
+
+BASELINE_MODEL = "log-distance (pooled)"
+BASELINE_METHOD = "gauss-newton"
+FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes; the others take the distances
+CV_CHOICES = ("auto", "none", "leave-one-out")
+
+
+@dataclass(frozen=True)
+class Combination:
+    model: str
+    method: str
+    filter: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.model} / {self.method} / {self.filter}"
+
+
+DEFAULT = Combination(DEFAULT_MODEL, DEFAULT_METHOD, DEFAULT_FILTER)
+BASELINE = Combination(BASELINE_MODEL, BASELINE_METHOD, "raw")
+# appendix D's four: both models x the report's two methods, Kalman-filtered
+REPORT_COMBINATIONS = tuple(
+    Combination(model, method, "kalman")
+    for model in ("log-distance", "itu") for method in ("coordinate-free", "linear")
+)
+
+
+@dataclass
+class Track:
+    """One combination on one recording: what was estimated, scan for scan."""
+
+    combination: Combination
+    positions: np.ndarray  # (m, 2), NaN = no position
+    errors: np.ndarray  # (m,) horizontal metres, NaN = no position
+    raw_positions: np.ndarray  # (m, 2) the method's unfiltered fixes (the same for raw rows)
+    out_of_reach: int = 0  # raw rows only: the report's failure kind
+
+
+@dataclass(frozen=True)
+class Row:
+    combination: Combination
+    n: int
+    failed: int
+    mean_m: float
+    median_m: float
+    p90_m: float
+    out_of_reach: int = 0
+
+    @classmethod
+    def of(cls, combination: Combination, errors: np.ndarray, out_of_reach: int = 0) -> Row:
+        scored = errors[np.isfinite(errors)]
+        stats = (np.mean(scored), np.median(scored), np.percentile(scored, 90)) if len(
+            scored) else (np.nan, np.nan, np.nan)
+        return cls(combination, len(errors), int(len(errors) - len(scored)),
+                   *(float(s) for s in stats), out_of_reach)
+
+    def to_json(self) -> dict:
+        c = self.combination
+        row: dict = {"model": c.model, "method": c.method, "filter": c.filter, "n": self.n,
+                     "failed": self.failed, "out_of_reach": self.out_of_reach}
+        for key in ("mean_m", "median_m", "p90_m"):
+            value = getattr(self, key)
+            row[key] = round(value, 4) if np.isfinite(value) else None
+        if c == DEFAULT:
+            row["default"] = True
+        if c == BASELINE:
+            row["baseline"] = True
+        return row
+
+
+@dataclass
+class RecordingResult:
+    recording: Recording
+    calibrated_on: tuple[str, ...]  # recording paths; empty = the config's own parameters
+    tracks: list[Track] = field(default_factory=list)
+
+    def rows(self) -> list[Row]:
+        return [Row.of(t.combination, t.errors, t.out_of_reach) for t in self.tracks]
+
+    def track(self, combination: Combination) -> Track | None:
+        return next((t for t in self.tracks if t.combination == combination), None)
+
+
+@dataclass
+class Evaluation:
+    results: list[RecordingResult]
+
+    def aggregate(self) -> list[Row]:
+        pooled: dict[Combination, list[Track]] = {}
+        for result in self.results:
+            for track in result.tracks:
+                pooled.setdefault(track.combination, []).append(track)
+        return [
+            Row.of(c, np.concatenate([t.errors for t in ts]), sum(t.out_of_reach for t in ts))
+            for c, ts in pooled.items()
+        ]
+
+    def to_json(self) -> dict:
+        return {
+            "aggregate": [row.to_json() for row in self.aggregate()],
+            "recordings": [
+                {"path": r.recording.path, "scans": len(r.recording),
+                 "static": r.recording.static, "calibrated_on": list(r.calibrated_on),
+                 "rows": [row.to_json() for row in r.rows()]}
+                for r in self.results
+            ],
+        }
+
+
+def combinations() -> list[Combination]:
+    """Every model x method x filter the engine offers, the baseline first."""
+    return [BASELINE] + [
+        Combination(model, method, filt)
+        for model in pathloss.MODELS for method in trilateration.METHODS
+        for filt in kalman.FILTERS
+    ]
+
+
+def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(positions[:, :2] - truth[:, :2], axis=1)
+
+
+def _filtered(filt: str, rec: Recording, fixes: trilateration.BatchResult, anchors: np.ndarray,
+              d: np.ndarray, sigma: np.ndarray, method: str) -> np.ndarray:
+    if filt == "raw":
+        return fixes.positions[:, :2]
+    if filt in FIX_FILTERS:
+        positions, _ = kalman.filter_batch(filt, rec.timestamps, fixes.positions, fixes.cov)
+    else:
+        positions, _ = kalman.filter_batch(filt, rec.timestamps, anchors=anchors, d=d,
+                                           sigma=sigma, init_method=method)
+    return positions
+
+
+def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Combination],
+                       baseline_config: SiteConfig | None = None) -> list[Track]:
+    """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP parameters,
+    ``baseline_config`` the pooled fit (no baseline track without it)."""
+    anchors = np.array([ap.position for ap in config.aps])
+    tracks: list[Track] = []
+    by_model: dict[str, list[Combination]] = {}
+    for c in wanted:
+        by_model.setdefault(c.model, []).append(c)
+    for model, combos in by_model.items():
+        if model == BASELINE_MODEL:
+            if baseline_config is None:
+                continue
+            site, model_name = baseline_config, "log-distance"
+        else:
+            site, model_name = config, model
+        d, sigma = pathloss.distances(site, model_name, rec.rssi, rec.freq)
+        fixes: dict[str, trilateration.BatchResult] = {}
+        for c in combos:
+            if c.method not in fixes:
+                fixes[c.method] = trilateration.solve_batch(c.method, anchors, d, 2, sigma)
+            batch = fixes[c.method]
+            positions = _filtered(c.filter, rec, batch, anchors, d, sigma, c.method)
+            reach = sum(r == trilateration.OUT_OF_REACH for r in batch.reasons)
+            tracks.append(Track(
+                combination=c, positions=positions,
+                errors=horizontal_errors(positions, rec.truth),
+                raw_positions=batch.positions[:, :2],
+                out_of_reach=reach if c.filter == "raw" else 0,
+            ))
+    return tracks
+
+
+def calibration_plan(recordings: Sequence[Recording], calibrate_on: Sequence[Recording],
+                     cv: str) -> list[tuple[Recording, list[Recording]]]:
+    """(recording to score, recordings to calibrate on) pairs; never the scored one itself."""
+    if calibrate_on:
+        held = {str(Path(r.path).resolve()) for r in calibrate_on}
+        scored = [r for r in recordings if str(Path(r.path).resolve()) not in held]
+        if not scored:
+            raise DriverWomError("every recording to evaluate is also in --calibrate-on")
+        return [(r, list(calibrate_on)) for r in scored]
+    if cv == "auto":
+        cv = "leave-one-out" if len(recordings) > 1 else "none"
+    if cv == "none":
+        return [(r, []) for r in recordings]
+    if cv == "leave-one-out":
+        folds = len(recordings)
+    else:
+        try:
+            folds = int(cv)
+        except ValueError:
+            raise DriverWomError(
+                f"--cv {cv!r}: expected one of {', '.join(CV_CHOICES)} or a fold count K"
+            ) from None
+    if not 2 <= folds <= len(recordings):
+        raise DriverWomError(
+            f"--cv {cv}: needs 2 to {len(recordings)} folds for {len(recordings)} recordings"
+        )
+    fold_of = [i % folds for i in range(len(recordings))]
+    return [
+        (r, [o for o, g in zip(recordings, fold_of, strict=True) if g != fold_of[i]])
+        for i, r in enumerate(recordings)
+    ]
+
+
+def evaluate(config: SiteConfig, recordings: Sequence[Recording],
+             calibrate_on: Sequence[Recording] = (), cv: str = "auto",
+             wanted: Sequence[Combination] | None = None,
+             progress: Callable[[int], None] | None = None) -> Evaluation:
+    """Score ``wanted`` (default: every combination) on ``recordings``; ``progress(k)`` is
+    called after each recording's k combinations."""
+    wanted = list(wanted or combinations())
+    cache: dict[tuple[str, ...], Calibration] = {}
+    results = []
+    for rec, train in calibration_plan(recordings, calibrate_on, cv):
+        key = tuple(r.path for r in train)
+        scoring, baseline = config, None
+        if train:
+            if key not in cache:
+                cache[key] = calibrate(config, train)
+            scoring = cache[key].apply(config)
+            baseline = cache[key].apply_pooled(config)
+        tracks = evaluate_recording(rec, scoring, wanted, baseline)
+        results.append(RecordingResult(rec, key, tracks))
+        if progress:
+            progress(len(wanted))
+    return Evaluation(results)
+
+
+def _cell(value: float) -> str:
+    return f"{value:8.2f}" if np.isfinite(value) else f"{'-':>8}"
+
+
+def format_table(rows: Sequence[Row], title: str) -> str:
+    """Appendix D's numbers as one table: fixes computed / out of reach out of N, then the
+    errors. ``*`` marks the default combination, ``b`` the baseline."""
+    header = (f"  {'model':<22} {'method':<16} {'filter':<9} {'fixes':>11} {'reach':>6} "
+              f"{'mean m':>8} {'median m':>8} {'p90 m':>8}")
+    lines = [title, header]
+    for row in rows:
+        c = row.combination
+        mark = "*" if c == DEFAULT else "b" if c == BASELINE else " "
+        fixes = f"{row.n - row.failed}/{row.n}"
+        reach = str(row.out_of_reach) if c.filter == "raw" else ""
+        lines.append(
+            f"{mark} {c.model:<22} {c.method:<16} {c.filter:<9} {fixes:>11} {reach:>6} "
+            f"{_cell(row.mean_m)} {_cell(row.median_m)} {_cell(row.p90_m)}"
+        )
+    return "\n".join(lines)
+
+
+def summary(rows: Sequence[Row]) -> str:
+    """The one line that answers "is the default better than the plain baseline?"."""
+    by = {r.combination: r for r in rows}
+    default, base = by.get(DEFAULT), by.get(BASELINE)
+    if default is None:
+        return f"default {DEFAULT.label}: not evaluated"
+    text = (f"default {DEFAULT.label}: mean {default.mean_m:.2f} m, median "
+            f"{default.median_m:.2f} m, p90 {default.p90_m:.2f} m")
+    if base is None:
+        return text + " (no baseline: it needs calibration data, --calibrate-on or --cv)"
+    return (text + f" | baseline: mean {base.mean_m:.2f} m, median {base.median_m:.2f} m, "
+            f"p90 {base.p90_m:.2f} m")
+
+
+def with_default_first(rows: Sequence[Row]) -> list[Row]:
+    """Rows in a stable reading order: baseline, default, then the rest as evaluated."""
+    return sorted(rows, key=lambda r: (r.combination != BASELINE, r.combination != DEFAULT))
+
+
+__all__ = [
+    "BASELINE",
+    "DEFAULT",
+    "REPORT_COMBINATIONS",
+    "Combination",
+    "Evaluation",
+    "RecordingResult",
+    "Row",
+    "Track",
+    "calibration_plan",
+    "combinations",
+    "evaluate",
+    "evaluate_recording",
+    "format_table",
+    "summary",
+]

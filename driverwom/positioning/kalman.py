@@ -1,0 +1,254 @@
+"""Kalman filtering of positions (report section 3.7) and of the RSSI itself.
+
+``ConstantVelocityKF`` is eq. 3.11: state ``[x, vx, y, vy]``, ``F`` with the real time step of
+each scan (scans are not evenly spaced: the radio skips, the recording has gaps), process noise
+from a white-acceleration model (``Q`` scales with dt^3, dt^2, dt), measurements the
+trilaterated fixes. Implausible fixes (Mahalanobis distance of the innovation above
+``gate_sigma``) are dropped and counted; a long gap or a run of rejected fixes re-initialises the
+filter at the next fix, so it cannot stay lost.
+
+``RssiEKF`` goes further: its measurements are the APs heard in the scan, each one the
+log-distance ``ln d_i`` (an affine map of the RSSI under the path-loss model, so its noise is
+the Gaussian shadowing exactly), with ``h_i(x) = ln |p - a_i|``. A scan with one or two APs,
+which no trilateration can use, still corrects the state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+
+from .pathloss import ln_sigma_from
+from .trilateration import solve_batch
+
+H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # picks x, y from the state
+POS = slice(0, 4, 2)  # x, y in the state [x, vx, y, vy]
+
+
+def transition(dt: float) -> np.ndarray:
+    """Eq. 3.11's state matrix for one step of dt seconds."""
+    return np.array([[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
+                     [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]])
+
+
+def process_noise(dt: float, q_accel: float) -> np.ndarray:
+    """White-acceleration noise of std ``q_accel`` m/s^2 integrated over dt, per axis: the
+    block of filterpy's ``Q_discrete_white_noise(2, dt, q^2, block_size=2)``, written out
+    because building it through scipy's block_diag costs more than the whole filter step."""
+    q = q_accel**2
+    axis = q * np.array([[0.25 * dt**4, 0.5 * dt**3], [0.5 * dt**3, dt**2]])
+    out = np.zeros((4, 4))
+    out[:2, :2] = axis
+    out[2:, 2:] = axis
+    return out
+
+
+class _CVBase:
+    """Time keeping, prediction, re-initialisation and counters shared by both filters."""
+
+    def __init__(self, kf, q_accel: float, gate_sigma: float, max_gap_s: float,
+                 max_rejects: int, v0_ms: float) -> None:
+        if q_accel <= 0 or gate_sigma <= 0 or max_gap_s <= 0:
+            raise ValueError("q_accel, gate_sigma and max_gap_s must be > 0")
+        self.kf = kf
+        self.q_accel, self.gate_sigma = q_accel, gate_sigma
+        self.max_gap_s, self.max_rejects, self.v0_ms = max_gap_s, max_rejects, v0_ms
+        self.t_last: float | None = None
+        self.initialised = False
+        self.updates = self.rejected = self.reinits = self.predicted = 0
+        self._run = 0  # consecutive rejections
+        self.status = ""  # what the last update did: "" = used a measurement, else why not
+
+    def _start(self, t: float, pos: np.ndarray, pos_cov: np.ndarray) -> None:
+        if self.initialised:
+            self.reinits += 1
+        self.kf.x = np.array([[pos[0]], [0.0], [pos[1]], [0.0]])
+        P = np.diag([0.0, self.v0_ms**2, 0.0, self.v0_ms**2])
+        P[POS, POS] = pos_cov
+        self.kf.P = P
+        self.t_last, self.initialised, self._run = t, True, 0
+        self.status = ""
+
+    def _predict(self, t: float) -> None:
+        dt = t - self.t_last
+        if dt > 0:
+            self.kf.F = transition(dt)
+            self.kf.Q = process_noise(dt, self.q_accel)
+            self.kf.predict()
+            self.t_last = t
+
+    def _long_gap(self, t: float) -> bool:
+        return self.t_last is not None and t - self.t_last > self.max_gap_s
+
+    def _gated(self, accepted: bool) -> bool:
+        """Count a gating decision; True when the filter has lost track and must restart."""
+        if accepted:
+            self._run = 0
+            self.updates += 1
+            self.status = ""
+            return False
+        self.rejected += 1
+        self._run += 1
+        self.status = "predicted: measurement failed the gate"
+        return self._run >= self.max_rejects
+
+    def _predict_only(self, t: float, why: str) -> None:
+        if self.initialised:
+            self._predict(t)
+            self.predicted += 1
+        self.status = why
+
+    def output(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self.initialised:
+            return np.full(2, np.nan), np.full((2, 2), np.nan)
+        return self.kf.x[POS, 0].copy(), self.kf.P[POS, POS].copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.kf.x[[1, 3], 0].copy() if self.initialised else np.full(2, np.nan)
+
+
+class ConstantVelocityKF(_CVBase):
+    """Eq. 3.11 on trilaterated fixes; ``update`` returns the filtered position and its
+    covariance (NaN until the first fix)."""
+
+    def __init__(self, q_accel: float = 0.5, r_m: float = 3.0, gate_sigma: float = 4.0,
+                 max_gap_s: float = 10.0, max_rejects: int = 5, r_floor_m: float = 0.5,
+                 v0_ms: float = 1.0) -> None:
+        super().__init__(KalmanFilter(dim_x=4, dim_z=2), q_accel, gate_sigma, max_gap_s,
+                         max_rejects, v0_ms)
+        self.kf.H = H_POS
+        self.r_m, self.r_floor_m = r_m, r_floor_m
+
+    def _R(self, R) -> np.ndarray:
+        """A fix's own covariance plus a floor (model bias the solver cannot see), else r_m."""
+        if R is None or not np.all(np.isfinite(R)):
+            return np.eye(2) * self.r_m**2
+        return np.asarray(R, dtype=float)[:2, :2] + np.eye(2) * self.r_floor_m**2
+
+    def update(self, t: float, z=None, R=None) -> tuple[np.ndarray, np.ndarray]:
+        """One scan at time t (s): a fix z (2,) with covariance R (2, 2), or None for
+        predict-only."""
+        fresh = z is not None and bool(np.all(np.isfinite(np.asarray(z, float)[:2])))
+        if not fresh:
+            self._predict_only(t, "predicted: no fix")
+            return self.output()
+        z = np.asarray(z, dtype=float)[:2]
+        R = self._R(R)
+        if not self.initialised or self._long_gap(t):
+            self._start(t, z, R)
+            return self.output()
+        self._predict(t)
+        innovation = z - self.kf.x[POS, 0]
+        S = self.kf.P[POS, POS] + R
+        (a, b), (_, c) = S
+        ix, iy = innovation
+        m2 = (c * ix * ix - 2.0 * b * ix * iy + a * iy * iy) / (a * c - b * b)  # y^T S^-1 y
+        accepted = m2 <= self.gate_sigma**2
+        if self._gated(accepted):
+            self._start(t, z, R)
+        elif accepted:
+            self.kf.update(z.reshape(2, 1), R=R)
+        return self.output()
+
+
+class RssiEKF(_CVBase):
+    """Extended Kalman filter on the constant-velocity state whose measurements are the heard
+    APs' log-distances; each AP is gated on its own normalised innovation."""
+
+    def __init__(self, anchors, q_accel: float = 0.5, gate_sigma: float = 3.0,
+                 max_gap_s: float = 10.0, max_rejects: int = 5, v0_ms: float = 1.0,
+                 init_method: str = "ml-rssi") -> None:
+        super().__init__(ExtendedKalmanFilter(dim_x=4, dim_z=1), q_accel, gate_sigma, max_gap_s,
+                         max_rejects, v0_ms)
+        self.anchors = np.asarray(anchors, dtype=float)[:, :2]
+        self.init_method = init_method
+        self.ap_rejected = 0
+
+    def _h(self, x, idx):
+        return np.log(np.maximum(np.linalg.norm(x[POS, 0] - self.anchors[idx], axis=1), 1e-3))
+
+    def _jacobian(self, x, idx):
+        diff = x[POS, 0] - self.anchors[idx]
+        r2 = np.maximum(np.einsum("kd,kd->k", diff, diff), 1e-6)
+        H = np.zeros((len(idx), 4))
+        H[:, POS] = diff / r2[:, None]
+        return H
+
+    def _fix(self, d, sigma):
+        res = solve_batch(self.init_method, np.column_stack([self.anchors, np.zeros(len(d))]),
+                          d[None], 2, sigma[None])
+        return (res.positions[0], res.cov[0]) if res.ok[0] else (None, None)
+
+    def update(self, t: float, d, sigma) -> tuple[np.ndarray, np.ndarray]:
+        """One scan: distances d (n,) metres (NaN = unheard) and their sigmas (n,)."""
+        d = np.asarray(d, dtype=float)
+        sigma = np.asarray(sigma, dtype=float)
+        heard = np.isfinite(d) & np.isfinite(sigma) & (d > 0) & (sigma > 0)
+        if not self.initialised or self._long_gap(t):
+            pos, cov = self._fix(np.where(heard, d, np.nan), sigma)
+            if pos is not None:
+                self._start(t, pos, cov)
+            else:
+                self._predict_only(t, "predicted: no fix to start from")
+            return self.output()
+        idx = np.flatnonzero(heard)
+        if len(idx) == 0:
+            self._predict_only(t, "predicted: no AP heard")
+            return self.output()
+        self._predict(t)
+        z = np.log(d[idx])
+        r = ln_sigma_from(d[idx], sigma[idx]) ** 2
+        H = self._jacobian(self.kf.x, idx)
+        innovation = z - self._h(self.kf.x, idx)
+        s = np.einsum("ki,ij,kj->k", H, self.kf.P, H) + r
+        keep = innovation**2 <= self.gate_sigma**2 * s
+        self.ap_rejected += int((~keep).sum())
+        if self._gated(bool(keep.any())):
+            pos, cov = self._fix(np.where(heard, d, np.nan), sigma)
+            if pos is not None:
+                self._start(t, pos, cov)
+            return self.output()
+        if keep.any():
+            idx = idx[keep]
+            self.kf.update(z[keep, None], lambda x: self._jacobian(x, idx),
+                           lambda x: self._h(x, idx)[:, None], R=np.diag(r[keep]))
+        return self.output()
+
+
+FILTERS: dict[str, type | None] = {"raw": None, "kalman": ConstantVelocityKF,
+                                   "ekf-rssi": RssiEKF}
+
+
+def filter_batch(kind: str, times, positions=None, cov=None, *, anchors=None, d=None,
+                 sigma=None, **params) -> tuple[np.ndarray, np.ndarray]:
+    """Filter one recording: ``times`` (m,), and for "raw"/"kalman" the fixes ``positions``
+    (m, 2) with NaN where none and optional ``cov`` (m, 2, 2); for "ekf-rssi" ``anchors``
+    (n, 3), distances ``d`` (m, n) and ``sigma`` (m, n). Returns positions (m, 2) and
+    covariances (m, 2, 2), NaN before the first fix."""
+    if kind not in FILTERS:
+        raise ValueError(f"unknown filter {kind!r}, expected one of {tuple(FILTERS)}")
+    times = np.asarray(times, dtype=float)
+    m = len(times)
+    if kind == "raw":
+        pos = np.asarray(positions, dtype=float)[:, :2]
+        c = np.full((m, 2, 2), np.nan) if cov is None else np.asarray(cov, dtype=float)
+        return pos.copy(), c[:, :2, :2].copy()
+    out_pos = np.full((m, 2), np.nan)
+    out_cov = np.full((m, 2, 2), np.nan)
+    if kind == "kalman":
+        f = ConstantVelocityKF(**params)
+        pos = np.asarray(positions, dtype=float)[:, :2]
+        fix_cov = None if cov is None else np.asarray(cov, dtype=float)
+        for i in range(m):
+            z = pos[i] if np.all(np.isfinite(pos[i])) else None
+            R = None if fix_cov is None else fix_cov[i]
+            out_pos[i], out_cov[i] = f.update(float(times[i]), z, R)
+        return out_pos, out_cov
+    ekf = RssiEKF(anchors, **params)
+    d = np.asarray(d, dtype=float)
+    sigma = np.asarray(sigma, dtype=float)
+    for i in range(m):
+        out_pos[i], out_cov[i] = ekf.update(float(times[i]), d[i], sigma[i])
+    return out_pos, out_cov
+
