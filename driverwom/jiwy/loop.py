@@ -1,0 +1,142 @@
+"""The fixed-rate loop: absolute deadlines, sleep-then-spin wake-up, skipped overruns.
+
+Measured on these machines (/work/shared/notes/realtime.md): relative sleeps drift by 4-14 %,
+plain absolute sleeps wake 0.3-3 ms late at p99.9, while sleeping until ~200 us before the
+deadline and spinning the rest keeps p99.9 near 60-180 us with SCHED_FIFO. After a stall the loop
+skips to the next future deadline and counts what it skipped: running missed ticks back to back
+would feed the motors a burst of stale commands.
+
+Everything the loop touches per tick is preallocated or a plain float; the lateness histogram is
+an ``array('l')`` of fixed-width bins that the non-real-time status thread reads (a torn read of
+one bin is harmless for statistics).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from array import array
+from collections.abc import Callable
+
+BIN_US = 10  # lateness histogram bin width
+MAX_US = 20_000  # last bin collects everything later than this
+
+
+class FixedRateLoop:
+    """Calls ``tick(deadline)`` once per period until ``stop()`` or ``duration`` runs out.
+
+    ``deadline`` is the ideal start time of the tick on ``clock`` (CLOCK_MONOTONIC): the cycle
+    uses it as "now", so its arithmetic sees a perfect 1 ms grid even when the wake-up jitters.
+    """
+
+    def __init__(
+        self,
+        tick: Callable[[float], object],
+        period_s: float = 0.001,
+        spin_s: float = 200e-6,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        if period_s <= 0 or spin_s < 0:
+            raise ValueError("period must be positive and spin non-negative")
+        self.tick = tick
+        self.period = period_s
+        self.spin = min(spin_s, period_s)
+        self.clock = clock
+        self.hist = array("l", bytes(8 * (MAX_US // BIN_US + 1)))
+        self.ticks = 0  # ticks run
+        self.missed = 0  # deadlines skipped after an overrun
+        self.overruns = 0  # ticks whose end passed the next deadline
+        self.max_lateness_s = 0.0
+        self.max_body_s = 0.0
+        self._cpu_clock: int | None = None  # the loop thread's CPU-time clock, once running
+        self._cpu0 = 0.0
+        self._start = 0.0
+        self._finished: tuple[float, float] | None = None  # (cpu_s, wall_s) after run()
+        self._running = False
+
+    def stop(self) -> None:
+        """Ask the loop to finish after the current tick; safe from a signal handler."""
+        self._running = False
+
+    def run(self, duration_s: float | None = None) -> None:
+        period, spin, clock, tick = self.period, self.spin, self.clock, self.tick
+        hist, last_bin, per_bin = self.hist, len(self.hist) - 1, 1e6 / BIN_US
+        sleep = time.sleep
+        self._running = True
+        self._finished = None
+        self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
+        self._cpu0 = time.clock_gettime(self._cpu_clock)
+        start = self._start = clock()
+        deadline = start + period
+        end = start + duration_s if duration_s is not None else math.inf
+        while self._running and deadline <= end:
+            wait = deadline - clock() - spin
+            if wait > 0:
+                sleep(wait)
+            while clock() < deadline:
+                pass
+            late = clock() - deadline
+            b = int(late * per_bin)
+            hist[b if b < last_bin else last_bin] += 1
+            if late > self.max_lateness_s:
+                self.max_lateness_s = late
+            tick(deadline)
+            self.ticks += 1
+            done = clock()
+            if done - deadline - late > self.max_body_s:
+                self.max_body_s = done - deadline - late
+            deadline += period
+            if done >= deadline:
+                skipped = int((done - deadline) // period) + 1
+                self.overruns += 1
+                self.missed += skipped
+                deadline += skipped * period
+        self._finished = self._cpu_and_wall()
+        self._running = False
+
+    def _cpu_and_wall(self) -> tuple[float, float]:
+        if self._finished is not None:
+            return self._finished
+        if self._cpu_clock is None:
+            return 0.0, 0.0
+        cpu = time.clock_gettime(self._cpu_clock) - self._cpu0
+        return cpu, self.clock() - self._start
+
+    def stats(self) -> dict[str, float | int]:
+        """Timing summary (read from any thread; percentiles are bin upper edges, µs)."""
+        total = self.ticks + self.missed
+        cpu, wall = self._cpu_and_wall()
+        return {
+            "ticks": self.ticks,
+            "missed": self.missed,
+            "overruns": self.overruns,
+            "missed_fraction": self.missed / total if total else 0.0,
+            "p50_us": percentile_us(self.hist, 0.50),
+            "p99_us": percentile_us(self.hist, 0.99),
+            "p999_us": percentile_us(self.hist, 0.999),
+            "max_us": round(self.max_lateness_s * 1e6, 1),
+            "max_body_us": round(self.max_body_s * 1e6, 1),
+            "cpu_share": round(cpu / wall, 4) if wall > 0 else 0.0,
+            "run_s": round(wall, 3),
+        }
+
+
+def percentile_us(hist: array, q: float) -> float:
+    """Upper edge of the bin holding quantile ``q``: a bound the true value does not exceed."""
+    counts = hist.tolist()  # one snapshot, so the walk below sees consistent numbers
+    total = sum(counts)
+    if total == 0:
+        return 0.0
+    need = q * total
+    running = 0
+    for i, n in enumerate(counts):
+        running += n
+        if running >= need:
+            return float((i + 1) * BIN_US)
+    return float(len(counts) * BIN_US)
+
+
+def sparse_histogram(hist: array) -> dict[str, int]:
+    """Non-empty bins as ``{"<upper edge µs>": count}``, compact enough for the status message."""
+    return {str((i + 1) * BIN_US): n for i, n in enumerate(hist.tolist()) if n}
