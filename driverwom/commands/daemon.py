@@ -12,6 +12,7 @@ import click
 from ..bus import default_robot_name
 from ..daemon import Daemon, DaemonOptions
 from ..daemon.service import configure_logging
+from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
 from ..radios.base import DEFAULT_PERIOD_S
 from ..scanner import stop_on_signals
 
@@ -46,12 +47,12 @@ def _env(name: str) -> str:
               help="Connect here (a router, another peer) instead of the config's (repeatable).")
 @click.option("--period", type=click.FloatRange(min=0.001), default=DEFAULT_PERIOD_S,
               envvar=_env("PERIOD"), metavar="SECONDS", help="Scan period of live radios.")
-@click.option("--model", envvar=_env("MODEL"), help="Path-loss model [default: engine's].",
-              show_default=False)
-@click.option("--method", envvar=_env("METHOD"), help="Position method [default: engine's].",
-              show_default=False)
-@click.option("--filter", "filter_", envvar=_env("FILTER"),
-              help="Position filter [default: engine's].", show_default=False)
+@click.option("--model", type=click.Choice(sorted(MODELS)), default=DEFAULT_MODEL,
+              envvar=_env("MODEL"), help="Path-loss model.")
+@click.option("--method", type=click.Choice(sorted(METHODS)), default=DEFAULT_METHOD,
+              envvar=_env("METHOD"), help="Position method.")
+@click.option("--filter", "filter_", type=click.Choice(sorted(FILTERS)), default=DEFAULT_FILTER,
+              envvar=_env("FILTER"), help="Position filter.")
 @click.option("-C", "--channels", "mask", type=click.IntRange(0, 15), default=0,
               envvar=_env("CHANNELS"), metavar="MASK", help=CHANNEL_HELP, show_default=False)
 @click.option("-o", "--output", envvar=_env("OUTPUT"), metavar="FILE",
@@ -64,8 +65,8 @@ def _env(name: str) -> str:
 @click.option("-l", "--loops", type=click.IntRange(min=1), metavar="N",
               help="Stop after N scans [default: run until SIGTERM].", show_default=False)
 def daemon(config_path: str, device: str, robot: str, zenoh_config: str | None,
-           listen: tuple[str, ...], connect: tuple[str, ...], period: float, model: str | None,
-           method: str | None, filter_: str | None, mask: int, output: str | None,
+           listen: tuple[str, ...], connect: tuple[str, ...], period: float, model: str,
+           method: str, filter_: str, mask: int, output: str | None,
            port: int | None, address: str | None, comment: str, loops: int | None) -> None:
     """Scan, estimate the position and publish it on Zenoh, until SIGTERM.
 

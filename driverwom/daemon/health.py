@@ -29,6 +29,7 @@ class Health:
         self.last_error_t: float | None = None
         self.zone: str | None = None
         self.published = 0  # positions put on the bus
+        self.last_published_t: float | None = None  # scan timestamp of the last of those
         self._aps_seen: dict[str, float] = {}  # mac -> last RSSI heard, dBm
         self._recent: deque[float] = deque(maxlen=RECENT_SCANS)
         self._beat = time.monotonic()
@@ -47,6 +48,13 @@ class Health:
                 self._aps_seen[reading.mac] = reading.rssi_dbm
             self._recent.append(scan.timestamp)
         self.beat()
+
+    def position_published(self, t: float) -> None:
+        """Count and stamp together, so a status reply pairs a count with the scan it ends at
+        (that is how the tests prove a reconnected subscriber missed nothing)."""
+        with self._lock:
+            self.published += 1
+            self.last_published_t = t
 
     def error(self, where: str, exc: BaseException) -> int:
         """Count an error; returns the count so callers can log the first few only."""
@@ -67,11 +75,13 @@ class Health:
         """The counters as JSON-ready values (the config part is added by the service)."""
         with self._lock:
             aps = {mac: self._aps_seen[mac] for mac in sorted(self._aps_seen)}
+            published, last_published_t = self.published, self.last_published_t
         return {
             "uptime_s": round(time.time() - self.started_wall, 3),
             "started": self.started_wall,
             "scans": self.stats.scans,
-            "published": self.published,
+            "published": published,
+            "last_published_t": last_published_t,
             "rate_hz": round(self.stats.rate_hz, 3),
             "rate_hz_recent": round(self.recent_rate_hz(), 3),
             "last_scan_t": self.stats.last_timestamp,

@@ -55,7 +55,7 @@ class BusPublisher(Listener):
             self._scan.put(bus.encode_scan(self.robot, scan))
             estimate = self.engine.update(scan)
             self._position.put(bus.encode_position(self.robot, estimate))
-            self.health.published += 1
+            self.health.position_published(scan.timestamp)
             if estimate.zone != self._zone:
                 self._room.put(
                     bus.encode_room(self.robot, scan.timestamp, estimate.zone, self._zone)

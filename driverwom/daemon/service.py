@@ -28,7 +28,9 @@ import zenoh
 
 from .. import __version__, bus
 from ..config import SiteConfig, load_config
+from ..errors import DriverWomError
 from ..io.base import Listener
+from ..positioning.engine import Engine
 from ..radios import open_radio, parse_device
 from ..radios.base import DEFAULT_PERIOD_S, Radio
 from ..scanner import run_scan_loop
@@ -59,7 +61,7 @@ class DaemonOptions:
     address: str | None = None
     port: int | None = None
     comment: str = ""
-    engine: dict[str, Any] = field(default_factory=dict)  # model/method/filter, None = default
+    engine: dict[str, str | None] = field(default_factory=dict)  # model/method/filter
     loops: int | None = None
 
     def zenoh_overrides(self) -> dict[str, Any]:
@@ -89,11 +91,13 @@ def open_daemon_radio(options: DaemonOptions, site: SiteConfig) -> Radio:
     return open_radio(options.device, site, period=options.period, **extra)
 
 
-def build_engine(site: SiteConfig, options: DaemonOptions) -> Any:
-    from ..positioning.engine import Engine  # heavy (numpy, filterpy): only the daemon needs it
-
+def build_engine(site: SiteConfig, options: DaemonOptions) -> Engine:
+    """An engine choice the engine refuses is a one-line user error, not a traceback."""
     chosen = {name: value for name, value in options.engine.items() if value is not None}
-    return Engine(site, **chosen)
+    try:
+        return Engine(site, **chosen)
+    except ValueError as exc:
+        raise DriverWomError(f"positioning engine: {exc}") from None
 
 
 class Daemon:
@@ -121,7 +125,11 @@ class Daemon:
             "version": __version__,
             "radio": o.device,
             "period_s": o.period,
-            "engine": o.engine,
+            "engine": {
+                "model": self.engine.model,
+                "method": self.engine.method,
+                "filter": self.engine.filter_name,
+            },
             "config": {
                 "path": str(Path(o.config_path).resolve()),
                 "units": self.site.units,
