@@ -1,0 +1,183 @@
+"""One nl80211 conversation over pyroute2's ``NL80211`` socket, with deadlines.
+
+pyroute2 resolves the generic netlink family and the ``scan`` multicast group (``bind``,
+``add_membership``) and encodes every request from its ``nl80211cmd`` message class. The
+replies are read here rather than through pyroute2's request path because that path waits
+forever (a lost reply or a SCAN_ABORTED hangs ``IW.scan()``) and fully decodes every BSS: this
+class waits with ``select`` and a deadline, routes messages by sequence number, hands GET_SCAN
+replies to the raw decoder and keeps the multicast scan events (sequence 0) for the radio.
+
+Errors arrive as pyroute2's ``NetlinkError(code)``; a missing reply as ``LinkTimeout``.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from typing import Any, NamedTuple
+
+from pyroute2.netlink import NLM_F_ACK, NLM_F_DUMP, NLM_F_REQUEST
+from pyroute2.netlink.exceptions import NetlinkError
+from pyroute2.netlink.nl80211 import (
+    NL80211_NAMES,
+    nl80211cmd,
+)
+
+from .decode import (
+    NL80211_ATTR_IFINDEX,
+    NLMSG_DONE,
+    NLMSG_ERROR,
+    Bss,
+    Message,
+    decode_bss_messages,
+    genl_cmd,
+    split_messages,
+    status_code,
+    u32_attr,
+)
+
+CMD_GET_INTERFACE = NL80211_NAMES["NL80211_CMD_GET_INTERFACE"]
+CMD_GET_SCAN = NL80211_NAMES["NL80211_CMD_GET_SCAN"]
+CMD_TRIGGER_SCAN = NL80211_NAMES["NL80211_CMD_TRIGGER_SCAN"]
+CMD_NEW_SCAN_RESULTS = NL80211_NAMES["NL80211_CMD_NEW_SCAN_RESULTS"]
+CMD_SCAN_ABORTED = NL80211_NAMES["NL80211_CMD_SCAN_ABORTED"]
+SCAN_EVENTS = frozenset((CMD_TRIGGER_SCAN, CMD_NEW_SCAN_RESULTS, CMD_SCAN_ABORTED))
+
+RECV_BUFSIZE = 65536  # the kernel sizes dump datagrams to the reader's buffer, up to 32 KiB
+REPLY_TIMEOUT_S = 1.0  # the kernel answers in microseconds; a second means it never will
+
+
+class LinkTimeout(Exception):
+    """The kernel did not answer a request in time."""
+
+
+class ScanEvent(NamedTuple):
+    """A ``scan`` multicast event: TRIGGER_SCAN, NEW_SCAN_RESULTS or SCAN_ABORTED."""
+
+    cmd: int
+    ifindex: int | None
+
+
+class ScanRequest(nl80211cmd):
+    """``nl80211cmd`` whose SCAN_FREQUENCIES is the kernel's nested u32 list.
+
+    pyroute2 0.9.7 maps it as an opaque ``hex`` blob; ``*uint32`` encodes each frequency (MHz)
+    as its own attribute, as iw does.
+    """
+
+    nla_map = tuple(
+        ("NL80211_ATTR_SCAN_FREQUENCIES", "*uint32")
+        if name == "NL80211_ATTR_SCAN_FREQUENCIES"
+        else (name, kind)
+        for name, kind in nl80211cmd.nla_map
+    )
+
+
+class Nl80211Link:
+    """Requests and replies on one bound ``NL80211`` socket (joined to the ``scan`` group)."""
+
+    def __init__(self, sock: Any, reply_timeout: float = REPLY_TIMEOUT_S) -> None:
+        self.sock = sock
+        self.family = sock.prid
+        self.reply_timeout = reply_timeout
+        self.events: list[ScanEvent] = []
+        self._seq = 0
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- requests -------------------------------------------------------------------------------
+
+    def interfaces(self) -> dict[str, int]:
+        """Wireless interfaces the kernel knows: name -> ifindex (GET_INTERFACE dump)."""
+        found = {}
+        for buf, messages in self._request(self._message(CMD_GET_INTERFACE, []), NLM_F_DUMP):
+            for msg in messages:
+                reply = nl80211cmd(buf[msg.offset : msg.end])
+                reply.decode()
+                name = reply.get_attr("NL80211_ATTR_IFNAME")
+                index = reply.get_attr("NL80211_ATTR_IFINDEX")
+                if name is not None and index is not None:
+                    found[name] = index
+        return found
+
+    def trigger_scan(self, ifindex: int, freqs_mhz: list[int] | None) -> None:
+        """Start an active scan (wildcard SSID) of ``freqs_mhz``, all channels if None.
+
+        Never with NL80211_SCAN_FLAG_FLUSH: a channel-restricted flush would expire the BSSes of
+        every other channel.
+        """
+        attrs: list[list[Any]] = [
+            ["NL80211_ATTR_IFINDEX", ifindex],
+            ["NL80211_ATTR_SCAN_SSIDS", [""]],
+        ]
+        if freqs_mhz:
+            attrs.append(["NL80211_ATTR_SCAN_FREQUENCIES", list(freqs_mhz)])
+        self._request(self._message(CMD_TRIGGER_SCAN, attrs, ScanRequest), NLM_F_ACK)
+
+    def dump_scan(self, ifindex: int, wanted: frozenset[bytes] | None) -> list[Bss]:
+        """The kernel's BSS cache for ``ifindex`` (GET_SCAN dump), only ``wanted`` BSSIDs if set."""
+        message = self._message(CMD_GET_SCAN, [["NL80211_ATTR_IFINDEX", ifindex]])
+        found: list[Bss] = []
+        for buf, messages in self._request(message, NLM_F_DUMP):
+            found.extend(decode_bss_messages(buf, messages, wanted))
+        return found
+
+    def poll_events(self) -> list[ScanEvent]:
+        """Scan events received so far, including any waiting in the socket; clears the list."""
+        while select.select([self.sock.fileno()], [], [], 0)[0]:
+            self._route(self.sock.recv(RECV_BUFSIZE), expect_seq=None)
+        events, self.events = self.events, []
+        return events
+
+    # -- plumbing -------------------------------------------------------------------------------
+
+    def _message(
+        self, cmd: int, attrs: list[list[Any]], cls: type[nl80211cmd] = nl80211cmd
+    ) -> nl80211cmd:
+        msg = cls()
+        msg["cmd"] = cmd
+        msg["version"] = 1
+        msg["attrs"] = attrs
+        return msg
+
+    def _request(self, msg: nl80211cmd, flags: int) -> list[tuple[bytes, list[Message]]]:
+        """Send ``msg``; the reply messages, grouped by datagram, until ACK or DONE."""
+        self._seq = self._seq % 0xFFFFFFFF + 1  # never 0: sequence 0 marks multicast events
+        seq = self._seq
+        msg["header"]["type"] = self.family
+        msg["header"]["flags"] = NLM_F_REQUEST | flags
+        msg["header"]["sequence_number"] = seq
+        msg["header"]["pid"] = self.sock.epid
+        msg.encode()
+        self.sock.send(msg.data)
+        replies: list[tuple[bytes, list[Message]]] = []
+        deadline = time.monotonic() + self.reply_timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([self.sock.fileno()], [], [], remaining)[0]:
+                raise LinkTimeout(f"nl80211 command {msg['cmd']}: no reply in time")
+            buf = self.sock.recv(RECV_BUFSIZE)
+            mine = self._route(buf, expect_seq=seq)
+            payload = [m for m in mine if m.type not in (NLMSG_ERROR, NLMSG_DONE)]
+            if payload:
+                replies.append((buf, payload))
+            for m in mine:
+                if m.type in (NLMSG_ERROR, NLMSG_DONE):
+                    code = status_code(buf, m)
+                    if code:
+                        raise NetlinkError(code)
+                    return replies
+
+    def _route(self, buf: bytes, expect_seq: int | None) -> list[Message]:
+        """Messages of ``buf`` answering ``expect_seq``; scan events go to ``self.events``."""
+        mine = []
+        for msg in split_messages(buf):
+            if expect_seq is not None and msg.seq == expect_seq:
+                mine.append(msg)
+            elif msg.seq == 0 and msg.type == self.family:
+                cmd = genl_cmd(buf, msg)
+                if cmd in SCAN_EVENTS:
+                    self.events.append(ScanEvent(cmd, u32_attr(buf, msg, NL80211_ATTR_IFINDEX)))
+            # anything else answers a request we gave up on: dropped
+        return mine
