@@ -1,0 +1,83 @@
+"""``-w replay:<file>``: a CSV or XML recording played back through the live pipeline.
+
+Like gpsfake or python-can's ``can.player``: every recorded scan comes out again with its
+original timestamp, so ``-w replay:out.csv -C 8 -o again.csv`` writes the same scans, and
+everything downstream (positioning, daemon, network channel) can re-process any recording.
+
+Pacing: by default scan k is released at start + (t_k - t_0) on an absolute schedule (no drift
+over long files, and a stall is caught up rather than stretching the run); ``fast=True`` yields
+as fast as the consumer takes them. ``loop=True`` plays the file again and again; each later
+pass is shifted by whole recording lengths so timestamps never go back.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import replace
+
+from ..config import SiteConfig
+from ..errors import RadioError
+from ..io import open_recording
+from ..scan import Scan
+from .base import DEFAULT_PERIOD_S, Radio
+
+
+class ReplayRadio(Radio):
+    name = "replay"
+
+    def __init__(
+        self,
+        config: SiteConfig,
+        arg: str = "",
+        period: float = DEFAULT_PERIOD_S,
+        fast: bool = False,
+        loop: bool = False,
+    ) -> None:
+        super().__init__(config, period)
+        if not arg:
+            raise RadioError("replay: no recording given (use -w replay:FILE.csv or FILE.xml)")
+        self.path = arg
+        self.fast = fast
+        self.loop = loop
+        self.reader = open_recording(arg)  # a missing or unreadable file fails here, in one line
+
+    def scans(self, stop: threading.Event) -> Iterator[Scan]:
+        pace = RecordedPace(stop)
+        shift = 0.0  # added to the timestamps of later passes when looping
+        while True:
+            first = last = None
+            count = 0
+            for recorded in self.reader:
+                scan = replace(recorded, timestamp=recorded.timestamp + shift)
+                ready = not stop.is_set() if self.fast else pace.wait_until(scan.timestamp)
+                if not ready:
+                    return
+                first = recorded.timestamp if first is None else first
+                last = recorded.timestamp
+                count += 1
+                yield scan
+            if not self.loop or first is None or last is None:
+                return
+            # one pass moves the clock by its span plus one mean scan interval
+            step = (last - first) / (count - 1) if count > 1 and last > first else self.period
+            shift += last - first + step
+
+
+class RecordedPace:
+    """Releases timestamps on an absolute schedule anchored at the first one: t is due at
+    start + (t - t_first), so sleeping never accumulates drift over a long recording."""
+
+    def __init__(self, stop: threading.Event) -> None:
+        self.stop = stop
+        self.anchor: tuple[float, float] | None = None  # (monotonic start, first timestamp)
+
+    def wait_until(self, timestamp: float) -> bool:
+        """Sleep until ``timestamp`` is due; False if ``stop`` was set meanwhile."""
+        if self.anchor is None:
+            self.anchor = (time.monotonic(), timestamp)
+        delay = self.anchor[0] + (timestamp - self.anchor[1]) - time.monotonic()
+        if delay > 0:
+            return not self.stop.wait(delay)
+        return not self.stop.is_set()
