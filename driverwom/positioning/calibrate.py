@@ -3,24 +3,20 @@
 The observed loss of every heard AP in every scan follows from eq. 3.1 (Prx - Grx = Ptx + Gtx -
 L, so L = Ptx + Gtx + Grx - Prx) and is regressed on the log of the true distance, eq. 3.3a::
 
-    L = pl0 + 10 * exponent * log10(d / d0) + b_rec,    d0 = 1 m
+    L = pl0 + 10 * exponent * log10(d / d0),    d0 = 1 m
 
-Three choices make the fit transfer to sites and receivers it has not seen:
+Two choices make the fit transfer to sites it has not seen:
 
-* ``b_rec`` is one receiver offset per recording (centred over all samples). Recordings are
-  often taken with different devices (or held differently), whose RSSI differs by several dB
-  regardless of distance; without the offset that difference is read as distance and bends the
-  per-AP exponents (a walk near one AP with a "loud" phone makes that AP look flat).
 * Consecutive scans of a slow receiver are not independent (shadowing is correlated over metres),
-  so every sample is weighted by 1 / (samples of the same AP and recording within the same
-  ``CELL_M`` square): a minute spent standing still counts as one place, not 600.
+  so every sample is weighted by 1 / (samples of the same AP within the same ``CELL_M`` square
+  of one recording): a minute spent standing still counts as one place, not 600.
 * Each AP's exponent has a Gaussian prior centred on the common (all-AP) exponent with standard
   deviation ``EXPONENT_PRIOR_SD``: an AP seen over a narrow range of distances keeps the common
   slope and only gets its own pl0, instead of a wild slope that the data cannot pin down.
 
 An AP heard fewer than ``MIN_SAMPLES_PER_AP`` times gets the common fit unchanged. Exponents are
 clamped to ``EXPONENT_RANGE`` (pl0 is then refitted with the clamped slope) and sigma to
-``SIGMA_RANGE_DB``. The plain pooled fit (all APs, no offsets) is kept as well: it is what the
+``SIGMA_RANGE_DB``. The plain pooled fit (all APs, unweighted) is kept as well: it is what the
 evaluation's baseline uses.
 """
 
@@ -46,7 +42,6 @@ CELL_M = 1.0  # decorrelation cell for sample weighting
 EXPONENT_PRIOR_SD = 0.5  # spread of exponents between APs of one building (literature 1.6-3.5)
 EXPONENT_RANGE = (1.2, 6.0)  # corridor wave-guiding .. heavily obstructed (Rappaport table 4.2)
 SIGMA_RANGE_DB = (1.0, 20.0)
-_OFFSET_ITERATIONS = 25
 
 
 @dataclass(frozen=True)
@@ -58,7 +53,7 @@ class ApFit:
     n: int  # heard scans used
     exponent: float
     pl0: float  # dB at D0_M
-    sigma: float  # residual RMS (dB) after offsets, clamped to SIGMA_RANGE_DB
+    sigma: float  # residual RMS (dB), clamped to SIGMA_RANGE_DB
     rms_db: float  # residual RMS before clamping, the fit quality shown to the user
     source: str  # "per-AP" | "common (too few samples)" | "pooled"
     clamped: bool = False
@@ -72,9 +67,8 @@ class ApFit:
 @dataclass(frozen=True)
 class Calibration:
     aps: tuple[ApFit, ...]  # config order
-    pooled: ApFit  # one fit for all APs, no offsets: the baseline
-    common: ApFit  # all APs with receiver offsets: the prior and the fallback
-    offsets_db: dict[str, float]  # recording path -> receiver offset
+    pooled: ApFit  # one unweighted fit for all APs: the baseline
+    common: ApFit  # all APs, decorrelation-weighted: the prior and the fallback
     recordings: tuple[str, ...]
 
     def apply(self, config: SiteConfig) -> SiteConfig:
@@ -95,7 +89,6 @@ class _Samples:
     loss: np.ndarray  # dB
     x: np.ndarray  # 10 * log10(d / d0)
     ap: np.ndarray  # AP index
-    rec: np.ndarray  # recording index
     weight: np.ndarray  # 1 / samples in the same (ap, rec, cell)
 
 
@@ -109,7 +102,7 @@ def observed_loss(config: SiteConfig, rssi: np.ndarray) -> np.ndarray:
 def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
     anchors = np.array([ap.position for ap in config.aps])
     parts = []
-    for r, rec in enumerate(recordings):
+    for rec in recordings:
         heard = ~np.isnan(rec.rssi)
         scan, ap = np.nonzero(heard)
         dist = np.linalg.norm(rec.truth[scan] - anchors[ap], axis=1)
@@ -120,7 +113,6 @@ def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
             observed_loss(config, rec.rssi)[heard],
             10.0 * np.log10(np.maximum(dist, MIN_DISTANCE_M) / D0_M),
             ap,
-            np.full(len(ap), r),
             1.0 / counts[inverse.ravel()],
         ))
     if not parts or sum(len(p[0]) for p in parts) < 2:
@@ -145,10 +137,10 @@ def _line(x: np.ndarray, y: np.ndarray, w: np.ndarray, slope_prior: tuple[float,
     return float((sy - slope * sx) / sw), slope, clamped
 
 
-def _fit(name: str, mac: str, s: _Samples, mask: np.ndarray, offsets: np.ndarray, source: str,
-         slope_prior: tuple[float, float] | None = None) -> ApFit:
-    y = s.loss[mask] - offsets[s.rec[mask]]
-    x, w = s.x[mask], s.weight[mask]
+def _fit(name: str, mac: str, s: _Samples, mask: np.ndarray, source: str,
+         slope_prior: tuple[float, float] | None = None, weighted: bool = True) -> ApFit:
+    y, x = s.loss[mask], s.x[mask]
+    w = s.weight[mask] if weighted else np.ones(len(x))
     pl0, slope, clamped = _line(x, y, w, slope_prior)
     rms = float(np.sqrt(np.mean((y - pl0 - slope * x) ** 2)))
     return ApFit(
@@ -161,35 +153,19 @@ def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibratio
     """Fit every AP of ``config`` from ``recordings`` (see the module docstring)."""
     s = _samples(config, recordings)
     everything = np.ones(len(s.loss), dtype=bool)
-    no_offsets = np.zeros(len(recordings))
-    pooled = _fit("pooled", "*", s, everything, no_offsets, "pooled")
-    offsets = no_offsets
+    pooled = _fit("pooled", "*", s, everything, "pooled", weighted=False)
+    common = _fit("common", "*", s, everything, "common")
+    prior = (common.exponent, (common.sigma / EXPONENT_PRIOR_SD) ** 2)
     counts = np.bincount(s.ap, minlength=len(config.aps))
-    for _ in range(_OFFSET_ITERATIONS):
-        common = _fit("common", "*", s, everything, offsets, "common")
-        prior = (common.exponent, (common.sigma / EXPONENT_PRIOR_SD) ** 2)
-        fits = [
-            _fit(ap.name, ap.mac, s, s.ap == j, offsets, "per-AP", prior)
-            if counts[j] >= MIN_SAMPLES_PER_AP else
-            dataclasses.replace(common, mac=ap.mac, name=ap.name, n=int(counts[j]),
-                                source="common (too few samples)")
-            for j, ap in enumerate(config.aps)
-        ]
-        pl0 = np.array([f.pl0 for f in fits])
-        slope = np.array([f.exponent for f in fits])
-        residual = s.loss - pl0[s.ap] - slope[s.ap] * s.x
-        new = np.bincount(s.rec, residual, len(recordings)) / np.maximum(
-            np.bincount(s.rec, minlength=len(recordings)), 1)
-        new -= np.average(new, weights=np.bincount(s.rec, minlength=len(recordings)))
-        converged = np.max(np.abs(new - offsets)) < 0.01
-        offsets = new
-        if converged:
-            break
-    return Calibration(
-        aps=tuple(fits), pooled=pooled, common=common,
-        offsets_db={rec.path: float(b) for rec, b in zip(recordings, offsets, strict=True)},
-        recordings=tuple(rec.path for rec in recordings),
+    fits = tuple(
+        _fit(ap.name, ap.mac, s, s.ap == j, "per-AP", prior)
+        if counts[j] >= MIN_SAMPLES_PER_AP else
+        dataclasses.replace(common, mac=ap.mac, name=ap.name, n=int(counts[j]),
+                            source="common (too few samples)")
+        for j, ap in enumerate(config.aps)
     )
+    return Calibration(aps=fits, pooled=pooled, common=common,
+                       recordings=tuple(rec.path for rec in recordings))
 
 
 def _format(value: float) -> str:
@@ -263,9 +239,8 @@ def format_fits(calibration: Calibration) -> str:
             f"{f.name:<18.18} {f.mac:<17} {f.n:>6} {f.rms_db:>7.2f} {f.exponent:>8.2f} "
             f"{f.pl0:>7.1f}  {note}"
         )
-    spread = np.std(list(calibration.offsets_db.values())) if calibration.offsets_db else 0.0
     lines.append(
-        f"{len(calibration.recordings)} recordings; receiver offsets spread {spread:.1f} dB "
-        f"(d0 = {_format(D0_M)} m; 'common' = all APs with offsets, 'pooled' = plain global fit)"
+        f"{len(calibration.recordings)} recordings (d0 = {_format(D0_M)} m; 'common' = all APs, "
+        "decorrelation-weighted: the fallback; 'pooled' = plain global fit: the baseline)"
     )
     return "\n".join(lines)
