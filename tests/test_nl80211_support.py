@@ -1,0 +1,376 @@
+"""Shared by the nl80211 tests: the captured fixtures, and a fake kernel end for the radio.
+
+No tests here. The fake kernel is the far end of a ``socketpair``: the radio's pyroute2
+``NL80211`` socket is built on the near end (pyroute2's ``use_socket``), so every request the
+radio makes is real netlink bytes encoded by pyroute2, and every reply is real netlink bytes:
+the captured BSS messages (with their address, signal and observation time rewritten the way a
+kernel would), NLMSG_ERROR replies in the kernel's layout, NLMSG_DONE, and ``scan`` multicast
+events. The kernel answers synchronously inside ``send`` so the tests are deterministic.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import socket
+import struct
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+from pyroute2.common import load_dump
+from pyroute2.netlink import (
+    CTRL_CMD_GETFAMILY,
+    CTRL_CMD_NEWFAMILY,
+    GENL_ID_CTRL,
+    NLM_F_MULTI,
+    SOL_NETLINK,
+    ctrlmsg,
+    nlmsgerr,
+)
+from pyroute2.netlink.nl80211 import NL80211, NL80211_NAMES, nl80211cmd
+
+from driverwom.radios.nl80211 import Nl80211Radio
+
+FIXTURES = Path(__file__).parent / "fixtures" / "nl80211"
+FAMILY = 0x1C  # the nl80211 family id of the iw_* captures
+SCAN_GROUP = 7
+CMD = NL80211_NAMES
+NLMSG_ERROR, NLMSG_DONE = 2, 3
+BSS_BSSID, BSS_FREQUENCY, BSS_SIGNAL_MBM, BSS_SEEN_MS_AGO, BSS_LAST_SEEN = 1, 2, 7, 10, 15
+ATTR_BSS = 47
+_HDR = struct.Struct("=IHHII")
+
+
+# -- fixtures ------------------------------------------------------------------------------------
+
+
+def load_hex_blocks(name: str) -> list[bytes]:
+    """Blocks of whitespace-separated hex bytes, separated by ``#`` comment lines."""
+    blocks: list[bytes] = []
+    current = bytearray()
+    for line in (FIXTURES / name).read_text().splitlines():
+        text = line.split("#", 1)[0].strip()
+        if text:
+            current += bytes(int(byte, 16) for byte in text.split())
+        elif current:
+            blocks.append(bytes(current))
+            current = bytearray()
+    if current:
+        blocks.append(bytes(current))
+    return blocks
+
+
+def split(buf: bytes) -> list[bytes]:
+    """A buffer of netlink messages -> the messages (by nlmsg_len, no checking: fixtures only)."""
+    out, offset = [], 0
+    while offset < len(buf):
+        length = _HDR.unpack_from(buf, offset)[0]
+        out.append(buf[offset : offset + length])
+        offset += (length + 3) & ~3
+    return out
+
+
+def iw_scan_messages() -> list[bytes]:
+    """The 4 NEW_SCAN_RESULTS replies of pyroute2's capture (SEEN_MS_AGO, no LAST_SEEN)."""
+    with open(FIXTURES / "iw_scan_rsp.dump") as f:
+        return split(load_dump(f))
+
+
+def wl_scan_message() -> bytes:
+    """The wl-nl80211 capture (has LAST_SEEN_BOOTTIME), given the nlmsghdr it lacks."""
+    (payload,) = load_hex_blocks("wl_nl80211_get_scan_reply.txt")
+    return _HDR.pack(16 + len(payload), FAMILY, NLM_F_MULTI, 1, 1) + payload
+
+
+def scan_event_messages() -> list[bytes]:
+    """TRIGGER_SCAN and NEW_SCAN_RESULTS multicast events (PureSwift capture)."""
+    return load_hex_blocks("pureswift_scan_events.txt")
+
+
+def interface_message() -> bytes:
+    with open(FIXTURES / "iw_info_rsp.dump") as f:
+        return load_dump(f)
+
+
+def all_scan_messages() -> list[bytes]:
+    return [*iw_scan_messages(), wl_scan_message()]
+
+
+# -- rewriting captured messages -----------------------------------------------------------------
+
+
+def _attr_spans(buf: bytes | bytearray, offset: int, end: int) -> list[tuple[int, int, int]]:
+    spans = []
+    while offset + 4 <= end:
+        length, atype = struct.unpack_from("=HH", buf, offset)
+        spans.append((atype & 0x3FFF, offset + 4, offset + length))
+        offset += (length + 3) & ~3
+    return spans
+
+
+def rewrite_bss(message: bytes, **values: int | bytes) -> bytes:
+    """A copy of a NEW_SCAN_RESULTS message with BSS attributes replaced in place (same sizes).
+
+    Keys: bssid (6 bytes), freq (MHz), signal_mbm, seen_ms_ago, last_seen_ns.
+    """
+    kinds = {
+        "bssid": (BSS_BSSID, None),
+        "freq": (BSS_FREQUENCY, "=I"),
+        "signal_mbm": (BSS_SIGNAL_MBM, "=i"),
+        "seen_ms_ago": (BSS_SEEN_MS_AGO, "=I"),
+        "last_seen_ns": (BSS_LAST_SEEN, "=Q"),
+    }
+    out = bytearray(message)
+    ((_, bss_start, bss_end),) = [s for s in _attr_spans(out, 20, len(out)) if s[0] == ATTR_BSS]
+    spans = {atype: (start, stop) for atype, start, stop in _attr_spans(out, bss_start, bss_end)}
+    for key, value in values.items():
+        atype, fmt = kinds[key]
+        if atype not in spans:
+            continue  # e.g. LAST_SEEN in a capture from a kernel that did not send it
+        start, stop = spans[atype]
+        out[start:stop] = value if fmt is None else struct.pack(fmt, value)
+    return bytes(out)
+
+
+def with_header(message: bytes, seq: int, pid: int, flags: int = NLM_F_MULTI) -> bytes:
+    length, mtype, _flags, _seq, _pid = _HDR.unpack_from(message)
+    return _HDR.pack(length, mtype, flags, seq, pid) + message[16:]
+
+
+def error_reply(request: bytes, code: int) -> bytes:
+    """NLMSG_ERROR as the kernel sends it: pyroute2's nlmsgerr + the offending request."""
+    _length, _type, _flags, seq, pid = _HDR.unpack_from(request)
+    err = nlmsgerr()
+    err["header"] = {"type": NLMSG_ERROR, "flags": 0, "sequence_number": seq, "pid": pid}
+    err["error"] = -code
+    err.encode()
+    data = bytes(err.data[:20]) + request
+    return struct.pack("=I", len(data)) + data[4:]
+
+
+def done_reply(seq: int, pid: int, code: int = 0) -> bytes:
+    return _HDR.pack(20, NLMSG_DONE, NLM_F_MULTI, seq, pid) + struct.pack("=i", -code)
+
+
+def scan_event(cmd: str, ifindex: int) -> bytes:
+    msg = nl80211cmd()
+    msg["cmd"] = CMD[cmd]
+    msg["version"] = 1
+    msg["attrs"] = [["NL80211_ATTR_WIPHY", 0], ["NL80211_ATTR_IFINDEX", ifindex]]
+    msg["header"] = {"type": FAMILY, "flags": 0, "sequence_number": 0, "pid": 0}
+    msg.encode()
+    return bytes(msg.data)
+
+
+def nested_u32s(hexdump: str) -> list[int]:
+    """pyroute2 shows SCAN_FREQUENCIES as hex; the kernel reads it as nested u32 attributes."""
+    raw = bytes.fromhex(hexdump.replace(":", ""))
+    spans = _attr_spans(raw, 0, len(raw))
+    return [struct.unpack_from("=I", raw, start)[0] for _, start, _ in spans]
+
+
+def boottime_ns() -> int:
+    return time.clock_gettime_ns(time.CLOCK_BOOTTIME)
+
+
+# -- the fake kernel -----------------------------------------------------------------------------
+
+
+class FakeNetlinkEnd(socket.socket):
+    """The radio's end of the pair: netlink-only socket calls become what the kernel would do."""
+
+    kernel: FakeKernel
+    peer: socket.socket
+
+    def bind(self, address: object) -> None:  # netlink (pid, groups): nothing to bind here
+        pass
+
+    def setsockopt(self, level: int, option: int, value: object = None) -> None:  # type: ignore[override]
+        if level == SOL_NETLINK:
+            self.kernel.memberships.append(value)
+            return
+        super().setsockopt(level, option, value)  # type: ignore[arg-type]
+
+    def sendto(self, data: bytes, address: object) -> int:  # type: ignore[override]
+        return self.send(data)
+
+    def send(self, data: bytes, flags: int = 0) -> int:  # type: ignore[override]
+        sent = super().send(data, flags)
+        self.kernel.serve(self.peer)
+        return sent
+
+
+@dataclass
+class CachedBss:
+    template: bytes
+    bssid: bytes
+    freq_mhz: int
+    signal_mbm: int
+    observed_ns: int
+
+
+class FakeKernel:
+    """cfg80211 as far as the radio can see it: one wireless interface and a BSS cache."""
+
+    def __init__(self) -> None:
+        self.family_present = True
+        self.interface_present = True
+        self.ifindex = 3  # wlo1 in iw_info_rsp.dump
+        self.cache: dict[bytes, CachedBss] = {}
+        self.trigger_errors: deque[int] = deque()  # errno per coming trigger; empty = accept
+        self.always_refuse_trigger = 0  # errno for every trigger (EBUSY, EPERM, ...), 0 = none
+        self.dump_errors: deque[int] = deque()
+        self.scan_outcome = "complete"  # complete | abort | hang: what a triggered scan does
+        self.refresh_on_scan = True  # a completed scan re-observes the cached BSS it covered
+        self.requests: list[nl80211cmd] = []
+        self.memberships: list[object] = []
+        self.running_scan: list[int] | None = None  # MHz of our running scan, [] = all channels
+        self.ends: list[tuple[FakeNetlinkEnd, socket.socket]] = []
+
+    # test controls
+
+    def add_bss(self, template: bytes, mac: str, freq_mhz: int, signal_mbm: int,
+                age_ms: int = 5) -> None:
+        bssid = bytes.fromhex(mac.replace(":", ""))
+        self.cache[bssid] = CachedBss(template, bssid, freq_mhz, signal_mbm,
+                                      boottime_ns() - age_ms * 1_000_000)
+
+    def hear(self, mac: str, signal_mbm: int | None = None) -> None:
+        entry = self.cache[bytes.fromhex(mac.replace(":", ""))]
+        entry.observed_ns = boottime_ns()
+        if signal_mbm is not None:
+            entry.signal_mbm = signal_mbm
+
+    def commands(self, name: str) -> list[nl80211cmd]:
+        return [r for r in self.requests if r["cmd"] == CMD[name]]
+
+    # the socket pair(s)
+
+    def new_socket(self) -> NL80211:
+        near, far = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+        end = FakeNetlinkEnd(socket.AF_UNIX, socket.SOCK_DGRAM, fileno=near.detach())
+        end.kernel, end.peer = self, far
+        far.setblocking(False)
+        self.ends.append((end, far))
+        return NL80211(use_socket=end)
+
+    def open_ends(self) -> int:
+        """How many radio-side sockets are still open (each should be closed by the radio)."""
+        return sum(1 for end, _ in self.ends if end.fileno() != -1)
+
+    def close(self) -> None:
+        for end, far in self.ends:
+            end.close()
+            far.close()
+
+    # request handling
+
+    def serve(self, far: socket.socket) -> None:
+        while True:
+            try:
+                request = far.recv(65536)
+            except BlockingIOError:
+                return
+            for reply in self.answer(request):
+                far.send(reply)
+
+    def answer(self, request: bytes) -> list[bytes]:
+        _length, mtype, _flags, seq, pid = _HDR.unpack_from(request)
+        if mtype == GENL_ID_CTRL:
+            return [self.family_reply(request)]
+        msg = nl80211cmd(request)
+        msg.decode()
+        self.requests.append(msg)
+        cmd = msg["cmd"]
+        if cmd == CMD["NL80211_CMD_GET_INTERFACE"]:
+            found = [with_header(interface_message(), seq, pid)] if self.interface_present else []
+            return [*found, done_reply(seq, pid)]
+        if cmd == CMD["NL80211_CMD_TRIGGER_SCAN"]:
+            return [self.trigger(request, msg)]
+        if cmd == CMD["NL80211_CMD_GET_SCAN"]:
+            return self.dump(request, seq, pid)
+        return [error_reply(request, errno.EOPNOTSUPP)]
+
+    def family_reply(self, request: bytes) -> bytes:
+        _length, _type, _flags, seq, pid = _HDR.unpack_from(request)
+        assert request[16] == CTRL_CMD_GETFAMILY
+        if not self.family_present:
+            return error_reply(request, errno.ENOENT)
+        msg = ctrlmsg()
+        msg["cmd"] = CTRL_CMD_NEWFAMILY
+        msg["version"] = 2
+        msg["attrs"] = [
+            ["CTRL_ATTR_FAMILY_ID", FAMILY],
+            ["CTRL_ATTR_FAMILY_NAME", "nl80211"],
+            ["CTRL_ATTR_MCAST_GROUPS", [{"attrs": [["CTRL_ATTR_MCAST_GRP_NAME", "scan"],
+                                                   ["CTRL_ATTR_MCAST_GRP_ID", SCAN_GROUP]]}]],
+        ]
+        msg["header"] = {"type": GENL_ID_CTRL, "flags": 0, "sequence_number": seq, "pid": pid}
+        msg.encode()
+        return bytes(msg.data)
+
+    def trigger(self, request: bytes, msg: nl80211cmd) -> bytes:
+        code = self.trigger_errors.popleft() if self.trigger_errors else self.always_refuse_trigger
+        if code == 0 and not self.interface_present:
+            code = errno.ENODEV
+        if code == 0 and self.running_scan is not None:
+            code = errno.EBUSY
+        if code:
+            return error_reply(request, code)
+        freqs = msg.get_attr("NL80211_ATTR_SCAN_FREQUENCIES")
+        self.running_scan = nested_u32s(freqs) if freqs else []
+        return error_reply(request, 0)  # the ACK
+
+    def dump(self, request: bytes, seq: int, pid: int) -> list[bytes]:
+        if self.dump_errors:
+            return [error_reply(request, self.dump_errors.popleft())]
+        if not self.interface_present:
+            return [error_reply(request, errno.ENODEV)]
+        replies = self.finish_scan()
+        now = boottime_ns()
+        for entry in self.cache.values():
+            message = rewrite_bss(
+                entry.template, bssid=entry.bssid, freq=entry.freq_mhz,
+                signal_mbm=entry.signal_mbm, last_seen_ns=entry.observed_ns,
+                seen_ms_ago=(now - entry.observed_ns) // 1_000_000,
+            )
+            replies.append(with_header(message, seq, pid))
+        replies.append(done_reply(seq, pid))
+        return replies
+
+    def finish_scan(self) -> list[bytes]:
+        """A running scan ends (as the radio's next dump comes in): its multicast event."""
+        if self.running_scan is None or self.scan_outcome == "hang":
+            return []
+        covered, self.running_scan = self.running_scan, None
+        if self.scan_outcome == "abort":
+            return [scan_event("NL80211_CMD_SCAN_ABORTED", self.ifindex)]
+        if self.refresh_on_scan:
+            for entry in self.cache.values():
+                if not covered or entry.freq_mhz in covered:
+                    entry.observed_ns = boottime_ns()
+        return [scan_event("NL80211_CMD_NEW_SCAN_RESULTS", self.ifindex)]
+
+
+class FakeKernelRadio(Nl80211Radio):
+    """The real radio; only its socket factory points at the fake kernel, timeouts are short."""
+
+    kernel: FakeKernel
+    MIN_SCAN_TIMEOUT_S = 0.05
+    CHANNEL_TIMEOUT_S = 0.01
+    FULL_SCAN_TIMEOUT_S = 0.05
+    RECOVER_WAIT_S = 0.01
+
+    def _new_socket(self) -> NL80211:
+        return self.kernel.new_socket()
+
+
+def radio_on(kernel: FakeKernel, config, ifname: str = "wlo1", **options) -> FakeKernelRadio:
+    cls = type("Radio", (FakeKernelRadio,), {"kernel": kernel})
+    return cls(config, ifname, **options)
+
+
+def fds_open() -> int:
+    return len(os.listdir("/proc/self/fd"))
