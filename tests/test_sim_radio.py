@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from driverwom.config import load_config
-from driverwom.errors import RadioError
+from driverwom.errors import RadioError, RecordingError
 from driverwom.radios import open_radio
 from driverwom.radios.sim import SimRadio
 from driverwom.scanner import run_scan_loop
+from driverwom.sim import simulate
 
 FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
 PERIOD = 0.01
@@ -92,3 +93,34 @@ def test_a_stop_set_before_the_first_scan_yields_nothing(floor8):
     stop = threading.Event()
     stop.set()
     assert list(SimRadio(floor8, "", period=PERIOD).scans(stop)) == []
+
+
+def test_live_scans_are_the_offline_simulation_at_the_served_deadlines(floor8):
+    """Simulating ahead and skipping stalled deadlines change nothing: every live scan is the
+    ``simulate`` scan of its deadline (ages included), in order."""
+    radio = SimRadio(floor8, "walk,seed=6", period=PERIOD)
+    live = take(radio, 120)  # more than one lookahead block (1 s = 100 scans)
+    offline = simulate(floor8, "walk,seed=6", n_scans=120 + radio.missed, period=PERIOD).scans
+    expected = iter(s.readings for s in offline)
+    matched = sum(any(s.readings == e for e in expected) for s in live)
+    assert matched == len(live) == 120
+    if radio.missed == 0:
+        assert [s.readings for s in live] == [s.readings for s in offline]
+
+
+def test_walk_truth_follows_the_deadlines(floor8, tmp_path):
+    truth = tmp_path / "walk.truth.csv"
+    with SimRadio(floor8, "walk,seed=2", period=PERIOD, truth_path=str(truth)) as radio:
+        take(radio, 30)
+        missed = radio.missed
+    rows = np.loadtxt(truth, delimiter=",", skiprows=1)
+    offline = simulate(floor8, "walk,seed=2", n_scans=30 + missed, period=PERIOD).truth
+    if missed == 0:
+        np.testing.assert_allclose(rows[:, 1:], offline[:, 1:], atol=1e-4)  # 0.1 mm in the file
+    nearest = np.abs(rows[:, None, 1:] - offline[None, :, 1:]).max(axis=2).min(axis=1)
+    assert np.all(nearest < 1e-4)  # every row is the offline truth of some deadline
+
+
+def test_truth_file_that_cannot_be_written_is_one_line(floor8, tmp_path):
+    with pytest.raises(RecordingError, match="cannot write ground truth"):
+        SimRadio(floor8, "", truth_path=str(tmp_path / "no" / "such.truth.csv"))

@@ -21,6 +21,13 @@ from ..sim.simulator import Simulator
 from ..sim.truth import TruthWriter
 from .base import DEFAULT_PERIOD_S, Pacer, Radio
 
+# Scans are simulated a second ahead in one vectorised call (numpy's per-call overhead makes one
+# scan at a time cost ~10x more); the receiver's path is a function of the deadline index, so
+# computing ahead changes nothing but the cost.
+LOOKAHEAD_S = 1.0
+MAX_LOOKAHEAD_SCANS = 50
+CATCH_UP_S = 600.0
+
 
 class SimRadio(Radio):
     name = "sim"
@@ -36,18 +43,38 @@ class SimRadio(Radio):
         super().__init__(config, period)
         self.simulator = Simulator(config, arg, seed=seed, period=period)
         self.truth = TruthWriter(truth_path) if truth_path else None
-        self._start: float | None = None  # monotonic time of the first scan: scenario time 0
+        self.missed = 0  # deadlines skipped after stalls, over all scans() calls
+        self._tick = -1  # index of the last deadline served; scenario time = tick * period
+        self._size = max(1, min(MAX_LOOKAHEAD_SCANS, round(LOOKAHEAD_S / period)))
+        self._first = 0  # tick of the first precomputed row
+        self._rx = np.empty((0, 3))
+        self._rssi = np.empty((0, len(config.aps)))
+
+    def _row(self, tick: int) -> tuple[np.ndarray, np.ndarray]:
+        """Position (3,) and RSSI (1, m) at deadline ``tick``, simulating ahead when needed."""
+        end = self._first + len(self._rx)
+        if tick >= end:
+            # deadlines skipped in a stall are simulated too, so the scans are exactly those
+            # ``simulate`` gives at the served deadlines; after a very long stall (a suspended
+            # laptop) the world simply goes on from now
+            start = end if tick - end < CATCH_UP_S / self.period else tick
+            ticks = np.arange(start, tick + self._size)
+            self._rx, self._rssi = self.simulator.run(ticks * self.period)
+            self._first = start
+        i = tick - self._first
+        return self._rx[i], self._rssi[i : i + 1]
 
     def scans(self, stop: threading.Event) -> Iterator[Scan]:
         pacer = Pacer(self.period, stop)
+        counted = 0  # of pacer.missed, already added to self.missed
         while pacer.wait():
             stamp = time.time()
-            now = time.monotonic()
-            if self._start is None:
-                self._start = now
-            rx, rssi = self.simulator.run(np.array([now - self._start]))
+            skipped, counted = pacer.missed - counted, pacer.missed
+            self.missed += skipped
+            self._tick += 1 + skipped  # skipped deadlines move the receiver on all the same
+            rx, rssi = self._row(self._tick)
             if self.truth is not None:
-                self.truth.write([(stamp, *rx[0].tolist())])
+                self.truth.write([(stamp, *rx.tolist())])
             yield self.simulator.scans(np.array([stamp]), rssi)[0]
 
     def close(self) -> None:

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..config import SiteConfig, Zone
 from ..errors import RadioError
+from ..positioning.zones import inside
 from .params import SimParams
 
 
@@ -64,15 +65,6 @@ class Static(Scenario):
         return np.broadcast_to(self.point, (len(t), 3)).copy()
 
 
-def _inside(x: float, y: float, polygon: tuple[tuple[float, float], ...]) -> bool:
-    """Even-odd ray casting: is (x, y) inside the polygon?"""
-    inside = False
-    for (x1, y1), (x2, y2) in zip(polygon, polygon[1:] + polygon[:1], strict=True):
-        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
-            inside = not inside
-    return inside
-
-
 def _is_hallway(zone: Zone) -> bool:
     name = zone.name.casefold()
     return "hall" in name or "corridor" in name
@@ -85,7 +77,7 @@ class Hallway(Scenario):
         super().__init__(config, params, rng)
         aps = list(config.aps)
         zones = [z for z in config.zones if _is_hallway(z)]
-        in_hallway = [ap for ap in aps if any(_inside(ap.x, ap.y, z.polygon) for z in zones)]
+        in_hallway = [ap for ap in aps if any(inside(z.polygon, ap.x, ap.y) for z in zones)]
         ends = in_hallway if len(in_hallway) >= 2 else aps
         height = params.rx_height_m
         self.start = np.array([ends[-1].x, ends[-1].y, height])
