@@ -200,3 +200,21 @@ def test_malformed_measurement_names_file_and_line(tmp_path: Path, body: str, pr
     with pytest.raises(RecordingError, match=problem) as caught:
         list(XmlReader(path))
     assert str(caught.value).startswith(str(path))
+
+
+def test_unknown_frequency_leaves_freq_out(tmp_path: Path) -> None:
+    site = tmp_path / "site.xml"
+    site.write_text(
+        "<AP-config><AP><ID>02:00:00:00:00:01</ID><Name>A</Name><Desc/><X>1</X><Y>2</Y>"
+        "<Z>0</Z><AntenneGain>3</AntenneGain><Power>17</Power></AP></AP-config>"
+    )
+    scans = [
+        Scan(1.0, (Reading("02:00:00:00:00:01", -70, 0),)),
+        Scan(2.0, (Reading("02:00:00:00:00:01", -71.25, 5180000000),)),
+    ]
+    with XmlWriter(load_config(site), tmp_path / "f.xml") as writer:
+        for scan in scans:
+            writer.on_scan(scan)
+    root = etree.parse(str(tmp_path / "f.xml")).getroot()
+    assert [m.findtext("AP/Freq") for m in root.iter("Measurement")] == [None, "5180000000"]
+    assert list(XmlReader(tmp_path / "f.xml")) == scans

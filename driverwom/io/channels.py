@@ -57,9 +57,12 @@ def open_writers(
     port: int | None = None,
     comment: str = "",
     stream: TextIO | None = None,
+    fsync: bool = False,
 ) -> list[Listener]:
     """One writer per channel in ``mask``; if one cannot open, the ones already open are closed
-    (no half-written header left behind a failed start) and its error propagates."""
+    (no half-written header left behind a failed start) and its error propagates. ``fsync``
+    makes the file writers sync every scan to the disk, not only to the OS (survives power loss,
+    costs milliseconds per scan on slow storage)."""
     paths = output_paths(mask, output)
     openers = {
         SCREEN: lambda: ScreenWriter(config, stream),
@@ -68,8 +71,8 @@ def open_writers(
             DEFAULT_ADDRESS if address is None else address,
             DEFAULT_PORT if port is None else port,
         ),
-        XML: lambda: XmlWriter(config, paths[XML]),
-        CSV: lambda: CsvWriter(config, paths[CSV], comment),
+        XML: lambda: XmlWriter(config, paths[XML], fsync=fsync),
+        CSV: lambda: CsvWriter(config, paths[CSV], comment, fsync=fsync),
     }
     writers: list[Listener] = []
     try:

@@ -42,6 +42,9 @@ def format_number(value: float) -> str:
     Six decimals cover every unit we write (micro-units of a coordinate, a tenth of a dB) and
     hide the float noise of converting cm -> m -> cm.
     """
+    value = float(value)
+    if value.is_integer():  # the common case (RSSI, Hz, cm), and the fast one
+        return str(int(value))
     text = f"{value:.6f}".rstrip("0").rstrip(".")
     return "0" if text == "-0" else text
 

@@ -47,6 +47,8 @@ class XmlWriter(Listener):
         self._fsync = fsync
         self._aps = config.aps
         self._scans = 0
+        # Filling in a prebuilt element per AP costs a third of building one per scan.
+        self._templates = [(_template(ap.mac, False), _template(ap.mac, True)) for ap in config.aps]
         self._file = open_output(path, "XML")
         # lxml writes its declaration with single quotes and an encoding; listing B.2 has
         # the bare double-quoted form, so we write that one ourselves (UTF-8 is the default).
@@ -81,22 +83,16 @@ class XmlWriter(Listener):
         stamp = f"{scan.timestamp:.6f}"
         heard = scan.by_mac()
         written = False
-        for ap in self._aps:
+        for ap, templates in zip(self._aps, self._templates, strict=True):
             reading = heard.get(ap.mac)
             if reading is None:
                 continue
-            measurement = etree.Element("Measurement", timestamp=stamp)
-            measurement.text = "\n    "
-            entry = etree.SubElement(measurement, "AP", ID=ap.mac)
-            entry.text = "\n      "
-            entry.tail = "\n  "
-            rssi = etree.SubElement(entry, "RSSI")
-            rssi.text = format_number(reading.rssi_dbm)
             freq = reading.freq_hz or ap.freq_hz
-            if freq:
-                rssi.tail = "\n      "
-                etree.SubElement(entry, "Freq").text = str(freq)
-            entry[-1].tail = "\n    "
+            measurement, rssi, freq_node = templates[bool(freq)]
+            measurement.set("timestamp", stamp)
+            rssi.text = format_number(reading.rssi_dbm)
+            if freq_node is not None:
+                freq_node.text = str(freq)
             xf.write("\n  ", measurement)
             written = True
         if not written:
@@ -111,6 +107,24 @@ class XmlWriter(Listener):
         self._stack.close()  # writes </ScanEvent>
         self._file.write(b"\n")
         self._file.close()
+
+
+def _template(
+    mac: str, with_freq: bool
+) -> tuple[etree._Element, etree._Element, etree._Element | None]:
+    """A listing-B.2 ``<Measurement>`` for one AP, indented as the listing is: (element, its
+    ``<RSSI>``, its ``<Freq>`` or None)."""
+    measurement = etree.Element("Measurement", timestamp="")
+    measurement.text = "\n    "
+    entry = etree.SubElement(measurement, "AP", ID=mac)
+    entry.text, entry.tail = "\n      ", "\n  "
+    rssi = etree.SubElement(entry, "RSSI")
+    freq = None
+    if with_freq:
+        rssi.tail = "\n      "
+        freq = etree.SubElement(entry, "Freq")
+    entry[-1].tail = "\n    "
+    return measurement, rssi, freq
 
 
 class XmlReader:
