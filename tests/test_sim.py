@@ -350,3 +350,14 @@ def test_ten_thousand_scans(floor8):
     r = simulate(floor8, "hallway", n_scans=10000)
     assert len(r.scans) == 10000 and r.truth.shape == (10000, 4)
     assert r.rssi.shape == (10000, 3)
+
+
+@pytest.mark.parametrize(("seed", "period"), [(-1, 0.1), (1.5, 0.1), (0, 0.0), (0, -1.0)])
+def test_bad_seed_or_period_is_a_radio_error(floor8, seed, period):
+    with pytest.raises(RadioError, match=r"seed|period"):
+        Simulator(floor8, "walk", seed=seed, period=period)
+
+
+def test_no_scans_is_an_empty_recording(floor8):
+    r = simulate(floor8, "walk", n_scans=0)
+    assert r.scans == [] and r.truth.shape == (0, 4) and r.rssi.shape == (0, 3)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import SiteConfig
+from ..errors import RadioError
 from ..scan import Reading, Scan
 from .channel import Channel
 from .environment import RadioEnvironment
@@ -43,6 +44,10 @@ class Simulator:
         self.spec = parse_spec(spec, params) if isinstance(spec, str) else spec
         given = self.spec.seed if self.spec.seed is not None else seed
         self.seed = DEFAULT_SEED if given is None else given
+        if not (isinstance(self.seed, int | np.integer) and self.seed >= 0):
+            raise RadioError(f"sim: seed {self.seed!r} must be an integer >= 0")
+        if not period > 0:
+            raise RadioError(f"sim: the scan period must be > 0 s, not {period}")
         self.period = period
         self.env = RadioEnvironment(config, self.spec.params)
         motion, radio, ages = np.random.SeedSequence(self.seed).spawn(3)
@@ -99,8 +104,8 @@ def simulate(
 
     ``scenario`` accepts the whole ``sim:`` syntax (``"hallway,speed=1.2"``).
     """
-    if n_scans < 0 or period <= 0:
-        raise ValueError(f"need n_scans >= 0 and period > 0, not {n_scans}, {period}")
+    if n_scans < 0:
+        raise ValueError(f"n_scans must be >= 0, not {n_scans}")
     sim = Simulator(config, scenario, seed=seed, period=period, params=params)
     elapsed = np.arange(n_scans) * period
     rx, rssi = sim.run(elapsed)
