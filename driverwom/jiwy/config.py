@@ -55,7 +55,8 @@ _MOUNT = {"x_m": _REQUIRED, "y_m": _REQUIRED, "height_m": 2.5, "heading_deg": 0.
 _TARGETS = {"stale_after_s": 2.0, "on_stale": "hold", "aim_height_m": 1.2, "use_target_z": False,
             "min_range_m": 0.3, "require_alive": True}
 _LOOP = {"rate_hz": 1000.0, "spin_us": 200.0, "priority": 80, "cpu": -1, "lock_memory": True,
-         "dma_latency": True, "freeze_gc": True, "switch_interval_us": 100.0}
+         "dma_latency": True, "freeze_gc": True, "switch_interval_us": 100.0,
+         "helper_priority": 1}
 _STATUS = {"rate_hz": 5.0, "watchdog_max_missed_fraction": 0.05}
 _SANITY = {"fault_pwm": 0.25, "fault_time_s": 0.2, "fault_min_move_deg": 0.05}
 _HARDWARE = {"backend": "sim", "options": {}}
@@ -101,8 +102,10 @@ def parse_jiwy_config(doc: Any, path: str = "<config>") -> JiwyConfig:
         r.fail("loop.rate_hz", "must be between 1 and 10000")
     if not 0.0 <= loop["spin_us"] < 1e6 / loop["rate_hz"]:
         r.fail("loop.spin_us", "must be at least 0 and shorter than the period")
-    if not 1 <= int(loop["priority"]) <= 99:
+    if not 1 <= loop["priority"] <= 99:
         r.fail("loop.priority", "SCHED_FIFO priorities are 1..99")
+    if not 0 <= loop["helper_priority"] < loop["priority"]:
+        r.fail("loop.helper_priority", "must be 0 (off) or below loop.priority")
     hardware = r.section(top, "hardware", _HARDWARE)
     if not isinstance(hardware["options"], dict):
         r.fail("hardware.options", "must be a table")

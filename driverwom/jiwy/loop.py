@@ -13,6 +13,8 @@ one bin is harmless for statistics).
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 import threading
 import time
@@ -53,24 +55,26 @@ class FixedRateLoop:
         self._cpu0 = 0.0
         self._start = 0.0
         self._finished: tuple[float, float] | None = None  # (cpu_s, wall_s) after run()
-        self._running = False
+        self.stop_event = threading.Event()
 
     def stop(self) -> None:
         """Ask the loop to finish after the current tick; safe from a signal handler."""
-        self._running = False
+        self.stop_event.set()
 
-    def run(self, duration_s: float | None = None) -> None:
+    def run(self, duration_s: float | None = None, stop: threading.Event | None = None) -> None:
+        """Run for ``duration_s`` (None: forever) or until ``stop`` (default: ``stop_event``)
+        is set."""
         period, spin, clock, tick = self.period, self.spin, self.clock, self.tick
         hist, last_bin, per_bin = self.hist, len(self.hist) - 1, 1e6 / BIN_US
         sleep = time.sleep
-        self._running = True
+        stopped = (stop or self.stop_event).is_set
         self._finished = None
         self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
         self._cpu0 = time.clock_gettime(self._cpu_clock)
         start = self._start = clock()
         deadline = start + period
         end = start + duration_s if duration_s is not None else math.inf
-        while self._running and deadline <= end:
+        while deadline <= end and not stopped():
             wait = deadline - clock() - spin
             if wait > 0:
                 sleep(wait)
@@ -93,7 +97,6 @@ class FixedRateLoop:
                 self.missed += skipped
                 deadline += skipped * period
         self._finished = self._cpu_and_wall()
-        self._running = False
 
     def _cpu_and_wall(self) -> tuple[float, float]:
         if self._finished is not None:
@@ -107,14 +110,15 @@ class FixedRateLoop:
         """Timing summary (read from any thread; percentiles are bin upper edges, µs)."""
         total = self.ticks + self.missed
         cpu, wall = self._cpu_and_wall()
+        p50, p99, p999 = percentiles_us(self.hist, (0.50, 0.99, 0.999))
         return {
             "ticks": self.ticks,
             "missed": self.missed,
             "overruns": self.overruns,
             "missed_fraction": self.missed / total if total else 0.0,
-            "p50_us": percentile_us(self.hist, 0.50),
-            "p99_us": percentile_us(self.hist, 0.99),
-            "p999_us": percentile_us(self.hist, 0.999),
+            "p50_us": p50,
+            "p99_us": p99,
+            "p999_us": p999,
             "max_us": round(self.max_lateness_s * 1e6, 1),
             "max_body_us": round(self.max_body_s * 1e6, 1),
             "cpu_share": round(cpu / wall, 4) if wall > 0 else 0.0,
@@ -122,19 +126,17 @@ class FixedRateLoop:
         }
 
 
-def percentile_us(hist: array, q: float) -> float:
-    """Upper edge of the bin holding quantile ``q``: a bound the true value does not exceed."""
-    counts = hist.tolist()  # one snapshot, so the walk below sees consistent numbers
-    total = sum(counts)
+def percentiles_us(hist: array, qs: tuple[float, ...]) -> tuple[float, ...]:
+    """Upper edges of the bins holding each quantile: bounds the true values do not exceed.
+
+    C-level accumulate and bisect, so the status thread holds the GIL for microseconds, not
+    for a Python walk over two thousand bins.
+    """
+    cumulative = list(itertools.accumulate(hist.tolist()))
+    total = cumulative[-1]
     if total == 0:
-        return 0.0
-    need = q * total
-    running = 0
-    for i, n in enumerate(counts):
-        running += n
-        if running >= need:
-            return float((i + 1) * BIN_US)
-    return float(len(counts) * BIN_US)
+        return tuple(0.0 for _ in qs)
+    return tuple(float((bisect.bisect_left(cumulative, q * total) + 1) * BIN_US) for q in qs)
 
 
 def sparse_histogram(hist: array) -> dict[str, int]:

@@ -1,0 +1,273 @@
+"""jiwyd: follow the positioning daemon's position with the JIWY camera.
+
+Threads and priorities, as in the report's Orocos build (section 4.4): the main thread runs the
+1 kHz loop at SCHED_FIFO; Zenoh's threads deliver positions and liveliness into mailboxes; a
+normal-priority status thread publishes ``driverwom/<robot>/jiwy/status`` (default 5 Hz) and
+feeds the systemd watchdog only while the loop's tick counter advances and its missed-deadline
+fraction stays within bounds, so a wedged or starved loop gets the service restarted.
+
+On exit (SIGTERM, SIGINT, ``--duration``) the motors are unpowered, the liveliness token
+withdrawn, and a one-line JSON summary (ticks, misses, lateness percentiles, faults, peak RSS)
+printed on stdout.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import importlib.util
+import json
+import logging
+import sys
+import threading
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import click
+import zenoh
+
+from .. import bus
+from ..errors import DriverWomError
+from ..scanner import stop_on_signals
+from .build import Jiwy, assemble
+from .config import load_jiwy_config
+from .realtime import HelperBoost, enter_realtime, leave_realtime
+from .status import Counters, peak_rss_mb, status_fields
+
+if TYPE_CHECKING:
+    from ..daemon.sdnotify import Notifier
+
+log = logging.getLogger("jiwyd")
+
+DEFAULT_CONFIG = "/etc/driverwom/jiwy.json"
+# Without --zenoh: reach the positioning daemon on its default port, and listen on the next one
+# for status subscribers, loopback only, never scouting.
+DEFAULT_STATUS_LISTEN = "tcp/127.0.0.1:7448"
+
+
+def notifier_class() -> type[Notifier]:
+    """The positioning daemon's sd_notify client, without its package.
+
+    ``driverwom.daemon``'s ``__init__`` imports the whole positioning service (numpy, scipy,
+    filterpy: +90 MB resident, all of it locked by mlockall); only its sdnotify module is
+    needed here, so load that file alone under its own name.
+    """
+    name = "driverwom.daemon.sdnotify"
+    module = sys.modules.get(name)
+    if module is None:
+        path = Path(__file__).resolve().parent.parent / "daemon" / "sdnotify.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        sys.modules[name] = module
+    return module.Notifier
+
+
+def zenoh_overrides(zenoh_config: str | None, listen: tuple[str, ...],
+                    connect: tuple[str, ...]) -> dict[str, Any]:
+    overrides: dict[str, Any] = {}
+    if zenoh_config is None:
+        overrides = bus.client_overrides()
+        overrides["listen/endpoints"] = [DEFAULT_STATUS_LISTEN]
+    if listen:
+        overrides["listen/endpoints"] = list(listen)
+    if connect:
+        overrides["connect/endpoints"] = list(connect)
+        overrides["connect/retry"] = bus.FAST_RETRY
+    return overrides
+
+
+class StatusThread(threading.Thread):
+    """Publishes status and feeds the watchdog from the loop's health (never from a timer)."""
+
+    def __init__(self, jiwy: Jiwy, publisher: zenoh.Publisher, counters: Counters,
+                 realtime: dict[str, Any], notifier: Notifier, rate_hz: float,
+                 max_missed_fraction: float, stop: threading.Event, boost: HelperBoost) -> None:
+        super().__init__(name="jiwy-status", daemon=True)
+        self.boost = boost
+        self.jiwy, self.publisher, self.counters = jiwy, publisher, counters
+        self.realtime, self.notifier = realtime, notifier
+        self.interval = 1.0 / rate_hz
+        self.max_missed_fraction = max_missed_fraction
+        self.stop = stop
+        self.published = 0
+        self.watchdogs = 0
+        self._seen = (0, 0)  # (ticks, missed) at the last health check
+
+    def loop_healthy(self) -> bool:
+        """Ticks advanced since the last check and few deadlines were missed meanwhile."""
+        loop = self.jiwy.loop
+        ticks, missed = loop.ticks, loop.missed
+        d_ticks, d_missed = ticks - self._seen[0], missed - self._seen[1]
+        self._seen = (ticks, missed)
+        return d_ticks > 0 and d_missed <= self.max_missed_fraction * (d_ticks + d_missed)
+
+    def publish(self) -> None:
+        fields = status_fields(self.jiwy, self.counters, self.realtime)
+        try:
+            self.publisher.put(bus.encode_status(self.jiwy.config.robot, fields))
+            self.published += 1
+        except zenoh.ZError as exc:
+            log.warning("status not published: %s", bus.zenoh_message(exc))
+
+    def run(self) -> None:
+        self.boost()
+        while not self.stop.wait(self.interval):
+            self.publish()
+            if self.loop_healthy():
+                if self.notifier.watchdog():
+                    self.watchdogs += 1
+            else:
+                self.notifier.status("loop stalled or missing deadlines; watchdog not fed")
+
+
+def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
+               realtime_on: bool, status_rate: float, notifier: Notifier,
+               stop: threading.Event) -> dict[str, Any]:
+    cfg = jiwy.config
+    counters = Counters()
+    clock = jiwy.loop.clock
+    boost = HelperBoost(cfg.loop["helper_priority"] if realtime_on else None)
+
+    def on_position(sample: zenoh.Sample) -> None:
+        # Zenoh's thread: decode, aim, one reference store. Nothing here can block the loop.
+        boost()
+        counters.positions += 1
+        try:
+            message = bus.decode_position(sample.payload.to_bytes())
+        except bus.PayloadError as exc:
+            counters.bad_payloads += 1
+            counters.last_error = str(exc)
+            return
+        target = jiwy.aimer(message, clock())
+        if target is not None:
+            jiwy.targets.put(target)
+            counters.targets += 1
+
+    def on_token(sample: zenoh.Sample) -> None:
+        boost()
+        jiwy.source_alive.put(sample.kind == zenoh.SampleKind.PUT)
+
+    robot = cfg.robot
+    subscriber = session.declare_subscriber(bus.position_key(robot), on_position)
+    alive_sub = None
+    if cfg.targets["require_alive"]:
+        alive_sub = session.liveliness().declare_subscriber(
+            bus.alive_key(robot), on_token, history=True)
+    token = session.liveliness().declare_token(bus.jiwy_alive_key(robot))
+    publisher = bus.declare_json_publisher(session, bus.jiwy_status_key(robot))
+    rt_summary: dict[str, Any] = {}
+    status = StatusThread(jiwy, publisher, counters, rt_summary, notifier, status_rate,
+                          cfg.status["watchdog_max_missed_fraction"], stop, boost)
+    status.start()  # before entering real time: it must inherit normal priority
+    try:
+        jiwy.cycle.start()
+        loop_cfg = cfg.loop
+        rt = enter_realtime(
+            priority=loop_cfg["priority"] if realtime_on else None,
+            cpu=loop_cfg["cpu"] if realtime_on else None,
+            lock_memory=loop_cfg["lock_memory"] and realtime_on,
+            dma_latency=loop_cfg["dma_latency"] and realtime_on,
+            freeze_gc=loop_cfg["freeze_gc"] and realtime_on,
+            switch_interval_s=loop_cfg["switch_interval_us"] * 1e-6 if realtime_on else None,
+        )
+        rt_summary.update(rt.summary())
+        for warning in rt.warnings:
+            log.warning("%s", warning)
+        notifier.ready(f"following driverwom/{robot}/position at {loop_cfg['rate_hz']:g} Hz")
+        try:
+            jiwy.loop.run(duration_s, stop)
+        finally:
+            jiwy.hardware.close()
+            leave_realtime(rt)
+        notifier.stopping("motors off")
+    finally:
+        stop.set()
+        status.join(timeout=2.0)
+        summary = status_fields(jiwy, counters, rt_summary, histogram=False)
+        summary["peak_rss_mb"] = peak_rss_mb()
+        summary["status_published"] = status.published
+        summary["watchdogs_sent"] = status.watchdogs
+        # Shutdown steps may fail once the session is going away; none may mask the others.
+        with contextlib.suppress(zenoh.ZError):
+            publisher.put(bus.encode_status(robot, summary))
+        for entity in (publisher, token, subscriber, alive_sub):
+            if entity is not None:
+                with contextlib.suppress(zenoh.ZError):
+                    entity.undeclare()
+    return summary
+
+
+@click.command(
+    "jiwyd",
+    context_settings={"show_default": True, "max_content_width": 100},
+    epilog="Examples:\n\n\b\n"
+    "  jiwyd -c etc/driverwom/jiwy.json --robot demo\n"
+    "  jiwyd -c /etc/driverwom/jiwy.json --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:7448\n"
+    "  jiwyd -c etc/driverwom/jiwy.json --duration 10 --no-realtime\n",
+)
+@click.option("-c", "--config", "config_path", default=DEFAULT_CONFIG, envvar="JIWY_CONFIG",
+              type=click.Path(dir_okay=False), metavar="FILE", help="jiwy config (JSON).")
+@click.option("--robot", envvar="JIWY_ROBOT", metavar="NAME",
+              help="Follow driverwom/<NAME>/position [default: the config's robot].")
+@click.option("--zenoh", "zenoh_config", envvar="JIWY_ZENOH", type=click.Path(dir_okay=False),
+              metavar="FILE", help="Zenoh JSON5 config [default: connect to tcp/127.0.0.1:7447, "
+              f"listen on {DEFAULT_STATUS_LISTEN}].", show_default=False)
+@click.option("--listen", multiple=True, metavar="ENDPOINT", help="Listen here (repeatable).")
+@click.option("--connect", multiple=True, metavar="ENDPOINT", help="Connect here (repeatable).")
+@click.option("--hardware", "backend", metavar="BACKEND",
+              help="sim, mock or module:Class [default: the config's].", show_default=False)
+@click.option("--duration", type=click.FloatRange(min=0.0), metavar="SECONDS",
+              help="Stop after this long [default: run until SIGTERM].", show_default=False)
+@click.option("--status-rate", type=click.FloatRange(min=0.1, max=100.0), metavar="HZ",
+              help="Status messages per second [default: the config's].", show_default=False)
+@click.option("--no-realtime", is_flag=True,
+              help="Skip SCHED_FIFO, mlockall, CPU pinning, DMA latency and the GC freeze.")
+@click.option("-v", "--verbose", is_flag=True, help="Log debug messages.")
+def jiwyd(config_path: str, robot: str | None, zenoh_config: str | None, listen: tuple[str, ...],
+          connect: tuple[str, ...], backend: str | None, duration: float | None,
+          status_rate: float | None, no_realtime: bool, verbose: bool) -> None:
+    """Drive the JIWY pan/tilt camera at 1 kHz towards the position published on Zenoh."""
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="jiwyd: %(levelname)s: %(message)s", stream=sys.stderr)
+    cfg = load_jiwy_config(config_path)
+    if robot:
+        cfg = dataclasses.replace(cfg, robot=bus.check_robot(robot))
+    if backend:
+        cfg = dataclasses.replace(cfg, hardware={**cfg.hardware, "backend": backend})
+    zconfig = bus.load_zenoh_config(zenoh_config, zenoh_overrides(zenoh_config, listen, connect))
+    jiwy = assemble(cfg)
+    notifier = notifier_class()()
+    stop = threading.Event()
+    try:
+        with stop_on_signals(stop), bus.open_session_from(zconfig, zenoh_config) as session:
+            summary = run_daemon(jiwy, session, duration_s=duration,
+                                 realtime_on=not no_realtime,
+                                 status_rate=status_rate or cfg.status["rate_hz"],
+                                 notifier=notifier, stop=stop)
+    finally:
+        jiwy.hardware.close()
+        notifier.close()
+    click.echo(json.dumps(summary, separators=(",", ":")))
+    if summary["fault_bits"]:
+        log.error("stopped with faults: %s", "; ".join(summary["faults"]))
+
+
+def main() -> None:
+    """Console entry: one-line errors, no tracebacks, the error's exit code."""
+    try:
+        jiwyd.main(standalone_mode=False)
+    except click.exceptions.Abort:
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except DriverWomError as exc:
+        click.echo(f"jiwyd: {exc}", err=True)
+        sys.exit(exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except OSError as exc:
+        click.echo(f"jiwyd: {exc}", err=True)
+        sys.exit(1)
