@@ -7,6 +7,8 @@ Every option can also come from the environment (``DRIVERWOM_CONFIG``, ``DRIVERW
 
 from __future__ import annotations
 
+import threading
+
 import click
 
 from ..bus import default_robot_name
@@ -81,7 +83,7 @@ def daemon(config_path: str, device: str, robot: str, zenoh_config: str | None,
         address=address, port=port, comment=comment, loops=loops,
         engine={"model": model, "method": method, "filter": filter_},
     )
-    service = Daemon(options)
-    with stop_on_signals(service.stop):
-        code = service.run()
+    stop = threading.Event()
+    with stop_on_signals(stop):  # before anything opens, so SIGTERM always closes cleanly
+        code = Daemon(options, stop=stop).run()
     click.get_current_context().exit(code)

@@ -103,10 +103,11 @@ def build_engine(site: SiteConfig, options: DaemonOptions) -> Engine:
 class Daemon:
     """One run of the service; ``run()`` returns the process exit code."""
 
-    def __init__(self, options: DaemonOptions, notifier: Notifier | None = None) -> None:
+    def __init__(self, options: DaemonOptions, notifier: Notifier | None = None,
+                 stop: threading.Event | None = None) -> None:
         self.options = options
         self.notifier = notifier or Notifier()
-        self.stop = threading.Event()
+        self.stop = stop or threading.Event()
         self.health = Health()
         self.robot = bus.check_robot(options.robot)
         # fail fast, before any radio or file is touched, on a bad site or zenoh config

@@ -1,0 +1,256 @@
+"""The daemon as it runs on a robot: a real subprocess on the simulated radio, real Zenoh on
+loopback, a real subscriber in this process.
+
+"Lost nothing" is proven by counting, not timing: two status replies give the daemon's count
+of published positions and the scan time each count ends at, and the subscriber must hold
+exactly that many positions between those two times.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import re
+import signal
+import socket
+import statistics
+import subprocess
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+from zenoh_helpers import driverwom_cmd, endpoint, free_port, wait_for
+
+from driverwom import bus
+from driverwom.config import load_config
+
+ROOT = Path(__file__).resolve().parent.parent
+FLOOR8 = ROOT / "etc" / "driverwom" / "floor8.xml"
+ROBOT = "testbot"
+
+
+def zenoh_file(tmp_path: Path, port: int) -> Path:
+    """The daemon's side: listen on one loopback port, no scouting at all."""
+    path = tmp_path / "zenoh.json5"
+    path.write_text(
+        f"{{mode: 'peer', listen: {{endpoints: ['{endpoint(port)}']}},\n"
+        " scouting: {multicast: {enabled: false}, gossip: {enabled: false}}}\n"
+    )
+    return path
+
+
+class Daemon:
+    """``driverwom daemon`` as a subprocess; stderr kept for the failure message."""
+
+    def __init__(self, tmp_path: Path, port: int, *extra: str) -> None:
+        self.args = driverwom_cmd("daemon", "-c", str(FLOOR8), "-w", "sim", "--robot", ROBOT,
+                                  "--zenoh", str(zenoh_file(tmp_path, port)), *extra)
+        self.log = tmp_path / f"daemon-{port}.log"
+        self.proc: subprocess.Popen[bytes] | None = None
+
+    def start(self, env: dict[str, str] | None = None) -> Daemon:
+        with self.log.open("ab") as log:
+            self.proc = subprocess.Popen(self.args, stdout=log, stderr=log,
+                                         env={**os.environ, **(env or {})})
+        return self
+
+    def stop(self, sig: int = signal.SIGTERM) -> int:
+        assert self.proc is not None
+        self.proc.send_signal(sig)
+        return self.proc.wait(timeout=20)
+
+    def output(self) -> str:
+        return self.log.read_text(errors="replace")
+
+
+class Subscriber:
+    """A client session next to the daemon, keeping every decoded position it receives."""
+
+    def __init__(self, port: int) -> None:
+        overrides = bus.client_overrides([endpoint(port)])
+        overrides["scouting/gossip/enabled"] = False
+        self.session = bus.open_session(None, overrides)
+        self.positions: list[dict[str, Any]] = []
+        self.alive_events: list[zenoh.SampleKind] = []
+        self._lock = threading.Lock()
+        self.session.declare_subscriber(bus.position_key(ROBOT), self._on_position)
+        self.session.liveliness().declare_subscriber(bus.alive_key(ROBOT), self._on_alive,
+                                                     history=True)
+
+    def _on_position(self, sample: zenoh.Sample) -> None:
+        message = bus.decode_position(sample.payload.to_bytes())
+        with self._lock:
+            self.positions.append(message)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        self.alive_events.append(sample.kind)
+
+    def times(self) -> list[float]:
+        with self._lock:
+            return [p["t"] for p in self.positions]
+
+    def query(self, selector: str) -> list[zenoh.Sample]:
+        """Query until a reply comes: with no queryable known yet (the daemon is starting, or
+        its declaration is still on the way) a get ends at once with no replies."""
+        replies: list[zenoh.Sample] = []
+
+        def answered() -> bool:
+            replies[:] = [r.ok for r in self.session.get(selector, timeout=2.0) if r.ok]
+            return bool(replies)
+
+        assert wait_for(answered, 30, step=0.1), "status queryable never answered"
+        return replies
+
+    def status(self) -> dict[str, Any]:
+        reply = self.query(bus.status_key(ROBOT))[0]
+        assert reply.encoding == zenoh.Encoding.APPLICATION_JSON
+        return bus.decode_status(reply.payload.to_bytes())
+
+    def close(self) -> None:
+        self.session.close()
+
+
+@pytest.fixture
+def port() -> int:
+    return free_port()
+
+
+@pytest.fixture
+def subscriber(port: int) -> Iterator[Subscriber]:
+    sub = Subscriber(port)
+    yield sub
+    sub.close()
+
+
+def assert_nothing_lost_between_two_status_replies(sub: Subscriber) -> None:
+    first = sub.status()
+    assert wait_for(lambda: sub.status()["published"] >= first["published"] + 10, 20)
+    second = sub.status()
+    t1, t2 = first["last_published_t"], second["last_published_t"]
+    assert wait_for(lambda: any(t >= t2 for t in sub.times()), 10)  # in-flight ones arrived
+    between = [t for t in sub.times() if t1 < t <= t2]
+    assert len(between) == second["published"] - first["published"]
+
+
+def test_positions_flow_at_10_hz_the_status_answers_and_sigterm_ends_cleanly(
+    tmp_path, port, subscriber
+) -> None:
+    daemon = Daemon(tmp_path, port).start()
+    try:
+        assert wait_for(lambda: len(subscriber.times()) >= 30, 30), daemon.output()
+        times = subscriber.times()
+        assert all(b > a for a, b in itertools.pairwise(times))  # increasing t
+        assert 0.05 < statistics.median(b - a for a, b in itertools.pairwise(times)) < 0.2
+        position = subscriber.positions[-1]
+        assert position["robot"] == ROBOT and position["fix"] is True
+        macs = {ap.mac for ap in load_config(FLOOR8).aps}
+        assert set(position["aps"]) <= macs and position["aps"]
+
+        status = subscriber.status()
+        assert status["robot"] == ROBOT and status["pid"] == daemon.proc.pid
+        assert status["scans"] >= 30 and status["errors"] == 0 and status["last_error"] is None
+        assert 5.0 < status["rate_hz"] < 15.0
+        assert status["config"]["path"] == str(FLOOR8.resolve())
+        assert {ap["mac"] for ap in status["config"]["aps"]} == macs
+        assert set(status["aps_seen"]) <= macs and status["aps_seen"]
+        assert status["keys"]["position"] == bus.position_key(ROBOT)
+
+        assert_nothing_lost_between_two_status_replies(subscriber)
+        assert zenoh.SampleKind.PUT in subscriber.alive_events
+    finally:
+        code = daemon.stop(signal.SIGTERM)
+    assert code == 0, daemon.output()
+    assert wait_for(lambda: subscriber.alive_events[-1] == zenoh.SampleKind.DELETE, 10)
+    assert "stopped:" in daemon.output()
+
+
+def test_a_restarted_daemon_and_a_restarted_subscriber_lose_nothing_but_the_gap(
+    tmp_path, port, subscriber
+) -> None:
+    daemon = Daemon(tmp_path, port).start()
+    try:
+        assert wait_for(lambda: len(subscriber.times()) >= 5, 30), daemon.output()
+        assert daemon.stop(signal.SIGKILL) == -signal.SIGKILL
+        before = len(subscriber.times())
+        daemon.start()  # same port, same subscriber session: zenoh reconnects by itself
+        assert wait_for(lambda: len(subscriber.times()) >= before + 10, 30), daemon.output()
+        assert_nothing_lost_between_two_status_replies(subscriber)
+
+        subscriber.close()  # the subscriber goes away and a new one comes up
+        again = Subscriber(port)
+        try:
+            assert wait_for(lambda: len(again.times()) >= 5, 30)
+            assert_nothing_lost_between_two_status_replies(again)
+            times = again.times()
+            assert all(b > a for a, b in itertools.pairwise(times))
+        finally:
+            again.close()
+    finally:
+        assert daemon.stop(signal.SIGTERM) == 0, daemon.output()
+
+
+def test_sd_notify_ready_watchdog_keepalives_then_stopping(tmp_path, port) -> None:
+    notify_path = str(tmp_path / "notify")
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as systemd:
+        systemd.bind(notify_path)
+        systemd.settimeout(15)
+        daemon = Daemon(tmp_path, port).start(
+            {"NOTIFY_SOCKET": notify_path, "WATCHDOG_USEC": "400000"})  # ping every 0.2 s
+        messages: list[str] = []
+        try:
+            while sum(m == "WATCHDOG=1" for m in messages) < 5:
+                messages.append(systemd.recv(4096).decode())
+        finally:
+            code = daemon.stop(signal.SIGTERM)
+        systemd.settimeout(2)
+        try:
+            while True:
+                messages.append(systemd.recv(4096).decode())
+        except TimeoutError:
+            pass
+    assert code == 0, daemon.output()
+    fields = [m.split("\n")[0] for m in messages]
+    assert fields[0] == "READY=1", messages
+    assert fields.count("WATCHDOG=1") >= 5
+    assert fields[-1] == "STOPPING=1", messages
+    assert fields.index("READY=1") < fields.index("WATCHDOG=1") < fields.index("STOPPING=1")
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--zenoh", "{zenoh_bad}"], r"zenoh\.json5:2: zenoh config: expected"),
+        (["--zenoh", "/nonexistent/zenoh.json5"], "cannot read"),
+        (["--listen", "tcp/127.0.0.1:99999"], "cannot open zenoh session: invalid port"),
+        (["--robot", "a/b"], "robot name"),
+        (["-c", "/nonexistent.xml"], "nonexistent.xml"),
+    ],
+)
+def test_bad_start_is_a_one_line_error_and_non_zero_exit(tmp_path, args, expected) -> None:
+    bad = tmp_path / "zenoh.json5"
+    bad.write_text("{\n  mode: 'peer',,\n}\n")
+    args = [a.replace("{zenoh_bad}", str(bad)) for a in args]
+    base = ["daemon", "-c", str(FLOOR8), "-w", "sim", "--robot", ROBOT,
+            "--listen", endpoint(free_port())]
+    done = subprocess.run(driverwom_cmd(*base, *args), capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode not in (0, None)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert re.search(expected, lines[0]), lines[0]
+
+
+def test_status_reply_is_plain_json_for_any_zenoh_client(tmp_path, port, subscriber) -> None:
+    daemon = Daemon(tmp_path, port, "--listen", endpoint(port)).start()
+    try:
+        reply = subscriber.query("driverwom/*/status")[0]
+        assert str(reply.key_expr) == bus.status_key(ROBOT)
+        strict = json.loads(reply.payload.to_bytes(),
+                            parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+        assert strict["v"] == 1
+    finally:
+        assert daemon.stop(signal.SIGTERM) == 0
