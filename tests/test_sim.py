@@ -147,7 +147,7 @@ def test_mean_rssi_falls_with_distance_at_the_configured_exponent():
     slope, intercept = np.polyfit(10 * np.log10(distances), means, 1)
     assert slope == pytest.approx(-3.0, abs=0.1)  # office N = 3
     expected_at_1m = 20 + 2 + 2 - free_space_pl0(2437.0)
-    assert intercept == pytest.approx(expected_at_1m, abs=1.5)  # fading's mean is ~-0.5 dB
+    assert intercept == pytest.approx(expected_at_1m, abs=1.5)  # fading's mean is -0.95 dB
 
 
 def test_exponent_comes_from_the_config_first():

@@ -24,8 +24,8 @@ DEFAULT_CHANNELS_HZ = (2_437_000_000, 2_412_000_000, 2_462_000_000)
 class SimParams:
     """Parameters of the synthetic radio world and of the receiver's motion.
 
-    Propagation (eq. 3.1 and 3.3): received power = Power + AntenneGain + rx gain - L, with
-    L = PL(d0) + 10*N*log10(d/d0) + walls + floors + shadowing - fading.
+    Propagation (eq. 3.1 and 3.3): received power = Power + AntenneGain + rx gain - L + fading,
+    with L = PL(d0) + 10*N*log10(d/d0) + walls + floors + X_g (the correlated shadowing).
     """
 
     # --- path loss (eq. 3.3) ---
@@ -37,8 +37,8 @@ class SimParams:
     shadow_decorr_m: float = 3.0  # indoor decorrelation distances are 1-5 m
     shadow_decorr_s: float = 120.0  # slow drift at a standstill: people, doors, furniture
     # --- fast fading per scan (Rician; K in dB) ---
-    rician_k_los_db: float = 6.0  # line of sight: a strong direct ray, ~2-3 dB spread
-    rician_k_nlos_db: float = 0.0  # through a wall: direct ray as strong as the scatter
+    rician_k_los_db: float = 6.0  # line of sight: a strong direct ray, 3.3 dB spread
+    rician_k_nlos_db: float = 0.0  # through a wall: direct = scattered power, 5.1 dB
     # (-inf gives Rayleigh fading, K = 0)
     # --- receiver ---
     rx_sensitivity_dbm: float = -92.0  # typical 802.11b/g card at 1-2 Mbit/s beacons
