@@ -12,8 +12,7 @@ import threading
 import click
 
 from ..bus import default_robot_name
-from ..daemon import Daemon, DaemonOptions
-from ..daemon.service import configure_logging
+from ..daemon.service import Daemon, DaemonOptions, configure_logging
 from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
 from ..radios.base import DEFAULT_PERIOD_S
 from ..scanner import stop_on_signals
