@@ -99,3 +99,22 @@ def test_a_writer_that_cannot_open_closes_the_ones_already_open(tmp_path: Path) 
     # The XML writer was opened first; it was closed, so its file is a complete document.
     root = etree.parse(str(tmp_path / "walk.xml")).getroot()
     assert root.tag == "ScanEvent" and root.find("ScanOptions") is not None
+
+
+def test_aps_not_in_the_config_are_left_out_everywhere(tmp_path: Path) -> None:
+    stranger = Reading("02:DE:AD:BE:EF:00", -30, 2412000000)
+    known = Reading(CONFIG.macs()[2], -52, 2412000000)
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(("127.0.0.1", 0))
+    receiver.settimeout(5)
+    writers = open_writers(
+        UDP | XML | CSV, CONFIG, output=str(tmp_path / "k"), port=receiver.getsockname()[1]
+    )
+    for writer in writers:
+        writer.on_scan(Scan(7.0, (stranger, known)))
+        writer.close()
+    expected = [Scan(7.0, (known,))]
+    assert [decode_datagram(receiver.recv(65535))] == expected
+    receiver.close()
+    assert list(XmlReader(tmp_path / "k.xml")) == expected
+    assert list(CsvReader(tmp_path / "k.csv")) == expected

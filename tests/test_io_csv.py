@@ -200,3 +200,19 @@ def test_missing_recording_and_unwritable_output_are_one_line_errors(tmp_path: P
         CsvReader(tmp_path / "nope.csv")
     with pytest.raises(DriverWomError, match=r"cannot write CSV file .*no/such/dir"):
         CsvWriter(load_config(FLOOR8), tmp_path / "no/such/dir/x.csv")
+
+
+def test_spreadsheet_export_with_bom_and_crlf_reads(tmp_path: Path) -> None:
+    path = tmp_path / "excel.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + LISTING_B1.replace("\n", "\r\n").encode())
+    reader = CsvReader(path)
+    assert reader.created == "Fri May 16 14:50:22 2008"
+    assert list(reader) == LISTING_SCANS
+
+
+def test_comment_stays_on_the_title_line(tmp_path: Path) -> None:
+    writer = CsvWriter(load_config(FLOOR8), tmp_path / "c.csv", 'walk "A"\nthen back')
+    writer.close()
+    reader = CsvReader(tmp_path / "c.csv")
+    assert reader.comment == 'walk "A" then back'
+    assert reader.macs == [A4_90, A0_00, LAB]

@@ -58,11 +58,12 @@ def open_output(path: str | Path, what: str) -> IO[bytes]:
 
 
 def open_input(path: str | Path, binary: bool = False) -> IO:
-    """Open a recording for reading; undecodable bytes become U+FFFD rather than a traceback."""
+    """Open a recording for reading; a BOM is skipped (spreadsheet exports) and undecodable
+    bytes become U+FFFD rather than a traceback."""
     try:
         if binary:
             return open(path, "rb")
-        return open(path, encoding="utf-8", errors="replace")
+        return open(path, encoding="utf-8-sig", errors="replace")
     except OSError as err:
         raise RecordingError(f"cannot read recording {path}: {err.strerror}") from err
 
@@ -105,6 +106,7 @@ class CsvWriter(Listener):
         self._file = open_output(path, "CSV")
         stamp = time.ctime(time.time() if created is None else created)
         names = " ".join(f"{ap.mac} [{ap.name}]" for ap in config.aps)
+        comment = " ".join(comment.splitlines())  # a line break would end the title line
         columns = self._sep.join(
             ", ".join(c.format(i=i) for c in COLUMNS) for i in range(len(config.aps))
         )
