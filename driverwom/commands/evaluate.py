@@ -1,0 +1,98 @@
+"""``driverwom evaluate``: appendix D's Matlab evaluation as a command (see
+``driverwom.positioning.evaluate`` for what is counted and how)."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+import numpy as np
+
+from ..cli import UserError
+from ..config import load_config
+from ..errors import DriverWomError
+from ..positioning import evaluate as ev
+from ..positioning.dataset import Recording, load_recordings
+
+LONG_SCANS = 20000  # a bar is worth showing even in a log beyond this many scans
+
+
+def _heard(rec: Recording, names: list[str]) -> str:
+    heard = ~np.all(np.isnan(rec.rssi), axis=0)
+    return " ".join(n for n, h in zip(names, heard, strict=True) if h) or "none"
+
+
+def _describe(result: ev.RecordingResult, names: list[str]) -> str:
+    rec = result.recording
+    kind = "static point" if rec.static else "moving"
+    calibration = (f"calibrated on {len(result.calibrated_on)} other recording(s)"
+                   if result.calibrated_on else "config's own path-loss parameters")
+    return (f"{rec.path}: {len(rec)} scans, {kind}, APs heard: {_heard(rec, names)}; "
+            f"{calibration}")
+
+
+@click.command("evaluate")
+@click.option("-c", "--config", "config_path", required=True, metavar="FILE",
+              type=click.Path(dir_okay=False), help="Site config (AP-config XML).")
+@click.argument("paths", nargs=-1, required=True, metavar="PATH...")
+@click.option("--json", "json_path", metavar="FILE", type=click.Path(dir_okay=False),
+              help="Also write the numbers as JSON (schema in docs/evaluate.md).")
+@click.option("--plots", "plots_dir", metavar="DIR", type=click.Path(file_okay=False),
+              help="Write PNG figures (positions over the AP layout, error over time).")
+@click.option("--calibrate-on", "calibrate_on", multiple=True, metavar="PATH",
+              help="Calibrate on these recordings (or folders); they are not scored.")
+@click.option("--cv", default="auto", show_default=True, metavar="auto|none|leave-one-out|K",
+              help="Cross-validation when --calibrate-on is not given: calibrate on the other "
+                   "recordings (leave-one-out) or the other K-1 folds; 'auto' = leave-one-out "
+                   "for several recordings, none for one; 'none' = the config's parameters.")
+@click.option("--recordings/--no-recordings", "per_recording", default=True, show_default=True,
+              help="Print one table per recording before the aggregate.")
+def evaluate(config_path: str, paths: tuple[str, ...], json_path: str | None,
+             plots_dir: str | None, calibrate_on: tuple[str, ...], cv: str,
+             per_recording: bool) -> None:
+    """Score every path-loss model x trilateration method x filter on recordings with a
+    <rec>.truth.csv beside them (PATH: a recording or a folder of them)."""
+    try:
+        config = load_config(config_path)
+        recordings = load_recordings(config, paths)
+        training = load_recordings(config, calibrate_on) if calibrate_on else []
+        wanted = ev.combinations()
+        scored = len(ev.calibration_plan(recordings, training, cv))
+        from tqdm import tqdm
+
+        total_scans = sum(len(r) for r in recordings)
+        with tqdm(total=scored * len(wanted), unit="combination", file=sys.stderr,
+                  disable=not (sys.stderr.isatty() or total_scans > LONG_SCANS),
+                  desc="evaluate") as bar:
+            evaluation = ev.evaluate(config, recordings, training, cv, wanted, bar.update)
+    except DriverWomError as error:
+        raise UserError(error) from None
+    names = [ap.name for ap in config.aps]
+    if per_recording:
+        for result in evaluation.results:
+            click.echo(ev.format_table(ev.with_default_first(result.rows()),
+                                       _describe(result, names)))
+            click.echo()
+    aggregate = evaluation.aggregate()
+    click.echo(ev.format_table(
+        ev.with_default_first(aggregate),
+        f"aggregate over {len(evaluation.results)} recording(s), "
+        f"{sum(len(r.recording) for r in evaluation.results)} scans"))
+    click.echo(ev.summary(aggregate))
+    if json_path:
+        try:
+            with open(json_path, "w", encoding="utf-8") as out:
+                json.dump(evaluation.to_json(), out, indent=1)
+        except OSError as err:
+            raise UserError(DriverWomError(f"cannot write {json_path}: {err.strerror}")) from None
+        click.echo(f"wrote {json_path}")
+    if plots_dir:
+        from ..positioning.plots import write_plots
+
+        shown = list(dict.fromkeys((ev.DEFAULT, *ev.REPORT_COMBINATIONS)))
+        try:
+            written = write_plots(config, evaluation.results, shown, plots_dir)
+        except OSError as err:
+            raise UserError(DriverWomError(f"cannot write plots to {plots_dir}: {err}")) from None
+        click.echo(f"wrote {len(written)} figures to {plots_dir}")

@@ -1,0 +1,177 @@
+"""Calibration and the recording+truth loader, on real dataset files and on simulated radio."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from driverwom.commands.calibrate import calibrate as calibrate_command
+from driverwom.config import load_config
+from driverwom.errors import RecordingError
+from driverwom.io.csv import CsvWriter
+from driverwom.positioning import pathloss
+from driverwom.positioning.calibrate import (
+    MIN_SAMPLES_PER_AP,
+    calibrate,
+    write_calibrated_config,
+)
+from driverwom.positioning.dataset import Recording, expand_paths, load_recording
+from driverwom.sim import SimParams, simulate, write_truth_csv
+
+ROOT = Path(__file__).resolve().parents[1]
+FLOOR8 = ROOT / "etc" / "driverwom" / "floor8.xml"
+DATASETS = Path("/work/shared/datasets")
+WALK = DATASETS / "conference-room" / "walk1_13.csv"
+
+
+def write_sim_recording(directory: Path, name: str, config_path: Path = FLOOR8,
+                        scenario: str = "walk", n_scans: int = 400, seed: int = 1,
+                        params: SimParams | None = None, walls: bool = True) -> Path:
+    """A simulated recording (listing B.1 CSV) with its truth file beside it."""
+    config = load_config(config_path)
+    if not walls:
+        config = dataclasses.replace(config, walls=())
+    sim = simulate(config, scenario, n_scans=n_scans, period=0.1, seed=seed, params=params)
+    path = directory / f"{name}.csv"
+    writer = CsvWriter(config, path, comment=f"sim {scenario}")
+    for scan in sim.scans:
+        writer.on_scan(scan)
+    writer.close()
+    write_truth_csv(directory / f"{name}.truth.csv", sim.truth)
+    return path
+
+
+def test_loads_a_real_walk_in_config_order_with_truth_at_the_scans():
+    config = load_config(DATASETS / "conference-room" / "config.xml")
+    rec = load_recording(config, WALK)
+    truth = np.loadtxt(WALK.with_name("walk1_13.truth.csv"), delimiter=",", skiprows=1)
+    assert rec.rssi.shape == (len(truth), len(config.aps)) == rec.freq.shape
+    # first row of the file: -68, -80, (empty), -72, -79, -72, -80, -68
+    np.testing.assert_array_equal(rec.rssi[0, [0, 1, 3]], [-68, -80, -72])
+    assert math.isnan(rec.rssi[0, 2])
+    assert rec.freq[0, 0] == 5180e6
+    np.testing.assert_allclose(rec.timestamps, truth[:, 0])
+    np.testing.assert_allclose(rec.truth, truth[:, 1:])
+    assert not rec.static
+
+
+def test_single_truth_row_is_a_static_point():
+    config = load_config(DATASETS / "office-static" / "config.xml")
+    rec = load_recording(config, DATASETS / "office-static" / "point_10_2.csv")
+    assert rec.static and len(rec) == 60
+    np.testing.assert_allclose(rec.truth, np.tile([6.0, 1.2, 0.0], (60, 1)))
+
+
+def test_folder_expands_to_its_recordings_with_truth():
+    paths = expand_paths([DATASETS / "conference-room"])
+    assert len(paths) == 10
+    assert all(p.suffix == ".csv" and not p.name.endswith(".truth.csv") for p in paths)
+
+
+def test_truth_is_interpolated_between_rows(tmp_path):
+    rec_path = write_sim_recording(tmp_path, "w", n_scans=20)
+    truth = np.loadtxt(tmp_path / "w.truth.csv", delimiter=",", skiprows=1)
+    # keep every other truth row: the loader must interpolate the dropped ones back
+    np.savetxt(tmp_path / "w.truth.csv", truth[::2], delimiter=",", header="timestamp,x,y,z",
+               comments="")
+    rec = load_recording(load_config(FLOOR8), rec_path)
+    middle = (truth[0, 1:] + truth[2, 1:]) / 2
+    np.testing.assert_allclose(rec.truth[1], middle, atol=1e-6)
+
+
+def test_missing_truth_and_unknown_aps_are_one_line_errors(tmp_path):
+    config = load_config(FLOOR8)
+    rec_path = write_sim_recording(tmp_path, "w", n_scans=5)
+    (tmp_path / "w.truth.csv").unlink()
+    with pytest.raises(RecordingError, match="ground-truth file missing"):
+        load_recording(config, rec_path)
+    other = load_config(DATASETS / "office-static" / "config.xml")
+    with pytest.raises(RecordingError, match="APs not in the config") as err:
+        load_recording(other, WALK)
+    assert "\n" not in str(err.value)
+
+
+def test_calibration_recovers_simulated_exponent_and_pl0(tmp_path):
+    params = SimParams(exponent=2.5, shadow_sigma_db=3.0, rician_k_los_db=20.0,
+                       rician_k_nlos_db=20.0, dropout=0.0, weak_dropout=0.0)
+    paths = [write_sim_recording(tmp_path, f"w{s}", n_scans=1500, seed=s, params=params,
+                                 walls=False) for s in (1, 2, 3)]
+    config = dataclasses.replace(load_config(FLOOR8), walls=())
+    result = calibrate(config, [load_recording(config, p) for p in paths])
+    for fit, ap in zip(result.aps, config.aps, strict=True):
+        assert fit.source == "per-AP" and fit.n > 4000
+        assert fit.exponent == pytest.approx(2.5, abs=0.3), fit
+        assert fit.pl0 == pytest.approx(float(pathloss.free_space_pl0(ap.freq_hz / 1e6)),
+                                        abs=3.0), fit
+        assert 1.0 <= fit.sigma <= 6.0
+
+
+def _synthetic(config, positions, exponent, pl0, heard_mask=None, seed=0) -> Recording:
+    rng = np.random.default_rng(seed)
+    anchors = np.array([ap.position for ap in config.aps])
+    d = np.linalg.norm(positions[:, None, :] - anchors[None], axis=2)
+    eirp = np.array([ap.power_dbm + ap.gain_dbi for ap in config.aps]) + config.rx_gain_dbi
+    rssi = eirp - (pl0 + 10 * exponent * np.log10(d)) + rng.normal(0, 2.0, d.shape)
+    if heard_mask is not None:
+        rssi[:, ~heard_mask] = np.nan
+    m = len(positions)
+    return Recording("synthetic.csv", np.arange(m) * 0.1, rssi, np.full(rssi.shape, 2.437e9),
+                     positions, False)
+
+
+def test_rarely_heard_ap_gets_the_common_fit_and_exponents_are_clamped():
+    config = load_config(FLOOR8)
+    rng = np.random.default_rng(3)
+    positions = np.column_stack([rng.uniform(10, 45, 400), rng.uniform(0, 12, 400),
+                                 np.ones(400)])
+    heard = np.array([True, True, False])
+    rec = _synthetic(config, positions, 9.0, 40.0, heard)  # implausible exponent 9
+    few = _synthetic(config, positions[: MIN_SAMPLES_PER_AP - 1], 9.0, 40.0, seed=4)
+    result = calibrate(config, [rec, few])
+    assert result.aps[2].source.startswith("common") and result.aps[2].n == MIN_SAMPLES_PER_AP - 1
+    assert all(f.exponent == 6.0 and f.clamped for f in result.aps[:2])
+
+
+def test_written_config_loads_and_keeps_every_original_field(tmp_path):
+    config = load_config(FLOOR8)
+    rec = load_recording(config, write_sim_recording(tmp_path, "w", n_scans=300))
+    result = calibrate(config, [rec])
+    out = tmp_path / "calibrated.xml"
+    write_calibrated_config(FLOOR8, result, out)
+    again = load_config(out)
+    assert again.units == "cm" and again.zones == config.zones and again.places == config.places
+    assert again.walls == config.walls and again.rx_gain_dbi == config.rx_gain_dbi
+    for new, old, fit in zip(again.aps, config.aps, result.aps, strict=True):
+        assert dataclasses.replace(new, pathloss=old.pathloss, line=old.line) == old
+        assert new.pathloss.model == "log-distance" and new.pathloss.d0 == 1.0
+        assert new.pathloss.exponent == pytest.approx(fit.exponent, abs=1e-3)
+        assert new.pathloss.pl0 == pytest.approx(fit.pl0, abs=1e-3)
+    # calibrating the calibrated file replaces <PathLoss>, never duplicates it
+    write_calibrated_config(out, result, tmp_path / "twice.xml")
+    assert (tmp_path / "twice.xml").read_text().count("<PathLoss") == len(config.aps)
+
+
+def test_cli_prints_fit_per_ap_and_writes_config(tmp_path):
+    rec = write_sim_recording(tmp_path, "w", n_scans=300)
+    out = tmp_path / "cal.xml"
+    result = CliRunner().invoke(calibrate_command, ["-c", str(FLOOR8), str(rec), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    for name in ("AP-8242", "AP-8252", "AP-Lab", "pooled"):
+        assert name in result.output
+    assert load_config(out).aps[0].pathloss.model == "log-distance"
+
+
+def test_cli_missing_truth_is_one_line_and_nonzero(tmp_path):
+    rec = write_sim_recording(tmp_path, "w", n_scans=5)
+    (tmp_path / "w.truth.csv").unlink()
+    result = CliRunner().invoke(calibrate_command,
+                                ["-c", str(FLOOR8), str(rec), "-o", str(tmp_path / "o.xml")])
+    assert result.exit_code != 0
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "ground-truth file missing" in lines[0]
+    assert not (tmp_path / "o.xml").exists()
