@@ -1,0 +1,167 @@
+"""``driverwom listen`` as a real subprocess against a real publisher session in this process."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+from zenoh_helpers import driverwom_cmd, endpoint, free_port, listener_overrides
+
+from driverwom import bus
+from driverwom.commands.listen import CLEAR, Table, event, summary
+from driverwom.commands.listen import Arrival as ListenArrival
+from driverwom.scan import Reading, Scan
+
+ROBOT = "r7"
+
+
+@dataclass
+class Est:
+    timestamp: float
+    fix: bool = True
+    x: float = 3.0
+    y: float = 4.0
+    z: float = float("nan")
+    cov: np.ndarray = field(default_factory=lambda: np.diag([0.04, 0.09]))
+    method: str = "gauss-newton+kalman"
+    aps: tuple[str, ...] = ("00:07:0E:15:A4:90",)
+    zone: str | None = "Lab"
+
+
+@contextmanager
+def publishing(port: int) -> Iterator[threading.Event]:
+    """A daemon-like peer on ``port``: liveliness token, then position + scan + one bad
+    payload every 50 ms until the block ends."""
+    stop = threading.Event()
+    with bus.open_session(None, listener_overrides(port)) as session:
+        token = session.liveliness().declare_token(bus.alive_key(ROBOT))
+        position = bus.declare_json_publisher(session, bus.position_key(ROBOT))
+        scan = bus.declare_json_publisher(session, bus.scan_key(ROBOT))
+        room = bus.declare_json_publisher(session, bus.room_key(ROBOT))
+
+        def loop() -> None:
+            while not stop.wait(0.05):
+                now = time.time()
+                position.put(bus.encode_position(ROBOT, Est(now)))
+                scan.put(bus.encode_scan(ROBOT, Scan(now, (Reading("00:07:0E:15:A4:90", -50.0,
+                                                                   2437000000),))))
+                room.put(b"{broken")
+
+        thread = threading.Thread(target=loop, daemon=True)
+        thread.start()
+        try:
+            yield stop
+        finally:
+            stop.set()
+            thread.join()
+            token.undeclare()
+
+
+def run_listen(port: int, *args: str, timeout: float = 60) -> list[dict]:
+    done = subprocess.run(driverwom_cmd("listen", "--connect", endpoint(port), *args),
+                          capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, done.stderr
+    return [json.loads(line) for line in done.stdout.splitlines()]
+
+
+def test_piped_output_is_one_json_object_per_line_with_every_kind() -> None:
+    port = free_port()
+    with publishing(port):
+        lines = run_listen(port, "--robot", ROBOT, "-n", "30")
+    assert len(lines) == 30
+    kinds = {line["kind"] for line in lines}
+    assert {"alive", "position", "scan", "room"} <= kinds
+    alive = next(line for line in lines if line["kind"] == "alive")
+    assert alive == {**alive, "key": bus.alive_key(ROBOT), "data": {"alive": True}}
+    position = next(line for line in lines if line["kind"] == "position")
+    assert position["data"]["x"] == 3.0 and position["data"]["z"] is None
+    assert position["data"]["cov"] == [[0.04, 0.0], [0.0, 0.09]]
+    bad = next(line for line in lines if line["kind"] == "room")
+    assert "not JSON" in bad["error"] and "data" not in bad  # reported, and listen went on
+
+
+def test_key_filter_and_no_alive() -> None:
+    port = free_port()
+    with publishing(port):
+        lines = run_listen(port, "--key", "driverwom/*/position", "--no-alive", "-n", "5")
+    assert {line["key"] for line in lines} == {bus.position_key(ROBOT)}
+
+
+def test_listen_started_first_picks_up_the_daemon_when_it_comes() -> None:
+    port = free_port()
+    proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port), "-n", "3",
+                                          "--no-alive"), stdout=subprocess.PIPE, text=True)
+    time.sleep(1.5)  # nobody listens on the port yet: listen keeps retrying
+    assert proc.poll() is None
+    with publishing(port):
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0
+    assert len(out.splitlines()) == 3
+
+
+def test_sigterm_ends_listen_cleanly() -> None:
+    port = free_port()
+    with publishing(port):
+        proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port)),
+                                stdout=subprocess.PIPE, text=True)
+        first = proc.stdout.readline()  # it is up and printing
+        proc.send_signal(signal.SIGTERM)
+        rest, _ = proc.communicate(timeout=20)
+    assert json.loads(first)["key"].startswith(f"driverwom/{ROBOT}/")
+    assert proc.returncode == 0
+    assert all(json.loads(line) for line in rest.splitlines())  # no half line at the end
+
+
+def test_table_is_forced_with_table_even_when_piped() -> None:
+    port = free_port()
+    with publishing(port):
+        proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port), "--table"),
+                                stdout=subprocess.PIPE, text=True)
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0
+    last = out.split(CLEAR)[-1]
+    assert bus.position_key(ROBOT) in last and "x=3.00 y=4.00" in last and "zone=Lab" in last
+
+
+def test_table_rows_summarise_each_kind() -> None:
+    now = time.time()
+
+    def line(key: str, payload: bytes, kind: str = "sample", alive: bool = True) -> dict:
+        return event(ListenArrival(key, kind, payload, now, alive))
+
+    table = Table()
+    table.add(line(bus.position_key("a"), bus.encode_position("a", Est(now))))
+    table.add(line(bus.position_key("b"), bus.encode_position("b", Est(now, fix=False))))
+    table.add(line(bus.room_key("a"), bus.encode_room("a", now, "Lab", "Hallway")))
+    table.add(line(bus.alive_key("a"), b"", kind="alive", alive=False))
+    text = table.render(now + 1.0)
+    assert "x=3.00 y=4.00 z=0.00 m ±0.20/0.30" in text
+    assert "no fix (gauss-newton+kalman, 1 APs)" in text
+    assert "Hallway -> Lab" in text
+    assert "GONE" in text
+    assert summary({"kind": "room", "error": "room: not JSON"}).startswith("!")
+    assert text.splitlines()[2].startswith(bus.alive_key("a"))  # rows sorted by key
+
+
+def test_a_daemon_going_away_is_an_alive_false_line() -> None:
+    port = free_port()
+    proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port), "--key",
+                                          bus.alive_key(ROBOT)), stdout=subprocess.PIPE, text=True)
+    try:
+        with publishing(port):
+            came = json.loads(proc.stdout.readline())
+        went = json.loads(proc.stdout.readline())  # the token was undeclared on the way out
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=20)
+    assert (came["kind"], came["data"]) == ("alive", {"alive": True})
+    assert (went["kind"], went["data"]) == ("alive", {"alive": False})
