@@ -22,7 +22,12 @@ from .radios import DEFAULT_PERIOD_S, open_radio, parse_device
 from .scanner import run_scan_loop, stop_on_signals
 
 # subcommand name -> "module:attribute" of its click command
-SUBCOMMANDS: dict[str, str] = {}
+SUBCOMMANDS: dict[str, str] = {
+    "calibrate": "driverwom.commands.calibrate:calibrate",
+    "daemon": "driverwom.commands.daemon:daemon",
+    "evaluate": "driverwom.commands.evaluate:evaluate",
+    "listen": "driverwom.commands.listen:listen",
+}
 
 CHANNEL_HELP = "Output channel bit mask: 1 screen, 2 network (UDP), 4 XML file, 8 CSV file."
 
@@ -118,8 +123,8 @@ def cli(ctx: click.Context, config_path: str | None, device: str | None, mask: i
             for writer in writers:
                 writer.close()
     files = ", ".join(output_paths(mask, output).values())
-    click.echo(f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s "
-               f"({stats.rate_hz:.1f} Hz){' -> ' + files if files else ''}", err=True)
+    click.echo(f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s, scan timestamps at "
+               f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}", err=True)
 
 
 def main() -> None:

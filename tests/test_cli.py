@@ -117,7 +117,10 @@ def test_sigterm_closes_files_cleanly(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen([DRIVERWOM, "-c", FLOOR8, "-w", "sim", "-C", "12", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    time.sleep(1.5)
+    csv = out.with_suffix(".csv")
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not (csv.exists() and len(csv_rows(csv)) >= 5):
+        time.sleep(0.05)  # rows flowing = handlers installed and the loop running
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
