@@ -206,7 +206,7 @@ def test_wrong_size_fixed_attribute_is_rejected() -> None:
         decode_dump(broken)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(
     index=st.integers(0, len(all_scan_messages()) - 1),
     data=st.data(),

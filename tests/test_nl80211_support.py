@@ -222,7 +222,10 @@ class FakeKernel:
         self.trigger_errors: deque[int] = deque()  # errno per coming trigger; empty = accept
         self.always_refuse_trigger = 0  # errno for every trigger (EBUSY, EPERM, ...), 0 = none
         self.dump_errors: deque[int] = deque()
-        self.scan_outcome = "complete"  # complete | abort | hang: what a triggered scan does
+        self.truncate_next_dump = False  # cut one BSS datagram short, as a corrupt reply
+        # what a triggered scan does: complete (NEW_SCAN_RESULTS event), abort (SCAN_ABORTED),
+        # silent (completes, its event is lost), hang (never ends: later triggers get EBUSY)
+        self.scan_outcome = "complete"
         self.refresh_on_scan = True  # a completed scan re-observes the cached BSS it covered
         self.requests: list[nl80211cmd] = []
         self.memberships: list[object] = []
@@ -337,6 +340,9 @@ class FakeKernel:
                 seen_ms_ago=(now - entry.observed_ns) // 1_000_000,
             )
             replies.append(with_header(message, seq, pid))
+        if self.truncate_next_dump and self.cache:
+            self.truncate_next_dump = False
+            replies[-1] = replies[-1][:-7]
         replies.append(done_reply(seq, pid))
         return replies
 
@@ -351,6 +357,8 @@ class FakeKernel:
             for entry in self.cache.values():
                 if not covered or entry.freq_mhz in covered:
                     entry.observed_ns = boottime_ns()
+        if self.scan_outcome == "silent":
+            return []
         return [scan_event("NL80211_CMD_NEW_SCAN_RESULTS", self.ifindex)]
 
 

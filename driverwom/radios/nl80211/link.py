@@ -13,6 +13,7 @@ Errors arrive as pyroute2's ``NetlinkError(code)``; a missing reply as ``LinkTim
 from __future__ import annotations
 
 import select
+import struct
 import time
 from typing import Any, NamedTuple
 
@@ -47,6 +48,9 @@ RECV_BUFSIZE = 65536  # the kernel sizes dump datagrams to the reader's buffer, 
 REPLY_TIMEOUT_S = 1.0  # the kernel answers in microseconds; a second means it never will
 
 
+_NLA_U32 = struct.Struct("=HHI")
+
+
 class LinkTimeout(Exception):
     """The kernel did not answer a request in time."""
 
@@ -58,19 +62,14 @@ class ScanEvent(NamedTuple):
     ifindex: int | None
 
 
-class ScanRequest(nl80211cmd):
-    """``nl80211cmd`` whose SCAN_FREQUENCIES is the kernel's nested u32 list.
+def nested_u32s(values: list[int]) -> bytes:
+    """A nested attribute list of u32s (types 1..n), as the kernel reads SCAN_FREQUENCIES.
 
-    pyroute2 0.9.7 maps it as an opaque ``hex`` blob; ``*uint32`` encodes each frequency (MHz)
-    as its own attribute, as iw does.
+    pyroute2 0.9.7 maps NL80211_ATTR_SCAN_FREQUENCIES as an opaque ``hex`` blob, so the nest is
+    built here and handed to it as bytes (a subclass with ``*uint32`` would be cleaner, but
+    pyroute2 caches compiled attribute maps per class hierarchy and ignores the override).
     """
-
-    nla_map = tuple(
-        ("NL80211_ATTR_SCAN_FREQUENCIES", "*uint32")
-        if name == "NL80211_ATTR_SCAN_FREQUENCIES"
-        else (name, kind)
-        for name, kind in nl80211cmd.nla_map
-    )
+    return b"".join(_NLA_U32.pack(8, index, value) for index, value in enumerate(values, 1))
 
 
 class Nl80211Link:
@@ -112,8 +111,8 @@ class Nl80211Link:
             ["NL80211_ATTR_SCAN_SSIDS", [""]],
         ]
         if freqs_mhz:
-            attrs.append(["NL80211_ATTR_SCAN_FREQUENCIES", list(freqs_mhz)])
-        self._request(self._message(CMD_TRIGGER_SCAN, attrs, ScanRequest), NLM_F_ACK)
+            attrs.append(["NL80211_ATTR_SCAN_FREQUENCIES", nested_u32s(freqs_mhz)])
+        self._request(self._message(CMD_TRIGGER_SCAN, attrs), NLM_F_ACK)
 
     def dump_scan(self, ifindex: int, wanted: frozenset[bytes] | None) -> list[Bss]:
         """The kernel's BSS cache for ``ifindex`` (GET_SCAN dump), only ``wanted`` BSSIDs if set."""
@@ -132,10 +131,8 @@ class Nl80211Link:
 
     # -- plumbing -------------------------------------------------------------------------------
 
-    def _message(
-        self, cmd: int, attrs: list[list[Any]], cls: type[nl80211cmd] = nl80211cmd
-    ) -> nl80211cmd:
-        msg = cls()
+    def _message(self, cmd: int, attrs: list[list[Any]]) -> nl80211cmd:
+        msg = nl80211cmd()
         msg["cmd"] = cmd
         msg["version"] = 1
         msg["attrs"] = attrs

@@ -180,7 +180,6 @@ class Nl80211Radio(Radio):
             if session is None:
                 return
             self._link, ifindex = session
-            self.stats.mode = "dump-only" if self._dump_only else "scanning"
             try:
                 while pacer.wait():
                     yield self._one_scan(self._link, ifindex)
@@ -235,6 +234,9 @@ class Nl80211Radio(Radio):
         read_ns = boottime_ns()
         stamp = time.time()
         self.stats.dumps += 1
+        if self.stats.mode == "down":
+            self.stats.mode = "dump-only" if self._dump_only else "scanning"
+            log.warning("%s: back", self.ifname)
         if self._wanted is not None:
             self._learn_channels(entries)
         readings = []

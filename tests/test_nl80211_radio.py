@@ -1,0 +1,352 @@
+"""Nl80211Radio end to end: pyroute2's real NL80211 socket against a fake kernel end.
+
+Every request is encoded by pyroute2 and read back by the fake kernel with pyroute2's parser;
+every reply is netlink bytes in the kernel's layout built from the captured messages
+(see test_nl80211_support.py). Nothing in the radio is replaced but its socket factory.
+"""
+
+from __future__ import annotations
+
+import errno
+import itertools
+import logging
+import os
+import socket
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from test_nl80211_support import (
+    FakeKernel,
+    fds_open,
+    iw_scan_messages,
+    nested_u32s,
+    radio_on,
+    wl_scan_message,
+)
+
+from driverwom.config import SiteConfig, load_config, parse_config
+from driverwom.errors import RadioError
+from driverwom.radios import open_radio
+from driverwom.radios.nl80211 import Nl80211Radio
+from driverwom.scan import Scan
+
+FLOOR8 = Path(__file__).resolve().parent.parent / "etc" / "driverwom" / "floor8.xml"
+AP_8242, AP_8252, AP_LAB = "00:07:0E:15:A4:90", "00:07:0E:15:A0:00", "00:17:31:D6:94:F5"
+STRANGER = "14:22:DB:00:B6:65"  # in the cache, not in the config
+LOGGER = "driverwom.radios.nl80211.radio"
+
+
+@pytest.fixture
+def site() -> SiteConfig:
+    return load_config(FLOOR8)
+
+
+@pytest.fixture
+def kernel() -> Iterator[FakeKernel]:
+    k = FakeKernel()
+    yield k
+    k.close()
+
+
+def stocked(kernel: FakeKernel) -> FakeKernel:
+    """floor8's three APs and one stranger, on floor8's channels (2437, 2462, 2412 MHz)."""
+    iw = iw_scan_messages()
+    kernel.add_bss(wl_scan_message(), AP_8242, 2437, -6100)  # LAST_SEEN_BOOTTIME capture
+    kernel.add_bss(iw[0], AP_8252, 2462, -7000)  # SEEN_MS_AGO-only capture
+    kernel.add_bss(iw[2], AP_LAB, 2412, -5000)
+    kernel.add_bss(iw[1], STRANGER, 2437, -4000)
+    return kernel
+
+
+def take(radio: Nl80211Radio, count: int) -> list[Scan]:
+    stop = threading.Event()
+    scans = radio.scans(stop)
+    try:
+        return list(itertools.islice(scans, count))
+    finally:
+        scans.close()
+
+
+def macs(scans: list[Scan]) -> list[list[str]]:
+    return [sorted(r.mac for r in s.readings) for s in scans]
+
+
+# -- start-up ------------------------------------------------------------------------------------
+
+
+def test_this_machine_without_wlan_gets_one_line_and_no_leaked_socket(site: SiteConfig) -> None:
+    has_wlan = os.path.isdir("/sys/class/ieee80211") and os.listdir("/sys/class/ieee80211")
+    before = fds_open()
+    for _ in range(5):
+        with pytest.raises(RadioError) as caught:
+            Nl80211Radio(site, "wlan0-not-here" if has_wlan else "wlan0")
+        message = str(caught.value)
+        assert "\n" not in message
+        if not has_wlan:
+            assert message == "wlan0: no nl80211 on this machine (no WLAN driver loaded)"
+    assert fds_open() == before
+
+
+def test_open_radio_picks_this_backend_for_an_interface_name(site: SiteConfig) -> None:
+    with pytest.raises(RadioError, match=r"^wlan0: "):
+        open_radio("wlan0", site)
+
+
+def test_nl80211_family_absent_closes_the_socket(site: SiteConfig, kernel: FakeKernel) -> None:
+    kernel.family_present = False
+    with pytest.raises(RadioError, match=r"^wlo1: no nl80211 on this machine"):
+        radio_on(kernel, site)
+    assert kernel.open_ends() == 0
+
+
+def test_unknown_interface_lists_the_ones_there_are(site: SiteConfig, kernel: FakeKernel) -> None:
+    names = ", ".join(name for _, name in socket.if_nameindex())
+    with pytest.raises(RadioError) as caught:
+        radio_on(kernel, site, "wlan9")
+    assert str(caught.value) == f"wlan9: no such network interface (have: {names})"
+    assert kernel.open_ends() == 0
+
+
+def test_wired_interface_is_not_wireless(site: SiteConfig, kernel: FakeKernel) -> None:
+    with pytest.raises(RadioError) as caught:
+        radio_on(kernel, site, "lo")
+    assert str(caught.value) == "lo: not a wireless interface (wireless: wlo1)"
+    assert kernel.open_ends() == 0
+
+
+def test_start_up_probe_joins_scan_group_and_closes(site: SiteConfig, kernel: FakeKernel) -> None:
+    radio = radio_on(kernel, site)
+    assert kernel.memberships == [7]  # the fake family's 'scan' group, joined via pyroute2
+    assert len(kernel.commands("NL80211_CMD_GET_INTERFACE")) == 1
+    assert kernel.open_ends() == 0
+    radio.close()
+
+
+# -- what gets reported --------------------------------------------------------------------------
+
+
+def test_fresh_observations_once_configured_aps_only(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel).refresh_on_scan = False  # the cache only changes when the test says so
+    kernel.add_bss(iw_scan_messages()[3], "00:17:31:D6:94:F5".replace("F5", "F6"), 2412, -1)
+    radio = radio_on(kernel, site, period=0.01)
+    scans = take(radio, 4)
+    assert macs(scans) == [sorted([AP_8242, AP_8252, AP_LAB]), [], [], []]
+    first = scans[0].by_mac()
+    lab, hall = first[AP_LAB], first[AP_8242]
+    assert (lab.rssi_dbm, lab.freq_hz, lab.ssid) == (-50.0, 2_412_000_000, "Hook 'em Horns")
+    assert (hall.rssi_dbm, hall.freq_hz, hall.ssid) == (-61.0, 2_437_000_000, "Test-WIFI")
+    assert first[AP_8252].ssid == "Rowan's Desk"
+    assert all(0.0 <= r.age_s < 0.5 for r in scans[0].readings)
+    assert kernel.open_ends() == 0
+
+    kernel.hear(AP_8242, -5500)  # a new beacon of one AP
+    (again,) = take(radio, 1)
+    assert [(r.mac, r.rssi_dbm) for r in again.readings] == [(AP_8242, -55.0)]
+
+
+def test_old_cache_entries_are_not_a_first_reading(site: SiteConfig, kernel: FakeKernel) -> None:
+    kernel.refresh_on_scan = False
+    kernel.add_bss(wl_scan_message(), AP_8242, 2437, -6100, age_ms=20_000)
+    kernel.add_bss(iw_scan_messages()[0], AP_8252, 2462, -7000, age_ms=20_000)
+    radio = radio_on(kernel, site, period=0.01)
+    assert macs(take(radio, 2)) == [[], []]
+    kernel.hear(AP_8252)
+    assert macs(take(radio, 1)) == [[AP_8252]]
+
+
+def test_all_aps_reports_strangers_and_scans_every_channel(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
+    stocked(kernel)
+    radio = radio_on(kernel, site, period=0.01, all_aps=True)
+    (scan,) = take(radio, 1)
+    assert sorted(r.mac for r in scan.readings) == sorted([AP_8242, AP_8252, AP_LAB, STRANGER])
+    (trigger,) = kernel.commands("NL80211_CMD_TRIGGER_SCAN")
+    assert trigger.get_attr("NL80211_ATTR_SCAN_FREQUENCIES") is None
+
+
+def test_scans_are_stamped_with_wall_clock_time(site: SiteConfig, kernel: FakeKernel) -> None:
+    import time
+
+    stocked(kernel)
+    before = time.time()
+    scans = take(radio_on(kernel, site, period=0.01), 3)
+    after = time.time()
+    stamps = [s.timestamp for s in scans]
+    assert before <= stamps[0] <= stamps[1] <= stamps[2] <= after
+
+
+# -- the 10 Hz mechanism -------------------------------------------------------------------------
+
+
+def test_trigger_is_active_restricted_to_config_channels_without_flush(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
+    stocked(kernel)
+    take(radio_on(kernel, site, period=0.01), 3)
+    triggers = kernel.commands("NL80211_CMD_TRIGGER_SCAN")
+    assert triggers
+    for trigger in triggers:
+        assert trigger.get_attr("NL80211_ATTR_IFINDEX") == 3
+        assert nested_u32s(trigger.get_attr("NL80211_ATTR_SCAN_FREQUENCIES")) == [2412, 2437, 2462]
+        assert trigger.get_attr("NL80211_ATTR_SCAN_SSIDS") == [""]  # wildcard: active scan
+        assert trigger.get_attr("NL80211_ATTR_SCAN_FLAGS") is None  # above all, no FLUSH
+
+
+def test_each_completed_scan_gives_one_new_reading(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel)
+    radio = radio_on(kernel, site, period=0.01)
+    scans = take(radio, 12)
+    heard = [r.mac for s in scans for r in s.readings]
+    assert radio.stats.completed >= 3
+    # every completed scan re-observes each AP once; a cached entry is never reported twice.
+    # LAST_SEEN_BOOTTIME is exact: one reading per observation (+ the cache's first one) ...
+    assert heard.count(AP_8242) == radio.stats.completed + 1
+    # ... SEEN_MS_AGO is not: observations closer than its slack (12 ms; these fake scans
+    # finish every 10 ms, real ones every >= 60 ms) merge, but none is ever reported twice
+    assert 2 <= heard.count(AP_LAB) <= radio.stats.completed + 1
+    assert radio.stats.triggered == len(kernel.commands("NL80211_CMD_TRIGGER_SCAN"))
+    assert radio.stats.dumps == 12 == len(kernel.commands("NL80211_CMD_GET_SCAN"))
+    assert (radio.stats.aborted, radio.stats.busy, radio.stats.errors) == (0, 0, 0)
+
+
+def test_config_without_freq_does_one_full_scan_then_learns_channels(
+    kernel: FakeKernel, tmp_path: Path
+) -> None:
+    xml = "".join(
+        f"<AP><ID>{mac}</ID><Name>{name}</Name><Desc/><X>0</X><Y>0</Y><Z>0</Z>"
+        f"<AntenneGain>2</AntenneGain><Power>20</Power></AP>"
+        for mac, name in [(AP_8242, "a"), (AP_8252, "b")]
+    )
+    site = parse_config(f"<AP-config>{xml}</AP-config>".encode())
+    kernel.add_bss(wl_scan_message(), AP_8242, 2437, -6100)
+    kernel.add_bss(iw_scan_messages()[0], AP_8252, 5180, -7000)
+    take(radio_on(kernel, site, period=0.01), 6)
+    triggers = kernel.commands("NL80211_CMD_TRIGGER_SCAN")
+    assert len(triggers) >= 2
+    assert triggers[0].get_attr("NL80211_ATTR_SCAN_FREQUENCIES") is None  # full scan first
+    for later in triggers[1:]:
+        assert nested_u32s(later.get_attr("NL80211_ATTR_SCAN_FREQUENCIES")) == [2437, 5180]
+
+
+# -- trouble -------------------------------------------------------------------------------------
+
+
+def test_ebusy_keeps_reading_the_cache(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel).always_refuse_trigger = errno.EBUSY  # NetworkManager is scanning
+    radio = radio_on(kernel, site, period=0.01)
+    stop = threading.Event()
+    scans = radio.scans(stop)
+    first, second = next(scans), next(scans)
+    kernel.hear(AP_LAB, -4200)  # their scan refreshed one AP in the shared cache
+    third = next(scans)
+    scans.close()
+    assert len(first.readings) == 3 and second.readings == ()
+    assert [(r.mac, r.rssi_dbm) for r in third.readings] == [(AP_LAB, -42.0)]
+    assert radio.stats.busy == 3 and radio.stats.triggered == 0 and radio.stats.dumps == 3
+    assert radio.stats.mode == "scanning"
+
+
+def test_eperm_switches_to_dump_only_with_one_warning(
+    site: SiteConfig, kernel: FakeKernel, caplog: pytest.LogCaptureFixture
+) -> None:
+    stocked(kernel).always_refuse_trigger = errno.EPERM
+    radio = radio_on(kernel, site, period=0.01)
+    with caplog.at_level(logging.WARNING, logger=LOGGER):
+        scans = take(radio, 6)
+    warnings = [r for r in caplog.records if r.name == LOGGER]
+    assert len(warnings) == 1 and "CAP_NET_ADMIN" in warnings[0].getMessage()
+    assert "\n" not in warnings[0].getMessage()
+    assert len(kernel.commands("NL80211_CMD_TRIGGER_SCAN")) == 1  # never asked again
+    assert radio.stats.mode == "dump-only" and radio.stats.dumps == 6
+    assert len(scans[0].readings) == 3
+
+
+def test_interface_down_is_a_one_line_error(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel).trigger_errors.append(errno.ENETDOWN)
+    radio = radio_on(kernel, site, period=0.01)
+    with pytest.raises(RadioError) as caught:
+        take(radio, 3)
+    assert str(caught.value) == "wlo1: interface is down"
+    assert kernel.open_ends() == 0
+
+
+def test_vanished_device_is_a_one_line_error(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel)
+    radio = radio_on(kernel, site, period=0.01)
+    stop = threading.Event()
+    scans = radio.scans(stop)
+    next(scans)
+    kernel.interface_present = False  # unplugged
+    with pytest.raises(RadioError, match=r"^wlo1: device vanished \(unplugged"):
+        next(scans)
+    assert kernel.open_ends() == 0
+
+
+def test_recover_waits_out_an_outage(
+    site: SiteConfig, kernel: FakeKernel, caplog: pytest.LogCaptureFixture
+) -> None:
+    stocked(kernel)
+    kernel.trigger_errors.append(errno.ENETDOWN)
+    kernel.dump_errors.extend([errno.ENODEV, errno.ENODEV])
+    radio = radio_on(kernel, site, period=0.01, recover=True)
+    with caplog.at_level(logging.WARNING, logger=LOGGER):
+        scans = take(radio, 5)
+    assert len(scans) == 5
+    assert radio.stats.mode == "scanning" and radio.stats.errors == 3
+    assert radio.stats.last_error == "device vanished (unplugged, or its driver unloaded)"
+    messages = [r.getMessage() for r in caplog.records if r.name == LOGGER]
+    assert messages == ["wlo1: interface is down; retrying every 0.01 s", "wlo1: back"]
+    # each outage closed its socket and reconnected: constructor + 1 + 3 sessions
+    assert len(kernel.ends) == 5 and kernel.open_ends() == 0
+
+
+def test_recover_waits_for_the_device_to_come_back(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel).interface_present = True
+    radio = radio_on(kernel, site, period=0.01, recover=True)
+    kernel.interface_present = False
+    stop = threading.Event()
+    scans = radio.scans(stop)
+    threading.Timer(0.1, lambda: setattr(kernel, "interface_present", True)).start()
+    scan = next(scans)  # blocks while the device is away
+    scans.close()
+    assert radio.stats.errors >= 1 and radio.stats.mode == "scanning"
+    assert "no such network interface" in radio.stats.last_error
+    assert len(scan.readings) == 3
+
+
+def test_scan_aborted_is_counted_and_retried(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel).scan_outcome = "abort"
+    radio = radio_on(kernel, site, period=0.01)
+    take(radio, 6)
+    assert radio.stats.aborted >= 2 and radio.stats.completed == 0
+    assert radio.stats.triggered == len(kernel.commands("NL80211_CMD_TRIGGER_SCAN")) >= 3
+
+
+def test_lost_scan_event_times_out_and_is_retried(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel).scan_outcome = "silent"
+    radio = radio_on(kernel, site, period=0.01)
+    take(radio, 25)  # 0.25 s, MIN_SCAN_TIMEOUT_S is 0.05 s in the fake-kernel radio
+    assert radio.stats.timeouts >= 1 and radio.stats.completed == 0
+    assert radio.stats.triggered == radio.stats.timeouts + 1
+
+
+def test_hung_scan_times_out_then_meets_ebusy(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel).scan_outcome = "hang"
+    radio = radio_on(kernel, site, period=0.01)
+    scans = take(radio, 25)
+    assert radio.stats.timeouts >= 1 and radio.stats.busy >= 1 and radio.stats.triggered == 1
+    assert len(scans) == 25  # the cache is read every period regardless
+
+
+def test_bad_dump_costs_one_scan(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel).refresh_on_scan = False
+    kernel.dump_errors.append(errno.EIO)
+    kernel.truncate_next_dump = True
+    radio = radio_on(kernel, site, period=0.01)
+    scans = take(radio, 3)
+    assert [len(s.readings) for s in scans] == [0, 0, 3]
+    assert radio.stats.errors == 2 and radio.stats.dumps == 1
+    assert radio.stats.as_dict()["errors"] == 2
