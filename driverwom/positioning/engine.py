@@ -16,7 +16,7 @@ from ..config import SiteConfig
 from ..scan import Scan
 from .kalman import FILTERS, ConstantVelocityKF, RssiEKF
 from .pathloss import distances, model_for
-from .trilateration import METHODS, solve_batch
+from .trilateration import METHODS, Trilaterator
 from .zones import zone_of
 
 
@@ -62,6 +62,7 @@ class Engine:
         self.models = [model_for(ap, site, self.model) for ap in site.aps]
         self.anchors = np.array([ap.position for ap in site.aps], dtype=float)
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
+        self.trilaterator = Trilaterator(self.anchors, dim)
         self.filter = self._make_filter(filter_params)
         self.label = self.method if self.filter_name == "raw" else (
             f"{self.method}+{self.filter_name}")
@@ -92,7 +93,7 @@ class Engine:
         if self.filter_name == "ekf-rssi":
             pos, cov = self.filter.update(t, d[0], sigma[0])
             return self._estimate(t, pos, np.nan, cov, heard, self.filter.status)
-        res = solve_batch(self.method, self.anchors, d, self.dim, sigma)
+        res = self.trilaterator.solve(self.method, d, sigma)
         ok, why = bool(res.ok[0]), res.reasons[0]
         if self.filter is None:
             z = res.positions[0, 2] if self.dim == 3 else np.nan

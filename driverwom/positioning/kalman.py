@@ -19,7 +19,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
 from .pathloss import ln_sigma_from
-from .trilateration import solve_batch
+from .trilateration import Trilaterator
 
 H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # picks x, y from the state
 POS = slice(0, 4, 2)  # x, y in the state [x, vx, y, vy]
@@ -163,6 +163,7 @@ class RssiEKF(_CVBase):
                          max_rejects, v0_ms)
         self.anchors = np.asarray(anchors, dtype=float)[:, :2]
         self.init_method = init_method
+        self.trilaterator = Trilaterator(self.anchors, 2)
         self.ap_rejected = 0
 
     def _h(self, x, idx):
@@ -176,8 +177,7 @@ class RssiEKF(_CVBase):
         return H
 
     def _fix(self, d, sigma):
-        res = solve_batch(self.init_method, np.column_stack([self.anchors, np.zeros(len(d))]),
-                          d[None], 2, sigma[None])
+        res = self.trilaterator.solve(self.init_method, d[None], sigma[None])
         return (res.positions[0], res.cov[0]) if res.ok[0] else (None, None)
 
     def update(self, t: float, d, sigma) -> tuple[np.ndarray, np.ndarray]:

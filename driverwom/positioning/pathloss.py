@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -79,11 +80,13 @@ def _cell(table: dict[float, dict], band: float, environment: str):
     return row["office"] if value is None else value
 
 
+@lru_cache(maxsize=256)
 def itu_n(freq_mhz: float, environment: str = "office") -> float:
     """Table 3.3: the power loss coefficient N for this frequency and environment."""
     return float(_cell(ITU_N_TABLE, _nearest_band(ITU_N_TABLE, freq_mhz), environment))
 
 
+@lru_cache(maxsize=256)
 def itu_pf(freq_mhz: float, floors: int, environment: str = "office") -> float:
     """Table 3.4: the floor penetration loss Pf(n) in dB; 0 for n = 0 (same floor)."""
     if floors < 0:
@@ -141,10 +144,11 @@ class ITUIndoor(LogLinearModel):
             raise ValueError(f"floors must be >= 0, got {self.floors}")
 
     def _per_freq(self, freq_mhz, fn) -> np.ndarray:
+        """Table look-up per frequency: a handful of channels at most, each looked up once."""
         f = np.asarray(freq_mhz, dtype=float)
-        if f.ndim == 0:
-            return np.asarray(fn(float(f)))
-        uniq, inverse = np.unique(f, return_inverse=True)  # a handful of channels at most
+        if f.size <= 8:  # one scan: a loop is cheaper than np.unique
+            return np.array([fn(v) for v in f.flat]).reshape(f.shape)
+        uniq, inverse = np.unique(f, return_inverse=True)
         return np.asarray([fn(float(u)) for u in uniq])[inverse].reshape(f.shape)
 
     def slope_db(self, freq_mhz):

@@ -1,6 +1,7 @@
 """Trilateration: distances to known APs -> a position (report section 3.6, appendix C).
 
-Four solvers, all vectorised across scans by ``solve_batch``:
+Four solvers, all vectorised across scans by ``solve_batch`` (or a ``Trilaterator``, which keeps
+the per-AP-subset geometry between calls, as the per-scan engine needs):
 
 * ``linear`` - appendix C exactly: the first heard AP is the linearising tool (j = 1), the
   sphere equations become ``A x = b`` (eq. 3.5-3.7, C.5-C.7), solved by least squares when
@@ -47,7 +48,10 @@ GEOMETRY_RTOL = 1e-3  # thinnest/longest spread of the heard APs below this = co
 MIN_MARGIN_M = 10.0  # a fix may lie this far (or one AP-box diagonal) outside the APs' box
 HUBER_K = 1.5  # residuals beyond 1.5 sigma count linearly (95 % efficiency for Gaussian data)
 MAX_ITER = 30
-STEP_TOL_M = 1e-4
+STEP_TOL_M = 1e-3
+# Converged when a step changes the cost (chi^2 / 2 of sigma-normalised residuals) by less than
+# this: the position's 1-sigma region spans a change of 0.5, so 1e-4 moves it by ~1 % of sigma.
+COST_TOL = 1e-4
 
 
 @dataclass
@@ -70,94 +74,16 @@ class BatchResult:
         return Fix(bool(self.ok[i]), self.positions[i].copy(), cov, self.reasons[i])
 
 
-# --- Cayley-Menger determinants ---------------------------------------------------------------
+# --- geometry of one set of heard APs ---------------------------------------------------------
 
-def cayley_menger(sq: np.ndarray) -> np.ndarray:
-    """Thomas & Ros' bideterminant ``D(p1..pk; q1..qk) = 2 (-1/2)^k det [[0, 1^T], [1, M]]``
-    of the (..., k, k) squared distances ``M_ij = |p_i - q_j|^2``. With p = q it is
-    ``(k-1)!^2`` times the squared k-1 volume: D(p1, p2) = |p1p2|^2, D(p1, p2, p3) = 4 area^2,
-    D(p1..p4) = 36 volume^2, negative when the lengths cannot close the simplex."""
-    k = sq.shape[-1]
-    bordered = np.ones((*sq.shape[:-2], k + 1, k + 1))
-    bordered[..., 0, 0] = 0.0
-    bordered[..., 1:, 1:] = sq
-    return 2.0 * (-0.5) ** k * np.linalg.det(bordered)
+@dataclass(frozen=True)
+class _Geometry:
+    """What every scan hearing exactly these APs shares: computed once per mask."""
 
-
-def _pairwise_sq(points: np.ndarray) -> np.ndarray:
-    diff = points[:, None, :] - points[None, :, :]
-    return np.einsum("ijk,ijk->ij", diff, diff)
-
-
-# --- shared batch machinery -------------------------------------------------------------------
-
-class _Batch:
-    """One call of ``solve_batch``: inputs checked, rows grouped by their heard-AP mask."""
-
-    def __init__(self, anchors, d, sigma, dim: int) -> None:
-        if dim not in (2, 3):
-            raise ValueError(f"dim must be 2 or 3, got {dim}")
-        anchors = np.asarray(anchors, dtype=float)
-        d = np.atleast_2d(np.asarray(d, dtype=float))
-        if anchors.ndim != 2 or anchors.shape[1] < dim or anchors.shape[0] != d.shape[1]:
-            raise ValueError(f"anchors {anchors.shape} do not match distances {d.shape}")
-        self.dim = dim
-        self.anchors = anchors[:, :dim]
-        self.d = d
-        self.m, self.n = d.shape
-        heard = ~np.isnan(d)
-        if sigma is None:
-            self.sigma = None
-        else:
-            self.sigma = np.broadcast_to(np.asarray(sigma, dtype=float), d.shape)
-            heard &= ~np.isnan(self.sigma)
-        self.heard = heard
-        self.positions = np.full((self.m, dim), np.nan)
-        self.cov = np.full((self.m, dim, dim), np.nan)
-        self.reasons = np.full(self.m, "", dtype=object)
-        bad_sigma = np.zeros(self.m, bool)
-        if self.sigma is not None:
-            s = np.where(heard, self.sigma, 1.0)
-            bad_sigma = np.any(~np.isfinite(s) | (s <= 0), axis=1)
-        dd = np.where(heard, d, 1.0)
-        self.reasons[np.any(dd <= 0, axis=1)] = NON_POSITIVE
-        self.reasons[np.any(~np.isfinite(dd), axis=1) | bad_sigma] = NON_FINITE
-        if not np.all(np.isfinite(self.anchors)):
-            self.reasons[:] = NON_FINITE
-        count = heard.sum(axis=1)
-        self.reasons[(self.reasons == "") & (count < dim + 1)] = TOO_FEW
-        key = heard.astype(np.int64) @ (np.int64(1) << np.arange(self.n, dtype=np.int64))
-        key[self.reasons != ""] = -1
-        self.keys, self.group = np.unique(key, return_inverse=True)
-
-    def groups(self):
-        """(row indices, heard AP indices) per mask of well-posed geometry."""
-        for g, key in enumerate(self.keys):
-            if key < 0:
-                continue
-            rows = np.flatnonzero(self.group == g)
-            idx = np.flatnonzero((int(key) >> np.arange(self.n)) & 1)
-            if _degenerate(self.anchors[idx], self.dim):
-                self.reasons[rows] = DEGENERATE
-                continue
-            yield rows, idx
-
-    def sigmas(self, rows, idx) -> np.ndarray | None:
-        return None if self.sigma is None else self.sigma[np.ix_(rows, idx)]
-
-    def finish(self) -> BatchResult:
-        ok = self.reasons == ""
-        bad = ok & ~np.all(np.isfinite(self.positions), axis=1)
-        self.reasons[bad] = NO_CONVERGENCE
-        lo, hi = self.anchors.min(axis=0), self.anchors.max(axis=0)
-        margin = max(MIN_MARGIN_M, float(np.linalg.norm(hi - lo)))
-        with np.errstate(invalid="ignore"):
-            far = np.any((self.positions < lo - margin) | (self.positions > hi + margin), axis=1)
-        self.reasons[(self.reasons == "") & far] = FAR_OUTSIDE
-        ok = self.reasons == ""
-        self.positions[~ok] = np.nan
-        self.cov[~ok] = np.nan
-        return BatchResult(self.positions, ok, [str(r) for r in self.reasons], self.cov)
+    idx: np.ndarray  # heard AP columns, config order (idx[0] is appendix C's reference AP)
+    a: np.ndarray  # (k, dim) their positions
+    pinv: np.ndarray  # (dim, k-1) pseudo-inverse of appendix C's A
+    base2: np.ndarray  # (k-1,) squared distances to the reference AP, C.4
 
 
 def _degenerate(points: np.ndarray, dim: int) -> bool:
@@ -168,25 +94,39 @@ def _degenerate(points: np.ndarray, dim: int) -> bool:
     return len(s) < dim or s[dim - 1] <= GEOMETRY_RTOL * max(s[0], 1e-12)
 
 
-def _residual_cov(rows_resid: np.ndarray, dof: int, unit_cov: np.ndarray) -> np.ndarray:
+def _inv_small(H: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of symmetric 2x2 / 3x3 matrices by the adjugate: no exception on a
+    singular one (NaN instead), and far cheaper than LAPACK for matrices this small."""
+    if H.shape[-1] == 2:
+        a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 1, 1]
+        det = a * c - b * b
+        adj = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2)
+        scale = (a + c) ** 2
+    else:
+        r0, r1, r2 = H[:, 0], H[:, 1], H[:, 2]
+        adj = np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], -2)
+        det = np.einsum("mi,mi->m", r0, adj[:, 0])
+        scale = np.einsum("mii->m", H) ** 3
+    good = np.abs(det) > 1e-12 * scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(good[:, None, None], adj / det[:, None, None], np.nan)
+
+
+def _residual_cov(resid: np.ndarray, dof: int, unit_cov: np.ndarray) -> np.ndarray:
     """sigma unknown: scale the unit-weight covariance by the residual variance (NaN when
     there is no redundancy to estimate it from)."""
     if dof <= 0:
         return np.full_like(unit_cov, np.nan)
-    s2 = np.sum(rows_resid**2, axis=1) / dof
-    return unit_cov * s2[:, None, None]
+    return unit_cov * (np.sum(resid**2, axis=1) / dof)[:, None, None]
 
 
 # --- linear least squares (appendix C) --------------------------------------------------------
 
-def _linear_solve(a: np.ndarray, d: np.ndarray, sig: np.ndarray | None):
-    """Positions (m, dim) and covariances for rows of distances d (m, k) to anchors a (k, dim)."""
-    ref = a[0]
-    A = a[1:] - ref  # C.7
-    pinv = np.linalg.pinv(A)  # (dim, k-1): exact inverse for k-1 = dim (eq. 3.7), LS above
-    base2 = np.sum(A**2, axis=1)  # d_i1^2, C.4
-    rhs = 0.5 * (d[:, :1] ** 2 - d[:, 1:] ** 2 + base2)  # b_i1, C.5
-    x = ref + rhs @ pinv.T
+def _linear(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=None):
+    """Positions and covariances for rows of distances d (r, k)."""
+    a, pinv = geo.a, geo.pinv
+    rhs = 0.5 * (d[:, :1] ** 2 - d[:, 1:] ** 2 + geo.base2)  # b_i1, C.5
+    x = a[0] + rhs @ pinv.T  # eq. 3.7; least squares when k - 1 > dim
     # d x / d d: d1 enters every b_i1 with +d1, d_i only b_i1 with -d_i.
     grad = np.empty((len(d), a.shape[1], a.shape[0]))
     grad[:, :, 0] = d[:, :1] * pinv.sum(axis=1)
@@ -194,173 +134,180 @@ def _linear_solve(a: np.ndarray, d: np.ndarray, sig: np.ndarray | None):
     if sig is None:
         unit = np.einsum("mik,mjk->mij", grad, grad)
         resid = np.linalg.norm(x[:, None, :] - a[None], axis=2) - d
-        return x, _residual_cov(resid, a.shape[0] - a.shape[1], unit)
-    return x, np.einsum("mik,mk,mjk->mij", grad, sig**2, grad)
-
-
-def _linear_group(b: _Batch, rows, idx) -> None:
-    b.positions[rows], b.cov[rows] = _linear_solve(
-        b.anchors[idx], b.d[np.ix_(rows, idx)], b.sigmas(rows, idx))
+        return x, _residual_cov(resid, a.shape[0] - a.shape[1], unit), None
+    return x, np.einsum("mik,mk,mjk->mij", grad, sig**2, grad), None
 
 
 # --- coordinate-free (Thomas & Ros 2005, eq. 3.8) ---------------------------------------------
 
-def _bideterminant(base_sq: np.ndarray, cols: list[int], tip_sq: np.ndarray) -> np.ndarray:
-    """D(base; base[cols] + tip) for each row: the base points against the base points in
-    ``cols`` plus the receiver, whose squared distances to the base are ``tip_sq`` (m, k)."""
-    m, k = tip_sq.shape
-    sq = np.empty((m, k, k))
-    sq[:, :, : k - 1] = base_sq[:, cols]
-    sq[:, :, k - 1] = tip_sq
-    return cayley_menger(sq)
+def cayley_menger(sq: np.ndarray) -> np.ndarray:
+    """Thomas & Ros' bideterminant ``D(p1..pk; q1..qk) = 2 (-1/2)^k det [[0, 1^T], [1, M]]``
+    of the (..., k, k) squared distances ``M_ij = |p_i - q_j|^2``. With p = q it is
+    ``(k-1)!^2`` times the squared (k-1)-volume: D(p1, p2) = |p1p2|^2, D(p1, p2, p3) =
+    4 area^2, D(p1..p4) = 36 volume^2, negative when the lengths cannot close the simplex."""
+    k = sq.shape[-1]
+    bordered = np.ones((*sq.shape[:-2], k + 1, k + 1))
+    bordered[..., 0, 0] = 0.0
+    bordered[..., 1:, 1:] = sq
+    return 2.0 * (-0.5) ** k * np.linalg.det(bordered)
 
 
-def _coordinate_free_group(b: _Batch, rows, idx) -> None:
-    dim = b.dim
-    a = b.anchors[idx]
-    base = a[:dim]
-    d = b.d[np.ix_(rows, idx)]
-    tip_sq = d[:, :dim] ** 2
-    base_sq = _pairwise_sq(base)
-    m = len(rows)
-    volume = cayley_menger(np.broadcast_to(_full_sq(base_sq, tip_sq), (m, dim + 1, dim + 1)))
-    size = float(cayley_menger(base_sq))  # D(p1, p2) or D(p1, p2, p3)
-    tol = 1e-9 * size * float(np.max(base_sq))
-    reach = volume >= -tol
-    height = np.sqrt(np.clip(volume, 0.0, None))
-    v1 = base[1] - base[0]
-    if dim == 2:
-        # p = p1 + (D(p1,p2; p1,p) v1 +- sqrt(D(p1,p2,p)) v1_perp) / D(p1,p2)
-        along = _bideterminant(base_sq, [0], tip_sq)
-        perp = np.array([-v1[1], v1[0]])
-        centre = base[0] + along[:, None] * v1 / size
-        offset = height[:, None] * perp / size
-    else:
-        # eq. 3.8, with Thomas & Ros' second determinant D(p1,p2,p3; p1,p2,p4) for v2 (the
-        # report prints D(p1,p2,p3; p1,p3,p4) twice, a typo: that one multiplies v1).
-        v2 = base[2] - base[0]
-        c1 = _bideterminant(base_sq, [0, 2], tip_sq)
-        c2 = _bideterminant(base_sq, [0, 1], tip_sq)
-        centre = base[0] + (-c1[:, None] * v1 + c2[:, None] * v2) / size
-        offset = height[:, None] * np.cross(v1, v2) / size
-    candidates = np.stack([centre + offset, centre - offset])  # (2, m, dim)
-    extra, extra_d = a[dim:], d[:, dim:]
-    ranges = np.linalg.norm(candidates[:, :, None, :] - extra[None, None], axis=3)
-    misfit = np.sum((ranges - extra_d[None]) ** 2, axis=2)  # (2, m)
-    x = np.where((misfit[0] <= misfit[1])[:, None], candidates[0], candidates[1])
-    b.positions[rows] = x
-    b.reasons[rows[~reach]] = OUT_OF_REACH
-    # The fix rests on the base distances alone, so its covariance is theirs propagated
-    # through the range geometry; without sigmas (and no redundancy) it is unknown.
-    if b.sigma is not None:
-        b.cov[rows] = _range_cov(x, base, d[:, :dim], b.sigmas(rows, idx)[:, :dim])
+def _against_tip(base_sq: np.ndarray, cols: list[int], tip_sq: np.ndarray) -> np.ndarray:
+    """Squared distances (r, k, k) of the k base points against base points ``cols`` and the
+    receiver (last column, measured): the matrix of D(p1..pk; q1..q(k-1), p)."""
+    sq = np.empty((len(tip_sq), len(base_sq), len(cols) + 1))
+    sq[:, :, :-1] = base_sq[:, cols]
+    sq[:, :, -1] = tip_sq
+    return sq
 
 
-def _full_sq(base_sq: np.ndarray, tip_sq: np.ndarray) -> np.ndarray:
-    """Squared distances among base points + receiver, (m, k+1, k+1)."""
-    m, k = tip_sq.shape
-    sq = np.zeros((m, k + 1, k + 1))
+def _with_tip(base_sq: np.ndarray, tip_sq: np.ndarray) -> np.ndarray:
+    """Squared distances (r, k+1, k+1) among the k base points and the receiver."""
+    k = len(base_sq)
+    sq = np.zeros((len(tip_sq), k + 1, k + 1))
     sq[:, :k, :k] = base_sq
     sq[:, :k, k] = tip_sq
     sq[:, k, :k] = tip_sq
     return sq
 
 
+def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=None):
+    a = geo.a
+    dim = a.shape[1]
+    base = a[:dim]
+    diff = base[:, None, :] - base[None, :, :]
+    base_sq = np.einsum("ijk,ijk->ij", diff, diff)
+    tip_sq = d[:, :dim] ** 2
+    volume = cayley_menger(_with_tip(base_sq, tip_sq))  # D(p1..p_dim, p)
+    size = float(cayley_menger(base_sq))  # D(p1, p2) or D(p1, p2, p3)
+    reach = volume >= -1e-9 * size * float(np.max(base_sq))  # tolerance for rounding only
+    height = np.sqrt(np.clip(volume, 0.0, None))
+    v1 = base[1] - base[0]
+    if dim == 2:
+        # p = p1 + (D(p1,p2; p1,p) v1 +- sqrt(D(p1,p2,p)) v1_perp) / D(p1,p2)
+        along = cayley_menger(_against_tip(base_sq, [0], tip_sq))
+        centre = base[0] + along[:, None] * v1 / size
+        offset = height[:, None] * np.array([-v1[1], v1[0]]) / size
+    else:
+        # eq. 3.8, with Thomas & Ros' D(p1,p2,p3; p1,p2,p4) multiplying v2 (the report prints
+        # D(p1,p2,p3; p1,p3,p4) twice, a typo: that one multiplies v1).
+        v2 = base[2] - base[0]
+        c1 = cayley_menger(_against_tip(base_sq, [0, 2], tip_sq))
+        c2 = cayley_menger(_against_tip(base_sq, [0, 1], tip_sq))
+        centre = base[0] + (-c1[:, None] * v1 + c2[:, None] * v2) / size
+        offset = height[:, None] * np.cross(v1, v2) / size
+    candidates = np.stack([centre + offset, centre - offset])  # (2, r, dim)
+    ranges = np.linalg.norm(candidates[:, :, None, :] - a[None, None, dim:], axis=3)
+    misfit = np.sum((ranges - d[None, :, dim:]) ** 2, axis=2)  # the other APs pick the sign
+    x = np.where((misfit[0] <= misfit[1])[:, None], candidates[0], candidates[1])
+    # The fix rests on the base distances alone: its covariance is theirs, propagated through
+    # the range geometry; without sigmas (and with no redundancy) it is unknown.
+    if sig is None:
+        cov = np.full((len(d), dim, dim), np.nan)
+    else:
+        _, jac, _ = _model(x, base, d[:, :dim], sig[:, :dim], log_domain=False)
+        cov = _inv_small(np.einsum("mki,mkj->mij", jac, jac))
+    return x, cov, ~reach
+
+
 # --- Gauss-Newton / Levenberg-Marquardt and ML in the RSSI domain -----------------------------
 
 def _model(x, a, target, scale, log_domain: bool):
-    """Normalised residuals (m, k) and their Jacobian (m, k, dim) at positions x (m, dim)."""
+    """Normalised residuals r (r, k), their Jacobian (r, k, dim) and curvature terms.
+
+    Each residual's Hessian is ``k2 (I - b u u^T)`` with u the unit vector from the AP; as
+    u u^T is proportional to J J^T, Newton's Hessian of 0.5 sum r^2 is
+    ``sum (1 - r k1) J J^T + r k2 I``, returned as (c_jj, c_eye) = (1 - r k1, r k2).
+    Range residual (rho - d) / sigma: k1 = sigma / rho, k2 = 1 / (rho sigma); log residual
+    (ln rho - ln d) / s: k1 = 2 s, k2 = 1 / (rho^2 s)."""
     diff = x[:, None, :] - a[None]
     rng = np.maximum(np.sqrt(np.einsum("mkd,mkd->mk", diff, diff)), 1e-9)
     if log_domain:
         r = (np.log(rng) - target) / scale
-        jac = diff / (rng**2 * scale)[..., None]
-    else:
-        r = (rng - target) / scale
-        jac = diff / (rng * scale)[..., None]
-    return r, jac
+        inv = 1.0 / (rng * rng * scale)
+        return r, diff * inv[..., None], (1.0 - 2.0 * r * scale, r * inv)
+    r = (rng - target) / scale
+    inv = 1.0 / (rng * scale)
+    return r, diff * inv[..., None], (1.0 - r * scale / rng, r * inv)
 
 
 def _huber_cost(r: np.ndarray) -> np.ndarray:
     ar = np.abs(r)
-    return np.sum(np.where(ar <= HUBER_K, 0.5 * r**2, HUBER_K * ar - 0.5 * HUBER_K**2), axis=1)
+    return np.sum(np.where(ar <= HUBER_K, 0.5 * r * r, HUBER_K * ar - 0.5 * HUBER_K**2), axis=1)
 
 
-def _normal(r, jac, weight_mask):
-    w = weight_mask * np.minimum(1.0, HUBER_K / np.maximum(np.abs(r), 1e-12))
-    H = np.einsum("mk,mki,mkj->mij", w, jac, jac)
-    g = np.einsum("mk,mki,mk->mi", w, jac, r)
-    return H, g
+def _huber_weight(r: np.ndarray) -> np.ndarray:
+    return np.minimum(1.0, HUBER_K / np.maximum(np.abs(r), 1e-12))
 
 
-def _range_cov(x, a, d, sig) -> np.ndarray:
-    """(J^T J)^-1 of the normalised range residuals at x: the position covariance."""
-    r, jac = _model(x, a, d, sig, log_domain=False)
-    H, _ = _normal(r, jac, np.ones_like(r))
-    return _inv(H)
+def _newton(r, jac, curv):
+    """Newton's Hessian and gradient of the Huber cost (IRLS weights): the curvature terms
+    make it converge in a few steps where Gauss-Newton crawls along a flat valley (three
+    APs, large residuals); LM damping below takes over where it is not positive definite."""
+    w = _huber_weight(r)
+    c_jj, c_eye = curv
+    H = np.einsum("mk,mki,mkj->mij", w * c_jj, jac, jac)
+    H += np.einsum("mk->m", w * c_eye)[:, None, None] * np.eye(jac.shape[-1])
+    return H, np.einsum("mk,mki,mk->mi", w, jac, r)
 
 
-def _inv(H: np.ndarray) -> np.ndarray:
-    out = np.full_like(H, np.nan)
-    good = np.abs(np.linalg.det(H)) > 1e-12 * np.einsum("mii->m", H) ** H.shape[-1]
-    out[good] = np.linalg.inv(H[good])
-    return out
-
-
-def _domain(d, sig, log_domain: bool):
-    if log_domain:
-        scale = 1.0 if sig is None else ln_sigma_from(d, sig)
-        return np.log(d), np.broadcast_to(scale, d.shape)
-    return d, np.broadcast_to(1.0 if sig is None else sig, d.shape)
+def _information(r, jac):
+    """Fisher information of the (Huber-weighted) fit: the inverse position covariance."""
+    return np.einsum("mk,mki,mkj->mij", _huber_weight(r), jac, jac)
 
 
 def _lm(x0, a, target, scale, log_domain: bool):
-    """Levenberg-Marquardt with Huber IRLS weights, all rows at once."""
+    """Levenberg-Marquardt on Newton's Hessian with Huber IRLS weights, all rows at once;
+    rows leave the loop as they converge."""
     x = x0.copy()
     m, dim = x.shape
     lam = np.full(m, 1e-3)
-    ones = np.ones_like(target)
     eye = np.eye(dim)
-    r, jac = _model(x, a, target, scale, log_domain)
+    r, jac, curv = _model(x, a, target, scale, log_domain)
+    H, g = _newton(r, jac, curv)
     cost = _huber_cost(r)
     active = np.ones(m, bool)
     for _ in range(MAX_ITER):
-        H, g = _normal(r[active], jac[active], ones[active])
-        damp = lam[active, None, None] * (H * eye + 1e-9 * eye)
-        step = -np.linalg.solve(H + damp, g[..., None])[..., 0]
-        x_try = x[active] + step
-        r_try, jac_try = _model(x_try, a, target[active], scale[active], log_domain)
+        sel = slice(None) if active.all() else np.flatnonzero(active)
+        Hs = H[sel]
+        # Damping relative to the diagonal, and never below the Gauss-Newton part's scale,
+        # so an indefinite Newton Hessian still gives a descent step once lam has grown.
+        diag = np.abs(Hs * eye).sum(axis=1)[:, None, :] * eye + 1e-9 * eye
+        step = -np.einsum("mij,mj->mi", _inv_small(Hs + lam[sel, None, None] * diag), g[sel])
+        x_try = x[sel] + step
+        r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], log_domain)
         cost_try = _huber_cost(r_try)
-        better = cost_try < cost[active]
-        rows = np.flatnonzero(active)
-        up = rows[better]
-        x[up], r[up], jac[up], cost[up] = x_try[better], r_try[better], jac_try[better], \
-            cost_try[better]
-        lam[rows] = np.where(better, lam[rows] * 0.3, lam[rows] * 10.0)
-        small = np.linalg.norm(step, axis=1) < STEP_TOL_M
-        active[rows[(better & small) | (lam[rows] > 1e8)]] = False
+        before = cost[sel].copy()  # sel may be a slice: a view would see the update below
+        better = cost_try < before
+        rows = np.arange(m)[sel][better]
+        if len(rows):
+            H_new, g_new = _newton(r_try[better], jac_try[better],
+                                   (curv_try[0][better], curv_try[1][better]))
+            x[rows], r[rows], jac[rows] = x_try[better], r_try[better], jac_try[better]
+            H[rows], g[rows], cost[rows] = H_new, g_new, cost_try[better]
+        lam[sel] = np.where(better, lam[sel] * 0.3, lam[sel] * 10.0)
+        # Converged: the step (taken or not) is negligible, a taken step gained next to
+        # nothing, or damping has stalled the row.
+        done = (np.einsum("md,md->m", step, step) < STEP_TOL_M**2) | (
+            better & (before - cost_try < COST_TOL)) | (lam[sel] > 1e8)
+        active[sel] = ~done
         if not active.any():
             break
     return x, r, jac
 
 
-def _robust_solve(a, d, sig, x0, log_domain: bool):
-    target, scale = _domain(d, sig, log_domain)
-    x, r, jac = _lm(x0, a, np.asarray(target, float), np.ascontiguousarray(scale), log_domain)
-    unit = _inv(_normal(r, jac, np.ones_like(r))[0])
-    if sig is None:
-        return x, _residual_cov(r, a.shape[0] - a.shape[1], unit)
-    return x, unit
+def _domain(d, sig, log_domain: bool):
+    """Targets and residual scales: ranges and their sigmas, or ln-ranges and ln-sigmas."""
+    if log_domain:
+        scale = np.ones_like(d) if sig is None else ln_sigma_from(d, sig)
+        return np.log(d), scale
+    return d, np.ones_like(d) if sig is None else sig
 
 
-def _robust_group(b: _Batch, rows, idx, log_domain: bool) -> None:
-    a, d, sig = b.anchors[idx], b.d[np.ix_(rows, idx)], b.sigmas(rows, idx)
-    b.positions[rows], b.cov[rows] = _robust_solve(a, d, sig, _start(a, d, sig), log_domain)
-
-
-def _start(a, d, sig) -> np.ndarray:
+def _start(geo: _Geometry, d, sig) -> np.ndarray:
     """The linear fix where it lies among the APs, else the centroid weighted by 1/d."""
-    x0, _ = _linear_solve(a, d, sig)
+    x0, _, _ = _linear(geo, d, sig)
+    a = geo.a
     w = 1.0 / d
     centroid = (w @ a) / w.sum(axis=1, keepdims=True)
     lo, hi = a.min(axis=0), a.max(axis=0)
@@ -369,35 +316,148 @@ def _start(a, d, sig) -> np.ndarray:
     return np.where(inside[:, None], x0, centroid)
 
 
+def _robust(log_domain: bool):
+    def solve(geo: _Geometry, d, sig, x0=None):
+        rows, dim = len(d), geo.a.shape[1]
+        start = _start(geo, d, sig) if x0 is None else np.broadcast_to(x0, (rows, dim))
+        target, scale = _domain(d, sig, log_domain)
+        x, r, jac = _lm(np.array(start, dtype=float), geo.a, target, scale, log_domain)
+        unit = _inv_small(_information(r, jac))
+        if sig is None:
+            return x, _residual_cov(r, geo.a.shape[0] - geo.a.shape[1], unit), None
+        return x, unit, None
+
+    return solve
+
+
+_SOLVERS = {
+    "linear": _linear,
+    "coordinate-free": _coordinate_free,
+    "gauss-newton": _robust(log_domain=False),
+    "ml-rssi": _robust(log_domain=True),
+}
+
+
 # --- public API -------------------------------------------------------------------------------
 
-_GROUP_SOLVERS: dict[str, Callable[[_Batch, np.ndarray, np.ndarray], None]] = {
-    "linear": _linear_group,
-    "coordinate-free": _coordinate_free_group,
-    "gauss-newton": lambda b, rows, idx: _robust_group(b, rows, idx, log_domain=False),
-    "ml-rssi": lambda b, rows, idx: _robust_group(b, rows, idx, log_domain=True),
-}
+class Trilaterator:
+    """Solvers bound to one set of anchors (n, 3): validates once and caches the geometry of
+    every heard-AP subset it meets, so a single scan costs only its own arithmetic."""
+
+    def __init__(self, anchors, dim: int = 2) -> None:
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim}")
+        anchors = np.asarray(anchors, dtype=float)
+        if anchors.ndim != 2 or anchors.shape[1] < dim:
+            raise ValueError(f"anchors must be (n, {dim}) or (n, 3), got {anchors.shape}")
+        self.dim = dim
+        self.anchors = anchors[:, :dim]
+        self.n = len(anchors)
+        self.finite = bool(np.all(np.isfinite(self.anchors)))
+        if self.finite and self.n:
+            lo, hi = self.anchors.min(axis=0), self.anchors.max(axis=0)
+            margin = max(MIN_MARGIN_M, float(np.linalg.norm(hi - lo)))
+            self.lo, self.hi = lo - margin, hi + margin
+        self._bits = np.int64(1) << np.arange(self.n, dtype=np.int64)
+        self._geometry: dict[int, _Geometry | None] = {}
+
+    def geometry(self, key: int) -> _Geometry | None:
+        """The cached geometry of heard-AP mask ``key`` (bit j = AP j), None if degenerate."""
+        if key not in self._geometry:
+            idx = np.flatnonzero((key >> np.arange(self.n)) & 1)
+            a = self.anchors[idx]
+            geo = None
+            if not _degenerate(a, self.dim):
+                A = a[1:] - a[0]  # C.7
+                geo = _Geometry(idx, a, np.linalg.pinv(A), np.sum(A * A, axis=1))
+            self._geometry[key] = geo
+        return self._geometry[key]
+
+    def solve(self, method: str, d, sigma=None, x0=None) -> BatchResult:
+        """Positions for m scans: ``d`` (m, n) metres, NaN = unheard; ``sigma`` (m, n) each
+        distance's standard deviation, or None for equal weights (covariance then from the
+        residuals); ``x0`` (dim,) a start for the iterative solvers."""
+        solver = _SOLVERS.get(method)
+        if solver is None:
+            raise ValueError(f"unknown trilateration method {method!r}, expected one of "
+                             f"{tuple(_SOLVERS)}")
+        d = np.asarray(d, dtype=float)
+        if d.ndim == 1:
+            d = d[None]
+        if d.ndim != 2 or d.shape[1] != self.n:
+            raise ValueError(f"distances {d.shape} do not match {self.n} anchors")
+        m, dim = len(d), self.dim
+        heard = ~np.isnan(d)
+        if sigma is not None:
+            sigma = np.broadcast_to(np.asarray(sigma, dtype=float), d.shape)
+            heard &= ~np.isnan(sigma)
+        reasons = np.full(m, "", dtype=object)
+        dd = np.where(heard, d, 1.0)
+        reasons[np.any(dd <= 0, axis=1)] = NON_POSITIVE
+        bad = ~np.isfinite(dd)
+        if sigma is not None:
+            s = np.where(heard, sigma, 1.0)
+            bad |= ~np.isfinite(s) | (s <= 0)
+        reasons[np.any(bad, axis=1)] = NON_FINITE
+        if not self.finite:
+            reasons[:] = NON_FINITE
+        reasons[(reasons == "") & (heard.sum(axis=1) < dim + 1)] = TOO_FEW
+        keys = heard.astype(np.int64) @ self._bits
+        keys[reasons != ""] = -1
+        positions = np.full((m, dim), np.nan)
+        cov = np.full((m, dim, dim), np.nan)
+        for key, rows in _groups(keys):
+            geo = self.geometry(key)
+            if geo is None:
+                reasons[rows] = DEGENERATE
+                continue
+            sub = np.ix_(rows, geo.idx)
+            x, c, failed = solver(geo, d[sub], None if sigma is None else sigma[sub], x0)
+            positions[rows], cov[rows] = x, c
+            if failed is not None:
+                reasons[rows[failed]] = OUT_OF_REACH
+        return self._finish(positions, cov, reasons)
+
+    def _finish(self, positions, cov, reasons) -> BatchResult:
+        ok = reasons == ""
+        reasons[ok & ~np.all(np.isfinite(positions), axis=1)] = NO_CONVERGENCE
+        with np.errstate(invalid="ignore"):
+            far = np.any((positions < self.lo) | (positions > self.hi), axis=1)
+        reasons[(reasons == "") & far] = FAR_OUTSIDE
+        ok = reasons == ""
+        positions[~ok] = np.nan
+        cov[~ok] = np.nan
+        return BatchResult(positions, ok, reasons.tolist(), cov)
+
+
+def _groups(keys: np.ndarray):
+    """(key, rows) for every valid heard-AP mask; one scan skips np.unique's sort."""
+    if len(keys) == 1:
+        if keys[0] >= 0:
+            yield int(keys[0]), np.zeros(1, dtype=np.intp)
+        return
+    uniq, inverse = np.unique(keys, return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(len(uniq) + 1))
+    for g, key in enumerate(uniq):
+        if key >= 0:
+            yield int(key), order[bounds[g]:bounds[g + 1]]
 
 
 def solve_batch(method: str, anchors, d, dim: int = 2, sigma=None) -> BatchResult:
     """Positions for m scans at once: ``d`` (m, n) metres with NaN = unheard, ``sigma`` (m, n)
     metres (each distance's standard deviation) or None for equal weights."""
-    if method not in _GROUP_SOLVERS:
-        raise ValueError(f"unknown trilateration method {method!r}, expected one of "
-                         f"{tuple(_GROUP_SOLVERS)}")
-    batch = _Batch(anchors, d, sigma, dim)
-    solve = _GROUP_SOLVERS[method]
-    for rows, idx in batch.groups():
-        solve(batch, rows, idx)
-    return batch.finish()
+    return Trilaterator(anchors, dim).solve(method, d, sigma)
 
 
-def _single(method: str, anchors, d, sigma, dim: int) -> Fix:
+def _single(method: str, anchors, d, sigma, dim: int, x0=None) -> Fix:
+    """One scan; unlike in a batch, NaN here is bad input, not an unheard AP."""
     d = np.asarray(d, dtype=float)
-    if not np.all(np.isfinite(d)) or (sigma is not None and not np.all(np.isfinite(sigma))):
+    finite = np.all(np.isfinite(d)) and (sigma is None or np.all(np.isfinite(sigma)))
+    if not finite or (x0 is not None and not np.all(np.isfinite(x0))):
         return Fix(False, np.full(dim, np.nan), None, NON_FINITE)
-    sig = None if sigma is None else np.asarray(sigma, dtype=float)[None]
-    return solve_batch(method, anchors, d[None], dim, sig).fix(0)
+    start = None if x0 is None else np.asarray(x0, dtype=float)[:dim]
+    return Trilaterator(anchors, dim).solve(method, d[None], sigma, start).fix(0)
 
 
 def linear(anchors, d, dim: int = 2, *, sigma=None) -> Fix:
@@ -413,27 +473,12 @@ def coordinate_free(anchors, d, dim: int = 2, *, sigma=None) -> Fix:
 def gauss_newton(anchors, d, sigma=None, dim: int = 2, x0=None) -> Fix:
     """Weighted, Huber-robust non-linear least squares on the ranges, with covariance.
     ``x0`` replaces the linear fix as the starting point."""
-    return _robust_single(anchors, d, sigma, dim, x0, log_domain=False)
+    return _single("gauss-newton", anchors, d, sigma, dim, x0)
 
 
 def ml_rssi(anchors, d, sigma=None, dim: int = 2, x0=None) -> Fix:
     """Maximum likelihood in the RSSI domain (log-normal shadowing), Huber-robust."""
-    return _robust_single(anchors, d, sigma, dim, x0, log_domain=True)
-
-
-def _robust_single(anchors, d, sigma, dim, x0, log_domain: bool) -> Fix:
-    method = "ml-rssi" if log_domain else "gauss-newton"
-    if x0 is None:
-        return _single(method, anchors, d, sigma, dim)
-    d = np.asarray(d, dtype=float)
-    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(x0))):
-        return Fix(False, np.full(dim, np.nan), None, NON_FINITE)
-    batch = _Batch(anchors, d[None], None if sigma is None else np.asarray(sigma)[None], dim)
-    start = np.asarray(x0, dtype=float)[None, :dim]
-    for rows, idx in batch.groups():
-        a, dd, sig = batch.anchors[idx], batch.d[np.ix_(rows, idx)], batch.sigmas(rows, idx)
-        batch.positions[rows], batch.cov[rows] = _robust_solve(a, dd, sig, start, log_domain)
-    return batch.finish().fix(0)
+    return _single("ml-rssi", anchors, d, sigma, dim, x0)
 
 
 METHODS: dict[str, Callable[..., Fix]] = {

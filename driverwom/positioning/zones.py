@@ -1,32 +1,28 @@
 """Orientation, the use the report found realistic (3.8.3): which room, which named place.
 
 Zones are the config's ``<Zones>`` polygons, places its ``<Places>`` points, both in metres.
+Plain Python on purpose: a zone has a handful of corners and one point is asked per scan,
+where numpy's per-call overhead would cost more than the arithmetic.
 """
 
 from __future__ import annotations
 
 import math
-
-import numpy as np
+from collections.abc import Sequence
 
 from ..config import Place, SiteConfig, Zone
 
 
-def inside(polygon, x, y) -> np.ndarray:
-    """Even-odd rule (ray casting) for points x, y (scalars or arrays); NaN is outside.
-
-    A point exactly on an edge may fall either side: zones meet at walls, and a position
-    estimate is never that exact."""
-    poly = np.asarray(polygon, dtype=float)
-    px, py = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-    x1, y1 = poly[:, 0], poly[:, 1]
-    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    py_ = py[..., None]
-    crosses = (y1 > py_) != (y2 > py_)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_at = x1 + (py_ - y1) * (x2 - x1) / (y2 - y1)
-    hits = crosses & (px[..., None] < x_at)
-    return np.sum(hits, axis=-1) % 2 == 1
+def inside(polygon: Sequence[tuple[float, float]], x: float, y: float) -> bool:
+    """Even-odd rule (ray casting). A point exactly on an edge may fall either side: zones
+    meet at walls, and a position estimate is never that exact."""
+    hit = False
+    x1, y1 = polygon[-1]
+    for x2, y2 in polygon:
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            hit = not hit
+        x1, y1 = x2, y2
+    return hit
 
 
 def zone_of(site: SiteConfig, x: float, y: float) -> Zone | None:
