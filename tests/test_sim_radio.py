@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -124,3 +126,14 @@ def test_walk_truth_follows_the_deadlines(floor8, tmp_path):
 def test_truth_file_that_cannot_be_written_is_one_line(floor8, tmp_path):
     with pytest.raises(RecordingError, match="cannot write ground truth"):
         SimRadio(floor8, "", truth_path=str(tmp_path / "no" / "such.truth.csv"))
+
+
+def test_the_sim_and_replay_radios_start_without_heavy_imports():
+    """``-w sim`` must be scanning (signal handlers installed) within moments of starting, so
+    neither radio may pull in the positioning stack (filterpy, scipy) or plotting."""
+    code = ("import sys, driverwom.radios.sim, driverwom.radios.replay; "
+            "print(sorted(m for m in sys.modules "
+            "if m.split('.')[0] in ('scipy', 'filterpy', 'matplotlib', 'zenoh')))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout.strip()
+    assert out == "[]"

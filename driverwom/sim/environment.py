@@ -8,12 +8,35 @@ position that tests can check against the formulas.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..config import AccessPoint, SiteConfig
-from ..positioning.pathloss import free_space_pl0, itu_n, itu_pf
 from .geometry import WallMap
 from .params import DEFAULT_CHANNELS_HZ, SimParams
+
+# The 2.4 GHz slice of the ITU-R P.1238 tables the report quotes. (``positioning.pathloss`` has
+# the full tables, but importing that package pulls in filterpy and scipy: seconds of start-up
+# for ``-w sim``, whose signal handlers would not yet be installed.)
+# Table 3.3, 1.8 GHz row, N / 10: eq. 3.3b writes 10*N*log10(d/d0) where eq. 3.2 writes N*log10(d).
+EXPONENT_BY_ENVIRONMENT = {"residential": 2.8, "office": 3.0, "commercial": 2.2}
+# Table 3.4, 1.8-2 GHz row, P_f(n) = a + b*n for n >= 1: 4n, 15 + 4(n-1), 6 + 3(n-1).
+FLOOR_LOSS_A_B = {"residential": (0.0, 4.0), "office": (11.0, 4.0), "commercial": (3.0, 3.0)}
+# 20*log10(4*pi/c) for f in MHz and d in metres; the report's eq. 3.3a rounds it to 27.54
+FREE_SPACE_CONSTANT_DB = 27.55
+
+
+def free_space_loss_db(freq_mhz: float, d_m: float) -> float:
+    """Eq. 3.3a with the free-space exponent 2 written out: Friis in dB."""
+    return 20 * math.log10(freq_mhz) + 20 * math.log10(d_m) - FREE_SPACE_CONSTANT_DB
+
+
+def floor_loss_db(floors: int, environment: str) -> float:
+    if floors <= 0:
+        return 0.0
+    a, b = FLOOR_LOSS_A_B[environment]
+    return a + b * floors
 
 
 def ap_frequencies(aps: tuple[AccessPoint, ...]) -> np.ndarray:
@@ -39,25 +62,19 @@ class RadioEnvironment:
         self.macs = [ap.mac for ap in aps]
         self.positions = np.array([ap.position for ap in aps], float)
         self.freq_hz = ap_frequencies(aps)
-        freq_mhz = self.freq_hz / 1e6
         env = config.environment
-        # N: the config's, else the SimParams one, else ITU table 3.3's N / 10, since eq. 3.3b
-        # writes 10*N*log10(d/d0) where eq. 3.2 writes N*log10(d) (2.4 GHz office: 3.0)
-        self.exponent = np.array([
-            _given(ap.pathloss.exponent, _given(params.exponent, itu_n(f, env) / 10))
-            for ap, f in zip(aps, freq_mhz, strict=True)
-        ])
+        # N: the config's, else the SimParams one, else by environment (office: 3.0)
+        default_n = _given(params.exponent, EXPONENT_BY_ENVIRONMENT[env])
+        self.exponent = np.array([_given(ap.pathloss.exponent, default_n) for ap in aps])
         self.d0 = np.array([_given(ap.pathloss.d0, params.d0_m) for ap in aps])
         self.pl0 = np.array([  # PL(d0): free space at the AP's own frequency (eq. 3.3a)
-            _given(ap.pathloss.pl0, float(free_space_pl0(f, d0)))
-            for ap, f, d0 in zip(aps, freq_mhz, self.d0, strict=True)
+            _given(ap.pathloss.pl0, free_space_loss_db(f / 1e6, d0))
+            for ap, f, d0 in zip(aps, self.freq_hz.tolist(), self.d0, strict=True)
         ])
         self.sigma = np.array([_given(ap.pathloss.sigma, params.shadow_sigma_db) for ap in aps])
         self.budget_db = np.array(
             [ap.power_dbm + ap.gain_dbi + config.rx_gain_dbi for ap in aps]
-        ) - np.array([  # ITU table 3.4 floor penetration, P_f(n)
-            itu_pf(f, ap.floors, env) for ap, f in zip(aps, freq_mhz, strict=True)
-        ])
+        ) - np.array([floor_loss_db(ap.floors, env) for ap in aps])
         self.walls = WallMap(config.walls)
 
     def distances(self, rx: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ class SimParams:
     """
 
     # --- path loss (eq. 3.3) ---
-    exponent: float | None = None  # N; None: ITU table 3.3's N / 10 (2.4 GHz office: 3.0)
+    exponent: float | None = None  # N; None: ITU table 3.3's N / 10 (office: 3.0)
     d0_m: float = 1.0  # reference distance; PL(d0) is free space at the AP's frequency
     min_distance_m: float = 0.5  # closer than this the far-field formula is meaningless
     # --- log-normal shadowing (Gudmundson 1991: AR(1) in distance travelled) ---

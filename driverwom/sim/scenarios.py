@@ -22,7 +22,6 @@ import numpy as np
 
 from ..config import SiteConfig, Zone
 from ..errors import RadioError
-from ..positioning.zones import inside
 from .params import SimParams
 
 
@@ -65,9 +64,14 @@ class Static(Scenario):
         return np.broadcast_to(self.point, (len(t), 3)).copy()
 
 
-def _is_hallway(zone: Zone) -> bool:
+def _in_hallway(zone: Zone, x: float, y: float) -> bool:
+    """Is (x, y) within the bounding box of a zone named like a hallway? A box, not the polygon:
+    it only picks the APs that end the walk, and an L-shaped corridor's box still holds them."""
     name = zone.name.casefold()
-    return "hall" in name or "corridor" in name
+    if "hall" not in name and "corridor" not in name:
+        return False
+    xs, ys = zip(*zone.polygon, strict=True)
+    return min(xs) <= x <= max(xs) and min(ys) <= y <= max(ys)
 
 
 class Hallway(Scenario):
@@ -76,8 +80,7 @@ class Hallway(Scenario):
     def __init__(self, config: SiteConfig, params: SimParams, rng: np.random.Generator) -> None:
         super().__init__(config, params, rng)
         aps = list(config.aps)
-        zones = [z for z in config.zones if _is_hallway(z)]
-        in_hallway = [ap for ap in aps if any(inside(z.polygon, ap.x, ap.y) for z in zones)]
+        in_hallway = [ap for ap in aps if any(_in_hallway(z, ap.x, ap.y) for z in config.zones)]
         ends = in_hallway if len(in_hallway) >= 2 else aps
         height = params.rx_height_m
         self.start = np.array([ends[-1].x, ends[-1].y, height])
