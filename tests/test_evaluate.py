@@ -1,0 +1,166 @@
+"""``driverwom evaluate``: counting, JSON schema, cross-validation plans, the report's qualitative
+findings on the simulated radio, and the CLI (CliRunner and a real subprocess)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from driverwom.commands.evaluate import evaluate as evaluate_command
+from driverwom.config import load_config
+from driverwom.errors import DriverWomError
+from driverwom.positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL
+from driverwom.positioning import evaluate as ev
+from driverwom.positioning.dataset import load_recordings
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_calibrate import FLOOR8, ROOT, write_sim_recording
+
+ROW_KEYS = {"model", "method", "filter", "n", "failed", "out_of_reach", "mean_m", "median_m",
+            "p90_m"}
+
+
+@pytest.fixture(scope="module")
+def sim_dir(tmp_path_factory) -> Path:
+    """The report's two experiments on the simulated floor 8: a fixed point and the hallway."""
+    directory = tmp_path_factory.mktemp("sim")
+    write_sim_recording(directory, "static", scenario="static", n_scans=200, seed=2)
+    write_sim_recording(directory, "hallway", scenario="hallway", n_scans=200, seed=2)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def sim_evaluation(sim_dir) -> ev.Evaluation:
+    config = load_config(FLOOR8)
+    return ev.evaluate(config, load_recordings(config, [sim_dir]), cv="none")
+
+
+def test_row_counts_failures_apart_from_errors():
+    errors = np.array([1.0, np.nan, 3.0, 2.0, np.nan])
+    row = ev.Row.of(ev.Combination("itu", "linear", "raw"), errors, out_of_reach=1)
+    assert (row.n, row.failed, row.out_of_reach) == (5, 2, 1)
+    assert row.mean_m == pytest.approx(2.0) and row.median_m == pytest.approx(2.0)
+    assert row.p90_m == pytest.approx(np.percentile([1, 2, 3], 90))
+    empty = ev.Row.of(ev.Combination("itu", "linear", "raw"), np.full(3, np.nan))
+    assert empty.failed == 3 and empty.to_json()["mean_m"] is None
+
+
+def test_every_combination_is_scored_and_filtered_rows_coast(sim_evaluation):
+    for result in sim_evaluation.results:
+        rows = {r.combination: r for r in result.rows()}
+        assert set(rows) == set(ev.combinations()) - {ev.BASELINE}  # no calibration data
+        for c, row in rows.items():
+            assert row.n == len(result.recording)
+            if c.filter == "kalman":  # coasts through failed fixes: never fails more than raw
+                assert row.failed <= rows[ev.Combination(c.model, c.method, "raw")].failed
+
+
+def test_report_findings_coordinate_free_out_of_reach_linear_never(sim_evaluation):
+    """Section 3.6.3/3.8: under noise the coordinate-free method is "out of reach" on a large
+    share of the scans; the linear method never is, so it computes more fixes."""
+    for result in sim_evaluation.results:
+        rows = {r.combination: r for r in result.rows()}
+        for model in ("itu", "log-distance"):
+            linear = rows[ev.Combination(model, "linear", "raw")]
+            free = rows[ev.Combination(model, "coordinate-free", "raw")]
+            assert linear.out_of_reach == 0
+            assert free.out_of_reach >= 0.3 * free.n, (result.recording.name, free)
+            assert linear.n - linear.failed > free.n - free.failed
+
+
+def test_json_schema_and_default_row(sim_dir, tmp_path):
+    out = tmp_path / "eval.json"
+    result = CliRunner().invoke(evaluate_command, [
+        "-c", str(FLOOR8), str(sim_dir / "static.csv"), str(sim_dir / "hallway.csv"),
+        "--cv", "leave-one-out", "--json", str(out), "--no-recordings"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    assert set(doc) == {"aggregate", "recordings"}
+    assert [r["path"] for r in doc["recordings"]] == [str(sim_dir / "static.csv"),
+                                                      str(sim_dir / "hallway.csv")]
+    for rows in [doc["aggregate"], *(r["rows"] for r in doc["recordings"])]:
+        assert all(set(row) >= ROW_KEYS for row in rows)
+        defaults = [r for r in rows if r.get("default")]
+        assert len(defaults) == 1
+        assert (defaults[0]["model"], defaults[0]["method"], defaults[0]["filter"]) == (
+            DEFAULT_MODEL, DEFAULT_METHOD, DEFAULT_FILTER)
+        baseline = [r for r in rows if r.get("baseline")]
+        assert len(baseline) == 1 and baseline[0]["filter"] == "raw"
+    total = sum(r["scans"] for r in doc["recordings"])
+    assert all(row["n"] == total for row in doc["aggregate"])
+    assert "aggregate over 2 recording(s), 400 scans" in result.output
+    for recording in doc["recordings"]:  # leave-one-out: calibrated on the other one only
+        assert recording["calibrated_on"] == [r["path"] for r in doc["recordings"]
+                                              if r["path"] != recording["path"]]
+
+
+def test_plans_never_calibrate_on_the_scored_recording(sim_dir):
+    config = load_config(FLOOR8)
+    recs = load_recordings(config, [sim_dir])  # hallway, static
+    for cv in ("leave-one-out", "2"):
+        for scored, train in ev.calibration_plan(recs[:2], [], cv):
+            assert scored not in train and train
+    held = recs[:1]
+    plan = ev.calibration_plan(recs[:2], held, "auto")
+    assert [s.path for s, _ in plan] == [recs[1].path] and plan[0][1] == held
+    assert ev.calibration_plan(recs[:1], [], "auto") == [(recs[0], [])]
+    with pytest.raises(DriverWomError, match="folds"):
+        ev.calibration_plan(recs[:2], [], "5")
+    with pytest.raises(DriverWomError, match="--cv 'sideways'"):
+        ev.calibration_plan(recs[:2], [], "sideways")
+    with pytest.raises(DriverWomError, match="also in --calibrate-on"):
+        ev.calibration_plan(recs[:1], recs[:1], "auto")
+
+
+def test_plots_are_written_for_default_and_the_report_four(sim_dir, tmp_path):
+    result = CliRunner().invoke(evaluate_command, [
+        "-c", str(FLOOR8), str(sim_dir / "static.csv"), "--plots", str(tmp_path / "png"),
+        "--no-recordings"])
+    assert result.exit_code == 0, result.output
+    pngs = sorted((tmp_path / "png").glob("*.png"))
+    wanted = {ev.DEFAULT, *ev.REPORT_COMBINATIONS}
+    assert len(pngs) == len(wanted)
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
+               for p in pngs)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["{rec}"], "ground-truth file missing"),
+    (["{dir}/nothing.csv"], "no such recording or folder"),
+    (["{rec}", "--cv", "sideways"], "--cv 'sideways'"),
+])
+def test_cli_errors_are_one_line_and_nonzero(tmp_path, args, message):
+    rec = write_sim_recording(tmp_path, "lonely", n_scans=5)
+    (tmp_path / "lonely.truth.csv").unlink()
+    if "--cv" in args:
+        write_sim_recording(tmp_path, "lonely", n_scans=5)
+        write_sim_recording(tmp_path, "other", n_scans=5)
+    argv = ["-c", str(FLOOR8), *(a.format(rec=rec, dir=tmp_path) for a in args)]
+    if "--cv" in args:
+        argv.insert(3, str(tmp_path / "other.csv"))
+    result = CliRunner().invoke(evaluate_command, argv)
+    assert result.exit_code != 0
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.output
+
+
+def test_real_subprocess_evaluate(sim_dir, tmp_path):
+    out = tmp_path / "eval.json"
+    proc = subprocess.run(
+        [str(ROOT / ".venv" / "bin" / "driverwom"), "evaluate", "-c", str(FLOOR8),
+         str(sim_dir / "static.csv"), "--json", str(out), "--no-recordings"],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "aggregate over 1 recording(s), 200 scans" in proc.stdout
+    assert any(row.get("default") for row in json.loads(out.read_text())["aggregate"])
+    missing = subprocess.run(
+        [str(ROOT / ".venv" / "bin" / "driverwom"), "evaluate", "-c", str(FLOOR8),
+         str(tmp_path / "absent.csv")], capture_output=True, text=True, timeout=120)
+    assert missing.returncode != 0
+    assert missing.stderr.strip().count("\n") == 0 and "absent.csv" in missing.stderr
