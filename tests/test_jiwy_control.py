@@ -257,7 +257,8 @@ def test_end_stops_never_hit_whatever_targets_arrive(bursts):
         for _ in range(ticks):
             clock.t += DT
             jiwy.cycle.tick(clock.t)
-            worst = max(worst, abs(hw.plant.pan.angle) - rad(150), abs(hw.plant.tilt.angle) - rad(75))
+            plant = hw.plant
+            worst = max(worst, abs(plant.pan.angle) - rad(150), abs(plant.tilt.angle) - rad(75))
     assert hw.end_stop_hits == 0
     assert worst < -rad(2.5)  # stayed outside the sanity guard band
     assert jiwy.cycle.sanity.faults == 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import pytest
@@ -22,7 +23,7 @@ def test_a_stall_is_skipped_and_counted_not_run_back_to_back():
     assert loop.overruns >= 1
     assert loop.missed >= 14  # 30 ms / 2 ms periods skipped
     # Deadlines stay on the grid and no two ticks share a deadline or come closer than a period.
-    gaps = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
     assert min(gaps) == pytest.approx(0.002, abs=1e-9)
     assert all(round(g / 0.002) >= 1 for g in gaps)
     assert round((starts[-1] - starts[0]) / 0.002) == loop.ticks - 1 + loop.missed
