@@ -350,3 +350,15 @@ def test_bad_dump_costs_one_scan(site: SiteConfig, kernel: FakeKernel) -> None:
     assert [len(s.readings) for s in scans] == [0, 0, 3]
     assert radio.stats.errors == 2 and radio.stats.dumps == 1
     assert radio.stats.as_dict()["errors"] == 2
+
+
+def test_close_ends_the_iteration_and_the_socket(site: SiteConfig, kernel: FakeKernel) -> None:
+    stocked(kernel)
+    radio = radio_on(kernel, site, period=0.01)
+    scans = radio.scans(threading.Event())
+    next(scans)
+    assert kernel.open_ends() == 1
+    radio.close()
+    assert kernel.open_ends() == 0
+    assert list(scans) == []
+    radio.close()  # twice is fine

@@ -179,10 +179,11 @@ class Nl80211Radio(Radio):
             session = self._session(stop)
             if session is None:
                 return
-            self._link, ifindex = session
+            link, ifindex = session
+            self._link = link
             try:
-                while pacer.wait():
-                    yield self._one_scan(self._link, ifindex)
+                while pacer.wait() and self._link is link:  # close() ends the iteration too
+                    yield self._one_scan(link, ifindex)
                 return
             except _DeviceGone as gone:
                 if not self.recover:
