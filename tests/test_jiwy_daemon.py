@@ -1,0 +1,129 @@
+"""jiwyd as a real process: 1 kHz counted on the sim backend, positions over real Zenoh on
+loopback, liveliness, SIGTERM and the systemd notify protocol."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
+
+from driverwom import bus
+
+MOUNT = {"x_m": 27.3, "y_m": 11.9, "height_m": 2.5, "heading_deg": -90.0}
+JIWYD = [sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()"]
+
+
+def write_config(tmp_path: Path, robot: str, **targets: object) -> Path:
+    path = tmp_path / "jiwy.json"
+    doc = {"robot": robot, "mount": MOUNT, "targets": {"stale_after_s": 1.0, **targets},
+           "loop": {"cpu": os.cpu_count() - 1}}
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def jiwyd(config: Path, *args: str, env: dict | None = None) -> subprocess.Popen:
+    return subprocess.Popen([*JIWYD, "-c", str(config), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+def summary_of(proc: subprocess.Popen, timeout: float = 60.0) -> dict:
+    out, err = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_loop_keeps_1khz_in_a_subprocess_on_the_sim_backend(tmp_path):
+    config = write_config(tmp_path, "rate", require_alive=False)
+    proc = jiwyd(config, "--duration", "2", "--listen", endpoint(free_port()), "--connect",
+                 endpoint(free_port()))
+    s = summary_of(proc)
+    loop = s["loop"]
+    # Every deadline of the run is either a tick or counted as missed ...
+    assert abs(loop["ticks"] + loop["missed"] - 1000 * loop["run_s"]) <= 2
+    # ... and a generous bound on the missed ones (the machine is shared; counted, not timed).
+    assert loop["ticks"] >= 0.9 * 1000 * loop["run_s"]
+    assert loop["missed_fraction"] < 0.1
+    assert s["faults"] == [] and s["sim_end_stop_hits"] == 0
+    assert s["status_published"] >= 5  # 5 Hz for 2 s, from the status thread
+
+
+@pytest.fixture
+def source():
+    """The positioning daemon's side of the bus: a loopback peer with the liveliness token."""
+    port = free_port()
+    with bus.open_session(None, listener_overrides(port)) as session:
+        yield session, port
+
+
+def test_jiwyd_follows_positions_over_zenoh_and_holds_when_the_source_goes(tmp_path, source):
+    session, port = source
+    robot = "jiwytest"
+    token = session.liveliness().declare_token(bus.alive_key(robot))
+    statuses: list[dict] = []
+    status_sub = session.declare_subscriber(
+        bus.jiwy_status_key(robot), lambda s: statuses.append(json.loads(s.payload.to_bytes())))
+    publisher = bus.declare_json_publisher(session, bus.position_key(robot))
+    stop = threading.Event()
+
+    def publish() -> None:
+        while not stop.wait(0.1):
+            publisher.put(json.dumps({"v": 1, "robot": robot, "t": time.time(), "fix": True,
+                                      "x": 40.0, "y": 10.0, "z": 1.0, "cov": None,
+                                      "method": "test", "aps": [], "zone": "Hallway"}))
+
+    thread = threading.Thread(target=publish)
+    thread.start()
+    proc = jiwyd(write_config(tmp_path, robot), "--connect", endpoint(port),
+                 "--listen", endpoint(free_port()), "--status-rate", "20")
+    try:
+        expected = math.degrees(math.atan2(10.0 - 11.9, 40.0 - 27.3)) + 90.0  # 81.5 degrees
+        assert wait_for(lambda: list(session.liveliness().get(bus.jiwy_alive_key(robot))),
+                        timeout=20)
+        assert wait_for(lambda: statuses and abs(statuses[-1].get("pan_deg", 0) - expected) < 1.0,
+                        timeout=20), statuses[-1:] or proc.stderr
+        last = statuses[-1]
+        assert last["mode"] == "track" and last["source_alive"] and last["targets_received"] > 0
+        assert abs(last["target_bearing_deg"] - expected) < 0.01
+        # The positioning daemon goes away (token withdrawn), positions keep coming: hold.
+        token.undeclare()
+        assert wait_for(lambda: statuses[-1]["mode"] == "hold", timeout=10)
+        assert statuses[-1]["source_alive"] is False
+    finally:
+        stop.set()
+        thread.join()
+        proc.send_signal(signal.SIGTERM)
+        s = summary_of(proc)
+        status_sub.undeclare()
+    assert s["faults"] == [] and s["bad_payloads"] == 0 and s["loop"]["ticks"] > 0
+
+
+def test_sigterm_stops_cleanly_and_systemd_hears_ready_watchdog_stopping(tmp_path):
+    address = str(tmp_path / "notify.sock")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(address)
+    sock.settimeout(20)
+    env = {**os.environ, "NOTIFY_SOCKET": address, "WATCHDOG_USEC": "1000000"}
+    proc = jiwyd(write_config(tmp_path, "notify", require_alive=False), "--listen",
+                 endpoint(free_port()), "--connect", endpoint(free_port()), env=env)
+    messages: list[str] = []
+    try:
+        while sum("WATCHDOG=1" in m for m in messages) < 3:
+            messages.append(sock.recv(4096).decode())
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        s = summary_of(proc)
+    while "STOPPING=1" not in messages[-1]:
+        messages.append(sock.recv(4096).decode())
+    sock.close()
+    assert messages[0].startswith("READY=1")
+    assert s["watchdogs_sent"] >= 3 and s["loop"]["ticks"] > 0
