@@ -298,7 +298,8 @@ def test_recover_waits_out_an_outage(
     assert radio.stats.mode == "scanning" and radio.stats.errors == 3
     assert radio.stats.last_error == "device vanished (unplugged, or its driver unloaded)"
     messages = [r.getMessage() for r in caplog.records if r.name == LOGGER]
-    assert messages == ["wlo1: interface is down; retrying every 0.01 s", "wlo1: back"]
+    assert messages == [
+        "wlo1: interface is down; retrying every 0.01 s", "wlo1: back, scanning again"]
     # each outage closed its socket and reconnected: constructor + 1 + 3 sessions
     assert len(kernel.ends) == 5 and kernel.open_ends() == 0
 
@@ -362,3 +363,17 @@ def test_close_ends_the_iteration_and_the_socket(site: SiteConfig, kernel: FakeK
     assert kernel.open_ends() == 0
     assert list(scans) == []
     radio.close()  # twice is fine
+
+
+def test_lost_replies_time_out_and_late_ones_are_dropped(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
+    stocked(kernel).refresh_on_scan = False
+    radio = radio_on(kernel, site, period=0.01)
+    kernel.delay_replies_to.update({"NL80211_CMD_TRIGGER_SCAN", "NL80211_CMD_GET_SCAN"})
+    scans = take(radio, 3)
+    # the first trigger's ACK and first dump never came in time; they then arrive late, ahead
+    # of the second requests' replies, and must not be taken for them
+    assert [len(s.readings) for s in scans] == [0, 3, 0]
+    assert radio.stats.errors == 2 and "no reply in time" in radio.stats.last_error
+    assert radio.stats.dumps == 2 and radio.stats.triggered >= 1

@@ -37,6 +37,7 @@ FIXTURES = Path(__file__).parent / "fixtures" / "nl80211"
 FAMILY = 0x1C  # the nl80211 family id of the iw_* captures
 SCAN_GROUP = 7
 CMD = NL80211_NAMES
+NL80211_CMDS = {value: name for name, value in NL80211_NAMES.items()}
 NLMSG_ERROR, NLMSG_DONE = 2, 3
 BSS_BSSID, BSS_FREQUENCY, BSS_SIGNAL_MBM, BSS_SEEN_MS_AGO, BSS_LAST_SEEN = 1, 2, 7, 10, 15
 ATTR_BSS = 47
@@ -223,6 +224,9 @@ class FakeKernel:
         self.always_refuse_trigger = 0  # errno for every trigger (EBUSY, EPERM, ...), 0 = none
         self.dump_errors: deque[int] = deque()
         self.truncate_next_dump = False  # cut one BSS datagram short, as a corrupt reply
+        # commands whose next reply is held back and sent only after the following request
+        self.delay_replies_to: set[str] = set()
+        self.held: list[bytes] = []
         # what a triggered scan does: complete (NEW_SCAN_RESULTS event), abort (SCAN_ABORTED),
         # silent (completes, its event is lost), hang (never ends: later triggers get EBUSY)
         self.scan_outcome = "complete"
@@ -276,7 +280,13 @@ class FakeKernel:
                 request = far.recv(65536)
             except BlockingIOError:
                 return
-            for reply in self.answer(request):
+            held, self.held = self.held, []
+            replies = self.answer(request)
+            name = NL80211_CMDS.get(request[16]) if len(request) > 16 else None
+            if name in self.delay_replies_to:
+                self.delay_replies_to.discard(name)
+                self.held, replies = replies, []
+            for reply in held + replies:
                 far.send(reply)
 
     def answer(self, request: bytes) -> list[bytes]:
@@ -370,6 +380,7 @@ class FakeKernelRadio(Nl80211Radio):
     CHANNEL_TIMEOUT_S = 0.01
     FULL_SCAN_TIMEOUT_S = 0.05
     RECOVER_WAIT_S = 0.01
+    REPLY_TIMEOUT_S = 0.05
 
     def _new_socket(self) -> NL80211:
         return self.kernel.new_socket()

@@ -41,7 +41,14 @@ from ...scan import Reading, Scan
 from ..base import DEFAULT_PERIOD_S, Pacer, Radio
 from .decode import Bss, MalformedMessage
 from .fresh import FreshnessFilter, boottime_ns
-from .link import CMD_NEW_SCAN_RESULTS, CMD_SCAN_ABORTED, LinkTimeout, Nl80211Link, ScanEvent
+from .link import (
+    CMD_NEW_SCAN_RESULTS,
+    CMD_SCAN_ABORTED,
+    REPLY_TIMEOUT_S,
+    LinkTimeout,
+    Nl80211Link,
+    ScanEvent,
+)
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +92,7 @@ class Nl80211Radio(Radio):
     MIN_SCAN_TIMEOUT_S = 1.0
     RESCAN_ALL_S = 30.0  # an AP unheard this long may have changed channel
     RECOVER_WAIT_S = 1.0  # between reconnection attempts with recover=True
+    REPLY_TIMEOUT_S = REPLY_TIMEOUT_S  # a kernel answers in microseconds: this means never
 
     def __init__(
         self,
@@ -129,7 +137,7 @@ class Nl80211Radio(Radio):
             sock.asyncore.module_err_level = "debug"  # ENOENT is explained below, in one line
             sock.bind()
             sock.add_membership("scan")
-            return Nl80211Link(sock)
+            return Nl80211Link(sock, self.REPLY_TIMEOUT_S)
         except NetlinkError as exc:
             sock.close()
             if exc.code == errno.ENOENT:
@@ -237,19 +245,22 @@ class Nl80211Radio(Radio):
         self.stats.dumps += 1
         if self.stats.mode == "down":
             self.stats.mode = "dump-only" if self._dump_only else "scanning"
-            log.warning("%s: back", self.ifname)
+            log.warning("%s: back, scanning again", self.ifname)
         if self._wanted is not None:
             self._learn_channels(entries)
+        return Scan(stamp, self._readings(entries, read_ns, now))
+
+    def _readings(self, entries: list[Bss], read_ns: int, now: float) -> tuple[Reading, ...]:
         readings = []
         for bss, age_ns in self._fresh.fresh(entries, read_ns):
             if bss.signal_mbm is None or bss.freq_mhz is None:
                 continue  # a driver without dBm (SIGNAL_UNSPEC only) gives nothing to position on
+            mhz = bss.freq_mhz
             readings.append(
-                Reading(bss.mac, bss.signal_mbm / 100, bss.freq_mhz * 1_000_000, _ssid(bss),
-                        age_ns / 1e9)
+                Reading(bss.mac, bss.signal_mbm / 100, mhz * 1_000_000, _ssid(bss), age_ns / 1e9)
             )
             self._heard[bss.bssid] = now
-        return Scan(stamp, tuple(readings))
+        return tuple(readings)
 
     def _on_event(self, event: ScanEvent, ifindex: int) -> None:
         if event.ifindex != ifindex or self._scan_deadline is None:
