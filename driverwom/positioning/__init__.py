@@ -6,7 +6,7 @@ by ``driverwom evaluate``/``calibrate`` (the vectorised ``distances``, ``solve_b
 best on real recordings); ``Engine`` uses them when not told otherwise.
 """
 
-DEFAULT_MODEL = "itu"
+DEFAULT_MODEL = "log-distance"
 DEFAULT_METHOD = "gauss-newton"
 DEFAULT_FILTER = "kalman"
 
@@ -15,6 +15,7 @@ from .kalman import FILTERS, ConstantVelocityKF, RssiEKF, filter_batch  # noqa: 
 from .pathloss import (  # noqa: E402
     MODELS,
     ITUIndoor,
+    LinkBudget,
     LogDistance,
     distances,
     link_loss_db,
@@ -45,6 +46,7 @@ __all__ = [
     "Estimate",
     "Fix",
     "ITUIndoor",
+    "LinkBudget",
     "LogDistance",
     "RssiEKF",
     "coordinate_free",

@@ -15,7 +15,7 @@ import numpy as np
 from ..config import SiteConfig
 from ..scan import Scan
 from .kalman import FILTERS, ConstantVelocityKF, RssiEKF
-from .pathloss import distances, model_for
+from .pathloss import LinkBudget
 from .trilateration import METHODS, Trilaterator
 from .zones import zone_of
 
@@ -59,7 +59,7 @@ class Engine:
         if self.filter_name != "raw" and dim != 2:
             raise ValueError("the Kalman filters track x, y: use dim=2 or filter='raw'")
         self.dim = dim
-        self.models = [model_for(ap, site, self.model) for ap in site.aps]
+        self.link = LinkBudget(site, self.model)
         self.anchors = np.array([ap.position for ap in site.aps], dtype=float)
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
         self.trilaterator = Trilaterator(self.anchors, dim)
@@ -88,7 +88,7 @@ class Engine:
 
     def update(self, scan: Scan) -> Estimate:
         rssi, freq, heard = self._row(scan)
-        d, sigma = distances(self.site, self.model, rssi, freq, models=self.models)
+        d, sigma = self.link.distances(rssi, freq)
         t = scan.timestamp
         if self.filter_name == "ekf-rssi":
             pos, cov = self.filter.update(t, d[0], sigma[0])

@@ -252,36 +252,72 @@ def ln_sigma_from(d, sigma_m):
     return np.sqrt(np.log(u))
 
 
-def frequencies_mhz(site: SiteConfig, freq_hz, shape: tuple[int, int]) -> np.ndarray:
-    """Per reading frequency in MHz: the scan's where given (finite, > 0), else the AP's
-    ``<Freq>``, else channel 6."""
-    ap_f = np.array([ap.freq_hz / 1e6 if ap.freq_hz else DEFAULT_FREQ_MHZ for ap in site.aps])
-    if freq_hz is None:
-        return np.broadcast_to(ap_f, shape)
-    f = np.broadcast_to(np.asarray(freq_hz, dtype=float) / 1e6, shape)
-    return np.where(np.isfinite(f) & (f > 0), f, ap_f)
+class LinkBudget:
+    """One site's path-loss models with eq. 3.1's constant terms, ready to turn RSSI rows into
+    distances. The (intercept, slope) of each AP is looked up once per channel it is heard on,
+    so a single scan (the daemon's case) costs a few array operations."""
+
+    def __init__(self, site: SiteConfig, model_name: str | None = None) -> None:
+        self.site = site
+        self.models = [model_for(ap, site, model_name) for ap in site.aps]
+        self.budget_db = np.array([ap.power_dbm + ap.gain_dbi + site.rx_gain_dbi
+                                   for ap in site.aps])  # Ptx + Gtx + Grx
+        self.freq_mhz = np.array([ap.freq_hz / 1e6 if ap.freq_hz else DEFAULT_FREQ_MHZ
+                                  for ap in site.aps])
+        self.sigma_db = np.array([m.sigma_db for m in self.models])
+        self._coef: dict[tuple[int, float], tuple[float, float]] = {}
+
+    def _lookup(self, j: int, f: float) -> tuple[float, float]:
+        key = (j, f)
+        if key not in self._coef:
+            model = self.models[j]
+            self._coef[key] = (float(model.intercept_db(f)), float(model.slope_db(f)))
+        return self._coef[key]
+
+    def coefficients(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Intercepts and slopes (m, n) for frequencies f (m, n) in MHz."""
+        m, n = f.shape
+        if m == 1:
+            coef = np.array([self._lookup(j, fj) for j, fj in enumerate(f[0].tolist())])
+            return coef[None, :, 0], coef[None, :, 1]
+        intercept, slope = np.empty((m, n)), np.empty((m, n))
+        for j in range(n):
+            uniq, inverse = np.unique(f[:, j], return_inverse=True)
+            coef = np.array([self._lookup(j, u) for u in uniq.tolist()])
+            intercept[:, j], slope[:, j] = coef[inverse, 0], coef[inverse, 1]
+        return intercept, slope
+
+    def frequencies_mhz(self, freq_hz, shape: tuple[int, int]) -> np.ndarray:
+        """Per reading frequency in MHz: the scan's where given (finite, > 0), else the AP's
+        ``<Freq>``, else channel 6."""
+        if freq_hz is None:
+            return np.broadcast_to(self.freq_mhz, shape)
+        f = np.broadcast_to(np.asarray(freq_hz, dtype=float) / 1e6, shape)
+        return np.where(np.isfinite(f) & (f > 0), f, self.freq_mhz)
+
+    def distances(self, rssi, freq_hz=None) -> tuple[np.ndarray, np.ndarray]:
+        """See ``distances``."""
+        rssi = np.asarray(rssi, dtype=float)
+        if rssi.ndim == 1:
+            rssi = rssi[None]
+        if rssi.ndim != 2 or rssi.shape[1] != len(self.models):
+            raise ValueError(f"rssi {rssi.shape} does not match the site's {len(self.models)} APs")
+        intercept, slope = self.coefficients(self.frequencies_mhz(freq_hz, rssi.shape))
+        loss = self.budget_db - rssi  # eq. 3.1
+        with np.errstate(over="ignore", invalid="ignore"):
+            d = np.clip(np.power(10.0, (loss - intercept) / slope), MIN_DISTANCE_M,
+                        MAX_DISTANCE_M)
+        d[~np.isfinite(rssi)] = np.nan
+        return d, lognormal_sigma_m(d, self.sigma_db * LN10 / slope)
 
 
-def distances(site: SiteConfig, model_name: str | None, rssi, freq_hz=None,
-              models: list | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """RSSI (m, n) dBm, NaN = unheard, columns in ``site.aps`` order -> distances (m, n) in
-    metres and their standard deviations (m, n), NaN where unheard.
+def distances(site: SiteConfig, model_name: str | None, rssi,
+              freq_hz=None) -> tuple[np.ndarray, np.ndarray]:
+    """RSSI (m, n) dBm, NaN = unheard, columns in ``site.aps`` order, and frequencies (m, n) or
+    (n,) in Hz (None or NaN: the AP's <Freq>) -> distances (m, n) in metres and their standard
+    deviations (m, n), NaN where unheard.
 
     The distance is the model's median under log-normal shadowing, clipped to
-    [MIN_DISTANCE_M, MAX_DISTANCE_M]; sigma is the exact log-normal standard deviation."""
-    rssi = np.atleast_2d(np.asarray(rssi, dtype=float))
-    m, n = rssi.shape
-    if n != len(site.aps):
-        raise ValueError(f"rssi has {n} columns but the site has {len(site.aps)} APs")
-    f = frequencies_mhz(site, freq_hz, (m, n))
-    models = models or [model_for(ap, site, model_name) for ap in site.aps]
-    dist = np.empty((m, n))
-    sigma = np.empty((m, n))
-    for j, (ap, model) in enumerate(zip(site.aps, models, strict=True)):
-        loss = link_loss_db(ap, site.rx_gain_dbi, rssi[:, j])
-        with np.errstate(over="ignore", invalid="ignore"):
-            d = np.clip(model.distance_m(loss, f[:, j]), MIN_DISTANCE_M, MAX_DISTANCE_M)
-        d[~np.isfinite(rssi[:, j])] = np.nan
-        dist[:, j] = d
-        sigma[:, j] = lognormal_sigma_m(d, model.ln_sigma(f[:, j]))
-    return dist, sigma
+    [MIN_DISTANCE_M, MAX_DISTANCE_M]; sigma is the exact log-normal standard deviation.
+    Callers converting many batches of one site keep a ``LinkBudget`` instead."""
+    return LinkBudget(site, model_name).distances(rssi, freq_hz)

@@ -97,19 +97,23 @@ def _degenerate(points: np.ndarray, dim: int) -> bool:
 def _inv_small(H: np.ndarray) -> np.ndarray:
     """Inverses of a stack of symmetric 2x2 / 3x3 matrices by the adjugate: no exception on a
     singular one (NaN instead), and far cheaper than LAPACK for matrices this small."""
+    adj = np.empty_like(H)
     if H.shape[-1] == 2:
         a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 1, 1]
         det = a * c - b * b
-        adj = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2)
+        adj[:, 0, 0], adj[:, 1, 1] = c, a
+        adj[:, 0, 1] = adj[:, 1, 0] = -b
         scale = (a + c) ** 2
     else:
         r0, r1, r2 = H[:, 0], H[:, 1], H[:, 2]
-        adj = np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], -2)
-        det = np.einsum("mi,mi->m", r0, adj[:, 0])
-        scale = np.einsum("mii->m", H) ** 3
+        adj[:, 0], adj[:, 1], adj[:, 2] = np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)
+        det = (r0 * adj[:, 0]).sum(axis=1)
+        scale = (H[:, 0, 0] + H[:, 1, 1] + H[:, 2, 2]) ** 3
     good = np.abs(det) > 1e-12 * scale
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(good[:, None, None], adj / det[:, None, None], np.nan)
+        adj /= det[:, None, None]
+    adj[~good] = np.nan
+    return adj
 
 
 def _residual_cov(resid: np.ndarray, dof: int, unit_cov: np.ndarray) -> np.ndarray:
@@ -247,7 +251,7 @@ def _newton(r, jac, curv):
     w = _huber_weight(r)
     c_jj, c_eye = curv
     H = np.einsum("mk,mki,mkj->mij", w * c_jj, jac, jac)
-    H += np.einsum("mk->m", w * c_eye)[:, None, None] * np.eye(jac.shape[-1])
+    H += (w * c_eye).sum(axis=1)[:, None, None] * np.eye(jac.shape[-1])
     return H, np.einsum("mk,mki,mk->mi", w, jac, r)
 
 
@@ -270,25 +274,25 @@ def _lm(x0, a, target, scale, log_domain: bool):
     for _ in range(MAX_ITER):
         sel = slice(None) if active.all() else np.flatnonzero(active)
         Hs = H[sel]
+        before = cost[sel].copy()  # sel may be a slice: a view would see the update below
         # Damping relative to the diagonal, and never below the Gauss-Newton part's scale,
         # so an indefinite Newton Hessian still gives a descent step once lam has grown.
-        diag = np.abs(Hs * eye).sum(axis=1)[:, None, :] * eye + 1e-9 * eye
-        step = -np.einsum("mij,mj->mi", _inv_small(Hs + lam[sel, None, None] * diag), g[sel])
+        damp = np.abs(np.diagonal(Hs, axis1=1, axis2=2)) * lam[sel, None] + 1e-9
+        step = -np.einsum("mij,mj->mi", _inv_small(Hs + damp[:, :, None] * eye), g[sel])
         x_try = x[sel] + step
         r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], log_domain)
         cost_try = _huber_cost(r_try)
-        before = cost[sel].copy()  # sel may be a slice: a view would see the update below
         better = cost_try < before
-        rows = np.arange(m)[sel][better]
-        if len(rows):
-            H_new, g_new = _newton(r_try[better], jac_try[better],
-                                   (curv_try[0][better], curv_try[1][better]))
-            x[rows], r[rows], jac[rows] = x_try[better], r_try[better], jac_try[better]
-            H[rows], g[rows], cost[rows] = H_new, g_new, cost_try[better]
-        lam[sel] = np.where(better, lam[sel] * 0.3, lam[sel] * 10.0)
+        H_try, g_try = _newton(r_try, jac_try, curv_try)
+        b1, b2 = better[:, None], better[:, None, None]
+        x[sel], r[sel], cost[sel] = np.where(b1, x_try, x[sel]), np.where(b1, r_try, r[sel]), \
+            np.where(better, cost_try, before)
+        jac[sel] = np.where(b2, jac_try, jac[sel])
+        H[sel], g[sel] = np.where(b2, H_try, Hs), np.where(b1, g_try, g[sel])
+        lam[sel] *= np.where(better, 0.3, 10.0)
         # Converged: the step (taken or not) is negligible, a taken step gained next to
         # nothing, or damping has stalled the row.
-        done = (np.einsum("md,md->m", step, step) < STEP_TOL_M**2) | (
+        done = ((step * step).sum(axis=1) < STEP_TOL_M**2) | (
             better & (before - cost_try < COST_TOL)) | (lam[sel] > 1e8)
         active[sel] = ~done
         if not active.any():
