@@ -23,6 +23,7 @@ from test_nl80211_support import (
     iw_scan_messages,
     nested_u32s,
     radio_on,
+    scan_event,
     wl_scan_message,
 )
 
@@ -377,3 +378,16 @@ def test_lost_replies_time_out_and_late_ones_are_dropped(
     assert [len(s.readings) for s in scans] == [0, 3, 0]
     assert radio.stats.errors == 2 and "no reply in time" in radio.stats.last_error
     assert radio.stats.dumps == 2 and radio.stats.triggered >= 1
+
+
+def test_other_interfaces_events_and_garbled_events_change_nothing(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
+    stocked(kernel).scan_outcome = "hang"  # our scan never ends by itself
+    radio = radio_on(kernel, site, period=0.01)
+    garbled = bytearray(scan_event("NL80211_CMD_NEW_SCAN_RESULTS", kernel.ifindex))
+    garbled[-8:-6] = b"\x07\x00"  # IFINDEX attribute now claims 3 payload bytes
+    kernel.extra_events = [scan_event("NL80211_CMD_NEW_SCAN_RESULTS", 99), bytes(garbled)]
+    scans = take(radio, 3)
+    assert radio.stats.completed == 0 and radio.stats.errors == 0
+    assert [len(s.readings) for s in scans] == [3, 0, 0]

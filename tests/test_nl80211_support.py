@@ -227,6 +227,7 @@ class FakeKernel:
         # commands whose next reply is held back and sent only after the following request
         self.delay_replies_to: set[str] = set()
         self.held: list[bytes] = []
+        self.extra_events: list[bytes] = []  # multicast messages to send ahead of the next dump
         # what a triggered scan does: complete (NEW_SCAN_RESULTS event), abort (SCAN_ABORTED),
         # silent (completes, its event is lost), hang (never ends: later triggers get EBUSY)
         self.scan_outcome = "complete"
@@ -341,7 +342,8 @@ class FakeKernel:
             return [error_reply(request, self.dump_errors.popleft())]
         if not self.interface_present:
             return [error_reply(request, errno.ENODEV)]
-        replies = self.finish_scan()
+        replies = [*self.extra_events, *self.finish_scan()]
+        self.extra_events = []
         now = boottime_ns()
         for entry in self.cache.values():
             message = rewrite_bss(

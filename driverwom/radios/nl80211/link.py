@@ -29,6 +29,7 @@ from .decode import (
     NLMSG_DONE,
     NLMSG_ERROR,
     Bss,
+    MalformedMessage,
     Message,
     decode_bss_messages,
     genl_cmd,
@@ -46,6 +47,7 @@ SCAN_EVENTS = frozenset((CMD_TRIGGER_SCAN, CMD_NEW_SCAN_RESULTS, CMD_SCAN_ABORTE
 
 RECV_BUFSIZE = 65536  # the kernel sizes dump datagrams to the reader's buffer, up to 32 KiB
 REPLY_TIMEOUT_S = 1.0  # the kernel answers in microseconds; a second means it never will
+MAX_EVENT_DATAGRAMS = 64  # per poll: an event storm must not stall the scan period
 
 
 _NLA_U32 = struct.Struct("=HHI")
@@ -124,7 +126,9 @@ class Nl80211Link:
 
     def poll_events(self) -> list[ScanEvent]:
         """Scan events received so far, including any waiting in the socket; clears the list."""
-        while select.select([self.sock.fileno()], [], [], 0)[0]:
+        for _ in range(MAX_EVENT_DATAGRAMS):
+            if not select.select([self.sock.fileno()], [], [], 0)[0]:
+                break
             self._route(self.sock.recv(RECV_BUFSIZE), expect_seq=None)
         events, self.events = self.events, []
         return events
@@ -173,8 +177,14 @@ class Nl80211Link:
             if expect_seq is not None and msg.seq == expect_seq:
                 mine.append(msg)
             elif msg.seq == 0 and msg.type == self.family:
-                cmd = genl_cmd(buf, msg)
-                if cmd in SCAN_EVENTS:
-                    self.events.append(ScanEvent(cmd, u32_attr(buf, msg, NL80211_ATTR_IFINDEX)))
+                self._note_event(buf, msg)
             # anything else answers a request we gave up on: dropped
         return mine
+
+    def _note_event(self, buf: bytes, msg: Message) -> None:
+        try:
+            cmd = genl_cmd(buf, msg)
+            if cmd in SCAN_EVENTS:
+                self.events.append(ScanEvent(cmd, u32_attr(buf, msg, NL80211_ATTR_IFINDEX)))
+        except MalformedMessage:
+            pass  # a garbled event must not cost the reply it arrived with; timeouts cover it
