@@ -21,7 +21,8 @@ class Mailbox(Generic[T]):
     """Holds ``(seq, value)``; ``seq`` counts puts so a reader can tell a new value from an old one.
 
     ``value`` must be immutable (a tuple of floats, typically): the mailbox hands out the very
-    object it was given.
+    object it was given. With one writer (each of jiwyd's mailboxes has one) ``seq`` only grows;
+    concurrent writers still never tear a value, but the last store wins, whatever its number.
     """
 
     __slots__ = ("_counter", "_slot")
