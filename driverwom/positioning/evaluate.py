@@ -146,11 +146,16 @@ class Evaluation:
 
 
 def combinations() -> list[Combination]:
-    """Every model x method x filter the engine offers, the baseline first."""
+    """Every model x method x filter the engine offers, the baseline first.
+
+    A filter that takes the distances rather than the fixes (``ekf-rssi``) uses a method only
+    to start; its results barely depend on which, and it is the costliest stage of the whole
+    evaluation, so it is run once per model, started by the default method."""
     return [BASELINE] + [
         Combination(model, method, filt)
         for model in pathloss.MODELS for method in trilateration.METHODS
         for filt in kalman.FILTERS
+        if filt in ("raw", *FIX_FILTERS) or method == DEFAULT_METHOD
     ]
 
 

@@ -1,0 +1,77 @@
+"""Cost of ``driverwom evaluate`` on the conference-room site (10 walks, leave-one-out), and
+of the default combination per scan, split by stage so a slow stage is visible.
+
+    .venv/bin/python bench/bench_evaluate.py [SITE_DIR]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from driverwom.config import load_config
+from driverwom.positioning import evaluate as ev
+from driverwom.positioning import kalman, pathloss, trilateration
+from driverwom.positioning.calibrate import calibrate
+from driverwom.positioning.dataset import load_recordings
+
+SITE = Path(sys.argv[1] if len(sys.argv) > 1 else "/work/shared/datasets/conference-room")
+
+
+def timed(fn):
+    start = time.perf_counter()
+    value = fn()
+    return value, time.perf_counter() - start
+
+
+def main() -> None:
+    config = load_config(SITE / "config.xml")
+    recordings, t_load = timed(lambda: load_recordings(config, [SITE]))
+    scans = sum(len(r) for r in recordings)
+    print(f"site {SITE.name}: {len(recordings)} recordings, {scans} scans, "
+          f"{len(ev.combinations())} combinations")
+    print(f"load          {t_load:7.2f} s  {scans / t_load:9.0f} scans/s")
+
+    fits, t_cal = timed(lambda: [calibrate(config, recordings[:i] + recordings[i + 1:])
+                                 for i in range(len(recordings))])
+    print(f"calibrate x{len(recordings):<2} {t_cal:7.2f} s  (leave-one-out fits)")
+
+    # the default combination, stage by stage, on every walk with its leave-one-out fit
+    anchors = np.array([ap.position for ap in config.aps])
+    t_dist = t_solve = t_filter = 0.0
+    for rec, fit in zip(recordings, fits, strict=True):
+        site = fit.apply(config)
+        (d, sigma), dt = timed(lambda r=rec, s=site: pathloss.distances(
+            s, ev.DEFAULT.model, r.rssi, r.freq))
+        t_dist += dt
+        batch, dt = timed(lambda d=d, s=sigma: trilateration.solve_batch(
+            ev.DEFAULT.method, anchors, d, 2, s))
+        t_solve += dt
+        if ev.DEFAULT.filter in ev.FIX_FILTERS:
+            _, dt = timed(lambda r=rec, b=batch: kalman.filter_batch(
+                ev.DEFAULT.filter, r.timestamps, b.positions, b.cov))
+        else:
+            _, dt = timed(lambda r=rec, d=d, s=sigma: kalman.filter_batch(
+                ev.DEFAULT.filter, r.timestamps, anchors=anchors, d=d, sigma=s))
+        t_filter += dt
+    per_scan = (t_dist + t_solve + t_filter) / scans * 1e6
+    print(f"default {ev.DEFAULT.label}: {per_scan:.0f} us/scan = distances "
+          f"{t_dist / scans * 1e6:.1f} + {ev.DEFAULT.method} {t_solve / scans * 1e6:.1f} + "
+          f"{ev.DEFAULT.filter} {t_filter / scans * 1e6:.1f} us  "
+          f"({scans / (t_dist + t_solve + t_filter):.0f} scans/s)")
+
+    result, t_all = timed(lambda: ev.evaluate(config, recordings, cv="leave-one-out"))
+    rows = {r.combination: r for r in result.aggregate()}
+    print(f"whole evaluate {t_all:6.2f} s  {scans / t_all:9.0f} scans/s  "
+          f"({scans * len(rows) / t_all:.0f} scan-combinations/s)")
+    print(f"filters' share: default filter alone is {t_filter / t_all:.0%} of the whole run; "
+          f"the whole run costs {t_all / (t_dist + t_solve + t_filter):.1f}x the default "
+          f"combination")
+    print(ev.summary(list(rows.values())))
+
+
+if __name__ == "__main__":
+    main()
