@@ -147,6 +147,17 @@ def test_fresh_observations_once_configured_aps_only(site: SiteConfig, kernel: F
     assert [(r.mac, r.rssi_dbm) for r in again.readings] == [(AP_8242, -55.0)]
 
 
+@pytest.mark.parametrize("datagram_limit", [1, 1024, 65536])
+def test_dump_reply_however_packed_into_datagrams(
+    site: SiteConfig, kernel: FakeKernel, datagram_limit: int
+) -> None:
+    stocked(kernel).datagram_limit = datagram_limit  # 1: a datagram per message; 65536: one
+    radio = radio_on(kernel, site, period=0.01)
+    (scan,) = take(radio, 1)
+    assert len(scan.readings) == 3
+    assert (radio.stats.dumps, radio.stats.errors) == (1, 0)
+
+
 def test_old_cache_entries_are_not_a_first_reading(site: SiteConfig, kernel: FakeKernel) -> None:
     kernel.refresh_on_scan = False
     kernel.add_bss(wl_scan_message(), AP_8242, 2437, -6100, age_ms=20_000)

@@ -223,11 +223,15 @@ class FakeKernel:
         self.trigger_errors: deque[int] = deque()  # errno per coming trigger; empty = accept
         self.always_refuse_trigger = 0  # errno for every trigger (EBUSY, EPERM, ...), 0 = none
         self.dump_errors: deque[int] = deque()
-        self.truncate_next_dump = False  # cut one BSS datagram short, as a corrupt reply
+        self.truncate_next_dump = False  # cut the next dump's first datagram short
+        self.truncate_seq: bytes | None = None
         # commands whose next reply is held back and sent only after the following request
         self.delay_replies_to: set[str] = set()
         self.held: list[bytes] = []
         self.extra_events: list[bytes] = []  # multicast messages to send ahead of the next dump
+        # the kernel fills dump datagrams up to the reader's buffer (32 KiB); small here, so
+        # that replies span several datagrams of several messages each
+        self.datagram_limit = 1024
         # what a triggered scan does: complete (NEW_SCAN_RESULTS event), abort (SCAN_ABORTED),
         # silent (completes, its event is lost), hang (never ends: later triggers get EBUSY)
         self.scan_outcome = "complete"
@@ -287,8 +291,22 @@ class FakeKernel:
             if name in self.delay_replies_to:
                 self.delay_replies_to.discard(name)
                 self.held, replies = replies, []
-            for reply in held + replies:
-                far.send(reply)
+            for datagram in self.pack(held + replies):
+                if datagram[8:12] == self.truncate_seq:
+                    self.truncate_seq, datagram = None, datagram[:-7]
+                far.send(datagram)
+
+    def pack(self, messages: list[bytes]) -> list[bytes]:
+        """Like the kernel: consecutive messages of one reply share a datagram while they fit."""
+        datagrams: list[bytes] = []
+        for message in messages:
+            last = datagrams[-1] if datagrams else b""
+            fits = len(last) + len(message) <= self.datagram_limit
+            if last and fits and last[8:12] == message[8:12] != bytes(4):  # same seq, not events
+                datagrams[-1] = last + message
+            else:
+                datagrams.append(message)
+        return datagrams
 
     def answer(self, request: bytes) -> list[bytes]:
         _length, mtype, _flags, seq, pid = _HDR.unpack_from(request)
@@ -354,7 +372,7 @@ class FakeKernel:
             replies.append(with_header(message, seq, pid))
         if self.truncate_next_dump and self.cache:
             self.truncate_next_dump = False
-            replies[-1] = replies[-1][:-7]
+            self.truncate_seq = struct.pack("=I", seq)
         replies.append(done_reply(seq, pid))
         return replies
 
