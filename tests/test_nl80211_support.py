@@ -24,6 +24,8 @@ from pyroute2.netlink import (
     CTRL_CMD_GETFAMILY,
     CTRL_CMD_NEWFAMILY,
     GENL_ID_CTRL,
+    NLM_F_ACK,
+    NLM_F_DUMP,
     NLM_F_MULTI,
     SOL_NETLINK,
     ctrlmsg,
@@ -309,18 +311,24 @@ class FakeKernel:
         return datagrams
 
     def answer(self, request: bytes) -> list[bytes]:
-        _length, mtype, _flags, seq, pid = _HDR.unpack_from(request)
+        _length, mtype, flags, seq, pid = _HDR.unpack_from(request)
         if mtype == GENL_ID_CTRL:
             return [self.family_reply(request)]
         msg = nl80211cmd(request)
         msg.decode()
         self.requests.append(msg)
         cmd = msg["cmd"]
+        dump = flags & NLM_F_DUMP == NLM_F_DUMP
+        if cmd in (CMD["NL80211_CMD_GET_INTERFACE"], CMD["NL80211_CMD_GET_SCAN"]) and not dump:
+            # GET_SCAN has no doit handler; a GET_INTERFACE doit would need an ifindex
+            return [error_reply(request, errno.EOPNOTSUPP)]
         if cmd == CMD["NL80211_CMD_GET_INTERFACE"]:
             found = [with_header(interface_message(), seq, pid)] if self.interface_present else []
             return [*found, done_reply(seq, pid)]
         if cmd == CMD["NL80211_CMD_TRIGGER_SCAN"]:
-            return [self.trigger(request, msg)]
+            reply = self.trigger(request, msg)
+            refused = struct.unpack_from("=i", reply, 16)[0] != 0
+            return [reply] if refused or flags & NLM_F_ACK else []  # ACK only when asked for
         if cmd == CMD["NL80211_CMD_GET_SCAN"]:
             return self.dump(request, seq, pid)
         return [error_reply(request, errno.EOPNOTSUPP)]
