@@ -48,13 +48,14 @@ def test_stop_ends_the_run():
 def test_percentiles_from_histogram():
     loop = FixedRateLoop(lambda d: None)
     hist = loop.hist
-    hist[0] = 900  # 900 ticks under 10 µs
-    hist[9] = 99  # 99 between 90 and 100 µs
+    hist[0] = 900  # 900 ticks in the first bin
+    hist[9] = 99  # 99 in the tenth
     hist[-1] = 1  # one beyond the last bin
     p50, p99, p999, p9999 = percentiles_us(hist, (0.5, 0.99, 0.999, 0.9999))
-    assert (p50, p99, p999) == (10.0, 100.0, 100.0)
+    assert (p50, p99, p999) == (BIN_US, 10 * BIN_US, 10 * BIN_US)
     assert p9999 == len(hist) * BIN_US
-    assert sparse_histogram(hist) == {"10": 900, "100": 99, str(len(hist) * BIN_US): 1}
+    assert sparse_histogram(hist) == {str(BIN_US): 900, str(10 * BIN_US): 99,
+                                      str(len(hist) * BIN_US): 1}
     assert percentiles_us(FixedRateLoop(lambda d: None).hist, (0.5,)) == (0.0,)
 
 

@@ -21,8 +21,8 @@ import time
 from array import array
 from collections.abc import Callable
 
-BIN_US = 10  # lateness histogram bin width
-MAX_US = 20_000  # last bin collects everything later than this
+BIN_US = 5  # lateness histogram bin width
+MAX_US = 10_000  # last bin collects everything later than this
 
 
 class FixedRateLoop:
