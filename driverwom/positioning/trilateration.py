@@ -7,9 +7,10 @@ the per-AP-subset geometry between calls, as the per-scan engine needs):
   sphere equations become ``A x = b`` (eq. 3.5-3.7, C.5-C.7), solved by least squares when
   more APs are heard than unknowns.
 * ``coordinate-free`` - Thomas & Ros (2005), eq. 3.8, from Cayley-Menger (bi)determinants
-  only. In 3-D the first three heard APs are the base triangle and the receiver the tip of
-  the tetrahedron; in 2-D the planar form: the first two are the base segment and the receiver
-  the apex of the triangle. The remaining APs only choose between the two mirror solutions.
+  only. In 3-D three heard APs are the base triangle and the receiver the tip of the
+  tetrahedron; in 2-D the planar form: two are the base segment and the receiver the apex of
+  the triangle (the base: the largest triangle / longest segment among the heard APs). The
+  remaining APs only choose between the two mirror solutions.
   When the measured lengths cannot close the triangle/tetrahedron (its squared area/volume
   determinant is negative) the fix is "out of reach", which is how the report counts failures.
 * ``gauss-newton`` - what the report lacked: Levenberg-Marquardt on the range residuals
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 
@@ -84,6 +86,23 @@ class _Geometry:
     a: np.ndarray  # (k, dim) their positions
     pinv: np.ndarray  # (dim, k-1) pseudo-inverse of appendix C's A
     base2: np.ndarray  # (k-1,) squared distances to the reference AP, C.4
+    base: np.ndarray  # (dim,) positions in idx of coordinate-free's base segment / triangle
+    centred_pinv: np.ndarray  # (dim, k) pseudo-inverse of 2 (a_i - mean a): the robust start
+
+
+def _widest_base(a: np.ndarray) -> np.ndarray:
+    """The coordinate-free base: the pair (2-D) or triangle (3-D) of heard APs with the
+    largest Cayley-Menger determinant, i.e. the longest segment / largest triangle. With three
+    APs in 2-D that is the report's choice up to order; with more it keeps the base away from
+    the near-coincident or near-collinear choices a fixed "first APs" rule can make."""
+    dim = a.shape[1]
+    sq = np.sum((a[:, None] - a[None]) ** 2, axis=2)
+    best, best_size = None, -np.inf
+    for combo in combinations(range(len(a)), dim):
+        size = float(cayley_menger(sq[np.ix_(combo, combo)]))
+        if size > best_size * (1 + 1e-9):
+            best, best_size = combo, size
+    return np.array(best)
 
 
 def _degenerate(points: np.ndarray, dim: int) -> bool:
@@ -117,10 +136,8 @@ def _inv_small(H: np.ndarray) -> np.ndarray:
 
 
 def _residual_cov(resid: np.ndarray, dof: int, unit_cov: np.ndarray) -> np.ndarray:
-    """sigma unknown: scale the unit-weight covariance by the residual variance (NaN when
-    there is no redundancy to estimate it from)."""
-    if dof <= 0:
-        return np.full_like(unit_cov, np.nan)
+    """sigma unknown: scale the unit-weight covariance by the residual variance. ``dof`` =
+    k - dim >= 1 always, as every solver needs k >= dim + 1 APs."""
     return unit_cov * (np.sum(resid**2, axis=1) / dof)[:, None, None]
 
 
@@ -178,10 +195,11 @@ def _with_tip(base_sq: np.ndarray, tip_sq: np.ndarray) -> np.ndarray:
 def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=None):
     a = geo.a
     dim = a.shape[1]
-    base = a[:dim]
+    rest = np.setdiff1d(np.arange(len(a)), geo.base)
+    base, others = a[geo.base], a[rest]
     diff = base[:, None, :] - base[None, :, :]
     base_sq = np.einsum("ijk,ijk->ij", diff, diff)
-    tip_sq = d[:, :dim] ** 2
+    tip_sq = d[:, geo.base] ** 2
     volume = cayley_menger(_with_tip(base_sq, tip_sq))  # D(p1..p_dim, p)
     size = float(cayley_menger(base_sq))  # D(p1, p2) or D(p1, p2, p3)
     reach = volume >= -1e-9 * size * float(np.max(base_sq))  # tolerance for rounding only
@@ -201,15 +219,15 @@ def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=N
         centre = base[0] + (-c1[:, None] * v1 + c2[:, None] * v2) / size
         offset = height[:, None] * np.cross(v1, v2) / size
     candidates = np.stack([centre + offset, centre - offset])  # (2, r, dim)
-    ranges = np.linalg.norm(candidates[:, :, None, :] - a[None, None, dim:], axis=3)
-    misfit = np.sum((ranges - d[None, :, dim:]) ** 2, axis=2)  # the other APs pick the sign
+    ranges = np.linalg.norm(candidates[:, :, None, :] - others[None, None], axis=3)
+    misfit = np.sum((ranges - d[None, :, rest]) ** 2, axis=2)  # the other APs pick the sign
     x = np.where((misfit[0] <= misfit[1])[:, None], candidates[0], candidates[1])
     # The fix rests on the base distances alone: its covariance is theirs, propagated through
     # the range geometry; without sigmas (and with no redundancy) it is unknown.
     if sig is None:
         cov = np.full((len(d), dim, dim), np.nan)
     else:
-        _, jac, _ = _model(x, base, d[:, :dim], sig[:, :dim], log_domain=False)
+        _, jac, _ = _model(x, base, d[:, geo.base], sig[:, geo.base], log_domain=False)
         cov = _inv_small(np.einsum("mki,mkj->mij", jac, jac))
     return x, cov, ~reach
 
@@ -308,10 +326,17 @@ def _domain(d, sig, log_domain: bool):
     return d, np.ones_like(d) if sig is None else sig
 
 
-def _start(geo: _Geometry, d, sig) -> np.ndarray:
-    """The linear fix where it lies among the APs, else the centroid weighted by 1/d."""
-    x0, _, _ = _linear(geo, d, sig)
+def _start(geo: _Geometry, d) -> np.ndarray:
+    """Where the iterative solvers begin: the sphere equations linearised against their mean
+    instead of appendix C's first AP (the same least squares, but symmetric in the APs, so
+    the answer cannot depend on their order), or, when that lands far from the APs, the
+    centroid weighted by 1/d."""
     a = geo.a
+    d2 = d * d
+    a2 = np.sum(a * a, axis=1)
+    # |x|^2 - 2 a_i.x + |a_i|^2 = d_i^2, minus its mean over i: 2 (a_i - mean a).x = rhs_i
+    rhs = (a2 - a2.mean()) - (d2 - d2.mean(axis=1, keepdims=True))
+    x0 = rhs @ geo.centred_pinv.T
     w = 1.0 / d
     centroid = (w @ a) / w.sum(axis=1, keepdims=True)
     lo, hi = a.min(axis=0), a.max(axis=0)
@@ -323,7 +348,7 @@ def _start(geo: _Geometry, d, sig) -> np.ndarray:
 def _robust(log_domain: bool):
     def solve(geo: _Geometry, d, sig, x0=None):
         rows, dim = len(d), geo.a.shape[1]
-        start = _start(geo, d, sig) if x0 is None else np.broadcast_to(x0, (rows, dim))
+        start = _start(geo, d) if x0 is None else np.broadcast_to(x0, (rows, dim))
         target, scale = _domain(d, sig, log_domain)
         x, r, jac = _lm(np.array(start, dtype=float), geo.a, target, scale, log_domain)
         unit = _inv_small(_information(r, jac))
@@ -373,7 +398,8 @@ class Trilaterator:
             geo = None
             if not _degenerate(a, self.dim):
                 A = a[1:] - a[0]  # C.7
-                geo = _Geometry(idx, a, np.linalg.pinv(A), np.sum(A * A, axis=1))
+                geo = _Geometry(idx, a, np.linalg.pinv(A), np.sum(A * A, axis=1),
+                                _widest_base(a), np.linalg.pinv(2.0 * (a - a.mean(axis=0))))
             self._geometry[key] = geo
         return self._geometry[key]
 
