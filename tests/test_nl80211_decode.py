@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pyroute2.netlink.nl80211 import MarshalNl80211, nl80211cmd
-from test_nl80211_support import (
+from nl80211_fake_kernel import (
     FAMILY,
     all_scan_messages,
     done_reply,

@@ -2,7 +2,7 @@
 
 Every request is encoded by pyroute2 and read back by the fake kernel with pyroute2's parser;
 every reply is netlink bytes in the kernel's layout built from the captured messages
-(see test_nl80211_support.py). Nothing in the radio is replaced but its socket factory.
+(see nl80211_fake_kernel.py). Nothing in the radio is replaced but its socket factory.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from test_nl80211_support import (
+from nl80211_fake_kernel import (
     FakeKernel,
     fds_open,
     iw_scan_messages,
