@@ -6,6 +6,7 @@ import socket
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 
@@ -41,15 +42,6 @@ def wait_for(predicate: Callable[[], bool], timeout: float = 10.0, step: float =
     return predicate()
 
 
-# The real CLI group (one-line errors, exit codes); registers our subcommands if cli.py does not
-# yet, so these tests run the same code path as the installed ``driverwom`` command.
-_LAUNCH = (
-    "from driverwom import cli\n"
-    "cli.SUBCOMMANDS.setdefault('daemon', 'driverwom.commands.daemon:daemon')\n"
-    "cli.SUBCOMMANDS.setdefault('listen', 'driverwom.commands.listen:listen')\n"
-    "cli.main()\n"
-)
-
-
 def driverwom_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-c", _LAUNCH, *args]
+    """The installed ``driverwom`` console script of this venv: the real command a user runs."""
+    return [str(Path(sys.executable).with_name("driverwom")), *args]
