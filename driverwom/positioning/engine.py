@@ -100,14 +100,15 @@ class Engine:
             return self._estimate(t, res.positions[0, :2], z, res.cov[0, :2, :2], heard, why)
         pos, cov = self.filter.update(t, res.positions[0] if ok else None,
                                       res.cov[0] if ok else None)
-        reason = self.filter.status if ok else f"predicted: {why}"
+        if ok:
+            reason = self.filter.status
+        else:
+            reason = f"predicted: {why}" if self.filter.initialised else why
         return self._estimate(t, pos, np.nan, cov, heard, reason)
 
     def _estimate(self, t, pos, z, cov, heard, reason) -> Estimate:
         x, y = float(pos[0]), float(pos[1])
         fix = math.isfinite(x) and math.isfinite(y)
         zone = zone_of(self.site, x, y) if fix else None
-        if not fix and not reason:
-            reason = "no fix yet"
         return Estimate(t, fix, x, y, float(z), np.asarray(cov, dtype=float), self.label,
                         heard, zone.name if zone else None, reason)

@@ -96,6 +96,7 @@ class _CVBase:
         if self.initialised:
             self._predict(t)
             self.predicted += 1
+            why = f"predicted: {why}"
         self.status = why
 
     def output(self) -> tuple[np.ndarray, np.ndarray]:
@@ -131,7 +132,7 @@ class ConstantVelocityKF(_CVBase):
         predict-only."""
         fresh = z is not None and bool(np.all(np.isfinite(np.asarray(z, float)[:2])))
         if not fresh:
-            self._predict_only(t, "predicted: no fix")
+            self._predict_only(t, "no fix")
             return self.output()
         z = np.asarray(z, dtype=float)[:2]
         R = self._R(R)
@@ -190,11 +191,11 @@ class RssiEKF(_CVBase):
             if pos is not None:
                 self._start(t, pos, cov)
             else:
-                self._predict_only(t, "predicted: no fix to start from")
+                self._predict_only(t, "no fix to start from")
             return self.output()
         idx = np.flatnonzero(heard)
         if len(idx) == 0:
-            self._predict_only(t, "predicted: no AP heard")
+            self._predict_only(t, "no AP heard")
             return self.output()
         self._predict(t)
         z = np.log(d[idx])

@@ -1,0 +1,127 @@
+"""The per-scan engine the daemon runs: Scan in, Estimate out, consistent with the batch path
+``evaluate`` runs."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from driverwom import positioning
+from driverwom.config import load_config, parse_config
+from driverwom.positioning import Engine, LinkBudget, model_for, solve_batch
+from driverwom.scan import Reading, Scan
+
+FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
+LAB = np.array([25.0, 5.0])
+
+
+@pytest.fixture(scope="module")
+def site():
+    return load_config(FLOOR8)
+
+
+def rssi_at(site, ap, point, model="itu", dim=2):
+    """What the AP's path-loss model predicts at point: eq. 3.1 forward, no shadowing."""
+    d = math.dist(ap.position[:dim], tuple(point)[:dim])
+    loss = float(model_for(ap, site, model).loss_db(d, ap.freq_hz / 1e6))
+    return ap.power_dbm + ap.gain_dbi + site.rx_gain_dbi - loss
+
+
+def scan_at(site, point, t=1000.0, aps=None, model="itu", dim=2):
+    chosen = site.aps if aps is None else [site.aps[i] for i in aps]
+    return Scan(t, tuple(Reading(ap.mac, rssi_at(site, ap, point, model, dim), ap.freq_hz)
+                         for ap in chosen))
+
+
+@pytest.mark.parametrize("method", sorted(positioning.METHODS))
+def test_exact_scan_gives_the_exact_position_and_room(site, method):
+    est = Engine(site, "itu", method, "raw").update(scan_at(site, LAB))
+    assert est.fix and est.reason == ""
+    assert (est.x, est.y) == pytest.approx(tuple(LAB), abs=1e-6)
+    assert est.zone == "Lab" and est.method == method
+    assert est.aps == tuple(ap.mac for ap in site.aps)
+    assert est.cov.shape == (2, 2) and math.isnan(est.z)
+
+
+def test_too_few_aps_raw_and_filtered(site):
+    two = scan_at(site, LAB, t=1001.0, aps=[0, 2])
+    raw = Engine(site, "itu", "gauss-newton", "raw").update(two)
+    assert not raw.fix and raw.reason == "too few APs" and raw.zone is None
+    assert math.isnan(raw.x) and len(raw.aps) == 2
+    kf = Engine(site, "itu", "gauss-newton", "kalman")
+    first = kf.update(scan_at(site, LAB))
+    assert first.fix and first.reason == ""
+    coast = kf.update(two)
+    assert coast.fix and coast.reason == "predicted: too few APs" and coast.zone == "Lab"
+    ekf = Engine(site, "itu", "gauss-newton", "ekf-rssi")
+    ekf.update(scan_at(site, LAB))
+    used = ekf.update(two)
+    assert used.fix and used.reason == ""  # two APs still correct the RSSI filter
+    assert (used.x, used.y) == pytest.approx(tuple(LAB), abs=1e-3)
+
+
+def test_no_fix_yet_and_unknown_readings(site):
+    engine = Engine(site, "itu", "linear", "kalman")
+    strangers = Scan(5.0, (Reading("AA:BB:CC:DD:EE:FF", -40.0, 2437000000),
+                           Reading(site.aps[0].mac, math.nan, 2437000000)))
+    est = engine.update(strangers)
+    assert not est.fix and est.aps == () and est.reason == "too few APs"
+
+
+def test_kalman_settles_on_a_fixed_point(site):
+    rng = np.random.default_rng(1)
+    engine = Engine(site, "itu", "linear", "kalman")
+    for i in range(200):
+        scan = scan_at(site, LAB, t=1000.0 + 0.1 * i)
+        noisy = tuple(Reading(r.mac, r.rssi_dbm + rng.normal(0, 1.0), r.freq_hz)
+                      for r in scan.readings)
+        est = engine.update(Scan(scan.timestamp, noisy))
+    assert math.dist((est.x, est.y), LAB) < 1.0 and est.zone == "Lab"
+
+
+def test_engine_matches_the_batch_path(site):
+    """The daemon (one scan at a time) and evaluate (whole recordings) compute the same."""
+    rng = np.random.default_rng(9)
+    points = rng.uniform([17, 2], [36, 11], (30, 2))
+    scans = []
+    for i, p in enumerate(points):
+        scan = scan_at(site, p, t=1000.0 + 0.3 * i)
+        scans.append(Scan(scan.timestamp, tuple(
+            Reading(r.mac, r.rssi_dbm + rng.normal(0, 3.0), r.freq_hz) for r in scan.readings)))
+    rssi = np.array([[r.rssi_dbm for r in s.readings] for s in scans])
+    freq = np.array([[r.freq_hz for r in s.readings] for s in scans], dtype=float)
+    d, sigma = LinkBudget(site, "itu").distances(rssi, freq)
+    anchors = np.array([ap.position for ap in site.aps])
+    for method in positioning.METHODS:
+        batch = solve_batch(method, anchors, d, 2, sigma)
+        engine = Engine(site, "itu", method, "raw")
+        for i, scan in enumerate(scans):
+            est = engine.update(scan)
+            assert est.fix == batch.ok[i] and est.reason == batch.reasons[i]
+            if est.fix:
+                assert (est.x, est.y) == pytest.approx(tuple(batch.positions[i]), abs=1e-9)
+
+
+def test_three_dimensional_fix():
+    xml = b"""<AP-config>""" + b"".join(
+        b"<AP><ID>00:00:00:00:00:0%d</ID><X>%g</X><Y>%g</Y><Z>%g</Z><AntenneGain>2</AntenneGain>"
+        b"<Power>20</Power><Freq>2437000000</Freq></AP>" % (i + 1, x, y, z)
+        for i, (x, y, z) in enumerate([(0, 0, 3), (20, 0, 0.5), (0, 15, 2.5), (20, 15, 3)])
+    ) + b"</AP-config>"
+    site3 = parse_config(xml)
+    truth = (6.0, 5.0, 1.0)
+    est = Engine(site3, "log-distance", "gauss-newton", "raw", dim=3).update(
+        scan_at(site3, truth, model="log-distance", dim=3))
+    assert est.fix and (est.x, est.y, est.z) == pytest.approx(truth, abs=1e-6)
+    with pytest.raises(ValueError, match="dim=2"):
+        Engine(site3, "itu", "linear", "kalman", dim=3)
+
+
+def test_defaults_and_bad_names(site):
+    engine = Engine(site)
+    assert (engine.model, engine.method, engine.filter_name) == (
+        positioning.DEFAULT_MODEL, positioning.DEFAULT_METHOD, positioning.DEFAULT_FILTER)
+    for kwargs in ({"method": "sextant"}, {"filter": "coffee"}, {"model": "okumura"}):
+        with pytest.raises(ValueError):
+            Engine(site, **kwargs)
