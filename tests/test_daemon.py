@@ -158,6 +158,7 @@ def test_positions_flow_at_10_hz_the_status_answers_and_sigterm_ends_cleanly(
         assert {ap["mac"] for ap in status["config"]["aps"]} == macs
         assert set(status["aps_seen"]) <= macs and status["aps_seen"]
         assert status["keys"]["position"] == bus.position_key(ROBOT)
+        assert status["radio"] == {"device": "sim", "stats": None}  # sim keeps no counters
 
         assert_nothing_lost_between_two_status_replies(subscriber)
         assert zenoh.SampleKind.PUT in subscriber.alive_events

@@ -118,13 +118,23 @@ class Daemon:
 
     # -- status ------------------------------------------------------------------------------
 
+    def radio_stats(self) -> dict[str, Any] | None:
+        """The radio's own counters (nl80211: triggers, aborts, outages), if it keeps any."""
+        stats = getattr(self.radio, "stats", None)
+        return stats.as_dict() if hasattr(stats, "as_dict") else None
+
     def status(self) -> dict[str, Any]:
         o = self.options
+        health = self.health.snapshot()
+        radio = self.radio_stats()
+        if radio:  # one error count and last error for the whole service
+            health["errors"] += radio.get("errors", 0)
+            health["last_error"] = health["last_error"] or radio.get("last_error") or None
         return {
-            **self.health.snapshot(),
+            **health,
             "pid": os.getpid(),
             "version": __version__,
-            "radio": o.device,
+            "radio": {"device": o.device, "stats": radio},
             "period_s": o.period,
             "engine": {
                 "model": self.engine.model,
@@ -262,7 +272,12 @@ class Daemon:
         interval = self.notifier.watchdog_interval
         tick = min(interval, STATUS_EVERY_S) if interval else STATUS_EVERY_S
         since_status = 0.0
+        radio_errors = 0
         while not self.stop.wait(tick):
+            errors = (self.radio_stats() or {}).get("errors", 0)
+            if errors != radio_errors:  # a radio waiting out an outage retries: not a hang
+                radio_errors = errors
+                self.health.beat()
             if watchdog_s and self.health.seconds_since_beat() < watchdog_s:
                 self.notifier.watchdog()
             since_status += tick
