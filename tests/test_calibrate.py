@@ -124,7 +124,7 @@ def _synthetic(config, positions, exponent, pl0, heard_mask=None, seed=0) -> Rec
                      positions, False)
 
 
-def test_rarely_heard_ap_gets_the_common_fit_and_exponents_are_clamped():
+def test_rarely_heard_ap_gets_the_global_fit_and_exponents_are_clamped():
     config = load_config(FLOOR8)
     rng = np.random.default_rng(3)
     positions = np.column_stack([rng.uniform(10, 45, 400), rng.uniform(0, 12, 400),
@@ -133,7 +133,7 @@ def test_rarely_heard_ap_gets_the_common_fit_and_exponents_are_clamped():
     rec = _synthetic(config, positions, 9.0, 40.0, heard)  # implausible exponent 9
     few = _synthetic(config, positions[: MIN_SAMPLES_PER_AP - 1], 9.0, 40.0, seed=4)
     result = calibrate(config, [rec, few])
-    assert result.aps[2].source.startswith("common") and result.aps[2].n == MIN_SAMPLES_PER_AP - 1
+    assert result.aps[2].source.startswith("global") and result.aps[2].n == MIN_SAMPLES_PER_AP - 1
     assert all(f.exponent == 6.0 and f.clamped for f in result.aps[:2])
 
 
@@ -161,7 +161,7 @@ def test_cli_prints_fit_per_ap_and_writes_config(tmp_path):
     out = tmp_path / "cal.xml"
     result = CliRunner().invoke(calibrate_command, ["-c", str(FLOOR8), str(rec), "-o", str(out)])
     assert result.exit_code == 0, result.output
-    for name in ("AP-8242", "AP-8252", "AP-Lab", "pooled"):
+    for name in ("AP-8242", "AP-8252", "AP-Lab", "global"):
         assert name in result.output
     assert load_config(out).aps[0].pathloss.model == "log-distance"
 

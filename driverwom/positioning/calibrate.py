@@ -7,17 +7,18 @@ L, so L = Ptx + Gtx + Grx - Prx) and is regressed on the log of the true distanc
 
 Two choices make the fit transfer to sites it has not seen:
 
-* Consecutive scans of a slow receiver are not independent (shadowing is correlated over metres),
-  so every sample is weighted by 1 / (samples of the same AP within the same ``CELL_M`` square
-  of one recording): a minute spent standing still counts as one place, not 600.
-* Each AP's exponent has a Gaussian prior centred on the common (all-AP) exponent with standard
-  deviation ``EXPONENT_PRIOR_SD``: an AP seen over a narrow range of distances keeps the common
-  slope and only gets its own pl0, instead of a wild slope that the data cannot pin down.
+* Scans repeated at one spot share one shadowing realisation, so they are one sample of the
+  loss-distance relation, not many: every sample is weighted by 1 / (scans of that AP at that
+  same true position in that recording). A static point of 60 scans weighs as much as one
+  scan of a walk; a walk (distinct positions) is unweighted. No length scale is involved.
+* Each AP's exponent has a Gaussian prior centred on the global (all APs pooled) exponent with
+  standard deviation ``EXPONENT_PRIOR_SD``: an AP seen over a narrow range of distances keeps
+  the global slope and only gets its own pl0 (instead of a wild slope the data cannot pin
+  down), while an AP seen from near and far gets its own.
 
-An AP heard fewer than ``MIN_SAMPLES_PER_AP`` times gets the common fit unchanged. Exponents are
+An AP heard fewer than ``MIN_SAMPLES_PER_AP`` times gets the global fit unchanged. Exponents are
 clamped to ``EXPONENT_RANGE`` (pl0 is then refitted with the clamped slope) and sigma to
-``SIGMA_RANGE_DB``. The plain pooled fit (all APs, unweighted) is kept as well: it is what the
-evaluation's baseline uses.
+``SIGMA_RANGE_DB``. The global fit is also what the evaluation's baseline uses for every AP.
 """
 
 from __future__ import annotations
@@ -38,7 +39,6 @@ from .pathloss import link_loss_db
 D0_M = 1.0
 MIN_DISTANCE_M = 0.5  # closer than this the far-field model does not hold; clamp, don't drop
 MIN_SAMPLES_PER_AP = 30  # heard scans below which an AP gets the common fit
-CELL_M = 1.0  # decorrelation cell for sample weighting
 EXPONENT_PRIOR_SD = 0.5  # spread of exponents between APs of one building (literature 1.6-3.5)
 EXPONENT_RANGE = (1.2, 6.0)  # corridor wave-guiding .. heavily obstructed (Rappaport table 4.2)
 SIGMA_RANGE_DB = (1.0, 20.0)
@@ -67,8 +67,7 @@ class ApFit:
 @dataclass(frozen=True)
 class Calibration:
     aps: tuple[ApFit, ...]  # config order
-    pooled: ApFit  # one unweighted fit for all APs: the baseline
-    common: ApFit  # all APs, decorrelation-weighted: the prior and the fallback
+    pooled: ApFit  # one fit for all APs: the exponent prior, the fallback and the baseline
     recordings: tuple[str, ...]
 
     def apply(self, config: SiteConfig) -> SiteConfig:
@@ -89,7 +88,7 @@ class _Samples:
     loss: np.ndarray  # dB
     x: np.ndarray  # 10 * log10(d / d0)
     ap: np.ndarray  # AP index
-    weight: np.ndarray  # 1 / samples in the same (ap, rec, cell)
+    weight: np.ndarray  # 1 / scans of the same AP at the same true position (one recording)
 
 
 def observed_loss(config: SiteConfig, rssi: np.ndarray) -> np.ndarray:
@@ -106,14 +105,14 @@ def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
         heard = ~np.isnan(rec.rssi)
         scan, ap = np.nonzero(heard)
         dist = np.linalg.norm(rec.truth[scan] - anchors[ap], axis=1)
-        cells = np.floor(rec.truth[scan, :2] / CELL_M).astype(np.int64)
-        keys = np.column_stack([ap, cells])
-        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        _, spot = np.unique(rec.truth, axis=0, return_inverse=True)
+        _, inverse, repeats = np.unique(np.column_stack([spot.ravel()[scan], ap]), axis=0,
+                                        return_inverse=True, return_counts=True)
         parts.append((
             observed_loss(config, rec.rssi)[heard],
             10.0 * np.log10(np.maximum(dist, MIN_DISTANCE_M) / D0_M),
             ap,
-            1.0 / counts[inverse.ravel()],
+            1.0 / repeats[inverse.ravel()],
         ))
     if not parts or sum(len(p[0]) for p in parts) < 2:
         raise DriverWomError("calibration needs recordings in which APs were heard")
@@ -138,10 +137,9 @@ def _line(x: np.ndarray, y: np.ndarray, w: np.ndarray, slope_prior: tuple[float,
 
 
 def _fit(name: str, mac: str, s: _Samples, mask: np.ndarray, source: str,
-         slope_prior: tuple[float, float] | None = None, weighted: bool = True) -> ApFit:
+         slope_prior: tuple[float, float] | None = None) -> ApFit:
     y, x = s.loss[mask], s.x[mask]
-    w = s.weight[mask] if weighted else np.ones(len(x))
-    pl0, slope, clamped = _line(x, y, w, slope_prior)
+    pl0, slope, clamped = _line(x, y, s.weight[mask], slope_prior)
     rms = float(np.sqrt(np.mean((y - pl0 - slope * x) ** 2)))
     return ApFit(
         mac=mac, name=name, n=int(mask.sum()), exponent=slope, pl0=pl0,
@@ -152,19 +150,17 @@ def _fit(name: str, mac: str, s: _Samples, mask: np.ndarray, source: str,
 def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibration:
     """Fit every AP of ``config`` from ``recordings`` (see the module docstring)."""
     s = _samples(config, recordings)
-    everything = np.ones(len(s.loss), dtype=bool)
-    pooled = _fit("pooled", "*", s, everything, "pooled", weighted=False)
-    common = _fit("common", "*", s, everything, "common")
-    prior = (common.exponent, (common.sigma / EXPONENT_PRIOR_SD) ** 2)
+    pooled = _fit("global", "*", s, np.ones(len(s.loss), dtype=bool), "global (all APs)")
+    prior = (pooled.exponent, (pooled.sigma / EXPONENT_PRIOR_SD) ** 2)
     counts = np.bincount(s.ap, minlength=len(config.aps))
     fits = tuple(
         _fit(ap.name, ap.mac, s, s.ap == j, "per-AP", prior)
         if counts[j] >= MIN_SAMPLES_PER_AP else
-        dataclasses.replace(common, mac=ap.mac, name=ap.name, n=int(counts[j]),
-                            source="common (too few samples)")
+        dataclasses.replace(pooled, mac=ap.mac, name=ap.name, n=int(counts[j]),
+                            source="global (too few samples)")
         for j, ap in enumerate(config.aps)
     )
-    return Calibration(aps=fits, pooled=pooled, common=common,
+    return Calibration(aps=fits, pooled=pooled,
                        recordings=tuple(rec.path for rec in recordings))
 
 
@@ -233,14 +229,14 @@ def format_fits(calibration: Calibration) -> str:
     """The fit-quality table ``driverwom calibrate`` prints."""
     header = f"{'AP':<18} {'MAC':<17} {'n':>6} {'rms dB':>7} {'exponent':>8} {'pl0 dB':>7}  fit"
     lines = [header, "-" * len(header)]
-    for f in (*calibration.aps, calibration.common, calibration.pooled):
+    for f in (*calibration.aps, calibration.pooled):
         note = f.source + (", exponent clamped" if f.clamped else "")
         lines.append(
             f"{f.name:<18.18} {f.mac:<17} {f.n:>6} {f.rms_db:>7.2f} {f.exponent:>8.2f} "
             f"{f.pl0:>7.1f}  {note}"
         )
     lines.append(
-        f"{len(calibration.recordings)} recordings (d0 = {_format(D0_M)} m; 'common' = all APs, "
-        "decorrelation-weighted: the fallback; 'pooled' = plain global fit: the baseline)"
+        f"{len(calibration.recordings)} recordings; d0 = {_format(D0_M)} m; APs heard fewer than "
+        f"{MIN_SAMPLES_PER_AP} times get the global fit"
     )
     return "\n".join(lines)

@@ -37,7 +37,7 @@ from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, kalman, pathloss, t
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
 
-BASELINE_MODEL = "log-distance (pooled)"
+BASELINE_MODEL = "log-distance (global)"
 BASELINE_METHOD = "gauss-newton"
 FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes; the others take the distances
 CV_CHOICES = ("auto", "none", "leave-one-out")
@@ -178,7 +178,7 @@ def _filtered(filt: str, rec: Recording, fixes: trilateration.BatchResult, ancho
 def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Combination],
                        baseline_config: SiteConfig | None = None) -> list[Track]:
     """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP parameters,
-    ``baseline_config`` the pooled fit (no baseline track without it)."""
+    ``baseline_config`` the global fit (no baseline track without it)."""
     anchors = np.array([ap.position for ap in config.aps])
     tracks: list[Track] = []
     by_model: dict[str, list[Combination]] = {}
