@@ -59,7 +59,11 @@ def legal_pan(bearing: float, current: float, lo: float, hi: float) -> float:
 
 
 class AxisTrajectory:
-    """Rate- and acceleration-limited follower of one axis' target, within [lo, hi]."""
+    """Rate- and acceleration-limited follower of one axis' target, within [lo, hi].
+
+    |velocity| <= vmax always; |acceleration| <= amax except on the final tick of an arrival,
+    which may brake at up to 2*amax so the setpoint stops on the target, not past it.
+    """
 
     __slots__ = ("acc", "amax", "hi", "lo", "pos", "vel", "vmax")
 
@@ -81,6 +85,12 @@ class AxisTrajectory:
         reach = math.sqrt(2.0 * amax * distance + (0.5 * amax * dt) ** 2) - 0.5 * amax * dt
         speed = min(self.vmax, reach, distance / dt)
         want = speed if error > 0.0 else -speed
+        if distance <= abs(self.vel) * dt and abs(self.vel) <= 2.0 * amax * dt:
+            # Arriving between two steps of the braking grid: stop on the target this tick
+            # (braking at most 2*amax for one tick) instead of overshooting it.
+            self.acc = -self.vel / dt
+            self.pos, self.vel = target, 0.0
+            return
         dv = want - self.vel
         max_dv = amax * dt
         if dv > max_dv:
