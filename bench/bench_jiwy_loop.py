@@ -21,7 +21,6 @@ import math
 import os
 import re
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -31,16 +30,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from driverwom import bus
+from driverwom.jiwy.demo import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 ROBOT = "bench"
 CPU = (os.cpu_count() or 1) - 1  # the loop and cyclictest share the last CPU
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def jiwyd_config(tmp: Path, spin_us: float | None = None) -> Path:

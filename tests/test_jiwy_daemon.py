@@ -6,10 +6,12 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -127,3 +129,34 @@ def test_sigterm_stops_cleanly_and_systemd_hears_ready_watchdog_stopping(tmp_pat
     sock.close()
     assert messages[0].startswith("READY=1")
     assert s["watchdogs_sent"] >= 3 and s["loop"]["ticks"] > 0
+
+
+def _unprivileged() -> list[str]:
+    """A prefix that drops root and every capability (the test's own user when not root)."""
+    if os.geteuid() != 0:
+        return []
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        pytest.skip("running as root without setpriv: cannot drop privileges")
+    return [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", "--inh-caps=-all",
+            "--bounding-set=-all"]
+
+
+def test_unprivileged_run_works_with_one_warning_per_refused_step():
+    prefix = _unprivileged()
+    with tempfile.TemporaryDirectory() as tmp:  # under /tmp: readable once we drop root
+        os.chmod(tmp, 0o755)
+        config = write_config(Path(tmp), "nopriv", require_alive=False)
+        os.chmod(config, 0o644)
+        done = subprocess.run([*prefix, *JIWYD, "-c", str(config), "--duration", "1", "--listen",
+                               endpoint(free_port()), "--connect", endpoint(free_port())],
+                              capture_output=True, text=True, timeout=60, cwd=tmp)
+    assert done.returncode == 0, done.stderr
+    s = json.loads(done.stdout.strip().splitlines()[-1])
+    rt = s["realtime"]
+    assert rt["fifo_priority"] is None and rt["spin_us"] == 0.0
+    assert "SCHED_FIFO 80 not permitted" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == len(rt["warnings"])  # one line each
+    loop = s["loop"]
+    assert abs(loop["ticks"] + loop["missed"] - 1000 * loop["run_s"]) <= 2
+    assert loop["ticks"] >= 0.5 * 1000 * loop["run_s"]

@@ -172,7 +172,14 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
             freeze_gc=loop_cfg["freeze_gc"] and realtime_on,
             switch_interval_s=loop_cfg["switch_interval_us"] * 1e-6 if realtime_on else None,
         )
+        if rt.fifo_priority is None and jiwy.loop.spin > 0:
+            # Spinning at normal priority burns the time slice and gets the loop descheduled
+            # right before its deadline: without FIFO, plain absolute sleeps do better.
+            jiwy.loop.spin = 0.0
+            if realtime_on:
+                rt.warnings.append("no SCHED_FIFO: sleep-then-spin off, plain absolute sleeps")
         rt_summary.update(rt.summary())
+        rt_summary["spin_us"] = round(jiwy.loop.spin * 1e6, 1)
         for warning in rt.warnings:
             log.warning("%s", warning)
         notifier.ready(f"following driverwom/{robot}/position at {loop_cfg['rate_hz']:g} Hz")

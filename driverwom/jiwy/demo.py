@@ -47,7 +47,8 @@ COLUMNS = ("t", "pan", "pan_sp", "target_bearing", "true_bearing", "tilt", "targ
            "true_tilt", "mode", "faults")
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A loopback TCP port free right now (the kernel picks it)."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -161,7 +162,7 @@ def demo(seconds: float, out_dir: str) -> None:
     m = cfg.mount
     pose = MountPose(m["x_m"], m["y_m"], m["height_m"], math.radians(m["heading_deg"]),
                      math.radians(m["tilt_zero_deg"]))
-    pos_port, jiwy_port = _free_port(), _free_port()
+    pos_port, jiwy_port = free_port(), free_port()
     pos_cfg = _zenoh_file(out / "zenoh-driverwom.json5", pos_port, [])
     jiwy_cfg = _zenoh_file(out / "zenoh-jiwyd.json5", jiwy_port, [pos_port])
     recorder = Recorder(pose, cfg.targets["aim_height_m"])
