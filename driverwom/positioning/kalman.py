@@ -159,11 +159,12 @@ class RssiEKF(_CVBase):
 
     def __init__(self, anchors, q_accel: float = 0.5, gate_sigma: float = 3.0,
                  max_gap_s: float = 10.0, max_rejects: int = 5, v0_ms: float = 1.0,
-                 init_method: str = "ml-rssi") -> None:
+                 init_method: str = "ml-rssi", r_scale: float = 1.0) -> None:
         super().__init__(ExtendedKalmanFilter(dim_x=4, dim_z=1), q_accel, gate_sigma, max_gap_s,
                          max_rejects, v0_ms)
         self.anchors = np.asarray(anchors, dtype=float)[:, :2]
         self.init_method = init_method
+        self.r_scale = r_scale
         self.trilaterator = Trilaterator(self.anchors, 2)
         self.ap_rejected = 0
 
@@ -199,7 +200,7 @@ class RssiEKF(_CVBase):
             return self.output()
         self._predict(t)
         z = np.log(d[idx])
-        r = ln_sigma_from(d[idx], sigma[idx]) ** 2
+        r = (self.r_scale * ln_sigma_from(d[idx], sigma[idx])) ** 2
         H = self._jacobian(self.kf.x, idx)
         innovation = z - self._h(self.kf.x, idx)
         s = np.einsum("ki,ij,kj->k", H, self.kf.P, H) + r

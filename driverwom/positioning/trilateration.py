@@ -87,7 +87,6 @@ class _Geometry:
     pinv: np.ndarray  # (dim, k-1) pseudo-inverse of appendix C's A
     base2: np.ndarray  # (k-1,) squared distances to the reference AP, C.4
     base: np.ndarray  # (dim,) positions in idx of coordinate-free's base segment / triangle
-    centred_pinv: np.ndarray  # (dim, k) pseudo-inverse of 2 (a_i - mean a): the robust start
 
 
 def _widest_base(a: np.ndarray) -> np.ndarray:
@@ -327,22 +326,12 @@ def _domain(d, sig, log_domain: bool):
 
 
 def _start(geo: _Geometry, d) -> np.ndarray:
-    """Where the iterative solvers begin: the sphere equations linearised against their mean
-    instead of appendix C's first AP (the same least squares, but symmetric in the APs, so
-    the answer cannot depend on their order), or, when that lands far from the APs, the
-    centroid weighted by 1/d."""
-    a = geo.a
-    d2 = d * d
-    a2 = np.sum(a * a, axis=1)
-    # |x|^2 - 2 a_i.x + |a_i|^2 = d_i^2, minus its mean over i: 2 (a_i - mean a).x = rhs_i
-    rhs = (a2 - a2.mean()) - (d2 - d2.mean(axis=1, keepdims=True))
-    x0 = rhs @ geo.centred_pinv.T
+    """Where the iterative solvers begin: the heard APs' centroid weighted by 1/d. Symmetric
+    in the APs (the answer cannot depend on their order) and always among them; measured
+    against the linear fix as a start (bench/bench_solvers.py, real walks) it lands in the
+    right one of the cost's several minima more often under heavy shadowing."""
     w = 1.0 / d
-    centroid = (w @ a) / w.sum(axis=1, keepdims=True)
-    lo, hi = a.min(axis=0), a.max(axis=0)
-    pad = 0.5 * np.linalg.norm(hi - lo)
-    inside = np.all((x0 >= lo - pad) & (x0 <= hi + pad), axis=1)
-    return np.where(inside[:, None], x0, centroid)
+    return (w @ geo.a) / w.sum(axis=1, keepdims=True)
 
 
 def _robust(log_domain: bool):
@@ -399,7 +388,7 @@ class Trilaterator:
             if not _degenerate(a, self.dim):
                 A = a[1:] - a[0]  # C.7
                 geo = _Geometry(idx, a, np.linalg.pinv(A), np.sum(A * A, axis=1),
-                                _widest_base(a), np.linalg.pinv(2.0 * (a - a.mean(axis=0))))
+                                _widest_base(a))
             self._geometry[key] = geo
         return self._geometry[key]
 
