@@ -160,3 +160,58 @@ def test_unprivileged_run_works_with_one_warning_per_refused_step():
     loop = s["loop"]
     assert abs(loop["ticks"] + loop["missed"] - 1000 * loop["run_s"]) <= 2
     assert loop["ticks"] >= 0.5 * 1000 * loop["run_s"]
+
+
+def test_read_failure_in_the_daemon_stops_the_motors_and_is_reported(tmp_path):
+    path = tmp_path / "jiwy.json"
+    path.write_text(json.dumps({
+        "robot": "fault", "mount": MOUNT, "targets": {"require_alive": False},
+        "hardware": {"backend": "mock", "options": {"read_fail_after_s": 1.5}}}))
+    proc = jiwyd(path, "--duration", "2.5", "--listen", endpoint(free_port()), "--connect",
+                 endpoint(free_port()))
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    s = json.loads(out.strip().splitlines()[-1])
+    assert s["faults"] == ["hardware read failed"]
+    assert "stopped with faults: hardware read failed" in err
+    assert s["loop"]["ticks"] > 2000  # the loop kept running (motors held at 0), it did not die
+
+
+def test_hardware_that_cannot_be_read_at_start_is_a_one_line_error(tmp_path):
+    path = tmp_path / "jiwy.json"
+    path.write_text(json.dumps({
+        "robot": "dead", "mount": MOUNT,
+        "hardware": {"backend": "mock", "options": {"read_fail_after_s": 0.0}}}))
+    proc = jiwyd(path, "--duration", "1", "--listen", endpoint(free_port()), "--connect",
+                 endpoint(free_port()))
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 5
+    assert err.strip() == "jiwyd: mock JIWY: read failed (injected)"
+    assert out == ""  # no summary: it never ran
+
+
+class _Counters:
+    ticks = 0
+    missed = 0
+
+
+def _status_thread(loop: _Counters, max_missed: float = 0.05):
+    from types import SimpleNamespace
+
+    from driverwom.jiwy.daemon import StatusThread
+
+    return StatusThread(SimpleNamespace(loop=loop), None, None, {}, None, 5.0, max_missed,
+                        threading.Event(), None)
+
+
+def test_watchdog_is_fed_only_while_the_loop_ticks_and_keeps_its_deadlines():
+    loop = _Counters()
+    status = _status_thread(loop)
+    assert not status.loop_healthy()  # not started yet
+    loop.ticks = 200
+    assert status.loop_healthy()
+    assert not status.loop_healthy()  # stalled: no tick since the last check
+    loop.ticks, loop.missed = 390, 10  # 10 of 200 deadlines missed: 5 %, at the bound
+    assert status.loop_healthy()
+    loop.ticks, loop.missed = 560, 40  # 30 of 200 missed
+    assert not status.loop_healthy()
