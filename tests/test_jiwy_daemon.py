@@ -79,6 +79,7 @@ def test_jiwyd_follows_positions_over_zenoh_and_holds_when_the_source_goes(tmp_p
 
     def publish() -> None:
         while not stop.wait(0.1):
+            publisher.put(b'{"v": 2, "robot": "x"}')  # a future version: counted, ignored
             publisher.put(json.dumps({"v": 1, "robot": robot, "t": time.time(), "fix": True,
                                       "x": 40.0, "y": 10.0, "z": 1.0, "cov": None,
                                       "method": "test", "aps": [], "zone": "Hallway"}))
@@ -106,7 +107,9 @@ def test_jiwyd_follows_positions_over_zenoh_and_holds_when_the_source_goes(tmp_p
         proc.send_signal(signal.SIGTERM)
         s = summary_of(proc)
         status_sub.undeclare()
-    assert s["faults"] == [] and s["bad_payloads"] == 0 and s["loop"]["ticks"] > 0
+    assert s["faults"] == [] and s["loop"]["ticks"] > 0
+    assert s["bad_payloads"] >= 1 and "payload version 2" in s["last_bad_payload"]
+    assert s["targets_received"] + s["bad_payloads"] == s["positions_received"]
 
 
 def test_sigterm_stops_cleanly_and_systemd_hears_ready_watchdog_stopping(tmp_path):

@@ -139,6 +139,7 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
         except bus.PayloadError as exc:
             counters.bad_payloads += 1
             counters.last_error = str(exc)
+            log.debug("position ignored: %s", exc)
             return
         target = jiwy.aimer(message, clock())
         if target is not None:
@@ -160,7 +161,7 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
     rt_summary: dict[str, Any] = {}
     status = StatusThread(jiwy, publisher, counters, rt_summary, notifier, status_rate,
                           cfg.status["watchdog_max_missed_fraction"], stop, boost)
-    status.start()  # before entering real time: it must inherit normal priority
+    status.start()  # before entering real time, so it cannot inherit the loop's FIFO priority
     try:
         jiwy.cycle.start()
         loop_cfg = cfg.loop

@@ -55,6 +55,8 @@ def status_fields(jiwy: Jiwy, counters: Counters, realtime: dict[str, Any],
     out["positions_received"] = counters.positions
     out["targets_received"] = counters.targets
     out["bad_payloads"] = counters.bad_payloads
+    if counters.last_error:
+        out["last_bad_payload"] = counters.last_error
     out["sanity_interventions"] = jiwy.cycle.sanity.interventions
     hits = getattr(jiwy.hardware, "end_stop_hits", None)
     if hits is not None:
