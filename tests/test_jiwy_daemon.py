@@ -57,6 +57,15 @@ def test_loop_keeps_1khz_in_a_subprocess_on_the_sim_backend(tmp_path):
     assert loop["missed_fraction"] < 0.1
     assert s["faults"] == [] and s["sim_end_stop_hits"] == 0
     assert s["status_published"] >= 5  # 5 Hz for 2 s, from the status thread
+    assert s["peak_rss_mb"] < 60  # issue 5's budget; numpy/scipy must stay out of jiwyd
+
+
+def test_jiwyd_imports_no_numerics():
+    """The positioning stack (numpy, scipy, filterpy) would triple jiwyd's locked memory."""
+    done = subprocess.run([sys.executable, "-c", "import sys, driverwom.jiwy.daemon as d; "
+                           "d.notifier_class(); print(sorted({'numpy', 'scipy', 'filterpy'} & "
+                           "set(sys.modules)))"], capture_output=True, text=True, timeout=60)
+    assert done.stdout.strip() == "[]", done.stderr
 
 
 @pytest.fixture
