@@ -80,3 +80,17 @@ def test_cli_prints_config_errors_as_one_line_without_traceback(tmp_path):
                            "-c", str(path)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     assert done.stderr.strip() == f"jiwyd: {path}: mount.y_m: missing"
+
+
+def test_a_dropped_in_controller_gets_its_own_free_form_gains():
+    from driverwom.jiwy.build import assemble
+    from driverwom.jiwy.controller import PidController
+
+    cfg = parse_jiwy_config({"mount": MOUNT, "axes": {"tilt": {
+        "controller": "driverwom.jiwy.controller:PidController",
+        "gains": {"kp": 3.0, "u_max": 0.5}}}})
+    assert cfg.tilt.gains == {"kp": 3.0, "u_max": 0.5}
+    jiwy = assemble(cfg)
+    assert isinstance(jiwy.cycle.tilt_ctl, PidController)
+    assert (jiwy.cycle.tilt_ctl.kp, jiwy.cycle.tilt_ctl.u_max) == (3.0, 0.5)
+    assert jiwy.cycle.pan_ctl.kp == 15.0  # the other axis keeps the default PID
