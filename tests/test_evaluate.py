@@ -164,3 +164,26 @@ def test_real_subprocess_evaluate(sim_dir, tmp_path):
          str(tmp_path / "absent.csv")], capture_output=True, text=True, timeout=120)
     assert missing.returncode != 0
     assert missing.stderr.strip().count("\n") == 0 and "absent.csv" in missing.stderr
+
+
+def test_aggregate_pools_every_scan_of_every_recording(sim_evaluation):
+    aggregate = {r.combination: r for r in sim_evaluation.aggregate()}
+    for c, row in aggregate.items():
+        per = [next(r for r in res.rows() if r.combination == c) for res in sim_evaluation.results]
+        assert row.n == sum(r.n for r in per) and row.failed == sum(r.failed for r in per)
+        scored = [r.n - r.failed for r in per]
+        if all(scored):
+            weighted = sum(r.mean_m * k for r, k in zip(per, scored, strict=True)) / sum(scored)
+            assert row.mean_m == pytest.approx(weighted)
+
+
+def test_calibrate_on_recordings_are_not_scored(sim_dir, tmp_path):
+    out = tmp_path / "eval.json"
+    result = CliRunner().invoke(evaluate_command, [
+        "-c", str(FLOOR8), str(sim_dir), "--calibrate-on", str(sim_dir / "hallway.csv"),
+        "--json", str(out), "--no-recordings"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    assert [r["path"] for r in doc["recordings"]] == [str(sim_dir / "static.csv")]
+    assert doc["recordings"][0]["calibrated_on"] == [str(sim_dir / "hallway.csv")]
+    assert any(row.get("baseline") for row in doc["aggregate"])
