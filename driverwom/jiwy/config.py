@@ -117,9 +117,16 @@ def parse_jiwy_config(doc: Any, path: str = "<config>") -> JiwyConfig:
 
 
 def _axis(r: _Reader, doc: Any, name: str) -> AxisConfig:
-    spec = {**_AXIS, **_AXIS_DEFAULTS[name]}
-    values = r.section({name: doc}, name, spec, prefix="axes.")
     where = f"axes.{name}"
+    spec = {**_AXIS, **_AXIS_DEFAULTS[name]}
+    doc = r.table(doc, where, spec)
+    custom = doc.get("controller", "pid") != "pid"
+    if custom:  # a dropped-in controller defines its own parameters: take them as they are
+        gains = r.table(doc.get("gains", {}), f"{where}.gains", None)
+        doc = {k: v for k, v in doc.items() if k != "gains"}
+    values = r.section({name: doc}, name, spec, prefix="axes.")
+    if custom:
+        values["gains"] = gains
     if values["max_deg"] - values["min_deg"] <= 2 * values["margin_deg"]:
         r.fail(where, "end stops closer than twice the margin")
     for key in ("max_vel_deg_s", "max_acc_deg_s2", "velocity_limit_deg_s", "brake_acc_deg_s2"):
@@ -127,12 +134,7 @@ def _axis(r: _Reader, doc: Any, name: str) -> AxisConfig:
             r.fail(f"{where}.{key}", "must be positive")
     if not 0.0 < values["pwm_max"] <= 1.0:
         r.fail(f"{where}.pwm_max", "must be in (0, 1]")
-    if not isinstance(values["controller"], str):
-        r.fail(f"{where}.controller", "must be 'pid' or 'module:Class'")
-    gains = values["gains"]
-    if values["controller"] != "pid":  # a dropped-in controller defines its own parameters
-        gains = r.table(doc.get("gains", {}), f"{where}.gains", None)
-    return AxisConfig(**values | {"gains": gains})
+    return AxisConfig(**values)
 
 
 class _Reader:
