@@ -50,10 +50,11 @@ GEOMETRY_RTOL = 1e-3  # thinnest/longest spread of the heard APs below this = co
 MIN_MARGIN_M = 10.0  # a fix may lie this far (or one AP-box diagonal) outside the APs' box
 HUBER_K = 1.5  # residuals beyond 1.5 sigma count linearly (95 % efficiency for Gaussian data)
 MAX_ITER = 30
-STEP_TOL_M = 1e-3
-# Converged when a step changes the cost (chi^2 / 2 of sigma-normalised residuals) by less than
-# this: the position's 1-sigma region spans a change of 0.5, so 1e-4 moves it by ~1 % of sigma.
-COST_TOL = 1e-4
+# Converged when a step moves less than STEP_TOL_M or changes the cost (chi^2 / 2 of the
+# normalised residuals) by less than COST_TOL: Newton's steps shrink quadratically, so the
+# strict values cost one iteration more than loose ones and leave exact data exact.
+STEP_TOL_M = 1e-7
+COST_TOL = 1e-10
 
 
 @dataclass
@@ -87,6 +88,7 @@ class _Geometry:
     pinv: np.ndarray  # (dim, k-1) pseudo-inverse of appendix C's A
     base2: np.ndarray  # (k-1,) squared distances to the reference AP, C.4
     base: np.ndarray  # (dim,) positions in idx of coordinate-free's base segment / triangle
+    centred_pinv: np.ndarray  # (dim, k) pseudo-inverse of 2 (a_i - mean a), see _start
 
 
 def _widest_base(a: np.ndarray) -> np.ndarray:
@@ -325,20 +327,32 @@ def _domain(d, sig, log_domain: bool):
     return d, np.ones_like(d) if sig is None else sig
 
 
-def _start(geo: _Geometry, d) -> np.ndarray:
-    """Where the iterative solvers begin: the heard APs' centroid weighted by 1/d. Symmetric
-    in the APs (the answer cannot depend on their order) and always among them; measured
-    against the linear fix as a start (bench/bench_solvers.py, real walks) it lands in the
-    right one of the cost's several minima more often under heavy shadowing."""
+def _start(geo: _Geometry, d, target, scale, log_domain: bool) -> np.ndarray:
+    """Where the iterative solvers begin: the heard APs' centroid weighted by 1/d, unless the
+    linearised least-squares fix explains the ranges ten times better. From the centroid,
+    under heavy shadowing, the iterations land in the right one of the cost's minima more
+    often than from a linear fix (bench_solvers.py's data: 8.4 m vs 8.9 m mean error); with
+    (nearly) exact ranges the linear fix is (nearly) the answer, and the centroid may lie in
+    another minimum's basin. The linear fix here subtracts the mean sphere equation instead
+    of appendix C's first one, so neither start depends on the order of the APs."""
     w = 1.0 / d
-    return (w @ geo.a) / w.sum(axis=1, keepdims=True)
+    centroid = (w @ geo.a) / w.sum(axis=1, keepdims=True)
+    # |x|^2 - 2 a_i.x + |a_i|^2 = d_i^2, minus its mean over i: 2 (a_i - mean a).x = rhs_i
+    a2 = np.sum(geo.a * geo.a, axis=1)
+    d2 = d * d
+    lin = ((a2 - a2.mean()) - (d2 - d2.mean(axis=1, keepdims=True))) @ geo.centred_pinv.T
+    lin_cost = _huber_cost(_model(lin, geo.a, target, scale, log_domain)[0])
+    centroid_cost = _huber_cost(_model(centroid, geo.a, target, scale, log_domain)[0])
+    return np.where((lin_cost < 0.1 * centroid_cost)[:, None], lin, centroid)
 
 
 def _robust(log_domain: bool):
     def solve(geo: _Geometry, d, sig, x0=None):
-        rows, dim = len(d), geo.a.shape[1]
-        start = _start(geo, d) if x0 is None else np.broadcast_to(x0, (rows, dim))
         target, scale = _domain(d, sig, log_domain)
+        if x0 is None:
+            start = _start(geo, d, target, scale, log_domain)
+        else:
+            start = np.broadcast_to(x0, (len(d), geo.a.shape[1]))
         x, r, jac = _lm(np.array(start, dtype=float), geo.a, target, scale, log_domain)
         unit = _inv_small(_information(r, jac))
         if sig is None:
@@ -388,7 +402,7 @@ class Trilaterator:
             if not _degenerate(a, self.dim):
                 A = a[1:] - a[0]  # C.7
                 geo = _Geometry(idx, a, np.linalg.pinv(A), np.sum(A * A, axis=1),
-                                _widest_base(a))
+                                _widest_base(a), np.linalg.pinv(2.0 * (a - a.mean(axis=0))))
             self._geometry[key] = geo
         return self._geometry[key]
 
