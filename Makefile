@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 CONFIG ?= etc/driverwom/floor8.xml
 LOOPS  ?= 100
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench demo clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,5 +31,9 @@ lint: $(STAMP)
 bench: $(STAMP)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
+## demo: sim radio -> driverwom daemon -> Zenoh -> jiwyd; demo-out/demo.png + summary
+demo: $(STAMP)
+	$(BIN)/python -m driverwom.jiwy.demo --seconds 30 --out demo-out
+
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache demo-out
