@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import pty
+import select
 import signal
 import subprocess
 import threading
@@ -140,11 +143,13 @@ def test_table_rows_summarise_each_kind() -> None:
 
     table = Table()
     table.add(line(bus.position_key("a"), bus.encode_position("a", Est(now))))
+    table.add(line(bus.position_key("c"), bus.encode_position("c", Est(now, z=1.25))))
     table.add(line(bus.position_key("b"), bus.encode_position("b", Est(now, fix=False))))
     table.add(line(bus.room_key("a"), bus.encode_room("a", now, "Lab", "Hallway")))
     table.add(line(bus.alive_key("a"), b"", kind="alive", alive=False))
     text = table.render(now + 1.0)
-    assert "x=3.00 y=4.00 z=0.00 m ±0.20/0.30" in text
+    assert "x=3.00 y=4.00 m ±0.20/0.30" in text  # z unknown (2-D): not shown
+    assert "x=3.00 y=4.00 z=1.25 m" in text
     assert "no fix (gauss-newton+kalman, 1 APs)" in text
     assert "Hallway -> Lab" in text
     assert "GONE" in text
@@ -165,3 +170,28 @@ def test_a_daemon_going_away_is_an_alive_false_line() -> None:
         proc.communicate(timeout=20)
     assert (came["kind"], came["data"]) == ("alive", {"alive": True})
     assert (went["kind"], went["data"]) == ("alive", {"alive": False})
+
+
+def test_on_a_terminal_the_default_is_the_live_table() -> None:
+    port = free_port()
+    controller, terminal = pty.openpty()
+    with publishing(port):
+        proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port)),
+                                stdout=terminal, stderr=subprocess.DEVNULL)
+        os.close(terminal)
+        seen = b""
+        deadline = time.monotonic() + 30
+
+        def last_screen() -> bytes:
+            return seen.split(CLEAR.encode())[-1]
+
+        while b"x=3.00 y=4.00 m" not in last_screen() and time.monotonic() < deadline:
+            ready, _, _ = select.select([controller], [], [], 1.0)
+            if ready:
+                seen += os.read(controller, 65536)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    os.close(controller)
+    screen = seen.split(CLEAR.encode())[-1].decode()
+    assert CLEAR.encode() in seen and "{" not in screen.split("\n")[0]  # a table, not JSON
+    assert bus.position_key(ROBOT) in screen and "x=3.00 y=4.00 m" in screen

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import queue
+import shutil
 import sys
 import threading
 import time
@@ -66,7 +67,8 @@ def summary(line: dict[str, Any]) -> str:
         spread = ""
         if cov and cov[0][0] is not None and cov[1][1] is not None:
             spread = f" ±{max(cov[0][0], 0.0) ** 0.5:.2f}/{max(cov[1][1], 0.0) ** 0.5:.2f}"
-        return (f"x={data['x']:.2f} y={data['y']:.2f} z={data['z'] or 0.0:.2f} m{spread} "
+        z = "" if data["z"] is None else f" z={data['z']:.2f}"  # null in 2-D
+        return (f"x={data['x']:.2f} y={data['y']:.2f}{z} m{spread} "
                 f"{data['method']} {len(data['aps'])} APs zone={data['zone'] or '-'}")
     if kind == "scan":
         heard = " ".join(f"{r['mac'][-5:]}:{r['rssi_dbm']:.0f}" for r in data["readings"])
@@ -121,7 +123,7 @@ class Printer:
     def tick(self, now: float) -> None:
         if self.table is not None and now - self._drawn >= REDRAW_EVERY_S:
             self._drawn = now
-            width = click.get_terminal_size()[0] if self.out.isatty() else 120
+            width = shutil.get_terminal_size().columns if self.out.isatty() else 120
             self.out.write(CLEAR + self.table.render(now, width) + "\n")
             self.out.flush()
 
