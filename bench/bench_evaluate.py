@@ -63,10 +63,11 @@ def main() -> None:
           f"{ev.DEFAULT.filter} {t_filter / scans * 1e6:.1f} us  "
           f"({scans / (t_dist + t_solve + t_filter):.0f} scans/s)")
 
-    result, t_all = timed(lambda: ev.evaluate(config, recordings, cv="leave-one-out"))
+    jobs = ev.available_cpus()  # what the CLI uses by default
+    result, t_all = timed(lambda: ev.evaluate(config, recordings, cv="leave-one-out", jobs=jobs))
     rows = {r.combination: r for r in result.aggregate()}
     print(f"whole evaluate {t_all:6.2f} s  {scans / t_all:9.0f} scans/s  "
-          f"({scans * len(rows) / t_all:.0f} scan-combinations/s)")
+          f"({scans * len(rows) / t_all:.0f} scan-combinations/s, {jobs} worker process(es))")
     print(f"filters' share: default filter alone is {t_filter / t_all:.0%} of the whole run; "
           f"the whole run costs {t_all / (t_dist + t_solve + t_filter):.1f}x the default "
           f"combination")

@@ -187,3 +187,18 @@ def test_calibrate_on_recordings_are_not_scored(sim_dir, tmp_path):
     assert [r["path"] for r in doc["recordings"]] == [str(sim_dir / "static.csv")]
     assert doc["recordings"][0]["calibrated_on"] == [str(sim_dir / "hallway.csv")]
     assert any(row.get("baseline") for row in doc["aggregate"])
+
+
+def test_worker_processes_give_the_same_results(sim_dir):
+    config = load_config(FLOOR8)
+    recs = load_recordings(config, [sim_dir])
+    wanted = [ev.BASELINE, ev.DEFAULT, ev.Combination("itu", "coordinate-free", "raw")]
+    ticks: list[int] = []
+    serial = ev.evaluate(config, recs, cv="leave-one-out", wanted=wanted, jobs=1)
+    parallel = ev.evaluate(config, recs, cv="leave-one-out", wanted=wanted,
+                           progress=ticks.append, jobs=2)
+    assert ticks == [len(wanted)] * len(recs)
+    assert serial.to_json() == parallel.to_json()
+    for a, b in zip(serial.results, parallel.results, strict=True):
+        for ta, tb in zip(a.tracks, b.tracks, strict=True):
+            np.testing.assert_array_equal(ta.positions, tb.positions)

@@ -46,11 +46,13 @@ def _describe(result: ev.RecordingResult, names: list[str]) -> str:
               help="Cross-validation when --calibrate-on is not given: calibrate on the other "
                    "recordings (leave-one-out) or the other K-1 folds; 'auto' = leave-one-out "
                    "for several recordings, none for one; 'none' = the config's parameters.")
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Worker processes scoring recordings in parallel [default: CPUs available].")
 @click.option("--recordings/--no-recordings", "per_recording", default=True, show_default=True,
               help="Print one table per recording before the aggregate.")
 def evaluate(config_path: str, paths: tuple[str, ...], json_path: str | None,
              plots_dir: str | None, calibrate_on: tuple[str, ...], cv: str,
-             per_recording: bool) -> None:
+             jobs: int | None, per_recording: bool) -> None:
     """Score every path-loss model x trilateration method x filter on recordings with a
     <rec>.truth.csv beside them (PATH: a recording or a folder of them)."""
     try:
@@ -65,7 +67,8 @@ def evaluate(config_path: str, paths: tuple[str, ...], json_path: str | None,
         with tqdm(total=scored * len(wanted), unit="combination", file=sys.stderr,
                   disable=not (sys.stderr.isatty() or total_scans > LONG_SCANS),
                   desc="evaluate") as bar:
-            evaluation = ev.evaluate(config, recordings, training, cv, wanted, bar.update)
+            evaluation = ev.evaluate(config, recordings, training, cv, wanted, bar.update,
+                                     jobs=jobs or ev.available_cpus())
     except DriverWomError as error:
         raise UserError(error) from None
     names = [ap.name for ap in config.aps]

@@ -25,7 +25,9 @@ pooled log-distance fit for all APs (same calibration data) plus unfiltered Gaus
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -241,15 +243,26 @@ def calibration_plan(recordings: Sequence[Recording], calibrate_on: Sequence[Rec
     ]
 
 
+def available_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
 def evaluate(config: SiteConfig, recordings: Sequence[Recording],
              calibrate_on: Sequence[Recording] = (), cv: str = "auto",
              wanted: Sequence[Combination] | None = None,
-             progress: Callable[[int], None] | None = None) -> Evaluation:
+             progress: Callable[[int], None] | None = None, jobs: int = 1) -> Evaluation:
     """Score ``wanted`` (default: every combination) on ``recordings``; ``progress(k)`` is
-    called after each recording's k combinations."""
+    called after each recording's k combinations.
+
+    The filters are recursive, one scan after the other, and so are most of the cost; with
+    ``jobs`` > 1 the recordings are scored in that many worker processes (results identical,
+    in the same order)."""
     wanted = list(wanted or combinations())
     cache: dict[tuple[str, ...], Calibration] = {}
-    results = []
+    tasks = []
     for rec, train in calibration_plan(recordings, calibrate_on, cv):
         key = tuple(r.path for r in train)
         scoring, baseline = config, None
@@ -258,11 +271,26 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
                 cache[key] = calibrate(config, train)
             scoring = cache[key].apply(config)
             baseline = cache[key].apply_pooled(config)
-        tracks = evaluate_recording(rec, scoring, wanted, baseline)
-        results.append(RecordingResult(rec, key, tracks))
+        tasks.append((rec, key, scoring, baseline))
+
+    def done(tracks: list[Track]) -> list[Track]:
         if progress:
             progress(len(wanted))
-    return Evaluation(results)
+        return tracks
+
+    if jobs > 1 and len(tasks) > 1:
+        longest_first = sorted(range(len(tasks)), key=lambda i: -len(tasks[i][0]))
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
+            futures = {i: pool.submit(evaluate_recording, tasks[i][0], tasks[i][2], wanted,
+                                      tasks[i][3]) for i in longest_first}
+            for future in as_completed(futures.values()):
+                done(future.result())
+            all_tracks = [futures[i].result() for i in range(len(tasks))]
+    else:
+        all_tracks = [done(evaluate_recording(rec, scoring, wanted, baseline))
+                      for rec, _, scoring, baseline in tasks]
+    return Evaluation([RecordingResult(rec, key, tracks)
+                       for (rec, key, _, _), tracks in zip(tasks, all_tracks, strict=True)])
 
 
 def _cell(value: float) -> str:
