@@ -232,12 +232,13 @@ class Daemon:
                 if o.mask
                 else []
             )
+            guarded: list[Listener] = [Guarded(w, self.health, "writer") for w in writers]
             try:
                 with bus.open_session_from(self.zenoh_config, o.zenoh_config) as session:
-                    self._serve(session, [Guarded(w, self.health, "writer") for w in writers])
+                    self._serve(session, guarded)
             finally:
-                for writer in writers:
-                    Guarded(writer, self.health, "writer").close()
+                for writer in guarded:
+                    writer.close()  # files complete: the last row was flushed whole
         finally:
             self._close_radio()
             self.notifier.close()
