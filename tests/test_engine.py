@@ -99,8 +99,8 @@ def test_engine_matches_the_batch_path(site):
         for i, scan in enumerate(scans):
             est = engine.update(scan)
             assert est.fix == batch.ok[i] and est.reason == batch.reasons[i]
-            if est.fix:
-                assert (est.x, est.y) == pytest.approx(tuple(batch.positions[i]), abs=1e-9)
+            if est.fix:  # iterations stop at 1e-5 m steps: rounding may differ below that
+                assert (est.x, est.y) == pytest.approx(tuple(batch.positions[i]), abs=1e-6)
 
 
 def test_three_dimensional_fix():

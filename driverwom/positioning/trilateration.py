@@ -13,7 +13,9 @@ the per-AP-subset geometry between calls, as the per-scan engine needs):
   remaining APs only choose between the two mirror solutions.
   When the measured lengths cannot close the triangle/tetrahedron (its squared area/volume
   determinant is negative) the fix is "out of reach", which is how the report counts failures.
-* ``gauss-newton`` - what the report lacked: Levenberg-Marquardt on the range residuals
+* ``gauss-newton`` - what the report lacked: weighted non-linear least squares (Gauss-Newton's
+  normal equations, with Newton's curvature where it helps, in a trust region) on the range
+  residuals
   ``(|x - a_i| - d_i) / sigma_i``, weights from each distance's log-normal variance, Huber
   down-weighting of outliers, and the position covariance ``(J^T W J)^-1``.
 * ``ml-rssi`` - maximum likelihood in the RSSI domain. Under log-normal shadowing the RSSI is
@@ -53,8 +55,8 @@ MAX_ITER = 30
 # Converged when a step moves less than STEP_TOL_M or changes the cost (chi^2 / 2 of the
 # normalised residuals) by less than COST_TOL: Newton's steps shrink quadratically, so the
 # strict values cost one iteration more than loose ones and leave exact data exact.
-STEP_TOL_M = 1e-7
-COST_TOL = 1e-10
+STEP_TOL_M = 1e-5
+COST_TOL = 1e-9
 
 
 @dataclass
@@ -233,7 +235,7 @@ def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=N
     return x, cov, ~reach
 
 
-# --- Gauss-Newton / Levenberg-Marquardt and ML in the RSSI domain -----------------------------
+# --- Gauss-Newton / Newton in a trust region, and ML in the RSSI domain ----------------------
 
 def _model(x, a, target, scale, log_domain: bool):
     """Normalised residuals r (r, k), their Jacobian (r, k, dim) and curvature terms.
@@ -264,14 +266,26 @@ def _huber_weight(r: np.ndarray) -> np.ndarray:
 
 
 def _newton(r, jac, curv):
-    """Newton's Hessian and gradient of the Huber cost (IRLS weights): the curvature terms
-    make it converge in a few steps where Gauss-Newton crawls along a flat valley (three
-    APs, large residuals); LM damping below takes over where it is not positive definite."""
+    """Hessian and gradient of the Huber cost (IRLS weights): Newton's where it is positive
+    definite - its curvature terms converge in a few steps where Gauss-Newton crawls along the
+    flat valley of three APs with large residuals - else Gauss-Newton's, which always is, so
+    every step goes downhill within the trust region."""
     w = _huber_weight(r)
     c_jj, c_eye = curv
-    H = np.einsum("mk,mki,mkj->mij", w * c_jj, jac, jac)
-    H += (w * c_eye).sum(axis=1)[:, None, None] * np.eye(jac.shape[-1])
+    gauss = np.einsum("mk,mki,mkj->mij", w, jac, jac)
+    newton = np.einsum("mk,mki,mkj->mij", w * c_jj, jac, jac)
+    newton += (w * c_eye).sum(axis=1)[:, None, None] * np.eye(jac.shape[-1])
+    H = np.where(_positive_definite(newton)[:, None, None], newton, gauss)
     return H, np.einsum("mk,mki,mk->mi", w, jac, r)
+
+
+def _positive_definite(H: np.ndarray) -> np.ndarray:
+    """Sylvester's criterion for a stack of 2x2 / 3x3 symmetric matrices."""
+    minor2 = H[:, 0, 0] * H[:, 1, 1] - H[:, 0, 1] ** 2
+    pd = (H[:, 0, 0] > 0) & (minor2 > 0)
+    if H.shape[-1] == 3:
+        pd &= np.linalg.det(H) > 0
+    return pd
 
 
 def _information(r, jac):
@@ -279,25 +293,28 @@ def _information(r, jac):
     return np.einsum("mk,mki,mkj->mij", _huber_weight(r), jac, jac)
 
 
-def _lm(x0, a, target, scale, log_domain: bool):
-    """Levenberg-Marquardt on Newton's Hessian with Huber IRLS weights, all rows at once;
-    rows leave the loop as they converge."""
+def _trust_newton(x0, radius, a, target, scale, log_domain: bool):
+    """Trust-region Newton with Huber IRLS weights, all rows at once; rows leave the loop as
+    they converge. Each row's step is the (positive definite) Newton step cut to its trust
+    ``radius`` (metres), which doubles after a step that lowered the cost and shrinks to a
+    quarter of a step that did not: one rejection, not Levenberg-Marquardt's several rounds of
+    damping, tames an overshoot."""
     x = x0.copy()
     m, dim = x.shape
-    lam = np.full(m, 1e-3)
-    eye = np.eye(dim)
+    radius = radius.copy()
+    ridge = 1e-12 * np.eye(dim)
     r, jac, curv = _model(x, a, target, scale, log_domain)
     H, g = _newton(r, jac, curv)
     cost = _huber_cost(r)
     active = np.ones(m, bool)
     for _ in range(MAX_ITER):
         sel = slice(None) if active.all() else np.flatnonzero(active)
-        Hs = H[sel]
         before = cost[sel].copy()  # sel may be a slice: a view would see the update below
-        # Damping relative to the diagonal, and never below the Gauss-Newton part's scale,
-        # so an indefinite Newton Hessian still gives a descent step once lam has grown.
-        damp = np.abs(np.diagonal(Hs, axis1=1, axis2=2)) * lam[sel, None] + 1e-9
-        step = -np.einsum("mij,mj->mi", _inv_small(Hs + damp[:, :, None] * eye), g[sel])
+        step = -np.einsum("mij,mj->mi", _inv_small(H[sel] + ridge), g[sel])
+        length = np.sqrt((step * step).sum(axis=1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step *= np.minimum(1.0, radius[sel] / length)[:, None]
+        length = np.minimum(length, radius[sel])
         x_try = x[sel] + step
         r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], log_domain)
         cost_try = _huber_cost(r_try)
@@ -307,12 +324,11 @@ def _lm(x0, a, target, scale, log_domain: bool):
         x[sel], r[sel], cost[sel] = np.where(b1, x_try, x[sel]), np.where(b1, r_try, r[sel]), \
             np.where(better, cost_try, before)
         jac[sel] = np.where(b2, jac_try, jac[sel])
-        H[sel], g[sel] = np.where(b2, H_try, Hs), np.where(b1, g_try, g[sel])
-        lam[sel] *= np.where(better, 0.3, 10.0)
-        # Converged: the step (taken or not) is negligible, a taken step gained next to
-        # nothing, or damping has stalled the row.
-        done = ((step * step).sum(axis=1) < STEP_TOL_M**2) | (
-            better & (before - cost_try < COST_TOL)) | (lam[sel] > 1e8)
+        H[sel], g[sel] = np.where(b2, H_try, H[sel]), np.where(b1, g_try, g[sel])
+        radius[sel] = np.where(better, np.maximum(radius[sel], 2.0 * length), 0.25 * length)
+        # Converged: the step (taken or not) is negligible, or a taken one gained next to
+        # nothing; a NaN step (singular Hessian) ends the row too.
+        done = ~(length >= STEP_TOL_M) | (better & (before - cost_try < COST_TOL))
         active[sel] = ~done
         if not active.any():
             break
@@ -353,7 +369,9 @@ def _robust(log_domain: bool):
             start = _start(geo, d, target, scale, log_domain)
         else:
             start = np.broadcast_to(x0, (len(d), geo.a.shape[1]))
-        x, r, jac = _lm(np.array(start, dtype=float), geo.a, target, scale, log_domain)
+        radius = 0.5 * d.min(axis=1)  # the ranges' own scale: curvature changes within it
+        x, r, jac = _trust_newton(np.array(start, dtype=float), radius, geo.a, target, scale,
+                                  log_domain)
         unit = _inv_small(_information(r, jac))
         if sig is None:
             return x, _residual_cov(r, geo.a.shape[0] - geo.a.shape[1], unit), None
