@@ -195,3 +195,32 @@ def test_on_a_terminal_the_default_is_the_live_table() -> None:
     screen = seen.split(CLEAR.encode())[-1].decode()
     assert CLEAR.encode() in seen and "{" not in screen.split("\n")[0]  # a table, not JSON
     assert bus.position_key(ROBOT) in screen and "x=3.00 y=4.00 m" in screen
+
+
+def test_status_prints_each_daemons_reply_and_fails_in_one_line_when_none_answers(
+    tmp_path,
+) -> None:
+    from test_daemon import ROBOT as DAEMON_ROBOT
+    from test_daemon import Daemon
+
+    port = free_port()
+    daemon = Daemon(tmp_path, port).start()
+    try:
+        replies: list[dict] = []
+        for _ in range(20):  # the daemon may still be starting: --status waits only 3 s
+            done = subprocess.run(driverwom_cmd("listen", "--connect", endpoint(port), "--status"),
+                                  capture_output=True, text=True, timeout=60)
+            if done.returncode == 0:
+                replies = [json.loads(line) for line in done.stdout.splitlines()]
+                break
+    finally:
+        daemon.stop(signal.SIGTERM)
+    assert len(replies) == 1, daemon.output()
+    assert replies[0]["key"] == bus.status_key(DAEMON_ROBOT) and replies[0]["kind"] == "status"
+    assert replies[0]["data"]["robot"] == DAEMON_ROBOT and replies[0]["data"]["scans"] >= 0
+
+    nobody = subprocess.run(driverwom_cmd("listen", "--connect", endpoint(free_port()),
+                                          "--status"), capture_output=True, text=True, timeout=60)
+    assert nobody.returncode == 1
+    assert nobody.stderr.strip().splitlines() == [
+        "driverwom: no daemon answered on driverwom/*/status within 3 s (running? reachable?)"]

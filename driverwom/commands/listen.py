@@ -20,9 +20,11 @@ import click
 import zenoh
 
 from .. import bus
+from ..errors import DriverWomError
 from ..scanner import stop_on_signals
 
 REDRAW_EVERY_S = 0.2  # table refresh: 5 Hz is plenty for eyes
+STATUS_WAIT_S = 3.0  # a fresh session learns of the daemons' queryables within ~0.1 s
 CLEAR = "\x1b[H\x1b[2J"
 
 
@@ -128,12 +130,25 @@ class Printer:
             self.out.flush()
 
 
+def query_status(session: zenoh.Session, robot: str) -> list[dict[str, Any]]:
+    """Ask every daemon (or one robot's) for its status; retried briefly, because a get sent
+    before the session has learnt where the queryables are ends at once with no replies."""
+    deadline = time.monotonic() + STATUS_WAIT_S
+    while True:
+        replies = [r.ok for r in session.get(bus.status_key(robot), timeout=1.0) if r.ok]
+        if replies or time.monotonic() > deadline:
+            return [event(Arrival(str(r.key_expr), "sample", r.payload.to_bytes(), time.time()))
+                    for r in replies]
+        time.sleep(0.1)
+
+
 @click.command("listen", context_settings={"max_content_width": 100},
                epilog="Examples:\n\n"
                "\b\n"
                "  driverwom listen                          # every robot, via the local daemon\n"
                "  driverwom listen --robot r1 | jq -c .data  # JSON lines\n"
-               "  driverwom listen --key 'driverwom/*/position' --connect tcp/10.0.0.2:7447\n")
+               "  driverwom listen --key 'driverwom/*/position' --connect tcp/10.0.0.2:7447\n"
+               "  driverwom listen --status --robot r1 | jq .data.rate_hz\n")
 @click.option("--robot", default="*", show_default=True, metavar="NAME",
               help="Only this robot's keys.")
 @click.option("--key", "keys", multiple=True, metavar="KEYEXPR",
@@ -147,12 +162,15 @@ class Printer:
               help="JSON lines even on a terminal.")
 @click.option("--table", "as_json", flag_value=False, help="The live table even when piped.")
 @click.option("--no-alive", is_flag=True, help="Leave out liveliness (alive/gone) events.")
+@click.option("--status", "status", is_flag=True,
+              help="Query the daemons' status once, print the replies and exit.")
 @click.option("-n", "--count", type=click.IntRange(min=1), metavar="N",
               help="Exit after N messages [default: until Ctrl-C / SIGTERM].")
 def listen(robot: str, keys: tuple[str, ...], zenoh_config: str | None,
-           connect: tuple[str, ...], as_json: bool | None, no_alive: bool,
+           connect: tuple[str, ...], as_json: bool | None, no_alive: bool, status: bool,
            count: int | None) -> None:
-    """Print what driverwom daemons publish: positions, scans, room changes, who is alive."""
+    """Print what driverwom daemons publish: positions, scans, room changes, who is alive;
+    or, with --status, what each daemon says about itself."""
     keys = keys or (bus.all_keys(robot),)
     overrides: dict[str, Any] = {}
     if zenoh_config is None:
@@ -171,6 +189,18 @@ def listen(robot: str, keys: tuple[str, ...], zenoh_config: str | None,
     def on_token(sample: zenoh.Sample) -> None:
         arrivals.put(Arrival(str(sample.key_expr), "alive", b"", time.time(),
                              alive=sample.kind == zenoh.SampleKind.PUT))
+
+    if status:
+        with bus.open_session(zenoh_config, overrides) as session:
+            replies = query_status(session, robot)
+        if not replies:
+            raise DriverWomError(f"no daemon answered on {bus.status_key(robot)} within "
+                                 f"{STATUS_WAIT_S:g} s (running? reachable?)")
+        for reply in replies:
+            indent = 1 if out.isatty() and as_json is None else None
+            separators = None if indent else (",", ":")
+            out.write(json.dumps(reply, indent=indent, separators=separators) + "\n")
+        return
 
     with stop_on_signals(stop), bus.open_session(zenoh_config, overrides) as session:
         subscribers = [session.declare_subscriber(key, on_sample) for key in keys]
