@@ -63,7 +63,7 @@ def test_loop_keeps_1khz_in_a_subprocess_on_the_sim_backend(tmp_path):
 def test_jiwyd_imports_no_numerics():
     """The positioning stack (numpy, scipy, filterpy) would triple jiwyd's locked memory."""
     done = subprocess.run([sys.executable, "-c", "import sys, driverwom.jiwy.daemon as d; "
-                           "d.notifier_class(); print(sorted({'numpy', 'scipy', 'filterpy'} & "
+                           "d.Notifier(); print(sorted({'numpy', 'scipy', 'filterpy'} & "
                            "set(sys.modules)))"], capture_output=True, text=True, timeout=60)
     assert done.stdout.strip() == "[]", done.stderr
 

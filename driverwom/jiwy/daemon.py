@@ -15,18 +15,17 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import importlib.util
 import json
 import logging
 import sys
 import threading
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import click
 import zenoh
 
 from .. import bus
+from ..daemon.sdnotify import Notifier
 from ..errors import DriverWomError
 from ..scanner import stop_on_signals
 from .build import Jiwy, assemble
@@ -34,34 +33,12 @@ from .config import load_jiwy_config
 from .realtime import HelperBoost, enter_realtime, leave_realtime
 from .status import Counters, peak_rss_mb, status_fields
 
-if TYPE_CHECKING:
-    from ..daemon.sdnotify import Notifier
-
 log = logging.getLogger("jiwyd")
 
 DEFAULT_CONFIG = "/etc/driverwom/jiwy.json"
 # Without --zenoh: reach the positioning daemon on its default port, and listen on the next one
 # for status subscribers, loopback only, never scouting.
 DEFAULT_STATUS_LISTEN = "tcp/127.0.0.1:7448"
-
-
-def notifier_class() -> type[Notifier]:
-    """The positioning daemon's sd_notify client, without its package.
-
-    ``driverwom.daemon``'s ``__init__`` imports the whole positioning service (numpy, scipy,
-    filterpy: +90 MB resident, all of it locked by mlockall); only its sdnotify module is
-    needed here, so load that file alone under its own name.
-    """
-    name = "driverwom.daemon.sdnotify"
-    module = sys.modules.get(name)
-    if module is None:
-        path = Path(__file__).resolve().parent.parent / "daemon" / "sdnotify.py"
-        spec = importlib.util.spec_from_file_location(name, path)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        sys.modules[name] = module
-    return module.Notifier
 
 
 def zenoh_overrides(zenoh_config: str | None, listen: tuple[str, ...],
@@ -246,7 +223,7 @@ def jiwyd(config_path: str, robot: str | None, zenoh_config: str | None, listen:
         cfg = dataclasses.replace(cfg, hardware={**cfg.hardware, "backend": backend})
     zconfig = bus.load_zenoh_config(zenoh_config, zenoh_overrides(zenoh_config, listen, connect))
     jiwy = assemble(cfg)
-    notifier = notifier_class()()
+    notifier = Notifier()
     stop = threading.Event()
     try:
         with stop_on_signals(stop), bus.open_session_from(zconfig, zenoh_config) as session:
