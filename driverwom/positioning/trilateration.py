@@ -47,6 +47,10 @@ NON_FINITE = "non-finite input"
 NON_POSITIVE = "non-positive distance"
 FAR_OUTSIDE = "far outside the APs"
 NO_CONVERGENCE = "did not converge"
+_REASONS = ("", TOO_FEW, OUT_OF_REACH, DEGENERATE, NON_FINITE, NON_POSITIVE, FAR_OUTSIDE,
+            NO_CONVERGENCE)
+(_TOO_FEW, _OUT_OF_REACH, _DEGENERATE, _NON_FINITE, _NON_POSITIVE, _FAR_OUTSIDE,
+ _NO_CONVERGENCE) = range(1, len(_REASONS))
 
 GEOMETRY_RTOL = 1e-3  # thinnest/longest spread of the heard APs below this = collinear/coplanar
 MIN_MARGIN_M = 10.0  # a fix may lie this far (or one AP-box diagonal) outside the APs' box
@@ -439,46 +443,46 @@ class Trilaterator:
             raise ValueError(f"distances {d.shape} do not match {self.n} anchors")
         m, dim = len(d), self.dim
         heard = ~np.isnan(d)
+        values = d
         if sigma is not None:
-            sigma = np.broadcast_to(np.asarray(sigma, dtype=float), d.shape)
+            sigma = np.asarray(sigma, dtype=float)
+            if sigma.shape != d.shape:
+                sigma = np.broadcast_to(sigma, d.shape)
             heard &= ~np.isnan(sigma)
-        reasons = np.full(m, "", dtype=object)
-        dd = np.where(heard, d, 1.0)
-        reasons[np.any(dd <= 0, axis=1)] = NON_POSITIVE
-        bad = ~np.isfinite(dd)
+            values = np.concatenate([d, sigma], axis=1)  # one pass of checks over both
+        filled = np.where(np.concatenate([heard, heard], axis=1) if sigma is not None
+                          else heard, values, 1.0)
+        # Reason codes (index into _REASONS, 0 = fine); later checks take precedence.
+        code = np.where(heard.sum(axis=1) < dim + 1, _TOO_FEW, 0)
         if sigma is not None:
-            s = np.where(heard, sigma, 1.0)
-            bad |= ~np.isfinite(s) | (s <= 0)
-        reasons[np.any(bad, axis=1)] = NON_FINITE
-        if not self.finite:
-            reasons[:] = NON_FINITE
-        reasons[(reasons == "") & (heard.sum(axis=1) < dim + 1)] = TOO_FEW
-        keys = heard.astype(np.int64) @ self._bits
-        keys[reasons != ""] = -1
+            code[(filled[:, self.n:] <= 0).any(axis=1)] = _NON_FINITE
+        code[(filled[:, : self.n] <= 0).any(axis=1)] = _NON_POSITIVE
+        code[~np.isfinite(filled).all(axis=1) | (not self.finite)] = _NON_FINITE
+        keys = np.where(code == 0, heard @ self._bits, -1)
         positions = np.full((m, dim), np.nan)
         cov = np.full((m, dim, dim), np.nan)
         for key, rows in _groups(keys):
             geo = self.geometry(key)
             if geo is None:
-                reasons[rows] = DEGENERATE
+                code[rows] = _DEGENERATE
                 continue
-            sub = np.ix_(rows, geo.idx)
+            sub = (slice(None), geo.idx) if len(rows) == m else np.ix_(rows, geo.idx)
             x, c, failed = solver(geo, d[sub], None if sigma is None else sigma[sub], x0)
             positions[rows], cov[rows] = x, c
             if failed is not None:
-                reasons[rows[failed]] = OUT_OF_REACH
-        return self._finish(positions, cov, reasons)
+                code[rows[failed]] = _OUT_OF_REACH
+        return self._finish(positions, cov, code)
 
-    def _finish(self, positions, cov, reasons) -> BatchResult:
-        ok = reasons == ""
-        reasons[ok & ~np.all(np.isfinite(positions), axis=1)] = NO_CONVERGENCE
+    def _finish(self, positions, cov, code) -> BatchResult:
         with np.errstate(invalid="ignore"):
-            far = np.any((positions < self.lo) | (positions > self.hi), axis=1)
-        reasons[(reasons == "") & far] = FAR_OUTSIDE
-        ok = reasons == ""
-        positions[~ok] = np.nan
-        cov[~ok] = np.nan
-        return BatchResult(positions, ok, reasons.tolist(), cov)
+            far = ((positions < self.lo) | (positions > self.hi)).any(axis=1)
+        wild = np.where(np.isfinite(positions).all(axis=1), _FAR_OUTSIDE * far, _NO_CONVERGENCE)
+        code = np.where(code == 0, wild, code)
+        ok = code == 0
+        if not ok.all():
+            positions[~ok] = np.nan
+            cov[~ok] = np.nan
+        return BatchResult(positions, ok, [_REASONS[c] for c in code.tolist()], cov)
 
 
 def _groups(keys: np.ndarray):
