@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 CONFIG ?= etc/driverwom/floor8.xml
 LOOPS  ?= 100
 
-.PHONY: run test lint bench demo clean
+.PHONY: run test lint bench demo install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,32 @@ bench: $(STAMP)
 ## demo: sim radio -> driverwom daemon -> Zenoh -> jiwyd; demo-out/demo.png + summary
 demo: $(STAMP)
 	$(BIN)/python -m driverwom.jiwy.demo --seconds 30 --out demo-out
+
+## install: venv in $(APPDIR), both units, example configs (existing configs are kept)
+PREFIX     ?= /usr/local
+APPDIR     ?= /opt/driverwom
+SYSCONFDIR ?= /etc
+UNITDIR    ?= /etc/systemd/system
+DESTDIR    ?=
+CONFIGS    := driverwom/zenoh.json5 driverwom/jiwy.json
+
+install:
+	$(PYTHON) -m venv $(DESTDIR)$(APPDIR)
+	$(DESTDIR)$(APPDIR)/bin/pip install --quiet .
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(SYSCONFDIR)/driverwom $(DESTDIR)$(SYSCONFDIR)/default
+	for tool in driverwom jiwyd; do \
+		ln -sf $(APPDIR)/bin/$$tool $(DESTDIR)$(PREFIX)/bin/$$tool; \
+		install -Dm644 systemd/$$tool.service $(DESTDIR)$(UNITDIR)/$$tool.service; \
+		sed -i 's|/opt/driverwom|$(APPDIR)|g' $(DESTDIR)$(UNITDIR)/$$tool.service; \
+	done
+	for f in $(CONFIGS); do \
+		test -e $(DESTDIR)$(SYSCONFDIR)/$$f || install -m644 etc/$$f $(DESTDIR)$(SYSCONFDIR)/$$f; \
+	done
+	test -e $(DESTDIR)$(SYSCONFDIR)/driverwom/site.xml || \
+		install -m644 etc/driverwom/floor8.xml $(DESTDIR)$(SYSCONFDIR)/driverwom/site.xml
+	test -e $(DESTDIR)$(SYSCONFDIR)/default/driverwom || \
+		install -m644 etc/default/driverwom $(DESTDIR)$(SYSCONFDIR)/default/driverwom
+	@echo "next: systemctl daemon-reload && systemctl enable --now driverwom jiwyd"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache demo-out
