@@ -269,24 +269,26 @@ def _huber_weight(r: np.ndarray) -> np.ndarray:
     return np.minimum(1.0, HUBER_K / np.maximum(np.abs(r), 1e-12))
 
 
-def _newton(r, jac, curv):
-    """Hessian and gradient of the Huber cost (IRLS weights): Newton's where it is positive
-    definite - its curvature terms converge in a few steps where Gauss-Newton crawls along the
-    flat valley of three APs with large residuals - else Gauss-Newton's, which always is, so
-    every step goes downhill within the trust region."""
+def _newton_step(r, jac, curv):
+    """The step ``-H^-1 g`` on the Huber cost (IRLS weights), H Newton's Hessian where it is
+    positive definite - its curvature terms converge in a few steps where Gauss-Newton crawls
+    along the flat valley of three APs with large residuals - else Gauss-Newton's, which
+    always is, so every step points downhill."""
     w = _huber_weight(r)
+    wj = jac * w[..., None]
+    g = np.einsum("mki,mk->mi", wj, r)
     c_jj, c_eye = curv
-    gauss = np.einsum("mk,mki,mkj->mij", w, jac, jac)
-    newton = np.einsum("mk,mki,mkj->mij", w * c_jj, jac, jac)
-    newton += (w * c_eye).sum(axis=1)[:, None, None] * np.eye(jac.shape[-1])
+    gauss = np.einsum("mki,mkj->mij", wj, jac)
+    newton = np.einsum("mki,mkj->mij", wj * c_jj[..., None], jac)
+    diag = np.arange(jac.shape[-1])
+    newton[:, diag, diag] += (w * c_eye).sum(axis=1)[:, None]
     H = np.where(_positive_definite(newton)[:, None, None], newton, gauss)
-    return H, np.einsum("mk,mki,mk->mi", w, jac, r)
+    return -np.einsum("mij,mj->mi", _inv_small(H), g)
 
 
 def _positive_definite(H: np.ndarray) -> np.ndarray:
     """Sylvester's criterion for a stack of 2x2 / 3x3 symmetric matrices."""
-    minor2 = H[:, 0, 0] * H[:, 1, 1] - H[:, 0, 1] ** 2
-    pd = (H[:, 0, 0] > 0) & (minor2 > 0)
+    pd = (H[:, 0, 0] > 0) & (H[:, 0, 0] * H[:, 1, 1] > H[:, 0, 1] ** 2)
     if H.shape[-1] == 3:
         pd &= np.linalg.det(H) > 0
     return pd
@@ -299,40 +301,41 @@ def _information(r, jac):
 
 def _trust_newton(x0, radius, a, target, scale, log_domain: bool):
     """Trust-region Newton with Huber IRLS weights, all rows at once; rows leave the loop as
-    they converge. Each row's step is the (positive definite) Newton step cut to its trust
-    ``radius`` (metres), which doubles after a step that lowered the cost and shrinks to a
-    quarter of a step that did not: one rejection, not Levenberg-Marquardt's several rounds of
-    damping, tames an overshoot."""
+    they converge. Each row's step is the Newton step cut to its trust ``radius`` (metres),
+    which doubles after a step that lowered the cost and shrinks to a quarter of a step that
+    did not: one rejection, not Levenberg-Marquardt's several rounds of damping, tames an
+    overshoot."""
     x = x0.copy()
-    m, dim = x.shape
+    m = len(x)
     radius = radius.copy()
-    ridge = 1e-12 * np.eye(dim)
     r, jac, curv = _model(x, a, target, scale, log_domain)
-    H, g = _newton(r, jac, curv)
+    step = _newton_step(r, jac, curv)
     cost = _huber_cost(r)
     active = np.ones(m, bool)
     for _ in range(MAX_ITER):
         sel = slice(None) if active.all() else np.flatnonzero(active)
-        before = cost[sel].copy()  # sel may be a slice: a view would see the update below
-        step = -np.einsum("mij,mj->mi", _inv_small(H[sel] + ridge), g[sel])
-        length = np.sqrt((step * step).sum(axis=1))
+        before, room = cost[sel], radius[sel]
+        length = np.sqrt((step[sel] ** 2).sum(axis=1))
         with np.errstate(divide="ignore", invalid="ignore"):
-            step *= np.minimum(1.0, radius[sel] / length)[:, None]
-        length = np.minimum(length, radius[sel])
-        x_try = x[sel] + step
+            cut = np.minimum(1.0, room / length)
+        length *= cut
+        x_try = x[sel] + step[sel] * cut[:, None]
         r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], log_domain)
         cost_try = _huber_cost(r_try)
         better = cost_try < before
-        H_try, g_try = _newton(r_try, jac_try, curv_try)
-        b1, b2 = better[:, None], better[:, None, None]
-        x[sel], r[sel], cost[sel] = np.where(b1, x_try, x[sel]), np.where(b1, r_try, r[sel]), \
-            np.where(better, cost_try, before)
-        jac[sel] = np.where(b2, jac_try, jac[sel])
-        H[sel], g[sel] = np.where(b2, H_try, H[sel]), np.where(b1, g_try, g[sel])
-        radius[sel] = np.where(better, np.maximum(radius[sel], 2.0 * length), 0.25 * length)
         # Converged: the step (taken or not) is negligible, or a taken one gained next to
         # nothing; a NaN step (singular Hessian) ends the row too.
         done = ~(length >= STEP_TOL_M) | (better & (before - cost_try < COST_TOL))
+        radius[sel] = np.where(better, np.maximum(room, 2.0 * length), 0.25 * length)
+        if better.all():
+            x[sel], r[sel], jac[sel], cost[sel] = x_try, r_try, jac_try, cost_try
+            step[sel] = _newton_step(r_try, jac_try, curv_try)
+        elif better.any():
+            rows = np.arange(m)[sel][better]
+            x[rows], r[rows], jac[rows], cost[rows] = (
+                x_try[better], r_try[better], jac_try[better], cost_try[better])
+            step[rows] = _newton_step(r_try[better], jac_try[better],
+                                      (curv_try[0][better], curv_try[1][better]))
         active[sel] = ~done
         if not active.any():
             break
