@@ -19,6 +19,7 @@ edges (as scans and config files store them).
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
@@ -97,17 +98,18 @@ def itu_pf(freq_mhz: float, floors: int, environment: str = "office") -> float:
     return float(rule(floors))
 
 
-class LogLinearModel:
-    """Shared forward/inverse of ``L = intercept(f) + slope(f) * log10(d)``."""
+class LogLinearModel(ABC):
+    """Shared forward/inverse of ``L = intercept(f) + slope(f) * log10(d)``; a model says only
+    what its intercept and slope (dB per decade of distance) are at a frequency in MHz."""
 
     name = ""
     sigma_db = DEFAULT_SIGMA_DB
 
-    def intercept_db(self, freq_mhz):  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abstractmethod
+    def intercept_db(self, freq_mhz) -> np.ndarray: ...
 
-    def slope_db(self, freq_mhz):  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abstractmethod
+    def slope_db(self, freq_mhz) -> np.ndarray: ...
 
     def loss_db(self, d_m, freq_mhz):
         """Forward: distance (m) -> path loss (dB)."""

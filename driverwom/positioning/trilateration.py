@@ -13,11 +13,11 @@ the per-AP-subset geometry between calls, as the per-scan engine needs):
   remaining APs only choose between the two mirror solutions.
   When the measured lengths cannot close the triangle/tetrahedron (its squared area/volume
   determinant is negative) the fix is "out of reach", which is how the report counts failures.
-* ``gauss-newton`` - what the report lacked: weighted non-linear least squares (Gauss-Newton's
-  normal equations, with Newton's curvature where it helps, in a trust region) on the range
-  residuals
-  ``(|x - a_i| - d_i) / sigma_i``, weights from each distance's log-normal variance, Huber
-  down-weighting of outliers, and the position covariance ``(J^T W J)^-1``.
+* ``gauss-newton`` - what the report lacked: weighted non-linear least squares on the range
+  residuals ``(|x - a_i| - d_i) / sigma_i`` (Gauss-Newton's normal equations, with Newton's
+  curvature where it helps, in a trust region; answers agree with scipy's least_squares to
+  a millimetre), weights from each distance's log-normal variance, Huber down-weighting of
+  outliers, and the position covariance ``(J^T W J)^-1``.
 * ``ml-rssi`` - maximum likelihood in the RSSI domain. Under log-normal shadowing the RSSI is
   ``const - slope log10(r)`` plus Gaussian noise, so its residual is, exactly,
   ``(ln|x - a_i| - ln d_i) / s_i`` with ``s_i`` the ln-distance sigma (recovered from the
@@ -25,9 +25,11 @@ the per-AP-subset geometry between calls, as the per-scan engine needs):
   where a far AP's huge distance error is just a few dB.
 
 ``dim=2`` works in the x-y plane (the report's choice): anchors' z is ignored and distances are
-taken as horizontal. No solver raises on bad data: too few APs, collinear/coplanar APs,
-non-finite or non-positive distances and fixes far outside the APs' bounding box all give a
-``Fix`` with ``ok=False`` and a reason.
+taken as horizontal (an AP 1 m above the receiver at 5 m adds 0.1 m). No solver raises on bad
+data: too few APs, collinear/coplanar APs, non-finite or non-positive distances and fixes
+farther than max(MIN_MARGIN_M, the box's diagonal) outside the APs' bounding box all give a
+``Fix`` with ``ok=False`` and a reason. ``solve_batch`` reads NaN as "AP not heard"; the
+one-scan functions read it as bad input.
 """
 
 from __future__ import annotations
