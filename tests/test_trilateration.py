@@ -161,6 +161,18 @@ def test_degenerate_inputs_give_no_fix(name):
     assert solve(coplanar, [5.0, 7.0, 7.0, 9.0], dim=3).reason == "degenerate geometry"
 
 
+@pytest.mark.parametrize("name", ALL)
+def test_broken_anchor_sets_give_no_fix(name):
+    with_nan = TRIANGLE.copy()
+    with_nan[1, 0] = np.nan
+    assert solve_batch(name, with_nan, [[5.0, 6.0, 7.0]]).reasons == ["non-finite input"]
+    assert solve_batch(name, np.zeros((0, 3)), np.zeros((2, 0))).reasons == ["too few APs"] * 2
+    with pytest.raises(ValueError, match="do not match"):
+        solve_batch(name, TRIANGLE, np.ones((2, 4)))
+    with pytest.raises(ValueError, match="unknown trilateration method"):
+        solve_batch("sextant", TRIANGLE, np.ones((2, 3)))
+
+
 def test_wild_fixes_are_rejected_not_returned():
     # Distances of ~1 km to APs 10 m apart: linear lands hundreds of metres away.
     d = np.array([900.0, 1000.0, 700.0])

@@ -2,7 +2,8 @@
 
 ``ConstantVelocityKF`` is eq. 3.11: state ``[x, vx, y, vy]``, ``F`` with the real time step of
 each scan (scans are not evenly spaced: the radio skips, the recording has gaps), process noise
-from a white-acceleration model (``Q`` scales with dt^3, dt^2, dt), measurements the
+from a piecewise-constant white acceleration of std ``q_accel`` (filterpy's discrete model:
+``Q`` per axis ``q^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]``), measurements the
 trilaterated fixes. Implausible fixes (Mahalanobis distance of the innovation above
 ``gate_sigma``) are dropped and counted; a long gap or a run of rejected fixes re-initialises the
 filter at the next fix, so it cannot stay lost.

@@ -413,6 +413,7 @@ class Trilaterator:
         self.anchors = anchors[:, :dim]
         self.n = len(anchors)
         self.finite = bool(np.all(np.isfinite(self.anchors)))
+        self.lo, self.hi = np.full(dim, -np.inf), np.full(dim, np.inf)  # nothing is solved
         if self.finite and self.n:
             lo, hi = self.anchors.min(axis=0), self.anchors.max(axis=0)
             margin = max(MIN_MARGIN_M, float(np.linalg.norm(hi - lo)))
