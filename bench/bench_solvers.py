@@ -22,8 +22,8 @@ from driverwom.positioning.pathloss import lognormal_sigma_m
 from driverwom.scan import Reading, Scan
 
 SCANS = 10_000
-SCIPY_SCANS = 1_000  # scipy runs one scan at a time: a sample gives its rate
-ENGINE_SCANS = 1_000
+SCIPY_SCANS = 500  # scipy runs one scan at a time: a sample gives its rate
+ENGINE_SCANS = 300
 SIGMA_DB, SLOPE = 6.0, 30.0
 HUBER_K = 1.5
 
