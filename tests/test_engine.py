@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from driverwom import positioning
 from driverwom.config import load_config, parse_config
@@ -125,3 +127,25 @@ def test_defaults_and_bad_names(site):
     for kwargs in ({"method": "sextant"}, {"filter": "coffee"}, {"model": "okumura"}):
         with pytest.raises(ValueError):
             Engine(site, **kwargs)
+
+
+readings = st.lists(st.tuples(
+    st.integers(0, 3),  # 3 = a MAC the site does not know
+    st.one_of(st.floats(-120, 0), st.sampled_from([math.nan, math.inf, -math.inf, 50.0])),
+    st.sampled_from([0, -5, 2412000000, 2437000000, 5180000000, 60000000000])), max_size=6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(scans=st.lists(st.tuples(st.floats(0, 1e4), readings), min_size=1, max_size=8),
+       method=st.sampled_from(sorted(positioning.METHODS)),
+       filt=st.sampled_from(sorted(positioning.FILTERS)))
+def test_any_scan_sequence_gives_an_estimate_never_an_exception(site, scans, method, filt):
+    """Out-of-order times, unknown or repeated MACs, NaN/inf RSSI, absurd channels."""
+    macs = [ap.mac for ap in site.aps] + ["AA:BB:CC:DD:EE:FF"]
+    engine = Engine(site, "itu", method, filt)
+    for t, rows in scans:
+        est = engine.update(Scan(t, tuple(Reading(macs[i], rssi, f) for i, rssi, f in rows)))
+        assert est.fix == (math.isfinite(est.x) and math.isfinite(est.y))
+        assert est.fix or est.reason
+        assert est.zone in (None, "Hallway", "Lab")
+        assert set(est.aps) <= set(macs[:3])
