@@ -148,4 +148,4 @@ def test_any_scan_sequence_gives_an_estimate_never_an_exception(site, scans, met
         assert est.fix == (math.isfinite(est.x) and math.isfinite(est.y))
         assert est.fix or est.reason
         assert est.zone in (None, "Hallway", "Lab")
-        assert set(est.aps) <= set(macs[:3])
+        assert set(est.aps) <= set(macs[:3]) and len(set(est.aps)) == len(est.aps)

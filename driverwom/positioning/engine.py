@@ -77,14 +77,13 @@ class Engine:
         n = len(self.site.aps)
         rssi = np.full((1, n), np.nan)
         freq = np.full((1, n), np.nan)
-        heard = []
-        for reading in scan.readings:
+        for reading in scan.readings:  # a MAC read twice: the later reading counts
             j = self.column.get(reading.mac)
             if j is not None and math.isfinite(reading.rssi_dbm):
                 rssi[0, j] = reading.rssi_dbm
                 freq[0, j] = reading.freq_hz
-                heard.append(reading.mac)
-        return rssi, freq, tuple(heard)
+        heard = tuple(self.site.aps[j].mac for j in np.flatnonzero(np.isfinite(rssi[0])))
+        return rssi, freq, heard
 
     def update(self, scan: Scan) -> Estimate:
         rssi, freq, heard = self._row(scan)
