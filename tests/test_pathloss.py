@@ -189,3 +189,12 @@ def test_sigma_is_the_std_of_shadowed_distances():
 @given(d=st.floats(0.5, 200.0), s=st.floats(0.01, 1.5))
 def test_ln_sigma_round_trip(d, s):
     assert ln_sigma_from(d, lognormal_sigma_m(d, s)) == pytest.approx(s, rel=1e-6)
+
+
+def test_link_budget_cache_stays_bounded(site):
+    budget = LinkBudget(site, "itu")
+    for k in range(3000):
+        budget.distances(np.array([-60.0, -60.0, -60.0]), np.full(3, 2.4e9 + k * 1e3))
+    assert len(budget._coef) <= 4096
+    d, _ = budget.distances(np.array([-60.0, -60.0, -60.0]), np.full(3, 2.437e9))
+    assert d[0, 0] == distances(site, "itu", np.array([[-60.0, np.nan, np.nan]]))[0][0, 0]

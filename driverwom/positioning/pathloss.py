@@ -32,6 +32,7 @@ DEFAULT_SIGMA_DB = 6.0  # typical indoor shadowing; `driverwom calibrate` fits t
 DEFAULT_FREQ_MHZ = 2437.0  # channel 6, used when neither the scan nor the config gives one
 MIN_DISTANCE_M = 0.1  # the models are far-field: a loss below this distance's is clipped to it
 MAX_DISTANCE_M = 1000.0  # beyond any building: a loss above it is not a distance but noise
+MAX_CACHED_CHANNELS = 4096  # (AP, frequency) pairs a LinkBudget remembers
 
 # Table 3.3, power loss coefficient N, ITU (2005). Rows: band centre in MHz; None = "N/A".
 ITU_N_TABLE: dict[float, dict[str, float | None]] = {
@@ -272,6 +273,8 @@ class LinkBudget:
     def _lookup(self, j: int, f: float) -> tuple[float, float]:
         key = (j, f)
         if key not in self._coef:
+            if len(self._coef) >= MAX_CACHED_CHANNELS:  # a radio reporting odd frequencies
+                self._coef.clear()  # must not grow a daemon's memory without bound
             model = self.models[j]
             self._coef[key] = (float(model.intercept_db(f)), float(model.slope_db(f)))
         return self._coef[key]
