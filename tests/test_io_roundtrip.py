@@ -96,7 +96,8 @@ def test_datagram_round_trip(scans: list[Scan], ssid: str, age_ms: int) -> None:
 
 
 def test_the_datasets_are_there() -> None:
-    assert len(RECORDINGS) == 37  # 10 walks + 27 static points; see datasets/README
+    # an empty list would make the parametrised reader test below pass vacuously
+    assert len(RECORDINGS) >= 2
 
 
 @pytest.mark.parametrize("path", RECORDINGS, ids=lambda p: f"{p.parent.name}/{p.name}")

@@ -1,4 +1,4 @@
-"""UDP channel over real loopback sockets, and the receiver snippet of docs/formats.md, run."""
+"""UDP channel over real loopback sockets, and the receiver snippet of the README, run."""
 
 from __future__ import annotations
 
@@ -149,9 +149,9 @@ def test_bad_destination_is_a_one_line_error(address: str, port: int, problem: s
 
 
 def receiver_snippet() -> str:
-    text = (ROOT / "docs/formats.md").read_text()
+    text = (ROOT / "README.md").read_text()
     match = re.search(r"<!-- receiver -->\n```python\n(.*?)```", text, re.S)
-    assert match, "docs/formats.md lost its receiver snippet"
+    assert match, "README.md lost its receiver snippet"
     return match[1]
 
 
