@@ -10,7 +10,6 @@ followed by NLMSG_DONE. Prints microseconds per dump and the ratio; exits 0.
 from __future__ import annotations
 
 import struct
-import time
 import timeit
 from pathlib import Path
 
@@ -52,6 +51,17 @@ def build_dump(wanted: list[bytes]) -> bytes:
     return b"".join(parts)
 
 
+def read_period(dump: bytes, wanted: frozenset[bytes], fresh: FreshnessFilter) -> tuple:
+    """What the radio does per period after the socket read; every BSS counts as new."""
+    now = boottime_ns()
+    entries = decode_dump(dump, wanted)
+    fresh.reported.clear()  # every period "new", so the Reading path is measured too
+    return tuple(
+        Reading(b.mac, b.signal_mbm / 100, b.freq_mhz * 1_000_000, "", age / 1e9)
+        for b, age in fresh.fresh(entries, now)
+    )
+
+
 def per_call_us(func, number: int) -> float:
     return min(timeit.repeat(func, number=number, repeat=5)) / number * 1e6
 
@@ -80,16 +90,8 @@ def main() -> None:
 
     fresh = FreshnessFilter(first_max_age_ns=10**12)
 
-    def ours_scan() -> None:  # what the radio does per period after the socket read
-        now = boottime_ns()
-        entries = decode_dump(dump, wanted)
-        fresh.reported.clear()  # every period "new", so the Reading path is measured too
-        stamp = time.time()
-        readings = tuple(
-            Reading(b.mac, b.signal_mbm / 100, b.freq_mhz * 1_000_000, "", age / 1e9)
-            for b, age in fresh.fresh(entries, now)
-        )
-        assert len(readings) == 3 and stamp
+    def ours_scan() -> None:
+        assert len(read_period(dump, wanted, fresh)) == 3
 
     reference = per_call_us(pyroute2_full, 20)
     rows = [
