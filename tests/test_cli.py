@@ -3,6 +3,7 @@ installed ``driverwom`` console script, real files, a real UDP socket."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -48,7 +49,7 @@ def test_csv_30_rows_paced_at_10_hz(tmp_path: Path) -> None:
     assert len(fields) == 1 + 8 * 3
     assert fields[1:4] == ["1612", "992", "200"] and fields[6] == "2437000000"
     stamps = [float(r.split(",")[0]) for r in rows]
-    gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
     assert all(0.05 < g < 0.2 for g in gaps), gaps
     assert sum(gaps) / len(gaps) == pytest.approx(0.1, abs=0.01)
 

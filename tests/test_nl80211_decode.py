@@ -7,7 +7,6 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pyroute2.netlink.nl80211 import MarshalNl80211, nl80211cmd
 from nl80211_fake_kernel import (
     FAMILY,
     all_scan_messages,
@@ -18,6 +17,7 @@ from nl80211_fake_kernel import (
     scan_event_messages,
     wl_scan_message,
 )
+from pyroute2.netlink.nl80211 import MarshalNl80211, nl80211cmd
 
 from driverwom.radios.nl80211.decode import (
     NL80211_ATTR_IFINDEX,
