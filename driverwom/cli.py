@@ -93,11 +93,17 @@ class DriverWomGroup(click.Group):
               show_default=True, metavar="SECONDS", help="Scan period of live radios.")
 @click.option("--fast", is_flag=True,
               help="Replay as fast as possible instead of at the recorded pace.")
+@click.option("--loop", "replay_loop", is_flag=True,
+              help="Replay the recording over and over (timestamps keep increasing).")
+@click.option("--truth", "truth_path", metavar="FILE", type=click.Path(dir_okay=False),
+              help="Simulated radio only: write the receiver's true position per scan "
+                   "(<rec>.truth.csv, for calibrate/evaluate).")
 @click.version_option(__version__, "-V", "--version")
 @click.pass_context
 def cli(ctx: click.Context, config_path: str | None, device: str | None, mask: int,
         output: str | None, port: int | None, address: str | None, loops: int | None,
-        comment: str, period: float, fast: bool) -> None:
+        comment: str, period: float, fast: bool, replay_loop: bool,
+        truth_path: str | None) -> None:
     """Scan the WLAN access points named in the config and write what is heard.
 
     DriverWOM-compatible: the options of the 2008 program (listing 3.2) work unchanged;
@@ -111,7 +117,9 @@ def cli(ctx: click.Context, config_path: str | None, device: str | None, mask: i
         raise click.UsageError(f"missing {missing} (try: -c etc/driverwom/floor8.xml -w sim)")
     config = load_config(config_path)
     backend, _ = parse_device(device)
-    options = {"fast": fast} if backend == "replay" else {}
+    if truth_path and backend != "sim":
+        raise click.UsageError("--truth needs the simulated radio (-w sim...)")
+    options = radio_options(backend, fast=fast, loop=replay_loop, truth_path=truth_path)
     stop = threading.Event()
     with open_radio(device, config, period=period, **options) as radio:
         writers = open_writers(mask, config, output=output, address=address, port=port,
@@ -125,6 +133,12 @@ def cli(ctx: click.Context, config_path: str | None, device: str | None, mask: i
     files = ", ".join(output_paths(mask, output).values())
     click.echo(f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s, scan timestamps at "
                f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}", err=True)
+
+
+def radio_options(backend: str, **given: object) -> dict[str, object]:
+    """The options each backend takes; the flags of other backends are simply not passed."""
+    takes = {"replay": ("fast", "loop"), "sim": ("truth_path",)}.get(backend, ())
+    return {k: v for k, v in given.items() if k in takes and v}
 
 
 def main() -> None:

@@ -182,3 +182,21 @@ def test_config_loads_for_replay_of_dataset(tmp_path: Path) -> None:
     assert len(csv_rows(out)) == len(list(read_scans(str(site / "point_0_0.csv"))))
     assert len(load_config(site / "config.xml")) == 5
     assert os.path.getsize(out) > 0
+
+
+def test_sim_recording_with_truth_can_be_evaluated(tmp_path: Path) -> None:
+    rec, truth = tmp_path / "walk.csv", tmp_path / "walk.truth.csv"
+    result = run("-c", FLOOR8, "-w", "sim:hallway", "-C", "8", "-o", str(rec), "--truth",
+                 str(truth), "-l", "40", "--period", "0.02")
+    assert result.returncode == 0, result.stderr
+    stamps = [float(r.split(",")[0]) for r in csv_rows(rec)]
+    truth_rows = truth.read_text().splitlines()
+    assert truth_rows[0] == "timestamp,x,y,z" and len(truth_rows) == 41
+    assert [float(r.split(",")[0]) for r in truth_rows[1:]] == pytest.approx(stamps, abs=1e-6)
+    ys = {round(float(r.split(",")[2]), 2) for r in truth_rows[1:]}
+    assert ys == {9.92}  # the hallway walk of the report runs along y = 9.92 m
+
+
+def test_truth_needs_the_sim() -> None:
+    result = run("-c", FLOOR8, "-w", "replay:x.csv", "--truth", "t.csv")
+    assert result.returncode == 2 and "--truth needs the simulated radio" in result.stderr
