@@ -2,6 +2,8 @@
 ``evaluate`` runs."""
 
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +13,15 @@ from hypothesis import strategies as st
 
 from driverwom import positioning
 from driverwom.config import load_config, parse_config
-from driverwom.positioning import Engine, LinkBudget, model_for, solve_batch
+from driverwom.positioning import Engine, LinkBudget, model_for, solve_batch, trilateration
 from driverwom.scan import Reading, Scan
 
 FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
 LAB = np.array([25.0, 5.0])
+TRILATERATION = sorted(trilateration.METHODS)
+PAIRS = [(m, f) for m in TRILATERATION for f in sorted(positioning.FILTERS)
+         if f not in positioning.RSSI_FILTERS] + [
+    (positioning.GRID_METHOD, f) for f in positioning.RSSI_FILTERS]
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +42,7 @@ def scan_at(site, point, t=1000.0, aps=None, model="itu", dim=2):
                          for ap in chosen))
 
 
-@pytest.mark.parametrize("method", sorted(positioning.METHODS))
+@pytest.mark.parametrize("method", TRILATERATION)
 def test_exact_scan_gives_the_exact_position_and_room(site, method):
     est = Engine(site, "itu", method, "raw").update(scan_at(site, LAB))
     assert est.fix and est.reason == ""
@@ -95,7 +101,7 @@ def test_engine_matches_the_batch_path(site):
     freq = np.array([[r.freq_hz for r in s.readings] for s in scans], dtype=float)
     d, sigma = LinkBudget(site, "itu").distances(rssi, freq)
     anchors = np.array([ap.position for ap in site.aps])
-    for method in positioning.METHODS:
+    for method in TRILATERATION:
         batch = solve_batch(method, anchors, d, 2, sigma)
         engine = Engine(site, "itu", method, "raw")
         for i, scan in enumerate(scans):
@@ -124,9 +130,50 @@ def test_defaults_and_bad_names(site):
     engine = Engine(site)
     assert (engine.model, engine.method, engine.filter_name) == (
         positioning.DEFAULT_MODEL, positioning.DEFAULT_METHOD, positioning.DEFAULT_FILTER)
-    for kwargs in ({"method": "sextant"}, {"filter": "coffee"}, {"model": "okumura"}):
+    for kwargs in ({"method": "sextant"}, {"filter": "coffee"}, {"model": "okumura"},
+                   {"method": "grid", "filter": "kalman"},
+                   {"method": "gauss-newton", "filter": "bayes-grid"}):
         with pytest.raises(ValueError):
             Engine(site, **kwargs)
+    # half a choice picks the matching other half
+    assert Engine(site, filter="kalman").method == positioning.FIX_DEFAULT_METHOD
+    assert Engine(site, method="linear").filter_name == "kalman"
+    assert Engine(site, method="grid").filter_name == "bayes-grid"
+
+
+def test_grid_engine_finds_the_lab_and_says_so(site):
+    """Three APs and an unknown receiver offset leave a second, nearly as likely solution
+    (three unknowns, three readings), so the mean sits between the two; with the offset known
+    (prior sd 0) it is the Lab point to within the 6 dB shadowing floor 8 assumes."""
+    for params, tolerance in (({}, 2.0), ({"offset_sd_db": 0.0}, 0.5)):
+        engine = Engine(site, "itu", "grid", "bayes-grid", **params)
+        for i in range(40):
+            est = engine.update(scan_at(site, LAB, t=1000.0 + 0.1 * i))
+        assert est.fix and est.method == "bayes-grid" and est.zone == "Lab"
+        assert math.dist((est.x, est.y), LAB) < tolerance
+        assert np.all(np.linalg.eigvalsh(est.cov) > 0)
+
+
+def test_default_engine_imports_no_filterpy_or_scipy():
+    """The daemon's default path stays light: filterpy and scipy load only for the Kalman
+    filters (measured: +60-70 MB RSS)."""
+    code = (
+        "import sys\n"
+        f"from driverwom.config import load_config\n"
+        "from driverwom.positioning import Engine\n"
+        "from driverwom.scan import Reading, Scan\n"
+        f"site = load_config({str(FLOOR8)!r})\n"
+        "e = Engine(site)\n"
+        "e.update(Scan(1.0, tuple(Reading(ap.mac, -60.0, ap.freq_hz) for ap in site.aps)))\n"
+        "heavy = lambda: sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'filterpy'})\n"
+        "print(heavy())\n"
+        "Engine(site, filter='kalman')\n"
+        "print(heavy())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split("\n")
+    assert out[0] == "[]"
+    assert out[1] == "['filterpy', 'scipy']"
 
 
 readings = st.lists(st.tuples(
@@ -137,10 +184,10 @@ readings = st.lists(st.tuples(
 
 @settings(max_examples=60, deadline=None)
 @given(scans=st.lists(st.tuples(st.floats(0, 1e4), readings), min_size=1, max_size=8),
-       method=st.sampled_from(sorted(positioning.METHODS)),
-       filt=st.sampled_from(sorted(positioning.FILTERS)))
-def test_any_scan_sequence_gives_an_estimate_never_an_exception(site, scans, method, filt):
+       pair=st.sampled_from(PAIRS))
+def test_any_scan_sequence_gives_an_estimate_never_an_exception(site, scans, pair):
     """Out-of-order times, unknown or repeated MACs, NaN/inf RSSI, absurd channels."""
+    method, filt = pair
     macs = [ap.mac for ap in site.aps] + ["AA:BB:CC:DD:EE:FF"]
     engine = Engine(site, "itu", method, filt)
     for t, rows in scans:

@@ -7,8 +7,9 @@ from filterpy.common import Q_discrete_white_noise
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from driverwom.positioning.filters import FILTERS
 from driverwom.positioning.kalman import (
-    FILTERS,
+    KINDS,
     ConstantVelocityKF,
     RssiEKF,
     filter_batch,
@@ -168,6 +169,7 @@ def test_filter_batch_kinds():
     for i in range(30):
         expected, _ = kf.update(float(t[i]), None if i == 5 else fixes[i])
         np.testing.assert_allclose(pos[i], expected)
-    assert set(FILTERS) == {"raw", "kalman", "ekf-rssi"}
+    assert KINDS == ("raw", "kalman", "ekf-rssi")
+    assert set(KINDS) | {"bayes-grid"} == set(FILTERS)  # the grid has its own grid_batch
     with pytest.raises(ValueError, match="unknown filter"):
         filter_batch("particle", t, fixes)

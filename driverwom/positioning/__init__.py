@@ -4,14 +4,22 @@ Report sections 3.5-3.7 as a library used alike by the daemon (``Engine.update``
 by ``driverwom evaluate``/``calibrate`` (the vectorised ``distances``, ``solve_batch`` and
 ``filter_batch``). ``DEFAULT_*`` name the recommended combination (what ``evaluate`` measured
 best on real recordings); ``Engine`` uses them when not told otherwise.
+
+Importing the package stays light (numpy only): the filterpy/scipy-based Kalman filters are
+imported when one is chosen or named here (``ConstantVelocityKF``, ``RssiEKF``,
+``filter_batch`` are resolved on first access).
 """
 
-DEFAULT_MODEL = "log-distance"
-DEFAULT_METHOD = "gauss-newton"
-DEFAULT_FILTER = "kalman"
+from importlib import import_module
 
+DEFAULT_MODEL = "log-distance"
+DEFAULT_METHOD = "grid"
+DEFAULT_FILTER = "bayes-grid"
+FIX_DEFAULT_METHOD = "gauss-newton"  # what a filter fed with fixes uses when told no method
+
+from . import trilateration as _trilateration  # noqa: E402
 from .engine import Engine, Estimate  # noqa: E402  (Engine reads the defaults above lazily)
-from .kalman import FILTERS, ConstantVelocityKF, RssiEKF, filter_batch  # noqa: E402
+from .filters import FILTERS, GRID_METHOD, RSSI_FILTERS  # noqa: E402
 from .pathloss import (  # noqa: E402
     MODELS,
     ITUIndoor,
@@ -22,7 +30,6 @@ from .pathloss import (  # noqa: E402
     model_for,
 )
 from .trilateration import (  # noqa: E402
-    METHODS,
     BatchResult,
     Fix,
     Trilaterator,
@@ -34,18 +41,33 @@ from .trilateration import (  # noqa: E402
 )
 from .zones import nearest_place, zone_of  # noqa: E402
 
+METHODS = (*_trilateration.METHODS, GRID_METHOD)  # every method the Engine accepts
+_LAZY = {"ConstantVelocityKF": "kalman", "RssiEKF": "kalman", "filter_batch": "kalman",
+         "GridFilter": "grid", "grid_batch": "grid"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "DEFAULT_FILTER",
     "DEFAULT_METHOD",
     "DEFAULT_MODEL",
     "FILTERS",
+    "FIX_DEFAULT_METHOD",
+    "GRID_METHOD",
     "METHODS",
     "MODELS",
+    "RSSI_FILTERS",
     "BatchResult",
     "ConstantVelocityKF",
     "Engine",
     "Estimate",
     "Fix",
+    "GridFilter",
     "ITUIndoor",
     "LinkBudget",
     "LogDistance",
@@ -55,6 +77,7 @@ __all__ = [
     "distances",
     "filter_batch",
     "gauss_newton",
+    "grid_batch",
     "linear",
     "link_loss_db",
     "ml_rssi",

@@ -19,6 +19,12 @@ Two choices make the fit transfer to sites it has not seen:
 An AP heard fewer than ``MIN_SAMPLES_PER_AP`` times gets the global fit unchanged. Exponents are
 clamped to ``EXPONENT_RANGE`` (pl0 is then refitted with the clamped slope) and sigma to
 ``SIGMA_RANGE_DB``. The global fit is also what the evaluation's baseline uses for every AP.
+
+The fit also measures how much a receiver's RSSI is offset as a whole from one recording to
+another (device gain, how it is carried): the spread of the recordings' mean residuals, less
+what the shadowing alone would spread them by (each mean averages ``sum(weights)`` independent
+samples). The grid filter uses it as the prior of its receiver-offset nuisance; with fewer
+than two recordings it cannot be measured and the filter's default stands.
 """
 
 from __future__ import annotations
@@ -34,10 +40,9 @@ from lxml import etree
 from ..config import PathLossParams, SiteConfig, normalize_mac
 from ..errors import DriverWomError
 from .dataset import Recording
-from .pathloss import link_loss_db
+from .pathloss import NEAR_FIELD_M, link_loss_db
 
 D0_M = 1.0
-MIN_DISTANCE_M = 0.5  # closer than this the far-field model does not hold; clamp, don't drop
 MIN_SAMPLES_PER_AP = 30  # heard scans below which an AP gets the common fit
 EXPONENT_PRIOR_SD = 0.5  # spread of exponents between APs of one building (literature 1.6-3.5)
 EXPONENT_RANGE = (1.2, 6.0)  # corridor wave-guiding .. heavily obstructed (Rappaport table 4.2)
@@ -69,6 +74,7 @@ class Calibration:
     aps: tuple[ApFit, ...]  # config order
     pooled: ApFit  # one fit for all APs: the exponent prior, the fallback and the baseline
     recordings: tuple[str, ...]
+    offset_sd_db: float | None = None  # receiver offset spread between recordings (dB)
 
     def apply(self, config: SiteConfig) -> SiteConfig:
         """``config`` with every AP's path loss replaced by its fit."""
@@ -89,6 +95,7 @@ class _Samples:
     x: np.ndarray  # 10 * log10(d / d0)
     ap: np.ndarray  # AP index
     weight: np.ndarray  # 1 / scans of the same AP at the same true position (one recording)
+    rec: np.ndarray  # index of the recording
 
 
 def observed_loss(config: SiteConfig, rssi: np.ndarray) -> np.ndarray:
@@ -101,7 +108,7 @@ def observed_loss(config: SiteConfig, rssi: np.ndarray) -> np.ndarray:
 def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
     anchors = np.array([ap.position for ap in config.aps])
     parts = []
-    for rec in recordings:
+    for k, rec in enumerate(recordings):
         heard = ~np.isnan(rec.rssi)
         scan, ap = np.nonzero(heard)
         dist = np.linalg.norm(rec.truth[scan] - anchors[ap], axis=1)
@@ -110,9 +117,10 @@ def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
                                         return_inverse=True, return_counts=True)
         parts.append((
             observed_loss(config, rec.rssi)[heard],
-            10.0 * np.log10(np.maximum(dist, MIN_DISTANCE_M) / D0_M),
+            10.0 * np.log10(np.maximum(dist, NEAR_FIELD_M) / D0_M),
             ap,
             1.0 / repeats[inverse.ravel()],
+            np.full(len(ap), k),
         ))
     if not parts or sum(len(p[0]) for p in parts) < 2:
         raise DriverWomError("calibration needs recordings in which APs were heard")
@@ -161,7 +169,24 @@ def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibratio
         for j, ap in enumerate(config.aps)
     )
     return Calibration(aps=fits, pooled=pooled,
-                       recordings=tuple(rec.path for rec in recordings))
+                       recordings=tuple(rec.path for rec in recordings),
+                       offset_sd_db=_offset_spread(s, fits, len(recordings)))
+
+
+def _offset_spread(s: _Samples, fits: Sequence[ApFit], count: int) -> float | None:
+    """Standard deviation (dB) of the recordings' common RSSI offsets beyond what shadowing
+    explains; None with fewer than two recordings that heard anything."""
+    pl0, slope, sigma = (np.array([getattr(f, k) for f in fits]) for k in (
+        "pl0", "exponent", "sigma"))
+    residual = pl0[s.ap] + slope[s.ap] * s.x - s.loss  # RSSI above the fit, dB
+    w = s.weight / np.square(sigma[s.ap])
+    sw = np.bincount(s.rec, w, minlength=count)
+    used = sw > 0
+    if used.sum() < 2:
+        return None
+    means = np.bincount(s.rec, w * residual, minlength=count)[used] / sw[used]
+    shadowing = float(np.mean(1.0 / sw[used]))  # variance of one mean from shadowing alone
+    return float(np.sqrt(max(float(np.var(means, ddof=1)) - shadowing, 0.0)))
 
 
 def _format(value: float) -> str:
@@ -239,4 +264,7 @@ def format_fits(calibration: Calibration) -> str:
         f"{len(calibration.recordings)} recordings; d0 = {_format(D0_M)} m; APs heard fewer than "
         f"{MIN_SAMPLES_PER_AP} times get the global fit"
     )
+    if calibration.offset_sd_db is not None:
+        lines.append(f"receiver offset between recordings: {calibration.offset_sd_db:.1f} dB sd "
+                     "(beyond shadowing)")
     return "\n".join(lines)

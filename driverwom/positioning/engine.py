@@ -14,7 +14,7 @@ import numpy as np
 
 from ..config import SiteConfig
 from ..scan import Scan
-from .kalman import FILTERS, ConstantVelocityKF, RssiEKF
+from .filters import GRID_METHOD, RSSI_FILTERS, check_pair, filter_class
 from .pathloss import LinkBudget
 from .trilateration import METHODS, Trilaterator
 from .zones import zone_of
@@ -39,21 +39,27 @@ class Estimate:
 
 
 class Engine:
-    """``Engine(site, model, method, filter, dim)``; None picks the package's ``DEFAULT_*``."""
+    """``Engine(site, model, method, filter, dim)``; None picks the package's ``DEFAULT_*``
+    (a method left out with a filter that needs one: ``FIX_DEFAULT_METHOD``; a filter left out
+    with a trilateration method: "kalman"). The "grid" method goes with the "bayes-grid" filter
+    only (it is that filter's own, no trilateration), every other method with the others."""
 
     def __init__(self, site: SiteConfig, model: str | None = None, method: str | None = None,
                  filter: str | None = None, dim: int = 2, **filter_params) -> None:
-        from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL
+        from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FIX_DEFAULT_METHOD
 
         self.site = site
         self.model = model or DEFAULT_MODEL
-        self.method = method or DEFAULT_METHOD
-        self.filter_name = filter or DEFAULT_FILTER
-        if self.method not in METHODS:
-            raise ValueError(f"unknown method {self.method!r}, expected one of {tuple(METHODS)}")
-        if self.filter_name not in FILTERS:
-            raise ValueError(
-                f"unknown filter {self.filter_name!r}, expected one of {tuple(FILTERS)}")
+        if method is None:
+            method = (DEFAULT_METHOD if (filter or DEFAULT_FILTER) in RSSI_FILTERS
+                      else FIX_DEFAULT_METHOD)
+        if filter is None:
+            filter = DEFAULT_FILTER if method == GRID_METHOD else "kalman"
+        self.method, self.filter_name = method, filter
+        if self.method not in (*METHODS, GRID_METHOD):
+            raise ValueError(f"unknown method {self.method!r}, expected one of "
+                             f"{(*METHODS, GRID_METHOD)}")
+        check_pair(self.method, self.filter_name)
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
         if self.filter_name != "raw" and dim != 2:
@@ -64,13 +70,15 @@ class Engine:
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
         self.trilaterator = Trilaterator(self.anchors, dim)
         self.filter = self._make_filter(filter_params)
-        self.label = self.method if self.filter_name == "raw" else (
-            f"{self.method}+{self.filter_name}")
+        self.label = (self.method if self.filter_name == "raw" else self.filter_name
+                      if self.method == GRID_METHOD else f"{self.method}+{self.filter_name}")
 
-    def _make_filter(self, params: dict) -> ConstantVelocityKF | RssiEKF | None:
+    def _make_filter(self, params: dict):
+        cls = filter_class(self.filter_name)  # imports filterpy only for the Kalman filters
         if self.filter_name == "ekf-rssi":
-            return RssiEKF(self.anchors, init_method=self.method, **params)
-        cls = FILTERS[self.filter_name]
+            return cls(self.anchors, init_method=self.method, **params)
+        if self.filter_name in RSSI_FILTERS:
+            return cls(self.link, self.anchors, **params)
         return None if cls is None else cls(**params)
 
     def _row(self, scan: Scan) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
@@ -87,8 +95,11 @@ class Engine:
 
     def update(self, scan: Scan) -> Estimate:
         rssi, freq, heard = self._row(scan)
-        d, sigma = self.link.distances(rssi, freq)
         t = scan.timestamp
+        if self.method == GRID_METHOD:
+            pos, cov = self.filter.update(t, rssi[0], freq[0])
+            return self._estimate(t, pos, np.nan, cov, heard, self.filter.status)
+        d, sigma = self.link.distances(rssi, freq)
         if self.filter_name == "ekf-rssi":
             pos, cov = self.filter.update(t, d[0], sigma[0])
             return self._estimate(t, pos, np.nan, cov, heard, self.filter.status)

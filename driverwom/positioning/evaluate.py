@@ -35,13 +35,24 @@ import numpy as np
 
 from ..config import SiteConfig
 from ..errors import DriverWomError
-from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, kalman, pathloss, trilateration
+from . import (
+    DEFAULT_FILTER,
+    DEFAULT_METHOD,
+    DEFAULT_MODEL,
+    FIX_DEFAULT_METHOD,
+    grid,
+    kalman,
+    pathloss,
+    trilateration,
+)
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
+from .filters import FILTERS, GRID_METHOD, RSSI_FILTERS
 
 BASELINE_MODEL = "log-distance (global)"
 BASELINE_METHOD = "gauss-newton"
-FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes; the others take the distances
+FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes
+DISTANCE_FILTERS = ("ekf-rssi",)  # filters fed with the distances (a method only starts them)
 CV_CHOICES = ("auto", "none", "leave-one-out")
 
 
@@ -151,14 +162,17 @@ def combinations() -> list[Combination]:
     """Every model x method x filter the engine offers, the baseline first.
 
     A filter that takes the distances rather than the fixes (``ekf-rssi``) uses a method only
-    to start; its results barely depend on which, and it is the costliest stage of the whole
-    evaluation, so it is run once per model, started by the default method."""
+    to start; its results barely depend on which, so it is run once per model, started by
+    ``FIX_DEFAULT_METHOD``. The RSSI filters (``bayes-grid``) need no method: one row per
+    model, method ``grid``."""
     return [BASELINE] + [
         Combination(model, method, filt)
         for model in pathloss.MODELS for method in trilateration.METHODS
-        for filt in kalman.FILTERS
-        if filt in ("raw", *FIX_FILTERS) or method == DEFAULT_METHOD
-    ]
+        for filt in FILTERS
+        if filt in ("raw", *FIX_FILTERS)
+        or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD)
+    ] + [Combination(model, GRID_METHOD, filt)
+         for model in pathloss.MODELS for filt in RSSI_FILTERS]
 
 
 def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -178,9 +192,11 @@ def _filtered(filt: str, rec: Recording, fixes: trilateration.BatchResult, ancho
 
 
 def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Combination],
-                       baseline_config: SiteConfig | None = None) -> list[Track]:
+                       baseline_config: SiteConfig | None = None,
+                       grid_params: dict | None = None) -> list[Track]:
     """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP parameters,
-    ``baseline_config`` the global fit (no baseline track without it)."""
+    ``baseline_config`` the global fit (no baseline track without it), ``grid_params`` what
+    calibration measured for the grid filter (``offset_sd_db``)."""
     anchors = np.array([ap.position for ap in config.aps])
     tracks: list[Track] = []
     by_model: dict[str, list[Combination]] = {}
@@ -193,7 +209,19 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
             site, model_name = baseline_config, "log-distance"
         else:
             site, model_name = config, model
-        d, sigma = pathloss.distances(site, model_name, rec.rssi, rec.freq)
+        link = pathloss.LinkBudget(site, model_name)
+        for c in combos:
+            if c.method != GRID_METHOD:
+                continue
+            positions, _ = grid.grid_batch(link, anchors, rec.timestamps, rec.rssi, rec.freq,
+                                           **(grid_params or {}))
+            tracks.append(Track(combination=c, positions=positions,
+                                errors=horizontal_errors(positions, rec.truth),
+                                raw_positions=np.full_like(positions, np.nan)))
+        combos = [c for c in combos if c.method != GRID_METHOD]
+        if not combos:
+            continue
+        d, sigma = link.distances(rec.rssi, rec.freq)
         fixes: dict[str, trilateration.BatchResult] = {}
         for c in combos:
             if c.method not in fixes:
@@ -265,13 +293,15 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
     tasks = []
     for rec, train in calibration_plan(recordings, calibrate_on, cv):
         key = tuple(r.path for r in train)
-        scoring, baseline = config, None
+        scoring, baseline, grid_params = config, None, {}
         if train:
             if key not in cache:
                 cache[key] = calibrate(config, train)
             scoring = cache[key].apply(config)
             baseline = cache[key].apply_pooled(config)
-        tasks.append((rec, key, scoring, baseline))
+            if cache[key].offset_sd_db is not None:
+                grid_params = {"offset_sd_db": cache[key].offset_sd_db}
+        tasks.append((rec, key, scoring, baseline, grid_params))
 
     def done(tracks: list[Track]) -> list[Track]:
         if progress:
@@ -282,15 +312,15 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
         longest_first = sorted(range(len(tasks)), key=lambda i: -len(tasks[i][0]))
         with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
             futures = {i: pool.submit(evaluate_recording, tasks[i][0], tasks[i][2], wanted,
-                                      tasks[i][3]) for i in longest_first}
+                                      tasks[i][3], tasks[i][4]) for i in longest_first}
             for future in as_completed(futures.values()):
                 done(future.result())
             all_tracks = [futures[i].result() for i in range(len(tasks))]
     else:
-        all_tracks = [done(evaluate_recording(rec, scoring, wanted, baseline))
-                      for rec, _, scoring, baseline in tasks]
+        all_tracks = [done(evaluate_recording(rec, scoring, wanted, baseline, params))
+                      for rec, _, scoring, baseline, params in tasks]
     return Evaluation([RecordingResult(rec, key, tracks)
-                       for (rec, key, _, _), tracks in zip(tasks, all_tracks, strict=True)])
+                       for (rec, key, *_), tracks in zip(tasks, all_tracks, strict=True)])
 
 
 def _cell(value: float) -> str:

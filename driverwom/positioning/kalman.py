@@ -219,8 +219,7 @@ class RssiEKF(_CVBase):
         return self.output()
 
 
-FILTERS: dict[str, type | None] = {"raw": None, "kalman": ConstantVelocityKF,
-                                   "ekf-rssi": RssiEKF}
+KINDS = ("raw", "kalman", "ekf-rssi")  # what filter_batch runs (the registry: filters.py)
 
 
 def filter_batch(kind: str, times, positions=None, cov=None, *, anchors=None, d=None,
@@ -229,8 +228,8 @@ def filter_batch(kind: str, times, positions=None, cov=None, *, anchors=None, d=
     (m, 2) with NaN where none and optional ``cov`` (m, 2, 2); for "ekf-rssi" ``anchors``
     (n, 3), distances ``d`` (m, n) and ``sigma`` (m, n). Returns positions (m, 2) and
     covariances (m, 2, 2), NaN before the first fix."""
-    if kind not in FILTERS:
-        raise ValueError(f"unknown filter {kind!r}, expected one of {tuple(FILTERS)}")
+    if kind not in KINDS:
+        raise ValueError(f"unknown filter {kind!r}, expected one of {KINDS}")
     times = np.asarray(times, dtype=float)
     m = len(times)
     if kind == "raw":

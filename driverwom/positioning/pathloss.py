@@ -31,6 +31,9 @@ LN10 = math.log(10.0)
 DEFAULT_SIGMA_DB = 6.0  # typical indoor shadowing; `driverwom calibrate` fits the real one
 DEFAULT_FREQ_MHZ = 2437.0  # channel 6, used when neither the scan nor the config gives one
 MIN_DISTANCE_M = 0.1  # the models are far-field: a loss below this distance's is clipped to it
+# closer than this the far-field model does not hold: calibration clamps true distances to it
+# and the grid filter predicts with it (a clamp, not a drop: the AP is right there)
+NEAR_FIELD_M = 0.5
 MAX_DISTANCE_M = 1000.0  # beyond any building: a loss above it is not a distance but noise
 MAX_CACHED_CHANNELS = 4096  # (AP, frequency) pairs a LinkBudget remembers
 

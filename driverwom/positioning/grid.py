@@ -1,0 +1,312 @@
+"""A grid (histogram) Bayes filter in the RSSI domain: what the report's pipeline lacked.
+
+Trilateration throws information away before the filter sees it: an AP's RSSI becomes one
+distance, an unheard AP becomes nothing, a scan with two APs becomes no fix. Here the position
+posterior lives on a 2-D grid over the APs' bounding box (plus a margin) and every scan
+multiplies it by the likelihood of the whole scan, cell by cell:
+
+* **heard AP** ``j``: the residual ``rssi_j - mu_j(cell) - b`` against the path-loss model's
+  mean ``mu_j`` (eq. 3.1 + the AP's model, the same ``LinkBudget`` as every other method),
+  Student-t with ``STUDENT_NU`` degrees of freedom and the AP's calibrated shadowing sigma as
+  scale: Gaussian near the model, heavy-tailed for the multipath outliers real scans have;
+* **unheard AP**: the probability of not hearing it, ``p_miss + (1 - p_miss) Phi((s - mu_j -
+  b) / sigma_j)``: its power would be under the receiver's sensitivity ``s``, or the scan
+  missed it. Silence says "far from that AP", which no trilateration can use;
+* **receiver offset** ``b``: a dB offset common to every AP (device gain, body loss), a
+  nuisance. Given a cell, the residuals are linear in ``b``, so ``b`` is profiled out cell by
+  cell against its Gaussian prior (mean and variance carried from scan to scan, the
+  Rao-Blackwellised part): ``b(cell)`` is the weighted mean of that cell's residuals shrunk to
+  the prior; after the update the prior becomes the posterior-weighted mixture of ``b(cell)``,
+  moment-matched, and between scans its variance grows by ``OFFSET_PRIOR_SD_DB^2`` over
+  ``OFFSET_RELAX_S`` (a device/body offset changes slowly, but it does change).
+
+Motion (the prediction step) is diffusion: a separable Gaussian blur whose standard deviation is
+``speed_ms * dt`` per axis, dt from the real timestamps, ``speed_ms`` a physical bound on how
+fast the receiver moves (1.5 m/s: a brisk human walk, also a typical indoor robot's top speed),
+not a fitted constant. The estimate is the posterior mean and covariance; there is a fix only
+while the posterior is concentrated (its spread below ``FIX_AREA_FRACTION`` of the grid's).
+
+Every per-scan step is a handful of numpy operations over the cells (``log10`` distances of
+every AP to every cell are computed once), so the cost is ``O(APs x cells)`` with cells capped
+at ``MAX_CELLS`` by coarsening the grid on large sites.
+
+Constants, and where they come from (none was fitted to a dataset):
+
+* ``SPEED_MS = 1.5``: walking speed of a person / top speed of an indoor robot.
+* ``STUDENT_NU = 4``: the customary robust choice (Lange, Little & Taylor 1989), Gaussian
+  efficiency ~90 %; the scale is the calibrated sigma of each AP.
+* ``P_MISS = 0.1``: a scan now and then misses an audible AP (a channel dwell of ~100 ms
+  against a 102.4 ms beacon interval); it keeps one missed AP from being decisive.
+* ``OFFSET_PRIOR_SD_DB = 6``: spread of RSSI offsets between receivers / carrying positions,
+  the same order as indoor shadowing; ``OFFSET_RELAX_S = 60``: the offset may drift by that
+  much over a minute.
+* sensitivity ``s``: the receiver reports nothing below it, so the lowest RSSI heard so far is
+  its best estimate (it only decreases as weaker readings arrive).
+* grid: ``CELL_M = 0.25`` m (below the metre-scale errors RSSI allows, so it costs no
+  accuracy), coarser when the site would need more than ``MAX_CELLS`` (2500 cells: 0.6 m on
+  a 40 x 15 m site plus margin, ~0.3 ms a scan with 8 APs); margin
+  ``max(MARGIN_M, MARGIN_FRACTION x the box's diagonal)`` around the APs' box, since a receiver
+  is often outside the APs' hull (APs along the walls of a wider floor).
+
+Silence (``use_silence``) is implemented and tested but off by default: on the real walks it
+made things worse (mean 5.2 instead of 4.9 m), because it leans on the path-loss model far
+from the APs, which calibration fits only from the readings that were heard (a far AP is heard
+when its signal happens to be strong, so its fitted loss is too low, and silence then reads as
+"farther than it is"). It pays where the model's tail is right (tests: a simulated site).
+
+The receiver-offset prior ``offset_sd_db`` is what calibration measures
+(``Calibration.offset_sd_db``: the spread of whole-recording offsets beyond shadowing) when it
+is given, else ``OFFSET_PRIOR_SD_DB``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .pathloss import NEAR_FIELD_M, LinkBudget
+
+SPEED_MS = 1.5
+USE_SILENCE = False  # see "Silence" in the module docstring
+STUDENT_NU = 4.0
+P_MISS = 0.1
+OFFSET_PRIOR_SD_DB = 6.0
+OFFSET_RELAX_S = 60.0
+CELL_M = 0.25
+MAX_CELLS = 2500
+MARGIN_M = 3.0
+MARGIN_FRACTION = 0.1
+FIX_AREA_FRACTION = 0.25  # fix when sqrt(det cov) is under this fraction of a uniform grid's
+MISS_PRIOR_SCANS = 10.0
+KERNEL_SDS = 4.0
+MAX_CACHED_BLURS = 64  # the blur kernel is cut where the Gaussian is below exp(-8)
+
+# Abramowitz & Stegun 7.1.26 coefficients: erf to 1.5e-7, numpy only (scipy is too heavy an
+# import for the daemon for one function)
+_AS_P = 0.3275911
+_AS_A = (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429)
+
+
+def normal_cdf(z: np.ndarray) -> np.ndarray:
+    """Phi(z) for an array, to 1e-7 (Abramowitz & Stegun 7.1.26)."""
+    x = np.abs(z) / math.sqrt(2.0)
+    t = 1.0 / (1.0 + _AS_P * x)
+    poly = t * (_AS_A[0] + t * (_AS_A[1] + t * (_AS_A[2] + t * (_AS_A[3] + t * _AS_A[4]))))
+    erf = 1.0 - poly * np.exp(-x * x)
+    return 0.5 * (1.0 + np.copysign(erf, z))
+
+
+class Grid:
+    """Cell centres over the APs' box plus margin, at ``cell_m`` or coarser (``max_cells``)."""
+
+    def __init__(self, anchors: np.ndarray, cell_m: float = CELL_M,
+                 max_cells: int = MAX_CELLS) -> None:
+        xy = np.asarray(anchors, dtype=float)[:, :2]
+        low, high = xy.min(axis=0), xy.max(axis=0)
+        margin = max(MARGIN_M, MARGIN_FRACTION * float(np.linalg.norm(high - low)))
+        low, high = low - margin, high + margin
+        extent = high - low
+        cell = max(cell_m, math.sqrt(float(extent[0] * extent[1]) / max_cells))
+        self.shape = (max(1, int(extent[1] // cell)), max(1, int(extent[0] // cell)))  # rows=y
+        while self.shape[0] * self.shape[1] > max_cells:  # rounding can overshoot by a row
+            cell *= 1.01
+            self.shape = (max(1, int(extent[1] // cell)), max(1, int(extent[0] // cell)))
+        self.cell_m = cell
+        ny, nx = self.shape
+        centre = (low + high) / 2.0
+        self.x = centre[0] + (np.arange(nx) - (nx - 1) / 2.0) * cell
+        self.y = centre[1] + (np.arange(ny) - (ny - 1) / 2.0) * cell
+        gx, gy = np.meshgrid(self.x, self.y)  # (ny, nx)
+        self.points = np.column_stack([gx.ravel(), gy.ravel()])  # (cells, 2)
+
+    @property
+    def cells(self) -> int:
+        return self.shape[0] * self.shape[1]
+
+    def uniform_spread(self) -> float:
+        """sqrt(det cov) of a uniform distribution over the grid."""
+        return float((len(self.x) * self.cell_m) * (len(self.y) * self.cell_m) / 12.0)
+
+
+def _blur_matrix(coords: np.ndarray, sd: float) -> np.ndarray:
+    """Row-stochastic Gaussian kernel over a 1-D axis (mass stays inside the grid)."""
+    diff = coords[:, None] - coords[None, :]
+    k = np.exp(-0.5 * np.square(diff / sd))
+    k[np.abs(diff) > KERNEL_SDS * sd] = 0.0
+    return (k / k.sum(axis=1, keepdims=True)).astype(np.float32)
+
+
+class GridFilter:
+    """The recursive grid filter; ``update(t, rssi, freq_hz)`` per scan, in config AP order
+    (NaN = unheard), returns the posterior mean (2,) and covariance (2, 2), NaN while the
+    posterior is not concentrated enough to call it a fix."""
+
+    def __init__(self, link: LinkBudget, anchors, speed_ms: float = SPEED_MS,
+                 cell_m: float = CELL_M, max_cells: int = MAX_CELLS,
+                 use_silence: bool = USE_SILENCE, nu: float = STUDENT_NU,
+                 p_miss: float = P_MISS, offset_sd_db: float = OFFSET_PRIOR_SD_DB) -> None:
+        if speed_ms <= 0 or nu <= 0 or not 0 <= p_miss < 1 or offset_sd_db < 0:
+            raise ValueError("speed_ms and nu must be > 0, p_miss in [0, 1), offset_sd_db >= 0")
+        self.link = link
+        self.grid = Grid(anchors, cell_m, max_cells)
+        self.speed_ms, self.nu, self.p_miss = speed_ms, nu, p_miss
+        self.use_silence = use_silence
+        self.offset_var0 = float(offset_sd_db) ** 2
+        self.offset_drift = self.offset_var0 / OFFSET_RELAX_S  # dB^2 per second
+        xy = np.asarray(anchors, dtype=float)[:, :2]
+        dist = np.linalg.norm(self.grid.points[None, :, :] - xy[:, None, :], axis=2)
+        # float32: log-likelihoods need ~1e-3 relative precision, and it halves the cost
+        self.log10_d = np.log10(np.maximum(dist, NEAR_FIELD_M)).astype(np.float32)
+        self._slope: np.ndarray | None = None  # slopes of the last scan, and slope * log10_d
+        self._slope_log_d = self.log10_d
+        self._blur: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # by sd in 1/100 cells
+        self.sigma = np.asarray(link.sigma_db, dtype=float)  # (n,)
+        self.reset()
+
+    def reset(self) -> None:
+        cells = self.grid.cells
+        self.posterior = np.full(cells, 1.0 / cells)
+        # the receiver offset given each cell: mean and variance (dB, dB^2)
+        self.cell_offset = np.zeros(cells, dtype=np.float32)
+        self.cell_offset_var = np.full(cells, self.offset_var0, dtype=np.float32)
+        self.sensitivity = math.inf  # dBm; nothing heard yet: silence says nothing
+        self.scans = 0
+        self.missed = np.zeros(len(self.sigma))  # scans in which each AP was not heard
+        self.t_last: float | None = None
+        self.status = "no scan yet"
+
+    @property
+    def offset(self) -> float:
+        """The receiver offset's posterior mean (dB)."""
+        return float(self.posterior @ self.cell_offset)
+
+    # -- prediction --------------------------------------------------------------------
+    def _predict(self, t: float) -> None:
+        """Diffuse the position; each cell's offset becomes the mixture of the offsets that
+        diffused into it (moment-matched), and grows more uncertain with time."""
+        dt = 0.0 if self.t_last is None else t - self.t_last
+        if dt <= 0:  # first scan, a repeated or out-of-order timestamp: no motion to add
+            self.t_last = t if self.t_last is None else max(self.t_last, t)
+            return
+        self.t_last = t
+        g = self.grid
+        key = round(100.0 * self.speed_ms * dt / g.cell_m)  # scans come at a few fixed rates
+        if key >= 25:  # below a quarter cell the blur moves no mass worth a matmul
+            if key not in self._blur:
+                if len(self._blur) >= MAX_CACHED_BLURS:
+                    self._blur.clear()
+                sd = key * g.cell_m / 100.0
+                self._blur[key] = (_blur_matrix(g.y, sd).T, _blur_matrix(g.x, sd))
+            by, bx = self._blur[key]
+            p, b, v = self.posterior, self.cell_offset, self.cell_offset_var
+            moved = by @ np.stack([p, p * b, p * (v + b * b)]).reshape(3, *g.shape) @ bx
+            p = moved[0].ravel()
+            alive = p > 1e-300
+            safe = np.where(alive, p, 1.0)
+            b = np.where(alive, moved[1].ravel() / safe, 0.0)
+            v = np.where(alive, moved[2].ravel() / safe - b * b, self.offset_var0)
+            self.posterior = p
+            self.cell_offset = b.astype(np.float32)
+            self.cell_offset_var = np.maximum(v, 0.0).astype(np.float32)
+        if self.offset_var0 > 0:
+            self.cell_offset_var = np.minimum(self.cell_offset_var + self.offset_drift * dt,
+                                              self.offset_var0).astype(np.float32)
+
+    # -- correction --------------------------------------------------------------------
+    def log_likelihood(self, rssi: np.ndarray, freq_hz=None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per-cell log-likelihood of one scan, and the offset's posterior mean and variance
+        given each cell (the offset profiled out against each cell's prior)."""
+        n = len(self.sigma)
+        intercept, slope = self.link.coefficients(self.link.frequencies_mhz(
+            None if freq_hz is None else np.asarray(freq_hz, dtype=float)[None], (1, n)))
+        const = self.link.budget_db - intercept[0]  # mu_j(cell) = const_j - slope_j log10 d
+        if self._slope is None or not np.array_equal(slope[0], self._slope):
+            self._slope = slope[0].copy()
+            self._slope_log_d = (self._slope[:, None] * self.log10_d).astype(np.float32)
+        heard = np.flatnonzero(np.isfinite(rssi))
+        ll = np.zeros(self.grid.cells, dtype=np.float32)
+        b, v = self.cell_offset, self.cell_offset_var
+        if len(heard):
+            w = (1.0 / np.square(self.sigma[heard])).astype(np.float32)
+            # residual before the offset: rssi - mu = rssi - const + slope log10 d
+            r = (rssi[heard] - const[heard]).astype(np.float32)[:, None] + self._slope_log_d[heard]
+            if self.offset_var0 > 0:
+                prior_b, prior_v = b, v
+                info = 1.0 / prior_v + w.sum()
+                b = (prior_b / prior_v + w @ r) / info
+                v = 1.0 / info
+                # Laplace: the prior's penalty and the volume the data leaves the offset
+                ll -= 0.5 * (np.square(b - prior_b) / prior_v + np.log(prior_v * info))
+            e2 = np.square(r - b) * (w / self.nu)[:, None]
+            ll -= 0.5 * (self.nu + 1.0) * np.log1p(e2).sum(axis=0)
+        unheard = np.flatnonzero(~np.isfinite(rssi))
+        if self.use_silence and len(unheard) and math.isfinite(self.sensitivity):
+            mu = const[unheard, None] - self._slope_log_d[unheard]
+            z = (self.sensitivity - mu - b) / self.sigma[unheard, None]
+            miss = self.miss_probability()[unheard, None]
+            ll += np.log(miss + (1.0 - miss) * normal_cdf(z)).sum(axis=0)
+        return ll, b, v
+
+    def miss_probability(self) -> np.ndarray:
+        """Per AP, the chance a scan misses it although it is audible: bounded above by the
+        fraction of scans it was missing from (silence for being far counts too, so this errs
+        towards trusting silence less), with a Beta prior of mean ``p_miss`` worth
+        ``MISS_PRIOR_SCANS`` scans."""
+        return (self.missed + self.p_miss * MISS_PRIOR_SCANS) / (self.scans + MISS_PRIOR_SCANS)
+
+    def update(self, t: float, rssi, freq_hz=None) -> tuple[np.ndarray, np.ndarray]:
+        rssi = np.asarray(rssi, dtype=float)
+        rssi = np.where(np.isfinite(rssi), rssi, np.nan)
+        heard = np.isfinite(rssi)
+        if heard.any():
+            self.sensitivity = min(self.sensitivity, float(rssi[heard].min()))
+            self.scans += 1
+            self.missed += ~heard
+        self._predict(float(t))
+        if not heard.any():
+            self.status = "predicted: no AP heard"
+            return self.output()
+        ll, b, v = self.log_likelihood(rssi, freq_hz)
+        ll = ll.astype(float)
+        post = self.posterior * np.exp(ll - ll.max())
+        total = post.sum()
+        if not (math.isfinite(total) and total > 0):  # the prior ruled out what the scan says
+            post = np.exp(ll - ll.max())
+            total = post.sum()
+        self.posterior = post / total
+        self.cell_offset, self.cell_offset_var = b, v
+        self.status = ""
+        return self.output()
+
+    def moments(self) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean (2,) and covariance (2, 2), the cells' own extent included."""
+        p, pts = self.posterior, self.grid.points
+        mean = p @ pts
+        diff = pts - mean
+        cov = (diff * p[:, None]).T @ diff + np.eye(2) * self.grid.cell_m**2 / 12.0
+        return mean, cov
+
+    def output(self) -> tuple[np.ndarray, np.ndarray]:
+        mean, cov = self.moments()
+        spread = math.sqrt(max(float(np.linalg.det(cov)), 0.0))
+        if spread > FIX_AREA_FRACTION * self.grid.uniform_spread():
+            if not self.status:
+                self.status = "posterior not concentrated"
+            return np.full(2, np.nan), cov
+        return mean, cov
+
+
+def grid_batch(link: LinkBudget, anchors, times, rssi, freq_hz=None,
+               **params) -> tuple[np.ndarray, np.ndarray]:
+    """Run a ``GridFilter`` over one recording: times (m,), rssi (m, n) dBm (NaN = unheard),
+    freq_hz (m, n) or None -> positions (m, 2) and covariances (m, 2, 2), NaN where no fix."""
+    f = GridFilter(link, anchors, **params)
+    rssi = np.asarray(rssi, dtype=float)
+    m = len(rssi)
+    out_pos, out_cov = np.full((m, 2), np.nan), np.full((m, 2, 2), np.nan)
+    for i in range(m):
+        out_pos[i], out_cov[i] = f.update(float(times[i]), rssi[i],
+                                          None if freq_hz is None else freq_hz[i])
+    return out_pos, out_cov
