@@ -145,7 +145,8 @@ class GridFilter:
     def __init__(self, link: LinkBudget, anchors, speed_ms: float = SPEED_MS,
                  cell_m: float = CELL_M, max_cells: int = MAX_CELLS,
                  use_silence: bool = USE_SILENCE, nu: float = STUDENT_NU,
-                 p_miss: float = P_MISS, offset_sd_db: float = OFFSET_PRIOR_SD_DB) -> None:
+                 p_miss: float = P_MISS, offset_sd_db: float = OFFSET_PRIOR_SD_DB,
+                 sensitivity_dbm: float = math.inf) -> None:
         if speed_ms <= 0 or nu <= 0 or not 0 <= p_miss < 1 or offset_sd_db < 0:
             raise ValueError("speed_ms and nu must be > 0, p_miss in [0, 1), offset_sd_db >= 0")
         self.link = link
@@ -162,6 +163,7 @@ class GridFilter:
         self._slope_log_d = self.log10_d
         self._blur: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # by sd in 1/100 cells
         self.sigma = np.asarray(link.sigma_db, dtype=float)  # (n,)
+        self.sensitivity0 = sensitivity_dbm  # a known receiver floor; inf: learn it
         self.reset()
 
     def reset(self) -> None:
@@ -170,7 +172,7 @@ class GridFilter:
         # the receiver offset given each cell: mean and variance (dB, dB^2)
         self.cell_offset = np.zeros(cells, dtype=np.float32)
         self.cell_offset_var = np.full(cells, self.offset_var0, dtype=np.float32)
-        self.sensitivity = math.inf  # dBm; nothing heard yet: silence says nothing
+        self.sensitivity = self.sensitivity0  # dBm; inf (nothing heard): silence says nothing
         self.scans = 0
         self.missed = np.zeros(len(self.sigma))  # scans in which each AP was not heard
         self.t_last: float | None = None
