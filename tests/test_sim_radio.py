@@ -130,8 +130,11 @@ def test_truth_file_that_cannot_be_written_is_one_line(floor8, tmp_path):
 
 def test_the_sim_and_replay_radios_start_without_heavy_imports():
     """``-w sim`` must be scanning (signal handlers installed) within moments of starting, so
-    neither radio may pull in the positioning stack (filterpy, scipy) or plotting."""
+    neither radio may pull in filterpy, scipy, plotting or Zenoh. The simulator does import
+    ``positioning.pathloss`` (the ITU tables live there once), so this also guards that the
+    positioning package itself stays light."""
     code = ("import sys, driverwom.radios.sim, driverwom.radios.replay; "
+            "assert 'driverwom.positioning.pathloss' in sys.modules; "
             "print(sorted(m for m in sys.modules "
             "if m.split('.')[0] in ('scipy', 'filterpy', 'matplotlib', 'zenoh')))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,

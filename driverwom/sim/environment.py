@@ -8,35 +8,23 @@ position that tests can check against the formulas.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..config import AccessPoint, SiteConfig
+from ..positioning.pathloss import DEFAULT_FREQ_MHZ, free_space_pl0, itu_n, itu_pf
 from .geometry import WallMap
 from .params import DEFAULT_CHANNELS_HZ, SimParams
 
-# The 2.4 GHz slice of the ITU-R P.1238 tables the report quotes. (``positioning.pathloss`` has
-# the full tables, but importing that package pulls in filterpy and scipy: seconds of start-up
-# for ``-w sim``, whose signal handlers would not yet be installed.)
-# Table 3.3, 1.8 GHz row, N / 10: eq. 3.3b writes 10*N*log10(d/d0) where eq. 3.2 writes N*log10(d).
-EXPONENT_BY_ENVIRONMENT = {"residential": 2.8, "office": 3.0, "commercial": 2.2}
-# Table 3.4, 1.8-2 GHz row, P_f(n) = a + b*n for n >= 1: 4n, 15 + 4(n-1), 6 + 3(n-1).
-FLOOR_LOSS_A_B = {"residential": (0.0, 4.0), "office": (11.0, 4.0), "commercial": (3.0, 3.0)}
-# 20*log10(4*pi/c) for f in MHz and d in metres; the report's eq. 3.3a rounds it to 27.54
-FREE_SPACE_CONSTANT_DB = 27.55
 
-
-def free_space_loss_db(freq_mhz: float, d_m: float) -> float:
-    """Eq. 3.3a with the free-space exponent 2 written out: Friis in dB."""
-    return 20 * math.log10(freq_mhz) + 20 * math.log10(d_m) - FREE_SPACE_CONSTANT_DB
+def default_exponent(environment: str) -> float:
+    """Table 3.3's N at 2.4 GHz (its 1.8 GHz row) over 10: eq. 3.3b writes 10*N*log10(d/d0)
+    where eq. 3.2 writes N*log10(d). Office 3.0, residential 2.8, commercial 2.2."""
+    return itu_n(DEFAULT_FREQ_MHZ, environment) / 10.0
 
 
 def floor_loss_db(floors: int, environment: str) -> float:
-    if floors <= 0:
-        return 0.0
-    a, b = FLOOR_LOSS_A_B[environment]
-    return a + b * floors
+    """Table 3.4 at 2.4 GHz (its 1.8-2 GHz row): 0 on the same floor."""
+    return itu_pf(DEFAULT_FREQ_MHZ, max(floors, 0), environment)
 
 
 def ap_frequencies(aps: tuple[AccessPoint, ...]) -> np.ndarray:
@@ -64,11 +52,11 @@ class RadioEnvironment:
         self.freq_hz = ap_frequencies(aps)
         env = config.environment
         # N: the config's, else the SimParams one, else by environment (office: 3.0)
-        default_n = _given(params.exponent, EXPONENT_BY_ENVIRONMENT[env])
+        default_n = _given(params.exponent, default_exponent(env))
         self.exponent = np.array([_given(ap.pathloss.exponent, default_n) for ap in aps])
         self.d0 = np.array([_given(ap.pathloss.d0, params.d0_m) for ap in aps])
         self.pl0 = np.array([  # PL(d0): free space at the AP's own frequency (eq. 3.3a)
-            _given(ap.pathloss.pl0, free_space_loss_db(f / 1e6, d0))
+            _given(ap.pathloss.pl0, float(free_space_pl0(f / 1e6, d0)))
             for ap, f, d0 in zip(aps, self.freq_hz.tolist(), self.d0, strict=True)
         ])
         self.sigma = np.array([_given(ap.pathloss.sigma, params.shadow_sigma_db) for ap in aps])
