@@ -79,8 +79,13 @@ MARGIN_M = 3.0
 MARGIN_FRACTION = 0.1
 FIX_AREA_FRACTION = 0.25  # fix when sqrt(det cov) is under this fraction of a uniform grid's
 MISS_PRIOR_SCANS = 10.0
-KERNEL_SDS = 4.0
-MAX_CACHED_BLURS = 64  # the blur kernel is cut where the Gaussian is below exp(-8)
+KERNEL_SDS = 4.0  # the blur kernel is cut where the Gaussian is below exp(-8)
+MAX_CACHED_BLURS = 64
+# cells below this fraction of the most probable one are dropped (set to exactly 0): they
+# cannot move the mean at the precision reported, and skipping them makes a scan cost in
+# proportion to the posterior's extent (~10 % of a walk site's cells) instead of the site's
+PRUNE = 1e-12
+MIN_OFFSET_VAR = 1e-3  # dB^2: keeps 1 / var finite where the offset is pinned down
 
 # Abramowitz & Stegun 7.1.26 coefficients: erf to 1.5e-7, numpy only (scipy is too heavy an
 # import for the daemon for one function)
@@ -134,7 +139,7 @@ def _blur_matrix(coords: np.ndarray, sd: float) -> np.ndarray:
     diff = coords[:, None] - coords[None, :]
     k = np.exp(-0.5 * np.square(diff / sd))
     k[np.abs(diff) > KERNEL_SDS * sd] = 0.0
-    return (k / k.sum(axis=1, keepdims=True)).astype(np.float32)
+    return k / k.sum(axis=1, keepdims=True)
 
 
 class GridFilter:
@@ -161,7 +166,8 @@ class GridFilter:
         self.log10_d = np.log10(np.maximum(dist, NEAR_FIELD_M)).astype(np.float32)
         self._slope: np.ndarray | None = None  # slopes of the last scan, and slope * log10_d
         self._slope_log_d = self.log10_d
-        self._blur: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # by sd in 1/100 cells
+        # blur matrices (y, x) and their reach in cells, by sd in 1/100 cells
+        self._blur: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
         self.sigma = np.asarray(link.sigma_db, dtype=float)  # (n,)
         self.sensitivity0 = sensitivity_dbm  # a known receiver floor; inf: learn it
         self.reset()
@@ -176,6 +182,7 @@ class GridFilter:
         self.scans = 0
         self.missed = np.zeros(len(self.sigma))  # scans in which each AP was not heard
         self.t_last: float | None = None
+        self._alive: np.ndarray | None = None  # cells with mass after the last update
         self.status = "no scan yet"
 
     @property
@@ -199,27 +206,42 @@ class GridFilter:
                 if len(self._blur) >= MAX_CACHED_BLURS:
                     self._blur.clear()
                 sd = key * g.cell_m / 100.0
-                self._blur[key] = (_blur_matrix(g.y, sd).T, _blur_matrix(g.x, sd))
-            by, bx = self._blur[key]
-            p, b, v = self.posterior, self.cell_offset, self.cell_offset_var
-            moved = by @ np.stack([p, p * b, p * (v + b * b)]).reshape(3, *g.shape) @ bx
-            p = moved[0].ravel()
-            alive = p > 1e-300
-            safe = np.where(alive, p, 1.0)
-            b = np.where(alive, moved[1].ravel() / safe, 0.0)
-            v = np.where(alive, moved[2].ravel() / safe - b * b, self.offset_var0)
-            self.posterior = p
-            self.cell_offset = b.astype(np.float32)
-            self.cell_offset_var = np.maximum(v, 0.0).astype(np.float32)
+                self._blur[key] = (_blur_matrix(g.y, sd).T, _blur_matrix(g.x, sd),
+                                   math.ceil(KERNEL_SDS * sd / g.cell_m))
+            by, bx, reach = self._blur[key]
+            p = self.posterior.reshape(g.shape)
+            # only the box holding mass is blurred, into that box grown by the kernel's reach
+            # (everything else is exactly 0, see PRUNE)
+            rows, cols = np.flatnonzero(p.any(axis=1)), np.flatnonzero(p.any(axis=0))
+            src = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+            dst = (slice(max(rows[0] - reach, 0), rows[-1] + 1 + reach),
+                   slice(max(cols[0] - reach, 0), cols[-1] + 1 + reach))
+            by, bx = by[dst[0], src[0]], bx[src[1], dst[1]]
+            out = np.zeros(g.shape)
+            if self.offset_var0 > 0:
+                pb = p[src]
+                b = self.cell_offset.reshape(g.shape)[src]
+                v = self.cell_offset_var.reshape(g.shape)[src]
+                moved = by @ np.stack([pb, pb * b, pb * (v + b * b)]) @ bx
+                out[dst] = moved[0]
+                inv = 1.0 / np.maximum(moved[0], 1e-300)  # no mass reached: b = v = 0
+                b = moved[1] * inv
+                self.cell_offset.reshape(g.shape)[dst] = b
+                self.cell_offset_var.reshape(g.shape)[dst] = np.maximum(
+                    moved[2] * inv - b * b, MIN_OFFSET_VAR)
+            else:
+                out[dst] = by @ p[src] @ bx
+            self.posterior = out.ravel()
+            self._alive = None
         if self.offset_var0 > 0:
             self.cell_offset_var = np.minimum(self.cell_offset_var + self.offset_drift * dt,
                                               self.offset_var0).astype(np.float32)
 
     # -- correction --------------------------------------------------------------------
-    def log_likelihood(self, rssi: np.ndarray, freq_hz=None
+    def log_likelihood(self, rssi: np.ndarray, freq_hz=None, cells: np.ndarray | None = None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per-cell log-likelihood of one scan, and the offset's posterior mean and variance
-        given each cell (the offset profiled out against each cell's prior)."""
+        """Log-likelihood of one scan at ``cells`` (indices; None = all), and the offset's
+        posterior mean and variance given each of them (profiled against its prior)."""
         n = len(self.sigma)
         intercept, slope = self.link.coefficients(self.link.frequencies_mhz(
             None if freq_hz is None else np.asarray(freq_hz, dtype=float)[None], (1, n)))
@@ -228,12 +250,14 @@ class GridFilter:
             self._slope = slope[0].copy()
             self._slope_log_d = (self._slope[:, None] * self.log10_d).astype(np.float32)
         heard = np.flatnonzero(np.isfinite(rssi))
-        ll = np.zeros(self.grid.cells, dtype=np.float32)
-        b, v = self.cell_offset, self.cell_offset_var
+        at = slice(None) if cells is None else cells
+        slope_log_d = self._slope_log_d[:, at]
+        b, v = self.cell_offset[at], self.cell_offset_var[at]
+        ll = np.zeros(len(b), dtype=np.float32)
         if len(heard):
             w = (1.0 / np.square(self.sigma[heard])).astype(np.float32)
             # residual before the offset: rssi - mu = rssi - const + slope log10 d
-            r = (rssi[heard] - const[heard]).astype(np.float32)[:, None] + self._slope_log_d[heard]
+            r = (rssi[heard] - const[heard]).astype(np.float32)[:, None] + slope_log_d[heard]
             if self.offset_var0 > 0:
                 prior_b, prior_v = b, v
                 info = 1.0 / prior_v + w.sum()
@@ -245,7 +269,7 @@ class GridFilter:
             ll -= 0.5 * (self.nu + 1.0) * np.log1p(e2).sum(axis=0)
         unheard = np.flatnonzero(~np.isfinite(rssi))
         if self.use_silence and len(unheard) and math.isfinite(self.sensitivity):
-            mu = const[unheard, None] - self._slope_log_d[unheard]
+            mu = const[unheard, None] - slope_log_d[unheard]
             z = (self.sensitivity - mu - b) / self.sigma[unheard, None]
             miss = self.miss_probability()[unheard, None]
             ll += np.log(miss + (1.0 - miss) * normal_cdf(z)).sum(axis=0)
@@ -270,21 +294,25 @@ class GridFilter:
         if not heard.any():
             self.status = "predicted: no AP heard"
             return self.output()
-        ll, b, v = self.log_likelihood(rssi, freq_hz)
+        prior = self.posterior
+        alive = np.flatnonzero(prior > PRUNE * prior.max())
+        ll, b, v = self.log_likelihood(rssi, freq_hz, alive)
         ll = ll.astype(float)
-        post = self.posterior * np.exp(ll - ll.max())
-        total = post.sum()
-        if not (math.isfinite(total) and total > 0):  # the prior ruled out what the scan says
-            post = np.exp(ll - ll.max())
-            total = post.sum()
-        self.posterior = post / total
-        self.cell_offset, self.cell_offset_var = b, v
+        weighted = prior[alive] * np.exp(ll - ll.max())
+        keep = weighted > PRUNE * weighted.max()
+        alive, weighted = alive[keep], weighted[keep]
+        post = np.zeros_like(prior)
+        post[alive] = weighted / weighted.sum()
+        self.posterior = post
+        self.cell_offset[alive], self.cell_offset_var[alive] = b[keep], v[keep]
+        self._alive = alive
         self.status = ""
         return self.output()
 
     def moments(self) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean (2,) and covariance (2, 2), the cells' own extent included."""
-        p, pts = self.posterior, self.grid.points
+        alive = np.flatnonzero(self.posterior) if self._alive is None else self._alive
+        p, pts = self.posterior[alive], self.grid.points[alive]
         mean = p @ pts
         diff = pts - mean
         cov = (diff * p[:, None]).T @ diff + np.eye(2) * self.grid.cell_m**2 / 12.0

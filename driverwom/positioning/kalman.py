@@ -16,6 +16,8 @@ which no trilateration can use, still corrects the state.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
@@ -26,12 +28,16 @@ H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # picks x, y fro
 POS = slice(0, 4, 2)  # x, y in the state [x, vx, y, vy]
 
 
+@lru_cache(maxsize=256)  # scans come at a few fixed intervals: build each matrix once
 def transition(dt: float) -> np.ndarray:
     """Eq. 3.11's state matrix for one step of dt seconds."""
-    return np.array([[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
-                     [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]])
+    F = np.array([[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
+                  [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]])
+    F.setflags(write=False)  # shared through the cache
+    return F
 
 
+@lru_cache(maxsize=256)
 def process_noise(dt: float, q_accel: float) -> np.ndarray:
     """White-acceleration noise of std ``q_accel`` m/s^2 integrated over dt, per axis: the
     block of filterpy's ``Q_discrete_white_noise(2, dt, q^2, block_size=2)``, written out
@@ -41,6 +47,7 @@ def process_noise(dt: float, q_accel: float) -> np.ndarray:
     out = np.zeros((4, 4))
     out[:2, :2] = axis
     out[2:, 2:] = axis
+    out.setflags(write=False)  # shared through the cache
     return out
 
 
@@ -73,8 +80,9 @@ class _CVBase:
     def _predict(self, t: float) -> None:
         dt = t - self.t_last
         if dt > 0:
-            self.kf.F = transition(dt)
-            self.kf.Q = process_noise(dt, self.q_accel)
+            step = round(dt, 6)  # the recordings' clock resolution: repeats hit the cache
+            self.kf.F = transition(step)
+            self.kf.Q = process_noise(step, self.q_accel)
             self.kf.predict()
             self.t_last = t
 
