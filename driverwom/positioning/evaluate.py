@@ -162,15 +162,16 @@ def combinations() -> list[Combination]:
     """Every model x method x filter the engine offers, the baseline first.
 
     A filter that takes the distances rather than the fixes (``ekf-rssi``) uses a method only
-    to start; its results barely depend on which, so it is run once per model, started by
-    ``FIX_DEFAULT_METHOD``. The RSSI filters (``bayes-grid``) need no method: one row per
-    model, method ``grid``."""
+    to start; its results barely depend on which, and it is among the costliest stages, so it
+    is run once, on the default model, started by ``FIX_DEFAULT_METHOD``. The RSSI filters
+    (``bayes-grid``) need no method: one row per model, method ``grid``."""
     return [BASELINE] + [
         Combination(model, method, filt)
         for model in pathloss.MODELS for method in trilateration.METHODS
         for filt in FILTERS
         if filt in ("raw", *FIX_FILTERS)
-        or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD)
+        or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD
+            and model == DEFAULT_MODEL)
     ] + [Combination(model, GRID_METHOD, filt)
          for model in pathloss.MODELS for filt in RSSI_FILTERS]
 
