@@ -175,3 +175,17 @@ def test_cli_missing_truth_is_one_line_and_nonzero(tmp_path):
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and "ground-truth file missing" in lines[0]
     assert not (tmp_path / "o.xml").exists()
+
+
+def test_receiver_offset_between_recordings_is_measured(tmp_path):
+    """The same walk through two receivers, one 10 dB weaker all over (another device): the
+    spread of the recordings' offsets is what calibration reports; two walks with the same
+    receiver give ~0."""
+    config = load_config(FLOOR8)
+    a = load_recording(config, write_sim_recording(tmp_path, "a", seed=1))
+    b = load_recording(config, write_sim_recording(tmp_path, "b", seed=2))
+    same = calibrate(config, [a, b])
+    weaker = calibrate(config, [a, dataclasses.replace(a, path="a2", rssi=a.rssi - 10.0)])
+    assert same.offset_sd_db is not None and same.offset_sd_db < 2.0
+    assert weaker.offset_sd_db == pytest.approx(10.0 / math.sqrt(2.0), abs=1.5)
+    assert calibrate(config, [a]).offset_sd_db is None  # one recording: nothing to compare

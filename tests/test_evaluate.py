@@ -202,3 +202,16 @@ def test_worker_processes_give_the_same_results(sim_dir):
     for a, b in zip(serial.results, parallel.results, strict=True):
         for ta, tb in zip(a.tracks, b.tracks, strict=True):
             np.testing.assert_array_equal(ta.positions, tb.positions)
+
+
+def test_grid_rows_need_no_method_and_beat_raw_gauss_newton_on_the_sim(sim_evaluation):
+    """The default (grid Bayes filter) on the simulated floor 8, a site none of its constants
+    came from: one row per model with method "grid", and better than unfiltered Gauss-Newton
+    on the same model."""
+    grid_rows = [c for c in ev.combinations() if c.filter == "bayes-grid"]
+    assert {c.method for c in grid_rows} == {"grid"} and ev.DEFAULT in grid_rows
+    rows = {r.combination: r for r in sim_evaluation.aggregate()}
+    default = rows[ev.DEFAULT]
+    raw = rows[ev.Combination(ev.DEFAULT.model, "gauss-newton", "raw")]
+    assert default.mean_m < raw.mean_m and default.p90_m < raw.p90_m
+    assert default.failed <= 0.05 * default.n
