@@ -14,7 +14,7 @@ import numpy as np
 
 from driverwom.config import load_config
 from driverwom.positioning import evaluate as ev
-from driverwom.positioning import kalman, pathloss, trilateration
+from driverwom.positioning import grid, kalman, pathloss, trilateration
 from driverwom.positioning.calibrate import calibrate
 from driverwom.positioning.dataset import load_recordings
 
@@ -44,6 +44,13 @@ def main() -> None:
     t_dist = t_solve = t_filter = 0.0
     for rec, fit in zip(recordings, fits, strict=True):
         site = fit.apply(config)
+        if ev.DEFAULT.method == ev.GRID_METHOD:  # RSSI straight into the filter
+            link = pathloss.LinkBudget(site, ev.DEFAULT.model)
+            params = {} if fit.offset_sd_db is None else {"offset_sd_db": fit.offset_sd_db}
+            _, dt = timed(lambda r=rec, k=link, p=params: grid.grid_batch(
+                k, anchors, r.timestamps, r.rssi, r.freq, **p))
+            t_filter += dt
+            continue
         (d, sigma), dt = timed(lambda r=rec, s=site: pathloss.distances(
             s, ev.DEFAULT.model, r.rssi, r.freq))
         t_dist += dt

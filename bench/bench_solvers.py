@@ -17,8 +17,9 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from driverwom.config import parse_config
-from driverwom.positioning import METHODS, Engine, Trilaterator, model_for
+from driverwom.positioning import Engine, Trilaterator, model_for
 from driverwom.positioning.pathloss import lognormal_sigma_m
+from driverwom.positioning.trilateration import METHODS
 from driverwom.scan import Reading, Scan
 
 SCANS = 10_000
@@ -82,6 +83,10 @@ def engine_rate():
             engine = Engine(site, "itu", method, filt)
             _, dt = timed(lambda e=engine: [e.update(s) for s in scans])
             rows.append((method, filt, dt / ENGINE_SCANS * 1e6))
+    engine = Engine(site, "itu", "grid", "bayes-grid")  # the default: no trilateration
+    _, dt = timed(lambda: [engine.update(s) for s in scans])
+    rows.append(("grid", f"bayes-grid ({engine.filter.grid.cells} cells)",
+                 dt / ENGINE_SCANS * 1e6))
     return rows
 
 
@@ -115,7 +120,7 @@ def main() -> None:
         print(f"  {method:16s} {SCANS / dt / sp_rate:8.0f}x scipy per scan")
     print(f"\nEngine.update, one scan at a time ({ENGINE_SCANS} scans, 4 APs, CPU time):")
     for method, filt, us in engine_rate():
-        print(f"  {method:16s} {filt:9s} {us:7.0f} us/scan")
+        print(f"  {method:16s} {filt:22s} {us:7.0f} us/scan")
 
 
 if __name__ == "__main__":

@@ -9,16 +9,20 @@ multiplies it by the likelihood of the whole scan, cell by cell:
   mean ``mu_j`` (eq. 3.1 + the AP's model, the same ``LinkBudget`` as every other method),
   Student-t with ``STUDENT_NU`` degrees of freedom and the AP's calibrated shadowing sigma as
   scale: Gaussian near the model, heavy-tailed for the multipath outliers real scans have;
-* **unheard AP**: the probability of not hearing it, ``p_miss + (1 - p_miss) Phi((s - mu_j -
-  b) / sigma_j)``: its power would be under the receiver's sensitivity ``s``, or the scan
-  missed it. Silence says "far from that AP", which no trilateration can use;
+* **unheard AP** (``use_silence``): the probability of not hearing it, ``m_j + (1 - m_j)
+  Phi((s - mu_j - b) / sigma_j)``: its power would be under the receiver's sensitivity ``s``,
+  or the scan missed it (``m_j``, per AP). Silence says "far from that AP", which no
+  trilateration can use;
 * **receiver offset** ``b``: a dB offset common to every AP (device gain, body loss), a
-  nuisance. Given a cell, the residuals are linear in ``b``, so ``b`` is profiled out cell by
-  cell against its Gaussian prior (mean and variance carried from scan to scan, the
-  Rao-Blackwellised part): ``b(cell)`` is the weighted mean of that cell's residuals shrunk to
-  the prior; after the update the prior becomes the posterior-weighted mixture of ``b(cell)``,
-  moment-matched, and between scans its variance grows by ``OFFSET_PRIOR_SD_DB^2`` over
-  ``OFFSET_RELAX_S`` (a device/body offset changes slowly, but it does change).
+  nuisance. Every cell carries its own Gaussian belief about ``b`` (mean, variance: the
+  Rao-Blackwellised part). Given a cell the residuals are linear in ``b``, so the scan updates
+  that belief in closed form (the weighted mean of the cell's residuals shrunk to its prior),
+  and the cell's likelihood is the profile likelihood at that ``b`` with the prior's penalty
+  and the Laplace volume term. The blur carries the beliefs along with the mass
+  (moment-matched mixtures), and between scans each variance grows by
+  ``offset_sd_db^2`` over ``OFFSET_RELAX_S``, capped at ``offset_sd_db^2`` (an offset changes
+  slowly, but it does change). A belief per cell, not one shared: with three APs a shared
+  offset estimate drifts to a second, mirror solution and feeds itself there.
 
 Motion (the prediction step) is diffusion: a separable Gaussian blur whose standard deviation is
 ``speed_ms * dt`` per axis, dt from the real timestamps, ``speed_ms`` a physical bound on how
@@ -28,7 +32,8 @@ while the posterior is concentrated (its spread below ``FIX_AREA_FRACTION`` of t
 
 Every per-scan step is a handful of numpy operations over the cells (``log10`` distances of
 every AP to every cell are computed once), so the cost is ``O(APs x cells)`` with cells capped
-at ``MAX_CELLS`` by coarsening the grid on large sites.
+at ``MAX_CELLS`` by coarsening the grid on large sites; cells with negligible mass are pruned
+(``PRUNE``), so a concentrated posterior costs less still.
 
 Constants, and where they come from (none was fitted to a dataset):
 
@@ -36,27 +41,28 @@ Constants, and where they come from (none was fitted to a dataset):
 * ``STUDENT_NU = 4``: the customary robust choice (Lange, Little & Taylor 1989), Gaussian
   efficiency ~90 %; the scale is the calibrated sigma of each AP.
 * ``P_MISS = 0.1``: a scan now and then misses an audible AP (a channel dwell of ~100 ms
-  against a 102.4 ms beacon interval); it keeps one missed AP from being decisive.
-* ``OFFSET_PRIOR_SD_DB = 6``: spread of RSSI offsets between receivers / carrying positions,
-  the same order as indoor shadowing; ``OFFSET_RELAX_S = 60``: the offset may drift by that
-  much over a minute.
+  against a 102.4 ms beacon interval). It is the prior (worth ``MISS_PRIOR_SCANS`` scans) of
+  each AP's miss rate, which is then estimated online as the fraction of scans without that
+  AP: an upper bound (silence for being far counts too), so silence is trusted less, never
+  more, than the data warrant. Real APs differ a lot here (40-98 % heard at one spot).
+* ``offset_sd_db``: measured by calibration (the spread of whole-recording offsets beyond
+  what shadowing explains, ``Calibration.offset_sd_db``); without it ``OFFSET_PRIOR_SD_DB =
+  6``, the spread of RSSI offsets between receivers / carrying positions, the order of indoor
+  shadowing. ``OFFSET_RELAX_S = 60``: the offset may drift by that much over a minute.
 * sensitivity ``s``: the receiver reports nothing below it, so the lowest RSSI heard so far is
   its best estimate (it only decreases as weaker readings arrive).
 * grid: ``CELL_M = 0.25`` m (below the metre-scale errors RSSI allows, so it costs no
   accuracy), coarser when the site would need more than ``MAX_CELLS`` (2500 cells: 0.6 m on
-  a 40 x 15 m site plus margin, ~0.3 ms a scan with 8 APs); margin
+  a 40 x 15 m site plus margin, ~0.5 ms a scan with 8 APs on a slow 2-core box); margin
   ``max(MARGIN_M, MARGIN_FRACTION x the box's diagonal)`` around the APs' box, since a receiver
   is often outside the APs' hull (APs along the walls of a wider floor).
 
 Silence (``use_silence``) is implemented and tested but off by default: on the real walks it
-made things worse (mean 5.2 instead of 4.9 m), because it leans on the path-loss model far
-from the APs, which calibration fits only from the readings that were heard (a far AP is heard
-when its signal happens to be strong, so its fitted loss is too low, and silence then reads as
-"farther than it is"). It pays where the model's tail is right (tests: a simulated site).
-
-The receiver-offset prior ``offset_sd_db`` is what calibration measures
-(``Calibration.offset_sd_db``: the spread of whole-recording offsets beyond shadowing) when it
-is given, else ``OFFSET_PRIOR_SD_DB``.
+made things worse (mean 5.2 instead of 5.0 m; no change on the static site). It leans on the
+path-loss model far from the APs, which calibration fits only from the readings that were
+heard (a far AP is heard when its signal happens to be strong, so its fitted loss is likely
+too low, and silence then reads as "farther than it is"); a censored (Tobit) calibration
+would be the fix. It pays where the model's tail is right (tests: a simulated site).
 """
 
 from __future__ import annotations
