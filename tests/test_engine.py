@@ -130,15 +130,19 @@ def test_defaults_and_bad_names(site):
     engine = Engine(site)
     assert (engine.model, engine.method, engine.filter_name) == (
         positioning.DEFAULT_MODEL, positioning.DEFAULT_METHOD, positioning.DEFAULT_FILTER)
-    for kwargs in ({"method": "sextant"}, {"filter": "coffee"}, {"model": "okumura"},
-                   {"method": "grid", "filter": "kalman"},
-                   {"method": "gauss-newton", "filter": "bayes-grid"}):
+    for kwargs in ({"method": "sextant"}, {"filter": "coffee"}, {"model": "okumura"}):
         with pytest.raises(ValueError):
             Engine(site, **kwargs)
-    # half a choice picks the matching other half
-    assert Engine(site, filter="kalman").method == positioning.FIX_DEFAULT_METHOD
-    assert Engine(site, method="linear").filter_name == "kalman"
-    assert Engine(site, method="grid").filter_name == "bayes-grid"
+    # a default that does not go with the chosen half gives way (the daemon CLI passes its
+    # defaults along); the label says what runs
+    for kwargs, runs in (({"filter": "kalman"}, ("gauss-newton", "kalman")),
+                         ({"method": "linear"}, ("linear", "kalman")),
+                         ({"method": "linear", "filter": "bayes-grid"}, ("linear", "kalman")),
+                         ({"method": "grid", "filter": "raw"}, ("gauss-newton", "raw")),
+                         ({"method": "grid"}, ("grid", "bayes-grid"))):
+        engine = Engine(site, **kwargs)
+        assert (engine.method, engine.filter_name) == runs
+    assert Engine(site, method="linear").label == "linear+kalman"
 
 
 def test_grid_engine_finds_the_lab_and_says_so(site):

@@ -39,10 +39,14 @@ class Estimate:
 
 
 class Engine:
-    """``Engine(site, model, method, filter, dim)``; None picks the package's ``DEFAULT_*``
-    (a method left out with a filter that needs one: ``FIX_DEFAULT_METHOD``; a filter left out
-    with a trilateration method: "kalman"). The "grid" method goes with the "bayes-grid" filter
-    only (it is that filter's own, no trilateration), every other method with the others."""
+    """``Engine(site, model, method, filter, dim)``; None picks the package's ``DEFAULT_*``.
+
+    The "grid" method goes with the "bayes-grid" filter only (it is that filter's own, no
+    trilateration), every trilateration method with the other filters. A default that does
+    not go with the other, chosen half gives way to it (so a CLI passing its defaults along
+    works): ``method="linear"`` alone runs linear + "kalman", ``filter="kalman"`` alone
+    ``FIX_DEFAULT_METHOD`` + "kalman". ``label`` (and each ``Estimate.method``) says what runs.
+    """
 
     def __init__(self, site: SiteConfig, model: str | None = None, method: str | None = None,
                  filter: str | None = None, dim: int = 2, **filter_params) -> None:
@@ -50,11 +54,13 @@ class Engine:
 
         self.site = site
         self.model = model or DEFAULT_MODEL
-        if method is None:
-            method = (DEFAULT_METHOD if (filter or DEFAULT_FILTER) in RSSI_FILTERS
-                      else FIX_DEFAULT_METHOD)
-        if filter is None:
-            filter = DEFAULT_FILTER if method == GRID_METHOD else "kalman"
+        method, filter = method or DEFAULT_METHOD, filter or DEFAULT_FILTER
+        grid_filter = filter in RSSI_FILTERS
+        if (method == GRID_METHOD) != grid_filter:  # one half is the default: it gives way
+            if method == DEFAULT_METHOD and not grid_filter:
+                method = FIX_DEFAULT_METHOD
+            elif filter == DEFAULT_FILTER and grid_filter:
+                filter = "kalman"
         self.method, self.filter_name = method, filter
         if self.method not in (*METHODS, GRID_METHOD):
             raise ValueError(f"unknown method {self.method!r}, expected one of "
