@@ -172,6 +172,8 @@ class GridFilter:
         self.log10_d = np.log10(np.maximum(dist, NEAR_FIELD_M)).astype(np.float32)
         self._slope: np.ndarray | None = None  # slopes of the last scan, and slope * log10_d
         self._slope_log_d = self.log10_d
+        self._channels: bytes | None = None  # the last scan's frequencies, and their constants
+        self._const: np.ndarray | None = None
         # blur matrices (y, x) and their reach in cells, by sd in 1/100 cells
         self._blur: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
         self.sigma = np.asarray(link.sigma_db, dtype=float)  # (n,)
@@ -244,17 +246,26 @@ class GridFilter:
                                               self.offset_var0).astype(np.float32)
 
     # -- correction --------------------------------------------------------------------
+    def _constants(self, freq_hz) -> np.ndarray:
+        """``Ptx + Gtx + Grx - intercept`` per AP at this scan's channels; the slopes times
+        the log-distances are kept for the last channels seen (scans rarely change them)."""
+        key = None if freq_hz is None else np.asarray(freq_hz, dtype=float).tobytes()
+        if key != self._channels or self._const is None:
+            n = len(self.sigma)
+            intercept, slope = self.link.coefficients(self.link.frequencies_mhz(
+                None if freq_hz is None else np.asarray(freq_hz, dtype=float)[None], (1, n)))
+            self._const = self.link.budget_db - intercept[0]
+            if self._slope is None or not np.array_equal(slope[0], self._slope):
+                self._slope = slope[0].copy()
+                self._slope_log_d = (self._slope[:, None] * self.log10_d).astype(np.float32)
+            self._channels = key
+        return self._const
+
     def log_likelihood(self, rssi: np.ndarray, freq_hz=None, cells: np.ndarray | None = None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Log-likelihood of one scan at ``cells`` (indices; None = all), and the offset's
         posterior mean and variance given each of them (profiled against its prior)."""
-        n = len(self.sigma)
-        intercept, slope = self.link.coefficients(self.link.frequencies_mhz(
-            None if freq_hz is None else np.asarray(freq_hz, dtype=float)[None], (1, n)))
-        const = self.link.budget_db - intercept[0]  # mu_j(cell) = const_j - slope_j log10 d
-        if self._slope is None or not np.array_equal(slope[0], self._slope):
-            self._slope = slope[0].copy()
-            self._slope_log_d = (self._slope[:, None] * self.log10_d).astype(np.float32)
+        const = self._constants(freq_hz)  # mu_j(cell) = const_j - slope_j log10 d
         heard = np.flatnonzero(np.isfinite(rssi))
         at = slice(None) if cells is None else cells
         slope_log_d = self._slope_log_d[:, at]
