@@ -69,7 +69,7 @@ class Engine:
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
         if self.filter_name != "raw" and dim != 2:
-            raise ValueError("the Kalman filters track x, y: use dim=2 or filter='raw'")
+            raise ValueError("the filters track x, y: use dim=2 or filter='raw'")
         self.dim = dim
         self.link = LinkBudget(site, self.model)
         self.anchors = np.array([ap.position for ap in site.aps], dtype=float)
