@@ -138,3 +138,12 @@ def test_no_fix_until_concentrated_and_bad_rows_are_harmless():
     assert np.all(np.isfinite(pos)) or f.status
     pos, _ = run(f, [exact_rssi(link, anchors, TRUTH)] * 10)
     assert math.dist(pos, TRUTH) < 1.0
+
+
+def test_an_unusable_scan_is_skipped_not_absorbed():
+    link, anchors, f = make()
+    pos, _ = run(f, [exact_rssi(link, anchors, TRUTH)] * 10)
+    absurd = np.full(5, 1e308)  # finite, but its squared residual overflows float32
+    after, _ = f.update(102.0, absurd)
+    assert f.status == "predicted: scan not usable"
+    assert np.all(np.isfinite(f.posterior)) and math.dist(after, pos) < 1.0

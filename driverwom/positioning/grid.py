@@ -313,8 +313,12 @@ class GridFilter:
             return self.output()
         prior = self.posterior
         alive = np.flatnonzero(prior > PRUNE * prior.max())
-        ll, b, v = self.log_likelihood(rssi, freq_hz, alive)
+        with np.errstate(over="ignore", invalid="ignore"):  # checked just below
+            ll, b, v = self.log_likelihood(rssi, freq_hz, alive)
         ll = ll.astype(float)
+        if not np.all(np.isfinite(ll)):  # e.g. a reading of +inf dBm slipped through
+            self.status = "predicted: scan not usable"
+            return self.output()
         weighted = prior[alive] * np.exp(ll - ll.max())
         keep = weighted > PRUNE * weighted.max()
         alive, weighted = alive[keep], weighted[keep]
