@@ -13,7 +13,10 @@ stages need beyond it is optional and additive:
 * per AP: ``<Freq>`` (channel centre, Hz, as in listing B.1), ``<Floors>`` (floors/walls between
   AP and the usual receiver area, ITU n), ``<PathLoss model=... exponent=... d0=... pl0=...
   sigma=.../>`` (fitted by ``driverwom calibrate``).
-* site level: ``<Receiver gain="2"/>`` (GainRx, dBi), ``<Walls>`` of ``<Wall x1 y1 x2 y2
+* site level: ``<Receiver gain="2" offset_sd="4"/>`` (GainRx, dBi; how much whole recordings'
+  RSSI levels differ, dB, measured by ``calibrate``), ``<RadioMap file="site.radiomap.csv"/>``
+  (the path-loss model's residual map learnt by ``calibrate``, relative to the config),
+  ``<Walls>`` of ``<Wall x1 y1 x2 y2
   loss/>`` (the simulated radio's wall losses), ``<Zones>`` of ``<Zone name>`` polygons of
   ``<Point x y/>``, and ``<Places>`` of named ``<Place name x y [z]/>`` points.
 
@@ -99,6 +102,8 @@ class SiteConfig:
     units: str = "m"
     environment: str = "office"
     rx_gain_dbi: float = DEFAULT_RX_GAIN_DBI
+    rx_offset_sd_db: float | None = None
+    radio_map: str | None = None  # path of the residual radio map (CSV)
     walls: tuple[Wall, ...] = ()
     zones: tuple[Zone, ...] = ()
     places: tuple[Place, ...] = ()
@@ -192,15 +197,20 @@ class _Parser:
             )
         aps = self.access_points(root)
         receiver = root.find("Receiver")
-        rx_gain = DEFAULT_RX_GAIN_DBI
+        rx_gain, rx_offset_sd = DEFAULT_RX_GAIN_DBI, None
         if receiver is not None:
             rx_gain = self.attr_number(receiver, "gain", "Receiver", DEFAULT_RX_GAIN_DBI)
+            rx_offset_sd = self.attr_number(receiver, "offset_sd", "Receiver")
+            if rx_offset_sd is not None and rx_offset_sd < 0:
+                raise self.fail(receiver, "Receiver @offset_sd", "must be >= 0")
         return SiteConfig(
             path=self.path,
             aps=aps,
             units=units,
             environment=environment,
             rx_gain_dbi=rx_gain,
+            rx_offset_sd_db=rx_offset_sd,
+            radio_map=self.radio_map(root.find("RadioMap")),
             walls=tuple(self.wall(w) for w in root.iterfind("Walls/Wall")),
             zones=tuple(self.zone(z) for z in root.iterfind("Zones/Zone")),
             places=tuple(self.place(p) for p in root.iterfind("Places/Place")),
@@ -258,6 +268,14 @@ class _Parser:
             pathloss=self.pathloss(node.find("PathLoss"), label),
             line=node.sourceline,
         )
+
+    def radio_map(self, node: etree._Element | None) -> str | None:
+        if node is None:
+            return None
+        name = (node.get("file") or "").strip()
+        if not name:
+            raise self.fail(node, "RadioMap @file", "missing attribute")
+        return str(Path(self.path).parent / name)
 
     def pathloss(self, node: etree._Element | None, label: str) -> PathLossParams:
         if node is None:

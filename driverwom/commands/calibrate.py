@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
+import numpy as np
 
 from ..cli import UserError
 from ..config import load_config
@@ -10,13 +13,16 @@ from ..errors import DriverWomError
 from ..positioning.calibrate import calibrate as fit_site
 from ..positioning.calibrate import format_fits, write_calibrated_config
 from ..positioning.dataset import load_recordings
+from ..positioning.pathloss import LinkBudget
+from ..positioning.radiomap import RadioMap
 
 
 @click.command("calibrate")
 @click.option("-c", "--config", "config_path", required=True, metavar="FILE",
               type=click.Path(dir_okay=False), help="Site config (AP-config XML).")
 @click.option("-o", "--output", required=True, metavar="FILE", type=click.Path(dir_okay=False),
-              help="Where to write the calibrated config (a copy of -c with <PathLoss> per AP).")
+              help="Where to write the calibrated config (a copy of -c with <PathLoss> per AP); "
+                   "its radio map goes beside it as FILE's stem + .radiomap.csv.")
 @click.argument("recordings", nargs=-1, required=True, metavar="REC...")
 def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> None:
     """Fit log-distance path loss per AP (pl0 at 1 m, exponent, sigma) from recordings with a
@@ -26,8 +32,13 @@ def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> Non
         config = load_config(config_path)
         loaded = load_recordings(config, recordings)
         result = fit_site(config, loaded)
-        write_calibrated_config(config_path, result, output)
+        radio_map = Path(output).with_suffix(".radiomap.csv")
+        calibrated = result.apply(config)
+        RadioMap.from_recordings(LinkBudget(calibrated, "log-distance"),
+                                 np.array([ap.position for ap in calibrated.aps]),
+                                 loaded).save_csv(radio_map, config.macs())
+        write_calibrated_config(config_path, result, output, radio_map.name)
     except DriverWomError as error:
         raise UserError(error) from None
     click.echo(format_fits(result))
-    click.echo(f"wrote {output}")
+    click.echo(f"wrote {output} and its radio map {radio_map}")

@@ -193,10 +193,11 @@ def _format(value: float) -> str:
     return f"{value:.3f}".rstrip("0").rstrip(".")
 
 
-def write_calibrated_config(source: str | Path, calibration: Calibration, target: str | Path
-                            ) -> None:
+def write_calibrated_config(source: str | Path, calibration: Calibration, target: str | Path,
+                            radio_map_file: str | None = None) -> None:
     """Copy ``source`` (comments, order, unknown elements and all) with each ``<AP>``'s
-    ``<PathLoss>`` replaced by its fit."""
+    ``<PathLoss>`` replaced by its fit, the measured offset spread on ``<Receiver>`` and
+    ``<RadioMap file=...>`` naming ``radio_map_file`` (relative to ``target``)."""
     parser = etree.XMLParser(remove_blank_text=False, resolve_entities=False, no_network=True)
     try:
         tree = etree.parse(str(source), parser)
@@ -223,11 +224,30 @@ def write_calibrated_config(source: str | Path, calibration: Calibration, target
             node.append(element)
         else:
             node.append(element)
+    root = tree.getroot()
+    if calibration.offset_sd_db is not None:
+        receiver = root.find("Receiver")
+        if receiver is None:
+            receiver = _append(root, "Receiver")
+        receiver.set("offset_sd", _format(calibration.offset_sd_db))
+    if radio_map_file is not None:
+        for old in root.findall("RadioMap"):
+            root.remove(old)
+        _append(root, "RadioMap").set("file", radio_map_file)
     try:
         with open(target, "wb") as out:
             out.write(_serialize(tree))
     except OSError as err:
         raise DriverWomError(f"cannot write {target}: {err.strerror}") from None
+
+
+def _append(parent: etree._Element, tag: str) -> etree._Element:
+    """A new last child, indented like its siblings."""
+    element = etree.SubElement(parent, tag)
+    if len(parent) > 1:
+        previous = parent[-2]
+        element.tail, previous.tail = previous.tail, parent.text
+    return element
 
 
 def _serialize(tree: etree._ElementTree) -> bytes:

@@ -16,6 +16,7 @@ from ..config import SiteConfig
 from ..scan import Scan
 from .filters import GRID_METHOD, RSSI_FILTERS, check_pair, filter_class
 from .pathloss import LinkBudget
+from .radiomap import RadioMap
 from .trilateration import METHODS, Trilaterator
 from .zones import zone_of
 
@@ -83,7 +84,11 @@ class Engine:
         cls = filter_class(self.filter_name)  # imports filterpy only for the Kalman filters
         if self.filter_name == "ekf-rssi":
             return cls(self.anchors, init_method=self.method, **params)
-        if self.filter_name in RSSI_FILTERS:
+        if self.filter_name in RSSI_FILTERS:  # with what calibration learnt, if the site has it
+            if self.site.rx_offset_sd_db is not None:
+                params.setdefault("offset_sd_db", self.site.rx_offset_sd_db)
+            if self.site.radio_map is not None and "radio_map" not in params:
+                params["radio_map"] = RadioMap.load_csv(self.site.radio_map, self.site.macs())
             return cls(self.link, self.anchors, **params)
         return None if cls is None else cls(**params)
 

@@ -48,6 +48,7 @@ from . import (
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
 from .filters import FILTERS, GRID_METHOD, RSSI_FILTERS
+from .radiomap import RadioMap
 
 BASELINE_MODEL = "log-distance (global)"
 BASELINE_METHOD = "gauss-newton"
@@ -194,10 +195,13 @@ def _filtered(filt: str, rec: Recording, fixes: trilateration.BatchResult, ancho
 
 def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Combination],
                        baseline_config: SiteConfig | None = None,
-                       grid_params: dict | None = None) -> list[Track]:
+                       grid_params: dict | None = None,
+                       map_recordings: Sequence[Recording] = ()) -> list[Track]:
     """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP parameters,
     ``baseline_config`` the global fit (no baseline track without it), ``grid_params`` what
-    calibration measured for the grid filter (``offset_sd_db``)."""
+    calibration measured for the grid filter (``offset_sd_db``), ``map_recordings`` the
+    calibration recordings the grid filter's radio map is learnt from (none: the config's
+    ``<RadioMap>``, if any)."""
     anchors = np.array([ap.position for ap in config.aps])
     tracks: list[Track] = []
     by_model: dict[str, list[Combination]] = {}
@@ -211,11 +215,17 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
         else:
             site, model_name = config, model
         link = pathloss.LinkBudget(site, model_name)
+        radio_map = None
+        if any(c.method == GRID_METHOD for c in combos):
+            if map_recordings:
+                radio_map = RadioMap.from_recordings(link, anchors, map_recordings)
+            elif site.radio_map is not None:  # a config written by calibrate
+                radio_map = RadioMap.load_csv(site.radio_map, site.macs())
         for c in combos:
             if c.method != GRID_METHOD:
                 continue
             positions, _ = grid.grid_batch(link, anchors, rec.timestamps, rec.rssi, rec.freq,
-                                           **(grid_params or {}))
+                                           radio_map=radio_map, **(grid_params or {}))
             tracks.append(Track(combination=c, positions=positions,
                                 errors=horizontal_errors(positions, rec.truth),
                                 raw_positions=np.full_like(positions, np.nan)))
@@ -295,6 +305,8 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
     for rec, train in calibration_plan(recordings, calibrate_on, cv):
         key = tuple(r.path for r in train)
         scoring, baseline, grid_params = config, None, {}
+        if config.rx_offset_sd_db is not None:  # a config written by calibrate
+            grid_params = {"offset_sd_db": config.rx_offset_sd_db}
         if train:
             if key not in cache:
                 cache[key] = calibrate(config, train)
@@ -302,7 +314,7 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
             baseline = cache[key].apply_pooled(config)
             if cache[key].offset_sd_db is not None:
                 grid_params = {"offset_sd_db": cache[key].offset_sd_db}
-        tasks.append((rec, key, scoring, baseline, grid_params))
+        tasks.append((rec, key, scoring, baseline, grid_params, train))
 
     def done(tracks: list[Track]) -> list[Track]:
         if progress:
@@ -313,13 +325,14 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
         longest_first = sorted(range(len(tasks)), key=lambda i: -len(tasks[i][0]))
         with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
             futures = {i: pool.submit(evaluate_recording, tasks[i][0], tasks[i][2], wanted,
-                                      tasks[i][3], tasks[i][4]) for i in longest_first}
+                                      tasks[i][3], tasks[i][4], tasks[i][5])
+                       for i in longest_first}
             for future in as_completed(futures.values()):
                 done(future.result())
             all_tracks = [futures[i].result() for i in range(len(tasks))]
     else:
-        all_tracks = [done(evaluate_recording(rec, scoring, wanted, baseline, params))
-                      for rec, _, scoring, baseline, params in tasks]
+        all_tracks = [done(evaluate_recording(rec, scoring, wanted, baseline, params, train))
+                      for rec, _, scoring, baseline, params, train in tasks]
     return Evaluation([RecordingResult(rec, key, tracks)
                        for (rec, key, *_), tracks in zip(tasks, all_tracks, strict=True)])
 

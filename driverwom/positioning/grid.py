@@ -72,6 +72,7 @@ import math
 import numpy as np
 
 from .pathloss import NEAR_FIELD_M, LinkBudget
+from .radiomap import RadioMap
 
 SPEED_MS = 1.5
 USE_SILENCE = False  # see "Silence" in the module docstring
@@ -157,7 +158,7 @@ class GridFilter:
                  cell_m: float = CELL_M, max_cells: int = MAX_CELLS,
                  use_silence: bool = USE_SILENCE, nu: float = STUDENT_NU,
                  p_miss: float = P_MISS, offset_sd_db: float = OFFSET_PRIOR_SD_DB,
-                 sensitivity_dbm: float = math.inf) -> None:
+                 sensitivity_dbm: float = math.inf, radio_map: RadioMap | None = None) -> None:
         if speed_ms <= 0 or nu <= 0 or not 0 <= p_miss < 1 or offset_sd_db < 0:
             raise ValueError("speed_ms and nu must be > 0, p_miss in [0, 1), offset_sd_db >= 0")
         self.link = link
@@ -170,6 +171,8 @@ class GridFilter:
         dist = np.linalg.norm(self.grid.points[None, :, :] - xy[:, None, :], axis=2)
         # float32: log-likelihoods need ~1e-3 relative precision, and it halves the cost
         self.log10_d = np.log10(np.maximum(dist, NEAR_FIELD_M)).astype(np.float32)
+        # the calibration recordings' residual map, added to each AP's model mean per cell
+        self._map = None if radio_map is None else radio_map.correction(self.grid.points)
         self._slope: np.ndarray | None = None  # slopes of the last scan, and slope * log10_d
         self._slope_log_d = self.log10_d
         self._channels: bytes | None = None  # the last scan's frequencies, and their constants
@@ -257,7 +260,10 @@ class GridFilter:
             self._const = self.link.budget_db - intercept[0]
             if self._slope is None or not np.array_equal(slope[0], self._slope):
                 self._slope = slope[0].copy()
-                self._slope_log_d = (self._slope[:, None] * self.log10_d).astype(np.float32)
+                slope_log_d = self._slope[:, None] * self.log10_d
+                if self._map is not None:  # mu = const - slope log10 d + map
+                    slope_log_d -= self._map
+                self._slope_log_d = slope_log_d.astype(np.float32)
             self._channels = key
         return self._const
 

@@ -1,0 +1,127 @@
+"""A residual radio map: where, and by how much, the path-loss model is wrong for each AP.
+
+The report's recommendation (section 5.2) was to look at empirical methods; fingerprinting alone
+needs a survey of the whole site and knows nothing where nobody surveyed. This is the hybrid:
+the calibrated path-loss model everywhere, plus a smoothed map of its residuals learnt from the
+calibration recordings (the same recordings with ground truth that ``calibrate`` fits on). The
+map fades to the bare model away from calibration data, so an unsurveyed room costs nothing but
+the map's benefit.
+
+Per AP the residual ``rssi - mu(truth)`` of every calibration reading is taken after removing the
+recording's own receiver offset (the grid filter estimates that one online), averaged per
+``BIN_M`` bin of the truth, and smoothed by kernel regression with a prior weight:
+``corr(x) = sum_k w_k(x) r_k / (PRIOR_WEIGHT + sum_k w_k(x))``, ``w_k`` a Gaussian of width
+``LENGTH_M``. Each bin counts once however many scans fell in it (scans at one spot share
+their shadowing, they are not independent evidence). Constants, none fitted to a dataset:
+
+* ``LENGTH_M = 2``: the decorrelation distance of indoor shadowing (Gudmundson's model; 1-5 m
+  are reported indoors).
+* ``PRIOR_WEIGHT = 1``: a lone bin's residual is trusted half (shrunk towards the model) - the
+  shadowing and the per-scan fading it averages are of the same order.
+* ``BIN_M = 0.5``: below the shadowing's length scale.
+"""
+
+from __future__ import annotations
+
+import csv
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DriverWomError
+from .pathloss import NEAR_FIELD_M, LinkBudget
+
+LENGTH_M = 2.0
+PRIOR_WEIGHT = 1.0
+BIN_M = 0.5
+CSV_HEADER = ("x", "y", "mac", "residual_db")
+
+
+@dataclass(frozen=True)
+class RadioMap:
+    """Binned residuals: ``points`` (k, 2) metres, ``residual_db`` (n_aps, k), NaN where that
+    AP was never heard in that bin; AP order is the site config's."""
+
+    points: np.ndarray
+    residual_db: np.ndarray
+    length_m: float = LENGTH_M
+
+    @classmethod
+    def from_recordings(cls, link: LinkBudget, anchors: np.ndarray,
+                        recordings: Sequence) -> RadioMap:
+        """From ``dataset.Recording``s (rssi (m, n), freq, truth (m, 3)), residuals against
+        ``link``'s model."""
+        xy = np.asarray(anchors, dtype=float)[:, :2]
+        bins: dict[tuple[int, int], list[np.ndarray]] = {}
+        for rec in recordings:
+            d = np.linalg.norm(rec.truth[:, None, :2] - xy[None], axis=2)
+            intercept, slope = link.coefficients(link.frequencies_mhz(rec.freq, rec.rssi.shape))
+            mu = link.budget_db - (intercept + slope * np.log10(np.maximum(d, NEAR_FIELD_M)))
+            residual = rec.rssi - mu
+            if not np.isfinite(residual).any():
+                continue
+            residual -= np.nanmean(residual)  # the recording's receiver offset
+            keys = np.round(rec.truth[:, :2] / BIN_M).astype(int)
+            for key, row in zip(map(tuple, keys), residual, strict=True):
+                bins.setdefault(key, []).append(row)
+        if not bins:
+            return cls(np.zeros((0, 2)), np.zeros((len(xy), 0)))
+        points = np.array(list(bins), dtype=float) * BIN_M
+        with warnings.catch_warnings():  # an AP never heard in a bin is NaN there: intended
+            warnings.simplefilter("ignore", RuntimeWarning)
+            means = np.array([np.nanmean(np.array(rows), axis=0) for rows in bins.values()])
+        return cls(points, means.T)
+
+    def correction(self, cells: np.ndarray) -> np.ndarray:
+        """Per AP the model's correction (dB, float32) at ``cells`` (c, 2): add it to the
+        model's mean RSSI."""
+        n = self.residual_db.shape[0]
+        if self.points.shape[0] == 0:
+            return np.zeros((n, len(cells)), dtype=np.float32)
+        d2 = np.square(cells[:, None, :] - self.points[None]).sum(axis=2)
+        w = np.exp(-0.5 * d2 / self.length_m**2)  # (c, k)
+        heard = np.isfinite(self.residual_db)
+        num = np.where(heard, self.residual_db, 0.0) @ w.T  # (n, c)
+        den = heard.astype(float) @ w.T
+        return (num / (PRIOR_WEIGHT + den)).astype(np.float32)
+
+    def save_csv(self, path: str | Path, macs: Sequence[str]) -> None:
+        with open(path, "w", newline="") as f:
+            out = csv.writer(f)
+            out.writerow(CSV_HEADER)
+            for j, mac in enumerate(macs):
+                for (x, y), r in zip(self.points, self.residual_db[j], strict=True):
+                    if np.isfinite(r):
+                        out.writerow((f"{x:.2f}", f"{y:.2f}", mac, f"{r:.2f}"))
+
+    @classmethod
+    def load_csv(cls, path: str | Path, macs: Sequence[str],
+                 length_m: float = LENGTH_M) -> RadioMap:
+        """Read what ``save_csv`` wrote; rows of APs not in ``macs`` are ignored."""
+        column = {mac: j for j, mac in enumerate(macs)}
+        cells: dict[tuple[float, float], int] = {}
+        entries: list[tuple[int, int, float]] = []
+        try:
+            with open(path, newline="") as f:
+                rows = csv.reader(f)
+                if tuple(next(rows, ())) != CSV_HEADER:
+                    raise DriverWomError(f"{path}:1: not a radio map (expected header "
+                                         f"{','.join(CSV_HEADER)})")
+                for line, row in enumerate(rows, start=2):
+                    try:
+                        x, y, mac, r = float(row[0]), float(row[1]), row[2].upper(), float(row[3])
+                    except (ValueError, IndexError):
+                        raise DriverWomError(f"{path}:{line}: bad radio map row") from None
+                    if mac in column:
+                        k = cells.setdefault((x, y), len(cells))
+                        entries.append((column[mac], k, r))
+        except OSError as e:
+            raise DriverWomError(f"{path}: {e.strerror or e}") from None
+        residual = np.full((len(macs), len(cells)), np.nan)
+        for j, k, r in entries:
+            residual[j, k] = r
+        points = np.array(list(cells), dtype=float).reshape(-1, 2)
+        return cls(points, residual, length_m)

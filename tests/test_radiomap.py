@@ -1,0 +1,153 @@
+"""The residual radio map: it learns where the model is wrong, fades to the model away from the
+calibration data, survives its CSV, and the grid filter and Engine use it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from driverwom.commands.calibrate import calibrate as calibrate_command
+from driverwom.config import load_config, parse_config
+from driverwom.errors import ConfigError, DriverWomError
+from driverwom.io import CsvWriter
+from driverwom.positioning.dataset import Recording
+from driverwom.positioning.engine import Engine
+from driverwom.positioning.grid import GridFilter
+from driverwom.positioning.pathloss import LinkBudget
+from driverwom.positioning.radiomap import PRIOR_WEIGHT, RadioMap
+from driverwom.scan import Reading, Scan
+from driverwom.sim import write_truth_csv
+
+APS = [(0.0, 0.0), (20.0, 0.0), (20.0, 12.0), (0.0, 12.0)]
+BIAS_DB = 10.0  # AP 1 reads this much stronger, AP 2 this much weaker, wherever x < 8 m
+
+
+def site():
+    return parse_config(b"<AP-config>" + b"".join(
+        b"<AP><ID>00:00:00:00:00:%02X</ID><X>%g</X><Y>%g</Y><Z>0</Z><AntenneGain>2</AntenneGain>"
+        b"<Power>20</Power><Freq>2437000000</Freq><PathLoss model='log-distance' exponent='3'"
+        b" d0='1' pl0='40' sigma='2'/></AP>" % (i + 1, x, y)
+        for i, (x, y) in enumerate(APS)) + b"</AP-config>")
+
+
+def truth_rssi(link: LinkBudget, anchors: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """The site's 'real' radio: the model, AP 1 BIAS_DB stronger and AP 2 BIAS_DB weaker in
+    the west part (two APs: the filter's robust likelihood shrugs off one)."""
+    d = np.linalg.norm(xy[:, None, :] - anchors[None, :, :2], axis=2)
+    rssi = np.stack([link.budget_db[j] - link.models[j].loss_db(d[:, j], 2437.0)
+                     for j in range(len(APS))], axis=1)
+    west = np.where(xy[:, 0] < 8.0, BIAS_DB, 0.0)
+    rssi[:, 1] += west
+    rssi[:, 2] -= west
+    return rssi
+
+
+def survey(link, anchors, x_max: float = 7.0, seed: int = 0) -> Recording:
+    """A calibration walk over x in 1..x_max m (default: the west part only), 1 dB of noise."""
+    rng = np.random.default_rng(seed)
+    xy = np.column_stack([rng.uniform(1, x_max, 600), rng.uniform(1, 11, 600)])
+    rssi = truth_rssi(link, anchors, xy) + rng.normal(0, 1.0, (600, len(APS)))
+    return Recording("survey.csv", np.arange(600) * 0.1, rssi, np.full_like(rssi, 2437e6),
+                     np.column_stack([xy, np.zeros(600)]), static=False)
+
+
+@pytest.fixture
+def parts():
+    config = site()
+    link = LinkBudget(config, "log-distance")
+    anchors = np.array([ap.position for ap in config.aps])
+    return config, link, anchors
+
+
+def test_learns_the_bias_where_surveyed_and_fades_to_the_model_elsewhere(parts) -> None:
+    _, link, anchors = parts
+    radio_map = RadioMap.from_recordings(link, anchors, [survey(link, anchors)])
+    corr = radio_map.correction(np.array([[4.0, 6.0], [17.0, 6.0]]))
+    # the recording's own offset (the mean residual) is removed, so the west reads
+    # BIAS minus that share; the difference between AP 1 and the others is what matters
+    assert corr[1, 0] - corr[0, 0] == pytest.approx(BIAS_DB, abs=1.5)
+    assert np.abs(corr[:, 1]).max() < 0.5  # 10 m from any survey point: the bare model
+
+
+def test_a_lone_bin_is_shrunk_towards_the_model(parts) -> None:
+    radio_map = RadioMap(np.array([[5.0, 5.0]]), np.array([[6.0], [np.nan], [6.0], [6.0]]))
+    corr = radio_map.correction(np.array([[5.0, 5.0]]))
+    assert corr[0, 0] == pytest.approx(6.0 / (1 + PRIOR_WEIGHT))
+    assert corr[1, 0] == 0.0  # never heard there: no correction
+
+
+def test_grid_filter_with_the_map_finds_a_point_the_bias_misleads(parts) -> None:
+    _, link, anchors = parts
+    radio_map = RadioMap.from_recordings(link, anchors, [survey(link, anchors)])
+    target = np.array([[4.0, 5.0]])
+    rssi = truth_rssi(link, anchors, target)[0]
+    errors = {}
+    for name, rm in (("model", None), ("map", radio_map)):
+        f = GridFilter(link, anchors, offset_sd_db=0.0, radio_map=rm)
+        for k in range(30):
+            pos, _ = f.update(k * 0.1, rssi, np.full(len(APS), 2437e6))
+        errors[name] = float(np.linalg.norm(pos - target[0]))
+    assert errors["map"] < 1.0 and errors["model"] > 2 * errors["map"]
+
+
+def test_csv_round_trip_and_bad_files(parts, tmp_path: Path) -> None:
+    config, link, anchors = parts
+    radio_map = RadioMap.from_recordings(link, anchors, [survey(link, anchors)])
+    path = tmp_path / "m.radiomap.csv"
+    radio_map.save_csv(path, config.macs())
+    back = RadioMap.load_csv(path, config.macs())
+    cells = np.array([[3.0, 3.0], [6.0, 9.0], [15.0, 2.0]])
+    assert np.allclose(back.correction(cells), radio_map.correction(cells), atol=0.02)
+    (tmp_path / "bad.csv").write_text("x,y,mac,residual_db\n1,2,00:00:00:00:00:01,abc\n")
+    with pytest.raises(DriverWomError, match=r"bad.csv:2: bad radio map row"):
+        RadioMap.load_csv(tmp_path / "bad.csv", config.macs())
+    (tmp_path / "other.csv").write_text("a,b\n")
+    with pytest.raises(DriverWomError, match=r"other.csv:1: not a radio map"):
+        RadioMap.load_csv(tmp_path / "other.csv", config.macs())
+
+
+def test_calibrate_writes_the_map_and_the_engine_uses_it(parts, tmp_path: Path) -> None:
+    config, link, anchors = parts
+    rec = survey(link, anchors, x_max=19.0)  # the whole floor: the fit cannot absorb the bias
+    (tmp_path / "site.xml").write_bytes(
+        b"<AP-config>" + b"".join(
+            b"<AP><ID>00:00:00:00:00:%02X</ID><X>%g</X><Y>%g</Y><Z>0</Z>"
+            b"<AntenneGain>2</AntenneGain><Power>20</Power><Freq>2437000000</Freq></AP>"
+            % (i + 1, x, y) for i, (x, y) in enumerate(APS)) + b"</AP-config>")
+    with CsvWriter(load_config(tmp_path / "site.xml"), tmp_path / "walk.csv") as writer:
+        for t, r in zip(rec.timestamps, rec.rssi, strict=True):
+            writer.on_scan(Scan(1_700_000_000 + t, tuple(
+                Reading(m, float(round(v)), 2437000000)
+                for m, v in zip(config.macs(), r, strict=True))))
+    write_truth_csv(tmp_path / "walk.truth.csv",
+                    np.column_stack([1_700_000_000 + rec.timestamps, rec.truth]))
+    result = CliRunner().invoke(calibrate_command, [
+        "-c", str(tmp_path / "site.xml"), str(tmp_path / "walk.csv"),
+        "-o", str(tmp_path / "cal.xml")])
+    assert result.exit_code == 0, result.output
+    calibrated = load_config(tmp_path / "cal.xml")
+    assert calibrated.radio_map == str(tmp_path / "cal.radiomap.csv")
+    assert (tmp_path / "cal.radiomap.csv").read_text().startswith("x,y,mac,residual_db")
+    engine = Engine(calibrated)
+    assert engine.filter._map is not None and np.abs(engine.filter._map).max() > 3
+    target = truth_rssi(link, anchors, np.array([[4.0, 5.0]]))  # the site's real radio
+    scan = Scan(1.0, tuple(Reading(m, float(v), 2437000000)
+                           for m, v in zip(config.macs(), target[0], strict=True)))
+    for k in range(30):
+        estimate = engine.update(Scan(1.0 + 0.1 * k, scan.readings))
+    assert estimate.fix
+    assert np.hypot(estimate.x - 4.0, estimate.y - 5.0) < 1.5
+
+
+@pytest.mark.parametrize(("xml", "message"), [
+    (b'<RadioMap/>', "RadioMap @file: missing attribute"),
+    (b'<Receiver offset_sd="-1"/>', "Receiver @offset_sd: must be >= 0"),
+])
+def test_config_extensions_are_checked(xml: bytes, message: str) -> None:
+    data = (b"<AP-config><AP><ID>00:00:00:00:00:01</ID><X>0</X><Y>0</Y><Z>0</Z>"
+            b"<AntenneGain>2</AntenneGain><Power>20</Power></AP>" + xml + b"</AP-config>")
+    with pytest.raises(ConfigError, match=message):
+        parse_config(data, "s.xml")
