@@ -41,7 +41,8 @@ def _describe(result: ev.RecordingResult, names: list[str]) -> str:
 @click.option("--plots", "plots_dir", metavar="DIR", type=click.Path(file_okay=False),
               help="Write PNG figures (positions over the AP layout, error over time).")
 @click.option("--calibrate-on", "calibrate_on", multiple=True, metavar="PATH",
-              help="Calibrate on these recordings (or folders); they are not scored.")
+              help="Calibrate on this recording or folder (repeat the option for more); "
+                   "it is not scored.")
 @click.option("--cv", default="auto", show_default=True, metavar="auto|none|leave-one-out|K",
               help="Cross-validation when --calibrate-on is not given: calibrate on the other "
                    "recordings (leave-one-out) or the other K-1 folds; 'auto' = leave-one-out "
