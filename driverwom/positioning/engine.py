@@ -15,6 +15,7 @@ import numpy as np
 from ..config import SiteConfig
 from ..scan import Scan
 from .filters import GRID_METHOD, RSSI_FILTERS, check_pair, filter_class
+from .grid import offset_prior_sd
 from .pathloss import LinkBudget
 from .radiomap import RadioMap
 from .trilateration import METHODS, Trilaterator
@@ -85,8 +86,7 @@ class Engine:
         if self.filter_name == "ekf-rssi":
             return cls(self.anchors, init_method=self.method, **params)
         if self.filter_name in RSSI_FILTERS:  # with what calibration learnt, if the site has it
-            if self.site.rx_offset_sd_db is not None:
-                params.setdefault("offset_sd_db", self.site.rx_offset_sd_db)
+            params.setdefault("offset_sd_db", offset_prior_sd(self.site.rx_offset_sd_db))
             if self.site.radio_map is not None and "radio_map" not in params:
                 params["radio_map"] = RadioMap.load_csv(self.site.radio_map, self.site.macs())
             return cls(self.link, self.anchors, **params)

@@ -304,16 +304,16 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
     tasks = []
     for rec, train in calibration_plan(recordings, calibrate_on, cv):
         key = tuple(r.path for r in train)
-        scoring, baseline, grid_params = config, None, {}
-        if config.rx_offset_sd_db is not None:  # a config written by calibrate
-            grid_params = {"offset_sd_db": config.rx_offset_sd_db}
+        scoring, baseline = config, None
+        measured = config.rx_offset_sd_db  # a config written by calibrate
         if train:
             if key not in cache:
                 cache[key] = calibrate(config, train)
             scoring = cache[key].apply(config)
             baseline = cache[key].apply_pooled(config)
             if cache[key].offset_sd_db is not None:
-                grid_params = {"offset_sd_db": cache[key].offset_sd_db}
+                measured = cache[key].offset_sd_db
+        grid_params = {"offset_sd_db": grid.offset_prior_sd(measured)}
         tasks.append((rec, key, scoring, baseline, grid_params, train))
 
     def done(tracks: list[Track]) -> list[Track]:
