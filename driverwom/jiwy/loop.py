@@ -1,7 +1,7 @@
 """The fixed-rate loop: absolute deadlines, sleep-then-spin wake-up, skipped overruns.
 
 Measured on these machines (/work/shared/notes/realtime.md): relative sleeps drift by 4-14 %,
-plain absolute sleeps wake 0.3-3 ms late at p99.9, while sleeping until ~200 us before the
+plain absolute sleeps wake 0.3-3 ms late at p99.9, while sleeping until ~120-200 us before the
 deadline and spinning the rest keeps p99.9 near 60-180 us with SCHED_FIFO. After a stall the loop
 skips to the next future deadline and counts what it skipped: running missed ticks back to back
 would feed the motors a burst of stale commands.
@@ -36,7 +36,7 @@ class FixedRateLoop:
         self,
         tick: Callable[[float], object],
         period_s: float = 0.001,
-        spin_s: float = 200e-6,
+        spin_s: float = 120e-6,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         if period_s <= 0 or spin_s < 0:
