@@ -29,7 +29,7 @@ def test_example_config_describes_the_floor8_hallway_camera():
 def test_defaults_fill_everything_but_the_mount_position():
     cfg = parse_jiwy_config({"mount": MOUNT})
     assert cfg.pan.gains["kp"] > 0 and cfg.targets["on_stale"] == "hold"
-    assert cfg.loop["spin_us"] == 200.0
+    assert cfg.loop["spin_us"] == 120.0
 
 
 @pytest.mark.parametrize(
