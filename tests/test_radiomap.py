@@ -64,7 +64,7 @@ def parts():
 
 def test_learns_the_bias_where_surveyed_and_fades_to_the_model_elsewhere(parts) -> None:
     _, link, anchors = parts
-    radio_map = RadioMap.from_recordings(link, anchors, [survey(link, anchors)])
+    radio_map = RadioMap.from_recordings(link, [survey(link, anchors)])
     corr = radio_map.correction(np.array([[4.0, 6.0], [17.0, 6.0]]))
     # the recording's own offset (the mean residual) is removed, so the west reads
     # BIAS minus that share; the difference between AP 1 and the others is what matters
@@ -81,7 +81,7 @@ def test_a_lone_bin_is_shrunk_towards_the_model(parts) -> None:
 
 def test_grid_filter_with_the_map_finds_a_point_the_bias_misleads(parts) -> None:
     _, link, anchors = parts
-    radio_map = RadioMap.from_recordings(link, anchors, [survey(link, anchors)])
+    radio_map = RadioMap.from_recordings(link, [survey(link, anchors)])
     target = np.array([[4.0, 5.0]])
     rssi = truth_rssi(link, anchors, target)[0]
     errors = {}
@@ -95,7 +95,7 @@ def test_grid_filter_with_the_map_finds_a_point_the_bias_misleads(parts) -> None
 
 def test_csv_round_trip_and_bad_files(parts, tmp_path: Path) -> None:
     config, link, anchors = parts
-    radio_map = RadioMap.from_recordings(link, anchors, [survey(link, anchors)])
+    radio_map = RadioMap.from_recordings(link, [survey(link, anchors)])
     path = tmp_path / "m.radiomap.csv"
     radio_map.save_csv(path, config.macs())
     back = RadioMap.load_csv(path, config.macs())

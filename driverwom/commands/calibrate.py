@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-import numpy as np
 
 from ..cli import UserError
 from ..config import load_config
@@ -33,10 +32,8 @@ def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> Non
         loaded = load_recordings(config, recordings)
         result = fit_site(config, loaded)
         radio_map = Path(output).with_suffix(".radiomap.csv")
-        calibrated = result.apply(config)
-        RadioMap.from_recordings(LinkBudget(calibrated, "log-distance"),
-                                 np.array([ap.position for ap in calibrated.aps]),
-                                 loaded).save_csv(radio_map, config.macs())
+        link = LinkBudget(result.apply(config), "log-distance")
+        RadioMap.from_recordings(link, loaded).save_csv(radio_map, config.macs())
         write_calibrated_config(config_path, result, output, radio_map.name)
     except DriverWomError as error:
         raise UserError(error) from None

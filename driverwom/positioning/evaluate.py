@@ -218,7 +218,7 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
         radio_map = None
         if any(c.method == GRID_METHOD for c in combos):
             if map_recordings:
-                radio_map = RadioMap.from_recordings(link, anchors, map_recordings)
+                radio_map = RadioMap.from_recordings(link, map_recordings)
             elif site.radio_map is not None:  # a config written by calibrate
                 radio_map = RadioMap.load_csv(site.radio_map, site.macs())
         for c in combos:

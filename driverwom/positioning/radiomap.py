@@ -50,11 +50,10 @@ class RadioMap:
     length_m: float = LENGTH_M
 
     @classmethod
-    def from_recordings(cls, link: LinkBudget, anchors: np.ndarray,
-                        recordings: Sequence) -> RadioMap:
+    def from_recordings(cls, link: LinkBudget, recordings: Sequence) -> RadioMap:
         """From ``dataset.Recording``s (rssi (m, n), freq, truth (m, 3)), residuals against
-        ``link``'s model."""
-        xy = np.asarray(anchors, dtype=float)[:, :2]
+        ``link``'s model at its site's APs."""
+        xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
         bins: dict[tuple[int, int], list[np.ndarray]] = {}
         for rec in recordings:
             d = np.linalg.norm(rec.truth[:, None, :2] - xy[None], axis=2)
