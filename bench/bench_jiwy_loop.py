@@ -29,8 +29,11 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
+
 from driverwom import bus
 from driverwom.jiwy.demo import free_port
+from driverwom.positioning.engine import Estimate
 
 ROOT = Path(__file__).resolve().parent.parent
 ROBOT = "bench"
@@ -64,9 +67,9 @@ def walking_target():
             while not stop.wait(0.1):
                 t = time.time() - t0
                 x = 27.5 + 15.0 * math.sin(t / 8.0)  # up and down the hallway
-                pub.put(json.dumps({"v": 1, "robot": ROBOT, "t": time.time(), "fix": True,
-                                    "x": x, "y": 10.0, "z": 1.0, "cov": None, "method": "bench",
-                                    "aps": [], "zone": "Hallway"}))
+                pub.put(bus.encode_position(ROBOT, Estimate(
+                    time.time(), True, x, 10.0, 1.0, np.full((2, 2), np.nan), "bench", (),
+                    "Hallway", "")))
 
         thread = threading.Thread(target=walk, daemon=True)
         thread.start()
