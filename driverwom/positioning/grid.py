@@ -45,10 +45,12 @@ Constants, and where they come from (none was fitted to a dataset):
   each AP's miss rate, which is then estimated online as the fraction of scans without that
   AP: an upper bound (silence for being far counts too), so silence is trusted less, never
   more, than the data warrant. Real APs differ a lot here (40-98 % heard at one spot).
-* ``offset_sd_db``: ``OFFSET_PRIOR_SD_DB = 6``, the spread of RSSI offsets between receivers /
-  carrying positions, the order of indoor shadowing; a larger spread measured by calibration
-  (``Calibration.offset_sd_db``) widens it, a smaller one does not narrow it
-  (``offset_prior_sd``). ``OFFSET_RELAX_S = 60``: the offset may drift by that much over a minute.
+* ``offset_sd_db``: ``OFFSET_PRIOR_SD_DB = 6`` where calibration measured nothing, the spread
+  of RSSI offsets between receivers / carrying positions, the order of indoor shadowing; what
+  calibration measured between its recordings (``Calibration.offset_sd_db``) replaces it, but
+  never below ``MIN_OFFSET_SD_DB = 1``: receivers report whole dB, and a card's gain is not
+  known better than that (``offset_prior_sd``). ``OFFSET_RELAX_S = 60``: the offset may drift
+  by that much over a minute.
 * sensitivity ``s``: the receiver reports nothing below it, so the lowest RSSI heard so far is
   its best estimate (it only decreases as weaker readings arrive).
 * grid: ``CELL_M = 0.25`` m (below the metre-scale errors RSSI allows, so it costs no
@@ -79,6 +81,7 @@ USE_SILENCE = False  # see "Silence" in the module docstring
 STUDENT_NU = 4.0
 P_MISS = 0.1
 OFFSET_PRIOR_SD_DB = 6.0
+MIN_OFFSET_SD_DB = 1.0
 OFFSET_RELAX_S = 60.0
 CELL_M = 0.25
 MAX_CELLS = 2500
@@ -101,15 +104,17 @@ _AS_A = (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429)
 
 
 def offset_prior_sd(measured_db: float | None) -> float:
-    """The receiver-offset prior for a deployed receiver: what calibration measured between its
-    recordings can only widen ``OFFSET_PRIOR_SD_DB``, never narrow it. Calibration recordings
-    are often taken with one phone on one route (measured spread ~0.3 dB); the robot's own
-    card, carried differently, differs by the usual device spread (8 dB seen between the two
-    routes of the conference-room walks). Trusting the narrow value cost 18 m of mean error
-    when calibration and use were done with different receivers."""
+    """The receiver-offset prior: what calibration measured between its recordings, floored
+    at the RSSI's 1 dB resolution; ``OFFSET_PRIOR_SD_DB`` when nothing was measured.
+
+    Trusting the measurement pays where calibration and use share a receiver (office points:
+    1.80 -> 1.63 m mean), and costs nothing measurable where they do not: on the
+    conference-room walks, calibrated on one route and scored on the other (~8 dB apart),
+    1 dB did as well as 6 (6.2 vs 6.1 m mean; the heavy-tailed likelihood and the per-cell
+    beliefs absorb what the prior does not allow for)."""
     if measured_db is None:
         return OFFSET_PRIOR_SD_DB
-    return max(float(measured_db), OFFSET_PRIOR_SD_DB)
+    return max(float(measured_db), MIN_OFFSET_SD_DB)
 
 
 def normal_cdf(z: np.ndarray) -> np.ndarray:
