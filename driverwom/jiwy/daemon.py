@@ -7,8 +7,8 @@ feeds the systemd watchdog only while the loop's tick counter advances and its m
 fraction stays within bounds, so a wedged or starved loop gets the service restarted.
 
 On exit (SIGTERM, SIGINT, ``--duration``) the motors are unpowered, the liveliness token
-withdrawn, and a one-line JSON summary (ticks, misses, lateness percentiles, faults, peak RSS)
-printed on stdout.
+withdrawn, and a one-line JSON summary (ticks, misses, lateness percentiles and histogram,
+faults, peak RSS) printed on stdout.
 """
 
 from __future__ import annotations
@@ -170,7 +170,7 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
     finally:
         stop.set()
         status.join(timeout=2.0)
-        summary = status_fields(jiwy, counters, rt_summary, histogram=False)
+        summary = status_fields(jiwy, counters, rt_summary)
         summary["peak_rss_mb"] = peak_rss_mb()
         summary["status_published"] = status.published
         summary["watchdogs_sent"] = status.watchdogs

@@ -30,8 +30,7 @@ class Counters:
         self.last_error = ""
 
 
-def status_fields(jiwy: Jiwy, counters: Counters, realtime: dict[str, Any],
-                  histogram: bool = True) -> dict[str, Any]:
+def status_fields(jiwy: Jiwy, counters: Counters, realtime: dict[str, Any]) -> dict[str, Any]:
     _, snap = jiwy.snapshot.get()
     out: dict[str, Any] = {"t": time.time()}
     if snap is not None:
@@ -62,8 +61,7 @@ def status_fields(jiwy: Jiwy, counters: Counters, realtime: dict[str, Any],
     if hits is not None:
         out["sim_end_stop_hits"] = hits
     loop = jiwy.loop.stats()
-    if histogram:
-        loop["lateness_hist_us"] = sparse_histogram(jiwy.loop.hist)
+    loop["lateness_hist_us"] = sparse_histogram(jiwy.loop.hist)
     out["loop"] = loop
     out["realtime"] = realtime
     return out
