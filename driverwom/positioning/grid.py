@@ -240,17 +240,22 @@ class GridFilter:
             p = self.posterior.reshape(g.shape)
             # only the box holding mass is blurred, into that box grown by the kernel's reach
             # (everything else is exactly 0, see PRUNE)
-            rows, cols = np.flatnonzero(p.any(axis=1)), np.flatnonzero(p.any(axis=0))
-            src = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-            dst = (slice(max(rows[0] - reach, 0), rows[-1] + 1 + reach),
-                   slice(max(cols[0] - reach, 0), cols[-1] + 1 + reach))
+            (r0, r1), (c0, c1) = self._mass_box()
+            src = (slice(r0, r1 + 1), slice(c0, c1 + 1))
+            dst = (slice(max(r0 - reach, 0), r1 + 1 + reach),
+                   slice(max(c0 - reach, 0), c1 + 1 + reach))
             by, bx = by[dst[0], src[0]], bx[src[1], dst[1]]
             out = np.zeros(g.shape)
             if self.offset_var0 > 0:
                 pb = p[src]
                 b = self.cell_offset.reshape(g.shape)[src]
                 v = self.cell_offset_var.reshape(g.shape)[src]
-                moved = by @ np.stack([pb, pb * b, pb * (v + b * b)]) @ bx
+                # the three moments side by side: two plain matrix products instead of a
+                # stacked one (numpy loops a stacked matmul in Python-sized pieces)
+                rs, cd = pb.shape[0], bx.shape[1]
+                right = np.vstack([pb, pb * b, pb * (v + b * b)]) @ bx  # (3 rs, cd)
+                moved = (by @ right.reshape(3, rs, cd).transpose(1, 0, 2).reshape(rs, 3 * cd)
+                         ).reshape(-1, 3, cd).transpose(1, 0, 2)
                 out[dst] = moved[0]
                 inv = 1.0 / np.maximum(moved[0], 1e-300)  # no mass reached: b = v = 0
                 b = moved[1] * inv
@@ -261,9 +266,22 @@ class GridFilter:
                 out[dst] = by @ p[src] @ bx
             self.posterior = out.ravel()
             self._alive = None
-        if self.offset_var0 > 0:
-            self.cell_offset_var = np.minimum(self.cell_offset_var + self.offset_drift * dt,
-                                              self.offset_var0).astype(np.float32)
+        if self.offset_var0 > 0:  # in place: no float64 temporaries over the whole grid
+            var = self.cell_offset_var
+            np.add(var, np.float32(self.offset_drift * dt), out=var)
+            np.minimum(var, np.float32(self.offset_var0), out=var)
+
+    def _mass_box(self) -> tuple[tuple[int, int], tuple[int, int]]:
+        """First and last row, first and last column holding mass: from the cells the last
+        update kept (sorted, so the rows are its ends), else by scanning the grid."""
+        nx = self.grid.shape[1]
+        if self._alive is not None and len(self._alive):
+            cols = self._alive % nx
+            return ((int(self._alive[0]) // nx, int(self._alive[-1]) // nx),
+                    (int(cols.min()), int(cols.max())))
+        p = self.posterior.reshape(self.grid.shape)
+        rows, cols = np.flatnonzero(p.any(axis=1)), np.flatnonzero(p.any(axis=0))
+        return (int(rows[0]), int(rows[-1])), (int(cols[0]), int(cols[-1]))
 
     # -- correction --------------------------------------------------------------------
     def _constants(self, freq_hz) -> np.ndarray:
@@ -306,7 +324,10 @@ class GridFilter:
                 # Laplace: the prior's penalty and the volume the data leaves the offset
                 ll -= 0.5 * (np.square(b - prior_b) / prior_v + np.log(prior_v * info))
             e2 = np.square(r - b) * (w / self.nu)[:, None]
-            ll -= 0.5 * (self.nu + 1.0) * np.log1p(e2).sum(axis=0)
+            # sum_j log(1 + e2_j) as the log of a product: one log per cell instead of one per
+            # cell and AP (the product in float64 cannot overflow for any plausible residual)
+            e2 += 1.0
+            ll -= 0.5 * (self.nu + 1.0) * np.log(np.prod(e2, axis=0, dtype=np.float64))
         unheard = np.flatnonzero(~np.isfinite(rssi))
         if self.use_silence and len(unheard) and math.isfinite(self.sensitivity):
             mu = const[unheard, None] - slope_log_d[unheard]
@@ -357,14 +378,18 @@ class GridFilter:
         """Posterior mean (2,) and covariance (2, 2), the cells' own extent included."""
         alive = np.flatnonzero(self.posterior) if self._alive is None else self._alive
         p, pts = self.posterior[alive], self.grid.points[alive]
-        mean = p @ pts
-        diff = pts - mean
-        cov = (diff * p[:, None]).T @ diff + np.eye(2) * self.grid.cell_m**2 / 12.0
+        weighted = pts.T * p  # (2, cells)
+        mean = weighted.sum(axis=1)
+        # E[x x^T] - mean mean^T: coordinates are metres from the site's origin, far from
+        # cancelling in float64; plus each cell's own extent
+        cov = weighted @ pts - np.outer(mean, mean)
+        cov[0, 0] += self.grid.cell_m**2 / 12.0
+        cov[1, 1] += self.grid.cell_m**2 / 12.0
         return mean, cov
 
     def output(self) -> tuple[np.ndarray, np.ndarray]:
         mean, cov = self.moments()
-        spread = math.sqrt(max(float(np.linalg.det(cov)), 0.0))
+        spread = math.sqrt(max(float(cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0]), 0.0))
         if spread > FIX_AREA_FRACTION * self.grid.uniform_spread():
             if not self.status:
                 self.status = "posterior not concentrated"
