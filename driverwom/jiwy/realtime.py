@@ -37,12 +37,14 @@ class RealtimeState:
     dma_latency_fd: int | None = None
     gc_frozen: bool = False
     switch_interval_s: float | None = None
+    others_moved: int = 0  # the process's other threads moved off the loop's CPU
     warnings: list[str] = field(default_factory=list)
 
     def summary(self) -> dict[str, object]:
         return {
             "fifo_priority": self.fifo_priority,
             "cpu": self.cpu,
+            "threads_moved_off_cpu": self.others_moved,
             "memory_locked": self.memory_locked,
             "dma_latency_0": self.dma_latency_fd is not None,
             "gc_frozen": self.gc_frozen,
@@ -66,11 +68,14 @@ def enter_realtime(
         sys.setswitchinterval(switch_interval_s)
         st.switch_interval_s = switch_interval_s
     if cpu is not None and cpu >= 0:
+        allowed = os.sched_getaffinity(0)
         try:
             os.sched_setaffinity(0, {cpu})  # pid 0 = the calling thread on Linux
             st.cpu = cpu
         except (OSError, ValueError) as exc:
             st.warnings.append(f"CPU affinity {cpu} not set: {_why(exc)}")
+        else:
+            st.others_moved = _move_other_threads(allowed - {cpu})
     if priority:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -145,6 +150,23 @@ def leave_realtime(st: RealtimeState) -> None:
         gc.enable()
         gc.unfreeze()
         st.gc_frozen = False
+
+
+def _move_other_threads(cpus: set[int]) -> int:
+    """Every other thread of the process (Zenoh's runtime, the status thread) onto ``cpus``;
+    how many were moved. On the loop's CPU a helper holding the GIL is preempted by the loop
+    at its wake-up, and the loop then waits for the GIL it cannot take back until the helper
+    runs again. Threads created later inherit their creator's CPUs, so they stay off too."""
+    if not cpus:
+        return 0  # a single CPU: nowhere to move them
+    me, moved = threading.get_native_id(), 0
+    for tid in os.listdir("/proc/self/task"):
+        if int(tid) == me:
+            continue
+        with contextlib.suppress(OSError):  # a thread that has exited, or not ours to move
+            os.sched_setaffinity(int(tid), cpus)
+            moved += 1
+    return moved
 
 
 def _mlockall() -> str | None:
