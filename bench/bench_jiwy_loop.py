@@ -1,8 +1,9 @@
 """jiwyd's 1 kHz loop against cyclictest, idle and under stress-ng load, on this machine.
 
 Runs the real daemon (sim JIWY, Zenoh on loopback, a walking target published at 10 Hz, the
-status thread at 5 Hz) for a fixed time, reads its exit summary, and runs
-``cyclictest -m -p 80 -i 1000`` on the same CPU for the same time; then the same again under
+status thread at 5 Hz) for a fixed time and reads its exit summary (lateness histogram), and
+runs ``cyclictest -m -p 80 -i 1000`` on the same CPU for the same time, alternating the two
+over several rounds and pooling each one's histograms; then the same again under
 ``stress-ng --cpu 2``. Headline: our p99.9 lateness over cyclictest's (target <= 1), plus missed
 deadlines (< 0.1 %), the loop thread's CPU share (< 25 %) and peak RSS (< 60 MB).
 
@@ -10,7 +11,7 @@ cyclictest and stress-ng come from Debian: ``apt-get install -y rt-tests stress-
 them the loop is still measured and the comparison is skipped with a message. Real-time
 scheduling needs root or CAP_SYS_NICE; unprivileged, the numbers show what that costs.
 
-    .venv/bin/python bench/bench_jiwy_loop.py [--seconds 10]
+    .venv/bin/python bench/bench_jiwy_loop.py [--rounds 4] [--seconds 5]
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ import sys
 import tempfile
 import threading
 import time
-from contextlib import contextmanager
+from collections import Counter
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -89,14 +91,13 @@ def run_jiwyd(config: Path, seconds: float) -> dict:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 60)
     if done.returncode != 0:
         sys.exit(f"jiwyd failed: {done.stderr.strip()}")
-    for line in done.stderr.splitlines():
+    for line in sorted(set(done.stderr.splitlines())):
         print(f"   {line}")
     s = json.loads(done.stdout.strip().splitlines()[-1])
     loop = s["loop"]
-    return {"p50": loop["p50_us"], "p99": loop["p99_us"], "p999": loop["p999_us"],
-            "max": loop["max_us"], "missed": loop["missed_fraction"],
-            "cpu": loop["cpu_share"], "rss": s["peak_rss_mb"], "targets": s["targets_received"],
-            "ticks": loop["ticks"]}
+    hist = Counter({float(edge): n for edge, n in loop["lateness_hist_us"].items()})
+    return {"hist": hist, "max": loop["max_us"], "missed": loop["missed"],
+            "ticks": loop["ticks"], "cpu": loop["cpu_share"], "rss": s["peak_rss_mb"]}
 
 
 def run_cyclictest(seconds: float) -> dict | None:
@@ -105,24 +106,59 @@ def run_cyclictest(seconds: float) -> dict | None:
     cmd = ["cyclictest", "-m", "-p", "80", "-i", "1000", "-D", f"{int(seconds)}s", "-q",
            "-a", str(CPU), "-h", "20000"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 30)
-    counts = [int(m.group(2)) for m in re.finditer(r"^(\d+)\s+(\d+)\s*$", done.stdout, re.M)]
+    # 1 µs bins; a bin's upper edge bounds its samples, as in jiwyd's histogram
+    hist = Counter({float(int(m.group(1)) + 1): int(m.group(2))
+                    for m in re.finditer(r"^(\d+)\s+(\d+)\s*$", done.stdout, re.M)
+                    if int(m.group(2))})
     maximum = re.search(r"# Max Latencies:\s*(\d+)", done.stdout)
     overflow = re.search(r"# Histogram Overflows:\s*(\d+)", done.stdout)
-    total = sum(counts) + (int(overflow.group(1)) if overflow else 0)
-    if not total:
+    if overflow and int(overflow.group(1)):
+        hist[math.inf] += int(overflow.group(1))
+    if not hist:
         print(f"   cyclictest gave no histogram: {done.stderr.strip() or done.stdout[:200]}")
         return None
+    return {"hist": hist, "max": float(maximum.group(1)) if maximum else math.nan}
 
-    def pct(q: float) -> float:
-        running = 0
-        for us, n in enumerate(counts):
-            running += n
-            if running >= q * total:
-                return float(us + 1)  # upper edge of the 1 µs bin, like ours
-        return float(len(counts))
 
-    return {"p50": pct(0.5), "p99": pct(0.99), "p999": pct(0.999),
-            "max": float(maximum.group(1)) if maximum else math.nan}
+def percentile(hist: Counter, q: float) -> float:
+    """The upper edge of the bin holding quantile ``q`` of a {upper edge µs: count} histogram."""
+    total, running = sum(hist.values()), 0
+    for edge in sorted(hist):
+        running += hist[edge]
+        if running >= q * total:
+            return edge
+    return math.nan
+
+
+def pooled(runs: list[dict]) -> dict:
+    """One result from several runs: histograms and tick counts summed, maxima and RSS maxed."""
+    out: dict = {"hist": sum((r["hist"] for r in runs), Counter()),
+                 "max": max(r["max"] for r in runs)}
+    if "ticks" in runs[0]:
+        ticks, missed = sum(r["ticks"] for r in runs), sum(r["missed"] for r in runs)
+        out.update(missed_fraction=missed / (ticks + missed) if ticks + missed else 0.0,
+                   cpu=max(r["cpu"] for r in runs), rss=max(r["rss"] for r in runs))
+    return out
+
+
+def measure(config: Path, rounds: int, seconds: float) -> tuple[dict, dict | None, list[float]]:
+    """jiwyd and cyclictest in alternating short runs (ABBA: each goes first half the time),
+    histograms pooled: the VM's latency drifts by 2x over minutes here, and one long run of
+    each would compare two different machines. Also returns each round's p99.9 ratio."""
+    ours: list[dict] = []
+    theirs: list[dict] = []
+    ratios: list[float] = []
+    for i in range(rounds):
+        order = ("jiwyd", "cyclictest") if i % 2 == 0 else ("cyclictest", "jiwyd")
+        got: dict[str, dict | None] = {}
+        for name in order:
+            got[name] = run_jiwyd(config, seconds) if name == "jiwyd" else run_cyclictest(seconds)
+        ours.append(got["jiwyd"])
+        if got["cyclictest"] is not None:
+            theirs.append(got["cyclictest"])
+            ratios.append(percentile(got["jiwyd"]["hist"], 0.999)
+                          / percentile(got["cyclictest"]["hist"], 0.999))
+    return pooled(ours), (pooled(theirs) if theirs else None), ratios
 
 
 @contextmanager
@@ -140,17 +176,19 @@ def stress(workers: int = 2):
 def row(name: str, r: dict | None) -> str:
     if r is None:
         return f"  {name:<22} (not run)"
+    p50, p99, p999 = (percentile(r["hist"], q) for q in (0.5, 0.99, 0.999))
     extra = ""
-    if "missed" in r:
-        extra = (f"  missed {100 * r['missed']:.3f} %  cpu {100 * r['cpu']:.1f} %  "
+    if "missed_fraction" in r:
+        extra = (f"  missed {100 * r['missed_fraction']:.3f} %  cpu {100 * r['cpu']:.1f} %  "
                  f"rss {r['rss']:.1f} MB")
-    return (f"  {name:<22} p50 {r['p50']:7.0f}  p99 {r['p99']:7.0f}  p99.9 {r['p999']:7.0f}  "
-            f"max {r['max']:8.0f} µs{extra}")
+    return (f"  {name:<22} p50 {p50:5.0f}  p99 {p99:5.0f}  p99.9 {p999:5.0f}  "
+            f"max {r['max']:6.0f} µs{extra}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--rounds", type=int, default=4, help="alternating runs of each, per load")
+    ap.add_argument("--seconds", type=float, default=5.0, help="length of one run")
     ap.add_argument("--compare-sleep", action="store_true",
                     help="also run with spin_us=0 (plain absolute sleeps, same RT settings)")
     args = ap.parse_args()
@@ -161,31 +199,35 @@ def main() -> None:
         print("cyclictest not found (apt-get install -y rt-tests): comparison skipped")
     if not have_stress:
         print("stress-ng not found (apt-get install -y stress-ng): loaded runs skipped")
-    results: dict[str, dict | None] = {}
+    loads = ("idle", "loaded") if have_stress else ("idle",)
+    print(f"jiwyd loop vs cyclictest on CPU {CPU}: {args.rounds} alternating runs of "
+          f"{args.seconds:g} s each per load, histograms pooled; lateness in µs "
+          "(percentiles: upper bin edges)")
     with tempfile.TemporaryDirectory() as tmp:
         config = jiwyd_config(Path(tmp))
-        no_spin = jiwyd_config(Path(tmp), spin_us=0.0)
-        print(f"jiwyd loop vs cyclictest, {args.seconds:g} s each, CPU {CPU}, lateness in µs "
-              "(percentiles: upper bin edges)")
-        results["jiwyd idle"] = run_jiwyd(config, args.seconds)
-        results["cyclictest idle"] = run_cyclictest(args.seconds)
-        if args.compare_sleep:
-            results["jiwyd idle, no spin"] = run_jiwyd(no_spin, args.seconds)
-        if have_stress:
-            with stress():
-                results["jiwyd loaded"] = run_jiwyd(config, args.seconds)
-                results["cyclictest loaded"] = run_cyclictest(args.seconds)
+        results = {}
+        for load in loads:
+            with stress() if load == "loaded" else nullcontext():
+                results[load] = measure(config, args.rounds, args.seconds)
                 if args.compare_sleep:
-                    results["jiwyd loaded, no spin"] = run_jiwyd(no_spin, args.seconds)
-    for name, r in results.items():
-        print(row(name, r))
-    for load in ("idle", "loaded"):
-        ours, ref = results.get(f"jiwyd {load}"), results.get(f"cyclictest {load}")
-        if ours and ref:
-            ratio = ours["p999"] / ref["p999"] if ref["p999"] else math.inf
-            print(f"HEADLINE {load}: jiwyd p99.9 / cyclictest p99.9 = {ours['p999']:.0f} / "
-                  f"{ref['p999']:.0f} = {ratio:.2f}  (target <= 1; Orocos/RTAI 2008: "
-                  f"{'120' if load == 'idle' else '220'} µs)")
+                    no_spin = jiwyd_config(Path(tmp), spin_us=0.0)
+                    results[f"{load}, no spin"] = (
+                        pooled([run_jiwyd(no_spin, args.seconds) for _ in range(args.rounds)]),
+                        None, [])
+    for load, (ours, ref, _) in results.items():
+        print(row(f"jiwyd {load}", ours))
+        if ref is not None:
+            print(row(f"cyclictest {load}", ref))
+    for load in loads:
+        ours, ref, ratios = results[load]
+        if ref is None:
+            continue
+        ratio = percentile(ours["hist"], 0.999) / percentile(ref["hist"], 0.999)
+        print(f"HEADLINE {load}: jiwyd p99.9 / cyclictest p99.9 = "
+              f"{percentile(ours['hist'], 0.999):.0f} / {percentile(ref['hist'], 0.999):.0f} = "
+              f"{ratio:.2f}  (target <= 1; per round: "
+              f"{', '.join(f'{r:.2f}' for r in ratios)}; Orocos/RTAI 2008: "
+              f"{'120' if load == 'idle' else '220'} µs)")
     print("note: the machine is shared with other jobs; maxima are set by the VM, not the loop")
 
 
