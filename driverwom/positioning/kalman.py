@@ -177,15 +177,13 @@ class RssiEKF(_CVBase):
         self.trilaterator = Trilaterator(self.anchors, 2)
         self.ap_rejected = 0
 
-    def _h(self, x, idx):
-        return np.log(np.maximum(np.linalg.norm(x[POS, 0] - self.anchors[idx], axis=1), 1e-3))
-
-    def _jacobian(self, x, idx):
+    def _measurement(self, x, idx) -> tuple[np.ndarray, np.ndarray]:
+        """``h(x)`` (the heard APs' log-distances) and its Jacobian, from one difference."""
         diff = x[POS, 0] - self.anchors[idx]
-        r2 = np.maximum(np.einsum("kd,kd->k", diff, diff), 1e-6)
+        dd = np.einsum("kd,kd->k", diff, diff)
         H = np.zeros((len(idx), 4))
-        H[:, POS] = diff / r2[:, None]
-        return H
+        H[:, POS] = diff / np.maximum(dd, 1e-6)[:, None]
+        return np.log(np.maximum(np.sqrt(dd), 1e-3)), H
 
     def _fix(self, d, sigma):
         res = self.trilaterator.solve(self.init_method, d[None], sigma[None])
@@ -210,8 +208,8 @@ class RssiEKF(_CVBase):
         self._predict(t)
         z = np.log(d[idx])
         r = (self.r_scale * ln_sigma_from(d[idx], sigma[idx])) ** 2
-        H = self._jacobian(self.kf.x, idx)
-        innovation = z - self._h(self.kf.x, idx)
+        hx, H = self._measurement(self.kf.x, idx)
+        innovation = z - hx
         s = np.einsum("ki,ij,kj->k", H, self.kf.P, H) + r
         keep = innovation**2 <= self.gate_sigma**2 * s
         self.ap_rejected += int((~keep).sum())
@@ -221,9 +219,10 @@ class RssiEKF(_CVBase):
                 self._start(t, pos, cov)
             return self.output()
         if keep.any():
-            idx = idx[keep]
-            self.kf.update(z[keep, None], lambda x: self._jacobian(x, idx),
-                           lambda x: self._h(x, idx)[:, None], R=np.diag(r[keep]))
+            # filterpy evaluates h and its Jacobian at the predicted state, which is where
+            # the gate just did: hand it those values rather than computing them twice
+            self.kf.update(z[keep, None], lambda _x: H[keep], lambda _x: hx[keep, None],
+                           R=np.diag(r[keep]))
         return self.output()
 
 
@@ -250,10 +249,12 @@ def filter_batch(kind: str, times, positions=None, cov=None, *, anchors=None, d=
         f = ConstantVelocityKF(**params)
         pos = np.asarray(positions, dtype=float)[:, :2]
         fix_cov = None if cov is None else np.asarray(cov, dtype=float)
-        for i in range(m):
-            z = pos[i] if np.all(np.isfinite(pos[i])) else None
-            R = None if fix_cov is None else fix_cov[i]
-            out_pos[i], out_cov[i] = f.update(float(times[i]), z, R)
+        fresh = np.all(np.isfinite(pos), axis=1)  # once for the recording, not per scan
+        for i, t in enumerate(times.tolist()):
+            if not fresh[i]:
+                out_pos[i], out_cov[i] = f.update(t)
+                continue
+            out_pos[i], out_cov[i] = f.update(t, pos[i], None if fix_cov is None else fix_cov[i])
         return out_pos, out_cov
     ekf = RssiEKF(anchors, **params)
     d = np.asarray(d, dtype=float)
