@@ -91,6 +91,7 @@ FIX_AREA_FRACTION = 0.25  # fix when sqrt(det cov) is under this fraction of a u
 MISS_PRIOR_SCANS = 10.0
 KERNEL_SDS = 4.0  # the blur kernel is cut where the Gaussian is below exp(-8)
 MAX_CACHED_BLURS = 64
+MAX_CACHED_CHANNELS = 64
 # cells below this fraction of the most probable one are dropped (set to exactly 0): they
 # cannot move the mean at the precision reported, and skipping them makes a scan cost in
 # proportion to the posterior's extent (~10 % of a walk site's cells) instead of the site's
@@ -190,10 +191,9 @@ class GridFilter:
         self.log10_d = np.log10(np.maximum(dist, NEAR_FIELD_M)).astype(np.float32)
         # the calibration recordings' residual map, added to each AP's model mean per cell
         self._map = None if radio_map is None else radio_map.correction(self.grid.points)
-        self._slope: np.ndarray | None = None  # slopes of the last scan, and slope * log10_d
-        self._slope_log_d = self.log10_d
-        self._channels: bytes | None = None  # the last scan's frequencies, and their constants
-        self._const: np.ndarray | None = None
+        # per channel set: the constants and slope * log10 d (shared between equal slopes)
+        self._by_channels: dict[bytes | None, tuple[np.ndarray, np.ndarray]] = {}
+        self._by_slope: dict[bytes, np.ndarray] = {}
         # blur matrices (y, x) and their reach in cells, by sd in 1/100 cells
         self._blur: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
         self.sigma = np.asarray(link.sigma_db, dtype=float)  # (n,)
@@ -284,38 +284,44 @@ class GridFilter:
         return (int(rows[0]), int(rows[-1])), (int(cols[0]), int(cols[-1]))
 
     # -- correction --------------------------------------------------------------------
-    def _constants(self, freq_hz) -> np.ndarray:
-        """``Ptx + Gtx + Grx - intercept`` per AP at this scan's channels; the slopes times
-        the log-distances are kept for the last channels seen (scans rarely change them)."""
+    def _constants(self, freq_hz) -> tuple[np.ndarray, np.ndarray]:
+        """``Ptx + Gtx + Grx - intercept`` per AP at this scan's channels, and the slopes times
+        the log-distances (minus the radio map) per AP and cell, by channel set: the set changes
+        whenever an AP comes or goes (unheard = NaN), but a walk visits only a few."""
         key = None if freq_hz is None else np.asarray(freq_hz, dtype=float).tobytes()
-        if key != self._channels or self._const is None:
+        cached = self._by_channels.get(key)
+        if cached is None:
             n = len(self.sigma)
             intercept, slope = self.link.coefficients(self.link.frequencies_mhz(
                 None if freq_hz is None else np.asarray(freq_hz, dtype=float)[None], (1, n)))
-            self._const = self.link.budget_db - intercept[0]
-            if self._slope is None or not np.array_equal(slope[0], self._slope):
-                self._slope = slope[0].copy()
-                slope_log_d = self._slope[:, None] * self.log10_d
+            if len(self._by_channels) >= MAX_CACHED_CHANNELS:
+                self._by_channels.clear()
+                self._by_slope.clear()
+            slope_key = slope[0].tobytes()
+            if slope_key not in self._by_slope:
+                slope_log_d = slope[0][:, None] * self.log10_d
                 if self._map is not None:  # mu = const - slope log10 d + map
                     slope_log_d -= self._map
-                self._slope_log_d = slope_log_d.astype(np.float32)
-            self._channels = key
-        return self._const
+                self._by_slope[slope_key] = slope_log_d.astype(np.float32)
+            cached = (self.link.budget_db - intercept[0], self._by_slope[slope_key])
+            self._by_channels[key] = cached
+        return cached
 
     def log_likelihood(self, rssi: np.ndarray, freq_hz=None, cells: np.ndarray | None = None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Log-likelihood of one scan at ``cells`` (indices; None = all), and the offset's
         posterior mean and variance given each of them (profiled against its prior)."""
-        const = self._constants(freq_hz)  # mu_j(cell) = const_j - slope_j log10 d
-        heard = np.flatnonzero(np.isfinite(rssi))
+        const, slope_log_d = self._constants(freq_hz)  # mu_j = const_j - slope_j log10 d
+        finite = np.isfinite(rssi)
+        heard = np.flatnonzero(finite)
         at = slice(None) if cells is None else cells
-        slope_log_d = self._slope_log_d[:, at]
         b, v = self.cell_offset[at], self.cell_offset_var[at]
         ll = np.zeros(len(b), dtype=np.float32)
         if len(heard):
             w = (1.0 / np.square(self.sigma[heard])).astype(np.float32)
             # residual before the offset: rssi - mu = rssi - const + slope log10 d
-            r = (rssi[heard] - const[heard]).astype(np.float32)[:, None] + slope_log_d[heard]
+            r = (rssi[heard] - const[heard]).astype(np.float32)[:, None]
+            r = r + (slope_log_d[heard] if cells is None else slope_log_d[heard[:, None], cells])
             if self.offset_var0 > 0:
                 prior_b, prior_v = b, v
                 info = 1.0 / prior_v + w.sum()
@@ -328,9 +334,9 @@ class GridFilter:
             # cell and AP (the product in float64 cannot overflow for any plausible residual)
             e2 += 1.0
             ll -= 0.5 * (self.nu + 1.0) * np.log(np.prod(e2, axis=0, dtype=np.float64))
-        unheard = np.flatnonzero(~np.isfinite(rssi))
+        unheard = np.flatnonzero(~finite)
         if self.use_silence and len(unheard) and math.isfinite(self.sensitivity):
-            mu = const[unheard, None] - slope_log_d[unheard]
+            mu = const[unheard, None] - slope_log_d[unheard][:, at]
             z = (self.sensitivity - mu - b) / self.sigma[unheard, None]
             miss = self.miss_probability()[unheard, None]
             ll += np.log(miss + (1.0 - miss) * normal_cdf(z)).sum(axis=0)
