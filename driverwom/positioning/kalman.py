@@ -129,12 +129,17 @@ class ConstantVelocityKF(_CVBase):
                          max_rejects, v0_ms)
         self.kf.H = H_POS
         self.r_m, self.r_floor_m = r_m, r_floor_m
+        self._r_default = np.eye(2) * r_m**2  # built once: _R runs on every fix
+        self._r_floor = np.eye(2) * r_floor_m**2
 
     def _R(self, R) -> np.ndarray:
         """A fix's own covariance plus a floor (model bias the solver cannot see), else r_m."""
-        if R is None or not np.all(np.isfinite(R)):
-            return np.eye(2) * self.r_m**2
-        return np.asarray(R, dtype=float)[:2, :2] + np.eye(2) * self.r_floor_m**2
+        if R is None:
+            return self._r_default
+        R = np.asarray(R, dtype=float)
+        if not np.isfinite(R).all():
+            return self._r_default
+        return R[:2, :2] + self._r_floor
 
     def update(self, t: float, z=None, R=None) -> tuple[np.ndarray, np.ndarray]:
         """One scan at time t (s): a fix z (2,) with covariance R (2, 2), or None for
