@@ -13,7 +13,9 @@ stages need beyond it is optional and additive:
 * per AP: ``<Freq>`` (channel centre, Hz, as in listing B.1), ``<Floors>`` (floors/walls between
   AP and the usual receiver area, ITU n), ``<PathLoss model=... exponent=... d0=... pl0=...
   sigma=.../>`` (fitted by ``driverwom calibrate``).
-* site level: ``<Receiver gain="2" offset_sd="4"/>`` (GainRx, dBi; how much whole recordings'
+* site level: ``<PathLoss model="log-distance" .../>`` (one fit for every AP, written by
+  ``calibrate`` next to the per-AP ones: the ``log-distance-global`` model),
+  ``<Receiver gain="2" offset_sd="4"/>`` (GainRx, dBi; how much whole recordings'
   RSSI levels differ, dB, measured by ``calibrate``), ``<RadioMap file="site.radiomap.csv"/>``
   (the path-loss model's residual map learnt by ``calibrate``, relative to the config),
   ``<Walls>`` of ``<Wall x1 y1 x2 y2
@@ -104,6 +106,7 @@ class SiteConfig:
     rx_gain_dbi: float = DEFAULT_RX_GAIN_DBI
     rx_offset_sd_db: float | None = None
     radio_map: str | None = None  # path of the residual radio map (CSV)
+    pathloss: PathLossParams | None = None  # the site-wide fit (root <PathLoss>), if any
     walls: tuple[Wall, ...] = ()
     zones: tuple[Zone, ...] = ()
     places: tuple[Place, ...] = ()
@@ -211,6 +214,7 @@ class _Parser:
             rx_gain_dbi=rx_gain,
             rx_offset_sd_db=rx_offset_sd,
             radio_map=self.radio_map(root.find("RadioMap")),
+            pathloss=self.site_pathloss(root.find("PathLoss")),
             walls=tuple(self.wall(w) for w in root.iterfind("Walls/Wall")),
             zones=tuple(self.zone(z) for z in root.iterfind("Zones/Zone")),
             places=tuple(self.place(p) for p in root.iterfind("Places/Place")),
@@ -276,6 +280,13 @@ class _Parser:
         if not name:
             raise self.fail(node, "RadioMap @file", "missing attribute")
         return str(Path(self.path).parent / name)
+
+    def site_pathloss(self, node: etree._Element | None) -> PathLossParams | None:
+        params = None if node is None else self.pathloss(node, "AP-config")
+        if params is not None and params.model not in (None, "log-distance"):
+            raise self.fail(node, "AP-config <PathLoss> @model",
+                            f"{params.model!r}: the site-wide fit is log-distance")
+        return params
 
     def pathloss(self, node: etree._Element | None, label: str) -> PathLossParams:
         if node is None:

@@ -75,6 +75,18 @@ def test_pathloss_extension_is_read() -> None:
     assert (pl.model, pl.exponent, pl.d0, pl.pl0, pl.sigma) == ("log-distance", 2.7, 1, 41.5, 5)
 
 
+def test_site_wide_pathloss_is_read_and_must_be_log_distance() -> None:
+    site = b'\n<PathLoss model="log-distance" exponent="2.4" d0="1" pl0="38" sigma="6"/>'
+    data = ap_xml().replace(b"</AP-config>", site + b"</AP-config>")
+    pl = parse_config(data).pathloss
+    assert (pl.exponent, pl.pl0, pl.sigma) == (2.4, 38, 6)
+    assert parse_config(ap_xml()).pathloss is None
+    err = error_of(data.replace(b'"log-distance" exponent', b'"itu" exponent'))
+    assert (err.field, err.problem) == ("AP-config <PathLoss> @model",
+                                        "'itu': the site-wide fit is log-distance")
+    assert err.line == data.count(b"\n", 0, data.index(b"<PathLoss")) + 1
+
+
 def test_mac_normalisation() -> None:
     assert normalize_mac("00-07-0e-15-a4-90") == "00:07:0E:15:A4:90"
     assert normalize_mac("00:07:0E:15:A4") is None

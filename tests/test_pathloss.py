@@ -1,6 +1,7 @@
 """Path-loss models against the report's equations 3.1-3.3 and tables 3.3/3.4, with literal
 numbers worked by hand, and the distance statistics the solvers rely on."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -8,8 +9,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from driverwom.config import parse_config
+from driverwom.config import PathLossParams, parse_config
 from driverwom.positioning.pathloss import (
+    GLOBAL_MODEL,
     MODELS,
     ITUIndoor,
     LinkBudget,
@@ -45,6 +47,17 @@ def test_eq_3_1_link_loss(site):
     a, b = site.aps[0], site.aps[1]
     assert link_loss_db(a, 1.0, -60.0) == pytest.approx(20 + 2 + 1 + 60)
     np.testing.assert_allclose(link_loss_db(b, 1.0, np.array([-50.0, -70.0])), [69.0, 89.0])
+
+
+def test_global_model_is_the_site_wide_fit_for_every_ap(site):
+    # without a site-wide fit it is the per-AP log-distance model (B keeps its own 2.2)
+    assert model_for(site.aps[1], site, GLOBAL_MODEL) == model_for(site.aps[1], site,
+                                                                   "log-distance")
+    fitted = dataclasses.replace(site, pathloss=PathLossParams("log-distance", 2.6, 1.0, 37.0,
+                                                                5.0))
+    models = [model_for(ap, fitted, GLOBAL_MODEL) for ap in fitted.aps]
+    assert all(m == LogDistance(exponent=2.6, d0=1.0, pl0=37.0, sigma_db=5.0) for m in models)
+    assert model_for(fitted.aps[1], fitted, "log-distance").exponent == 2.2  # per-AP unchanged
 
 
 def test_itu_2437mhz_office_n30_at_10m():

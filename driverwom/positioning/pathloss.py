@@ -7,6 +7,10 @@ Both models of the report have the same shape, ``L = intercept(f) + slope * log1
 * ITU indoor (eq. 3.2): ``L = 20 log10(f) + N log10(d) + Pf(n) - 28``, slope ``N``;
 * log-distance (eq. 3.3b): ``L = PL(d0) + 10 N log10(d/d0)``, slope ``10 N``.
 
+``log-distance-global`` (``GLOBAL_MODEL``) is log-distance with one fit for all APs (the
+site-wide ``<PathLoss>`` that ``calibrate`` writes): fewer parameters to get wrong where the
+calibration recordings saw each AP from only part of the site.
+
 That shared shape is what the rest of the engine leans on: a Gaussian error of ``sigma_db`` in
 ``L`` (log-normal shadowing, the ``X_g`` of eq. 3.3b) is a Gaussian error of
 ``sigma_db * ln(10) / slope`` in ``ln(d)``, so distance uncertainties, the RSSI-domain maximum
@@ -199,7 +203,11 @@ class LogDistance(LogLinearModel):
         return pl0 - 10.0 * self.exponent * math.log10(self.d0)
 
 
-MODELS: dict[str, type] = {"itu": ITUIndoor, "log-distance": LogDistance}
+GLOBAL_MODEL = "log-distance-global"
+CALIBRATED_MODELS = ("log-distance", GLOBAL_MODEL)  # what ``calibrate`` fits
+MODELS: dict[str, type] = {
+    "itu": ITUIndoor, "log-distance": LogDistance, GLOBAL_MODEL: LogDistance,
+}
 
 
 def link_loss_db(ap: AccessPoint, rx_gain_dbi: float, rssi_dbm):
@@ -207,9 +215,15 @@ def link_loss_db(ap: AccessPoint, rx_gain_dbi: float, rssi_dbm):
     return ap.power_dbm + ap.gain_dbi + rx_gain_dbi - np.asarray(rssi_dbm, dtype=float)
 
 
-def _params_for(ap: AccessPoint, name: str) -> PathLossParams:
+def _params_for(ap: AccessPoint, site: SiteConfig, name: str) -> PathLossParams:
     """An AP's fitted parameters belong to the model they were fitted for: they apply when the
-    config names no model or the same one, never to a different model."""
+    config names no model or the same one, never to a different model. ``GLOBAL_MODEL`` is
+    log-distance with the site-wide fit for every AP; a site without one keeps its per-AP
+    log-distance parameters (so a hand-written config means what it says)."""
+    if name == GLOBAL_MODEL:
+        if site.pathloss is not None:
+            return site.pathloss
+        name = "log-distance"
     p = ap.pathloss
     return p if p.model in (None, name) else PathLossParams()
 
@@ -225,7 +239,7 @@ def model_for(ap: AccessPoint, site: SiteConfig, name: str | None = None) -> Log
     name = name or ap.pathloss.model or "itu"
     if name not in MODELS:
         raise ValueError(f"unknown path-loss model {name!r}, expected one of {tuple(MODELS)}")
-    p = _params_for(ap, name)
+    p = _params_for(ap, site, name)
     sigma = DEFAULT_SIGMA_DB if p.sigma is None else p.sigma
     if name == "itu":
         model = ITUIndoor(
