@@ -151,9 +151,12 @@ def test_written_config_loads_and_keeps_every_original_field(tmp_path):
         assert new.pathloss.model == "log-distance" and new.pathloss.d0 == 1.0
         assert new.pathloss.exponent == pytest.approx(fit.exponent, abs=1e-3)
         assert new.pathloss.pl0 == pytest.approx(fit.pl0, abs=1e-3)
+    assert config.pathloss is None  # the site-wide fit: the log-distance-global model's
+    assert again.pathloss.exponent == pytest.approx(result.pooled.exponent, abs=1e-3)
+    assert again.pathloss.sigma == pytest.approx(result.pooled.sigma, abs=1e-3)
     # calibrating the calibrated file replaces <PathLoss>, never duplicates it
     write_calibrated_config(out, result, tmp_path / "twice.xml")
-    assert (tmp_path / "twice.xml").read_text().count("<PathLoss") == len(config.aps)
+    assert (tmp_path / "twice.xml").read_text().count("<PathLoss") == len(config.aps) + 1
 
 
 def test_cli_prints_fit_per_ap_and_writes_config(tmp_path):

@@ -77,16 +77,11 @@ class Calibration:
     offset_sd_db: float | None = None  # receiver offset spread between recordings (dB)
 
     def apply(self, config: SiteConfig) -> SiteConfig:
-        """``config`` with every AP's path loss replaced by its fit."""
+        """``config`` with every AP's path loss replaced by its fit and the pooled fit as the
+        site-wide one (the ``log-distance-global`` model)."""
         fits = {f.mac: f for f in self.aps}
         aps = tuple(dataclasses.replace(ap, pathloss=fits[ap.mac].params()) for ap in config.aps)
-        return dataclasses.replace(config, aps=aps)
-
-    def apply_pooled(self, config: SiteConfig) -> SiteConfig:
-        """``config`` with one pooled log-distance fit for every AP (the baseline's view)."""
-        params = self.pooled.params()
-        aps = tuple(dataclasses.replace(ap, pathloss=params) for ap in config.aps)
-        return dataclasses.replace(config, aps=aps)
+        return dataclasses.replace(config, aps=aps, pathloss=self.pooled.params())
 
 
 @dataclass(frozen=True)
@@ -196,49 +191,56 @@ def _format(value: float) -> str:
 def write_calibrated_config(source: str | Path, calibration: Calibration, target: str | Path,
                             radio_map_file: str | None = None) -> None:
     """Copy ``source`` (comments, order, unknown elements and all) with each ``<AP>``'s
-    ``<PathLoss>`` replaced by its fit, the measured offset spread on ``<Receiver>`` and
-    ``<RadioMap file=...>`` naming ``radio_map_file`` (relative to ``target``)."""
+    ``<PathLoss>`` replaced by its fit, the pooled fit as the site's own ``<PathLoss>``, the
+    measured offset spread on ``<Receiver>`` and ``<RadioMap file=...>`` naming
+    ``radio_map_file`` (relative to ``target``; an old one is dropped when None)."""
     parser = etree.XMLParser(remove_blank_text=False, resolve_entities=False, no_network=True)
     try:
         tree = etree.parse(str(source), parser)
     except (OSError, etree.XMLSyntaxError) as err:
         raise DriverWomError(f"cannot re-read config {source}: {err}") from None
     fits = {f.mac: f for f in calibration.aps}
-    for node in tree.getroot().iterfind("AP"):
-        fit = fits.get(normalize_mac(node.findtext("ID") or "") or "")
-        if fit is None:
-            continue
-        element = etree.Element("PathLoss", {
-            "model": "log-distance", "exponent": _format(fit.exponent), "d0": _format(D0_M),
-            "pl0": _format(fit.pl0), "sigma": _format(fit.sigma),
-        })
-        previous = node.findall("PathLoss")
-        for extra in previous[1:]:
-            node.remove(extra)
-        if previous:  # in place, keeping the file's layout
-            element.tail = previous[0].tail
-            node.replace(previous[0], element)
-        elif len(node):
-            last = node[-1]
-            element.tail, last.tail = last.tail, node.text
-            node.append(element)
-        else:
-            node.append(element)
     root = tree.getroot()
+    for node in root.iterfind("AP"):
+        fit = fits.get(normalize_mac(node.findtext("ID") or "") or "")
+        if fit is not None:
+            _put_pathloss(node, fit)
+    _put_pathloss(root, calibration.pooled)
     if calibration.offset_sd_db is not None:
         receiver = root.find("Receiver")
         if receiver is None:
             receiver = _append(root, "Receiver")
         receiver.set("offset_sd", _format(calibration.offset_sd_db))
+    for old in root.findall("RadioMap"):
+        root.remove(old)
     if radio_map_file is not None:
-        for old in root.findall("RadioMap"):
-            root.remove(old)
         _append(root, "RadioMap").set("file", radio_map_file)
     try:
         with open(target, "wb") as out:
             out.write(_serialize(tree))
     except OSError as err:
         raise DriverWomError(f"cannot write {target}: {err.strerror}") from None
+
+
+def _put_pathloss(node: etree._Element, fit: ApFit) -> None:
+    """``node``'s (an ``<AP>``'s or the root's) ``<PathLoss>`` set to ``fit``, in place of an
+    old one so the file keeps its layout."""
+    element = etree.Element("PathLoss", {
+        "model": "log-distance", "exponent": _format(fit.exponent), "d0": _format(D0_M),
+        "pl0": _format(fit.pl0), "sigma": _format(fit.sigma),
+    })
+    previous = node.findall("PathLoss")
+    for extra in previous[1:]:
+        node.remove(extra)
+    if previous:
+        element.tail = previous[0].tail
+        node.replace(previous[0], element)
+    elif len(node):
+        last = node[-1]
+        element.tail, last.tail = last.tail, node.text
+        node.append(element)
+    else:
+        node.append(element)
 
 
 def _append(parent: etree._Element, tag: str) -> etree._Element:
