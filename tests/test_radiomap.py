@@ -17,7 +17,7 @@ from driverwom.positioning.dataset import Recording
 from driverwom.positioning.engine import Engine
 from driverwom.positioning.grid import GridFilter
 from driverwom.positioning.pathloss import LinkBudget
-from driverwom.positioning.radiomap import PRIOR_WEIGHT, RadioMap
+from driverwom.positioning.radiomap import PRIOR_WEIGHT, RadioMap, learn
 from driverwom.scan import Reading, Scan
 from driverwom.sim import write_truth_csv
 
@@ -151,3 +151,43 @@ def test_config_extensions_are_checked(xml: bytes, message: str) -> None:
             b"<AntenneGain>2</AntenneGain><Power>20</Power></AP>" + xml + b"</AP-config>")
     with pytest.raises(ConfigError, match=message):
         parse_config(data, "s.xml")
+
+
+def _points(link, anchors, rng, shadowing) -> list[Recording]:
+    """Static survey points 3 m apart reading the bare model plus ``shadowing(xy)`` (dB per
+    AP), 40 scans each with 1 dB of fading."""
+    recs = []
+    for x in np.arange(2.0, 19.0, 3.0):
+        for y in (2.0, 6.0, 10.0):
+            d = np.linalg.norm(anchors[:, :2] - [x, y], axis=1)
+            level = np.array([link.budget_db[j] - link.models[j].loss_db(d[j], 2437.0)
+                              for j in range(len(APS))]) + shadowing()
+            rssi = level + rng.normal(0, 1.0, (40, len(APS)))
+            recs.append(Recording(f"p{x:g}_{y:g}.csv", np.arange(40) * 0.1, rssi,
+                                  np.full_like(rssi, 2437e6),
+                                  np.tile([x, y, 0.0], (40, 1)), static=True))
+    return recs
+
+
+def test_learn_keeps_a_map_that_predicts_left_out_recordings(parts) -> None:
+    """Walks over the same ground with the same bias: each walk's map helps the others."""
+    _, link, anchors = parts
+    walks = [survey(link, anchors, x_max=19.0, seed=s) for s in range(3)]
+    kept = learn(link, walks)
+    assert kept is not None and kept.points.shape[0] > 0
+
+
+def test_learn_drops_a_map_of_independent_shadowing(parts) -> None:
+    """Survey points each with their own strong shadowing (uncorrelated 3 m apart): the map
+    of the others only pulls positions towards them, so it is mostly not kept (the test is
+    itself an estimate from 18 points: one site in six may tip the other way)."""
+    _, link, anchors = parts
+    dropped = 0
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        points = _points(link, anchors, rng, lambda rng=rng: rng.normal(0, 6.0, len(APS)))
+        dropped += learn(link, points) is None
+    assert dropped >= 4
+    # the same points with no shadowing of their own beyond the shared model: nothing to
+    # learn either way, and a single recording cannot be left out: the map is kept
+    assert learn(link, [survey(link, anchors)]) is not None

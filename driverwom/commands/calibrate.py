@@ -9,11 +9,12 @@ import click
 from ..cli import UserError
 from ..config import load_config
 from ..errors import DriverWomError
+from ..positioning import DEFAULT_MODEL
 from ..positioning.calibrate import calibrate as fit_site
 from ..positioning.calibrate import format_fits, write_calibrated_config
 from ..positioning.dataset import load_recordings
 from ..positioning.pathloss import LinkBudget
-from ..positioning.radiomap import RadioMap
+from ..positioning.radiomap import learn
 
 
 @click.command("calibrate")
@@ -32,10 +33,16 @@ def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> Non
         loaded = load_recordings(config, recordings)
         result = fit_site(config, loaded)
         radio_map = Path(output).with_suffix(".radiomap.csv")
-        link = LinkBudget(result.apply(config), "log-distance")
-        RadioMap.from_recordings(link, loaded).save_csv(radio_map, config.macs())
-        write_calibrated_config(config_path, result, output, radio_map.name)
+        learnt = learn(LinkBudget(result.apply(config), DEFAULT_MODEL), loaded)
+        if learnt is not None:
+            learnt.save_csv(radio_map, config.macs())
+        write_calibrated_config(config_path, result, output,
+                                radio_map.name if learnt is not None else None)
     except DriverWomError as error:
         raise UserError(error) from None
     click.echo(format_fits(result))
-    click.echo(f"wrote {output} and its radio map {radio_map}")
+    if learnt is not None:
+        click.echo(f"wrote {output} and its radio map {radio_map}")
+    else:
+        click.echo(f"wrote {output}; no radio map: left out in turn, each recording's residuals "
+                   "were predicted worse by the others' map than by the model alone")

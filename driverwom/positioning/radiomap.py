@@ -38,6 +38,10 @@ LENGTH_M = 2.0
 PRIOR_WEIGHT = 1.0
 BIN_M = 0.5
 CSV_HEADER = ("x", "y", "mac", "residual_db")
+CV_SCANS = 30  # scans of each held-out recording that decide whether the map is kept
+CV_CELL_M = 1.0  # the map test's candidate positions: a comparison of metre-scale errors
+CV_MAX_CELLS = 1500
+CV_MARGIN_M = 3.0
 
 
 @dataclass(frozen=True)
@@ -53,21 +57,13 @@ class RadioMap:
     def from_recordings(cls, link: LinkBudget, recordings: Sequence) -> RadioMap:
         """From ``dataset.Recording``s (rssi (m, n), freq, truth (m, 3)), residuals against
         ``link``'s model at its site's APs."""
-        xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
-        bins: dict[tuple[int, int], list[np.ndarray]] = {}
-        for rec in recordings:
-            d = np.linalg.norm(rec.truth[:, None, :2] - xy[None], axis=2)
-            intercept, slope = link.coefficients(link.frequencies_mhz(rec.freq, rec.rssi.shape))
-            mu = link.budget_db - (intercept + slope * np.log10(np.maximum(d, NEAR_FIELD_M)))
-            residual = rec.rssi - mu
-            if not np.isfinite(residual).any():
-                continue
-            residual -= np.nanmean(residual)  # the recording's receiver offset
-            keys = np.round(rec.truth[:, :2] / BIN_M).astype(int)
-            for key, row in zip(map(tuple, keys), residual, strict=True):
-                bins.setdefault(key, []).append(row)
+        return cls._from_bins(_merged(_residual_bins(link, rec) for rec in recordings),
+                              len(link.site.aps))
+
+    @classmethod
+    def _from_bins(cls, bins: dict[tuple[int, int], list[np.ndarray]], n: int) -> RadioMap:
         if not bins:
-            return cls(np.zeros((0, 2)), np.zeros((len(xy), 0)))
+            return cls(np.zeros((0, 2)), np.zeros((n, 0)))
         points = np.array(list(bins), dtype=float) * BIN_M
         with warnings.catch_warnings():  # an AP never heard in a bin is NaN there: intended
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -124,3 +120,89 @@ class RadioMap:
             residual[j, k] = r
         points = np.array(list(cells), dtype=float).reshape(-1, 2)
         return cls(points, residual, length_m)
+
+
+def _residual_bins(link: LinkBudget, rec) -> dict[tuple[int, int], list[np.ndarray]]:
+    """One recording's residuals (its own receiver offset removed), per ``BIN_M`` bin of the
+    truth."""
+    xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
+    d = np.linalg.norm(rec.truth[:, None, :2] - xy[None], axis=2)
+    intercept, slope = link.coefficients(link.frequencies_mhz(rec.freq, rec.rssi.shape))
+    mu = link.budget_db - (intercept + slope * np.log10(np.maximum(d, NEAR_FIELD_M)))
+    residual = rec.rssi - mu
+    bins: dict[tuple[int, int], list[np.ndarray]] = {}
+    if not np.isfinite(residual).any():
+        return bins
+    residual -= np.nanmean(residual)  # the recording's receiver offset
+    keys = np.round(rec.truth[:, :2] / BIN_M).astype(int)
+    for key, row in zip(map(tuple, keys), residual, strict=True):
+        bins.setdefault(key, []).append(row)
+    return bins
+
+
+def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
+    """The map of ``recordings``, if it is worth having: None when, leaving each recording out
+    in turn, positions computed with the map of the others come out worse than without it.
+
+    A map pays where the scored recordings (or the robot's runs) cover ground the calibration
+    covered and shadowing is correlated over the distance between them; on survey points a few
+    metres apart (each its own shadowing) it only pulls estimates towards the surveyed spots,
+    where its corrections are. That is a property of the site, so it is measured on the site's
+    own recordings, by what the map is for: positions. The test is a cheap stand-in for the
+    grid filter - the single-scan maximum-likelihood cell (receiver offset profiled out) of
+    ``CV_SCANS`` scans of each held-out recording - since only the comparison matters.
+    Residuals are the wrong test: they improve at surveyed spots, which is exactly the pull.
+    With a single recording nothing can be left out, and the map is kept."""
+    n = len(link.site.aps)
+    per_recording = [(rec, bins) for rec in recordings if (bins := _residual_bins(link, rec))]
+    full = RadioMap._from_bins(_merged(b for _, b in per_recording), n)
+    if len(per_recording) < 2:
+        return full
+    cells = _cells(link)
+    xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
+    d = np.linalg.norm(cells[None] - xy[:, None], axis=2)  # (n, c)
+    intercept, slope = link.coefficients(link.frequencies_mhz(None, (1, n)))
+    mu = link.budget_db[:, None] - (intercept.T + slope.T * np.log10(np.maximum(d, NEAR_FIELD_M)))
+    weight = 1.0 / np.square(link.sigma_db)
+    with_map = without = 0.0
+    for i, (rec, _) in enumerate(per_recording):
+        others = RadioMap._from_bins(_merged(b for j, (_, b) in enumerate(per_recording)
+                                             if j != i), n)
+        heard = np.isfinite(rec.rssi).sum(axis=1) >= 3
+        if not heard.any():
+            continue
+        pick = np.flatnonzero(heard)
+        pick = pick[np.linspace(0, len(pick) - 1, min(CV_SCANS, len(pick))).astype(int)]
+        rssi, truth = rec.rssi[pick], rec.truth[pick, :2]
+        without += _ml_errors(rssi, mu, weight, cells, truth).sum()
+        with_map += _ml_errors(rssi, mu + others.correction(cells), weight, cells, truth).sum()
+    return full if with_map < without else None
+
+
+def _merged(parts) -> dict[tuple[int, int], list[np.ndarray]]:
+    merged: dict[tuple[int, int], list[np.ndarray]] = {}
+    for bins in parts:
+        for key, rows in bins.items():
+            merged.setdefault(key, []).extend(rows)
+    return merged
+
+
+def _cells(link: LinkBudget) -> np.ndarray:
+    """Candidate positions for the map test: the APs' box plus ``CV_MARGIN_M``."""
+    xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
+    low, high = xy.min(axis=0) - CV_MARGIN_M, xy.max(axis=0) + CV_MARGIN_M
+    cell = max(CV_CELL_M, float(np.sqrt(np.prod(high - low) / CV_MAX_CELLS)))
+    gx, gy = np.meshgrid(np.arange(low[0], high[0], cell), np.arange(low[1], high[1], cell))
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def _ml_errors(rssi: np.ndarray, mu: np.ndarray, weight: np.ndarray, cells: np.ndarray,
+               truth: np.ndarray) -> np.ndarray:
+    """Horizontal errors of each scan's best cell: weighted least squares of ``rssi`` (s, n)
+    against ``mu`` (n, c) with a common offset per scan and cell profiled out."""
+    heard = np.isfinite(rssi)
+    w = np.where(heard, weight, 0.0)[:, :, None]  # (s, n, 1)
+    r = np.where(heard, rssi, 0.0)[:, :, None] - mu[None]  # (s, n, c)
+    offset = (w * r).sum(axis=1, keepdims=True) / w.sum(axis=1, keepdims=True)
+    cost = (w * np.square(r - offset)).sum(axis=1)  # (s, c)
+    return np.linalg.norm(cells[np.argmin(cost, axis=1)] - truth, axis=1)
