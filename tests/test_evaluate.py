@@ -212,6 +212,8 @@ def test_grid_rows_need_no_method_and_beat_raw_gauss_newton_on_the_sim(sim_evalu
     assert {c.method for c in grid_rows} == {"grid"} and ev.DEFAULT in grid_rows
     rows = {r.combination: r for r in sim_evaluation.aggregate()}
     default = rows[ev.DEFAULT]
-    raw = rows[ev.Combination(ev.DEFAULT.model, "gauss-newton", "raw")]
+    # uncalibrated (cv="none"), the global model is the config's per-AP log-distance
+    assert ev.DEFAULT.model == "log-distance-global"
+    raw = rows[ev.Combination("log-distance", "gauss-newton", "raw")]
     assert default.mean_m < raw.mean_m and default.p90_m < raw.p90_m
     assert default.failed <= 0.05 * default.n

@@ -12,7 +12,7 @@ imported when one is chosen or named here (``ConstantVelocityKF``, ``RssiEKF``,
 
 from importlib import import_module
 
-DEFAULT_MODEL = "log-distance"
+DEFAULT_MODEL = "log-distance-global"
 DEFAULT_METHOD = "grid"
 DEFAULT_FILTER = "bayes-grid"
 FIX_DEFAULT_METHOD = "gauss-newton"  # what a filter fed with fixes uses when told no method

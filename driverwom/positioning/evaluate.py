@@ -20,7 +20,8 @@ Counting, per row of ``n`` scans:
 Calibration never sees the recording it scores: ``calibrate_on`` recordings are fitted and left
 out of scoring, ``cv="leave-one-out"`` fits on all the others per recording, ``cv=K`` (k-fold)
 on the other folds. The ``baseline`` row is the plain method the issue sets as the bar: one
-pooled log-distance fit for all APs (same calibration data) plus unfiltered Gauss-Newton.
+pooled log-distance fit for all APs (``log-distance-global``, same calibration data) plus
+unfiltered Gauss-Newton; it needs calibration data (or a calibrated config).
 """
 
 from __future__ import annotations
@@ -48,9 +49,9 @@ from . import (
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
 from .filters import FILTERS, GRID_METHOD, RSSI_FILTERS
-from .radiomap import RadioMap
+from .radiomap import RadioMap, learn
 
-BASELINE_MODEL = "log-distance (global)"
+BASELINE_MODEL = pathloss.GLOBAL_MODEL
 BASELINE_METHOD = "gauss-newton"
 FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes
 DISTANCE_FILTERS = ("ekf-rssi",)  # filters fed with the distances (a method only starts them)
@@ -160,21 +161,27 @@ class Evaluation:
 
 
 def combinations() -> list[Combination]:
-    """Every model x method x filter the engine offers, the baseline first.
+    """The baseline and the default first, then appendix D's table for the report's two models
+    (ITU and per-AP log-distance) x every method x (raw, kalman), and the grid on every model.
 
     A filter that takes the distances rather than the fixes (``ekf-rssi``) uses a method only
     to start; its results barely depend on which, and it is among the costliest stages, so it
-    is run once, on the default model, started by ``FIX_DEFAULT_METHOD``. The RSSI filters
-    (``bayes-grid``) need no method: one row per model, method ``grid``."""
-    return [BASELINE] + [
+    is run once, on per-AP log-distance, started by ``FIX_DEFAULT_METHOD``. The RSSI filters
+    (``bayes-grid``) need no method: one row per model, method ``grid``. The global model
+    only appears in the baseline and its grid row: it is the per-AP model with fewer
+    parameters, and repeating the whole table for it would double the evaluation's cost."""
+    table = [
         Combination(model, method, filt)
-        for model in pathloss.MODELS for method in trilateration.METHODS
+        for model in ("itu", "log-distance") for method in trilateration.METHODS
         for filt in FILTERS
         if filt in ("raw", *FIX_FILTERS)
         or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD
-            and model == DEFAULT_MODEL)
-    ] + [Combination(model, GRID_METHOD, filt)
-         for model in pathloss.MODELS for filt in RSSI_FILTERS]
+            and model == "log-distance")
+    ]
+    grids = [Combination(model, GRID_METHOD, filt)
+             for model in pathloss.MODELS for filt in RSSI_FILTERS]
+    rest = [c for c in (*table, *grids) if c not in (BASELINE, DEFAULT)]
+    return [BASELINE, DEFAULT, *rest]
 
 
 def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -194,38 +201,36 @@ def _filtered(filt: str, rec: Recording, fixes: trilateration.BatchResult, ancho
 
 
 def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Combination],
-                       baseline_config: SiteConfig | None = None,
-                       grid_params: dict | None = None,
+                       offset_sd_db: float | None = None,
                        map_recordings: Sequence[Recording] = ()) -> list[Track]:
-    """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP parameters,
-    ``baseline_config`` the global fit (no baseline track without it), ``grid_params`` what
-    calibration measured for the grid filter (``offset_sd_db``), ``map_recordings`` the
-    calibration recordings the grid filter's radio map is learnt from (none: the config's
-    ``<RadioMap>``, if any)."""
+    """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP and global
+    parameters (no baseline track without a global fit), ``offset_sd_db`` the receiver offset
+    spread calibration measured (for the grid on the models it fitted), ``map_recordings`` the
+    calibration recordings the default model's grid learns its radio map from (none: the
+    config's ``<RadioMap>``, which ``calibrate`` learnt against ``DEFAULT_MODEL``). The map is
+    part of the default, as ``calibrate`` writes it; the other models' grid rows go without."""
     anchors = np.array([ap.position for ap in config.aps])
     tracks: list[Track] = []
     by_model: dict[str, list[Combination]] = {}
     for c in wanted:
+        if c == BASELINE and config.pathloss is None:
+            continue  # uncalibrated: there is no global fit to be the baseline
         by_model.setdefault(c.model, []).append(c)
     for model, combos in by_model.items():
-        if model == BASELINE_MODEL:
-            if baseline_config is None:
-                continue
-            site, model_name = baseline_config, "log-distance"
-        else:
-            site, model_name = config, model
-        link = pathloss.LinkBudget(site, model_name)
+        link = pathloss.LinkBudget(config, model)
         radio_map = None
-        if any(c.method == GRID_METHOD for c in combos):
+        if model == DEFAULT_MODEL and any(c.method == GRID_METHOD for c in combos):
             if map_recordings:
-                radio_map = RadioMap.from_recordings(link, map_recordings)
-            elif site.radio_map is not None:  # a config written by calibrate
-                radio_map = RadioMap.load_csv(site.radio_map, site.macs())
+                radio_map = learn(link, map_recordings)
+            elif config.radio_map is not None:
+                radio_map = RadioMap.load_csv(config.radio_map, config.macs())
         for c in combos:
             if c.method != GRID_METHOD:
                 continue
+            measured = offset_sd_db if model in pathloss.CALIBRATED_MODELS else None
             positions, _ = grid.grid_batch(link, anchors, rec.timestamps, rec.rssi, rec.freq,
-                                           radio_map=radio_map, **(grid_params or {}))
+                                           radio_map=radio_map,
+                                           offset_sd_db=grid.offset_prior_sd(measured))
             tracks.append(Track(combination=c, positions=positions,
                                 errors=horizontal_errors(positions, rec.truth),
                                 raw_positions=np.full_like(positions, np.nan)))
@@ -304,17 +309,15 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
     tasks = []
     for rec, train in calibration_plan(recordings, calibrate_on, cv):
         key = tuple(r.path for r in train)
-        scoring, baseline = config, None
+        scoring = config
         measured = config.rx_offset_sd_db  # a config written by calibrate
         if train:
             if key not in cache:
                 cache[key] = calibrate(config, train)
             scoring = cache[key].apply(config)
-            baseline = cache[key].apply_pooled(config)
             if cache[key].offset_sd_db is not None:
                 measured = cache[key].offset_sd_db
-        grid_params = {"offset_sd_db": grid.offset_prior_sd(measured)}
-        tasks.append((rec, key, scoring, baseline, grid_params, train))
+        tasks.append((rec, key, scoring, measured, train))
 
     def done(tracks: list[Track]) -> list[Track]:
         if progress:
@@ -325,14 +328,14 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
         longest_first = sorted(range(len(tasks)), key=lambda i: -len(tasks[i][0]))
         with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
             futures = {i: pool.submit(evaluate_recording, tasks[i][0], tasks[i][2], wanted,
-                                      tasks[i][3], tasks[i][4], tasks[i][5])
+                                      tasks[i][3], tasks[i][4])
                        for i in longest_first}
             for future in as_completed(futures.values()):
                 done(future.result())
             all_tracks = [futures[i].result() for i in range(len(tasks))]
     else:
-        all_tracks = [done(evaluate_recording(rec, scoring, wanted, baseline, params, train))
-                      for rec, _, scoring, baseline, params, train in tasks]
+        all_tracks = [done(evaluate_recording(rec, scoring, wanted, params, train))
+                      for rec, _, scoring, params, train in tasks]
     return Evaluation([RecordingResult(rec, key, tracks)
                        for (rec, key, *_), tracks in zip(tasks, all_tracks, strict=True)])
 
