@@ -109,24 +109,45 @@ def test_csv_round_trip_and_bad_files(parts, tmp_path: Path) -> None:
         RadioMap.load_csv(tmp_path / "other.csv", config.macs())
 
 
-def test_calibrate_writes_the_map_and_the_engine_uses_it(parts, tmp_path: Path) -> None:
-    config, link, anchors = parts
-    rec = survey(link, anchors, x_max=19.0)  # the whole floor: the fit cannot absorb the bias
+def _calibrate_cli(tmp_path: Path, config, recordings: list[Recording]):
+    """``driverwom calibrate`` on ``recordings`` written as CSV + truth files."""
     (tmp_path / "site.xml").write_bytes(
         b"<AP-config>" + b"".join(
             b"<AP><ID>00:00:00:00:00:%02X</ID><X>%g</X><Y>%g</Y><Z>0</Z>"
             b"<AntenneGain>2</AntenneGain><Power>20</Power><Freq>2437000000</Freq></AP>"
             % (i + 1, x, y) for i, (x, y) in enumerate(APS)) + b"</AP-config>")
-    with CsvWriter(load_config(tmp_path / "site.xml"), tmp_path / "walk.csv") as writer:
-        for t, r in zip(rec.timestamps, rec.rssi, strict=True):
-            writer.on_scan(Scan(1_700_000_000 + t, tuple(
-                Reading(m, float(round(v)), 2437000000)
-                for m, v in zip(config.macs(), r, strict=True))))
-    write_truth_csv(tmp_path / "walk.truth.csv",
-                    np.column_stack([1_700_000_000 + rec.timestamps, rec.truth]))
-    result = CliRunner().invoke(calibrate_command, [
-        "-c", str(tmp_path / "site.xml"), str(tmp_path / "walk.csv"),
-        "-o", str(tmp_path / "cal.xml")])
+    paths = []
+    for k, rec in enumerate(recordings):
+        path = tmp_path / f"rec{k}.csv"
+        with CsvWriter(load_config(tmp_path / "site.xml"), path) as writer:
+            for t, r in zip(rec.timestamps, rec.rssi, strict=True):
+                writer.on_scan(Scan(1_700_000_000 + t, tuple(
+                    Reading(m, float(round(v)), 2437000000)
+                    for m, v in zip(config.macs(), r, strict=True))))
+        times = 1_700_000_000 + rec.timestamps[:1 if rec.static else None]
+        write_truth_csv(path.with_suffix(".truth.csv"),
+                        np.column_stack([times, rec.truth[:len(times)]]))
+        paths.append(str(path))
+    return CliRunner().invoke(calibrate_command, [
+        "-c", str(tmp_path / "site.xml"), *paths, "-o", str(tmp_path / "cal.xml")])
+
+
+def test_calibrate_writes_no_map_where_it_does_not_help(parts, tmp_path: Path) -> None:
+    config, link, anchors = parts
+    rng = np.random.default_rng(0)
+    points = _points(link, anchors, rng, lambda: rng.normal(0, 6.0, len(APS)))
+    assert learn(link, points) is None
+    result = _calibrate_cli(tmp_path, config, points)
+    assert result.exit_code == 0, result.output
+    assert "no radio map" in result.output
+    assert load_config(tmp_path / "cal.xml").radio_map is None
+    assert not (tmp_path / "cal.radiomap.csv").exists()
+
+
+def test_calibrate_writes_the_map_and_the_engine_uses_it(parts, tmp_path: Path) -> None:
+    config, link, anchors = parts
+    rec = survey(link, anchors, x_max=19.0)  # the whole floor: the fit cannot absorb the bias
+    result = _calibrate_cli(tmp_path, config, [rec])
     assert result.exit_code == 0, result.output
     calibrated = load_config(tmp_path / "cal.xml")
     assert calibrated.radio_map == str(tmp_path / "cal.radiomap.csv")

@@ -44,5 +44,5 @@ def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> Non
     if learnt is not None:
         click.echo(f"wrote {output} and its radio map {radio_map}")
     else:
-        click.echo(f"wrote {output}; no radio map: left out in turn, each recording's residuals "
-                   "were predicted worse by the others' map than by the model alone")
+        click.echo(f"wrote {output}; no radio map: left out in turn, the recordings were "
+                   "positioned worse with the others' map than without it")
