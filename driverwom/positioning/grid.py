@@ -55,7 +55,7 @@ Constants, and where they come from (none was fitted to a dataset):
   its best estimate (it only decreases as weaker readings arrive).
 * grid: ``CELL_M = 0.25`` m (below the metre-scale errors RSSI allows, so it costs no
   accuracy), coarser when the site would need more than ``MAX_CELLS`` (2500 cells: 0.6 m on
-  a 40 x 15 m site plus margin, ~0.5 ms a scan with 8 APs on a slow 2-core box); margin
+  a 40 x 15 m site plus margin, ~0.6-0.75 ms a scan with 8 APs on a loaded 2-core box); margin
   ``max(MARGIN_M, MARGIN_FRACTION x the box's diagonal)`` around the APs' box, since a receiver
   is often outside the APs' hull (APs along the walls of a wider floor).
 
