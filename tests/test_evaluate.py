@@ -206,10 +206,10 @@ def test_worker_processes_give_the_same_results(sim_dir):
 
 def test_grid_rows_need_no_method_and_beat_raw_gauss_newton_on_the_sim(sim_evaluation):
     """The default (grid Bayes filter) on the simulated floor 8, a site none of its constants
-    came from: one row per model with method "grid", and better than unfiltered Gauss-Newton
-    on the same model."""
+    came from: the one grid row, method "grid", and better than unfiltered Gauss-Newton on
+    the same model."""
     grid_rows = [c for c in ev.combinations() if c.filter == "bayes-grid"]
-    assert {c.method for c in grid_rows} == {"grid"} and ev.DEFAULT in grid_rows
+    assert grid_rows == [ev.DEFAULT] and ev.DEFAULT.method == "grid"
     rows = {r.combination: r for r in sim_evaluation.aggregate()}
     default = rows[ev.DEFAULT]
     # uncalibrated (cv="none"), the global model is the config's per-AP log-distance

@@ -48,7 +48,7 @@ from . import (
 )
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
-from .filters import FILTERS, GRID_METHOD, RSSI_FILTERS
+from .filters import FILTERS, GRID_METHOD
 from .radiomap import RadioMap, learn
 
 BASELINE_MODEL = pathloss.GLOBAL_MODEL
@@ -162,14 +162,14 @@ class Evaluation:
 
 def combinations() -> list[Combination]:
     """The baseline and the default first, then appendix D's table for the report's two models
-    (ITU and per-AP log-distance) x every method x (raw, kalman), and the grid on every model.
+    (ITU and per-AP log-distance) x every method x (raw, kalman).
 
     A filter that takes the distances rather than the fixes (``ekf-rssi``) uses a method only
     to start; its results barely depend on which, and it is among the costliest stages, so it
-    is run once, on per-AP log-distance, started by ``FIX_DEFAULT_METHOD``. The RSSI filters
-    (``bayes-grid``) need no method: one row per model, method ``grid``. The global model
-    only appears in the baseline and its grid row: it is the per-AP model with fewer
-    parameters, and repeating the whole table for it would double the evaluation's cost."""
+    is run once, on per-AP log-distance, started by ``FIX_DEFAULT_METHOD``. The grid filter
+    (``bayes-grid``, method ``grid``) is the costliest row of all, so it runs on the default
+    model only (``evaluate(wanted=...)`` scores it on the others). The global model appears
+    only in the baseline and the default: repeating the table for it would double the cost."""
     table = [
         Combination(model, method, filt)
         for model in ("itu", "log-distance") for method in trilateration.METHODS
@@ -178,10 +178,7 @@ def combinations() -> list[Combination]:
         or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD
             and model == "log-distance")
     ]
-    grids = [Combination(model, GRID_METHOD, filt)
-             for model in pathloss.MODELS for filt in RSSI_FILTERS]
-    rest = [c for c in (*table, *grids) if c not in (BASELINE, DEFAULT)]
-    return [BASELINE, DEFAULT, *rest]
+    return [BASELINE, DEFAULT, *(c for c in table if c not in (BASELINE, DEFAULT))]
 
 
 def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
