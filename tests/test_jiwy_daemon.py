@@ -211,10 +211,10 @@ class _Counters:
 def _status_thread(loop: _Counters, max_missed: float = 0.05):
     from types import SimpleNamespace
 
-    from driverwom.jiwy.daemon import StatusThread
+    from driverwom.jiwy.daemon import ServiceThread
 
-    return StatusThread(SimpleNamespace(loop=loop), None, None, {}, None, 5.0, max_missed,
-                        threading.Event(), None)
+    return ServiceThread(SimpleNamespace(loop=loop), None, None, None, None, {}, None, 5.0,
+                         max_missed, threading.Event(), None)
 
 
 def test_watchdog_is_fed_only_while_the_loop_ticks_and_keeps_its_deadlines():

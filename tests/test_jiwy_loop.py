@@ -3,11 +3,21 @@
 from __future__ import annotations
 
 import itertools
+import math
+import sys
 import time
 
 import pytest
 
-from driverwom.jiwy.loop import BIN_US, FixedRateLoop, percentiles_us, sparse_histogram
+from driverwom.jiwy.loop import (
+    BIN_US,
+    HOLD_SWITCH_INTERVAL_S,
+    QUIET_AFTER_S,
+    QUIET_GUARD_S,
+    FixedRateLoop,
+    percentiles_us,
+    sparse_histogram,
+)
 
 
 def test_a_stall_is_skipped_and_counted_not_run_back_to_back():
@@ -62,3 +72,43 @@ def test_percentiles_from_histogram():
 def test_bad_period_is_refused():
     with pytest.raises(ValueError):
         FixedRateLoop(lambda d: None, period_s=0.0)
+
+
+def test_the_gil_is_held_through_the_tick_and_given_back_to_sleep():
+    """While the loop spins and ticks a waiting thread cannot force a switch (the interval is
+    HOLD_SWITCH_INTERVAL_S); before it sleeps, and after run() (even when a tick raises), the
+    interval is what it was."""
+    before = sys.getswitchinterval()
+    seen: list[float] = []
+    loop = FixedRateLoop(lambda d: seen.append(sys.getswitchinterval()), period_s=0.001)
+    loop.run(duration_s=0.05)
+    assert seen and set(seen) == {HOLD_SWITCH_INTERVAL_S}
+    assert sys.getswitchinterval() == before
+
+    def boom(deadline: float) -> None:
+        raise RuntimeError("tick failed")
+
+    with pytest.raises(RuntimeError):
+        FixedRateLoop(boom, period_s=0.001).run(duration_s=0.05)
+    assert sys.getswitchinterval() == before
+    plain: list[float] = []
+    FixedRateLoop(lambda d: plain.append(sys.getswitchinterval()), period_s=0.001,
+                  hold_gil=False).run(duration_s=0.02)
+    assert plain and set(plain) == {before}
+
+
+def test_quiet_windows_lie_between_a_tick_and_the_next_wake_up():
+    loop = FixedRateLoop(lambda d: None, period_s=0.001, spin_s=120e-6)
+    assert loop.quiet_window(5.0) == (5.0, math.inf)  # not running: any time
+    loop.next_deadline = 10.0  # waiting for the deadline at t = 10 s
+    end = 10.0 - 120e-6 - QUIET_GUARD_S
+    assert loop.quiet_window(9.9995) == (9.9995, pytest.approx(end))  # asleep now: go
+    # too close to the wake-up, or the tick running: the stretch after this tick
+    for now in (end, 10.0, 10.0 + 50e-6):
+        start, stop = loop.quiet_window(now)
+        assert start == pytest.approx(10.0 + QUIET_AFTER_S)
+        assert stop == pytest.approx(end + 0.001)
+    # the loop fell behind (a stall): the next window on the loop's grid
+    start, stop = loop.quiet_window(10.0042)
+    assert start == pytest.approx(10.004 + QUIET_AFTER_S)
+    assert stop == pytest.approx(end + 0.005)

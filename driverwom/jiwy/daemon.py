@@ -19,6 +19,7 @@ import json
 import logging
 import sys
 import threading
+import time
 from typing import Any
 
 import click
@@ -39,6 +40,8 @@ DEFAULT_CONFIG = "/etc/driverwom/jiwy.json"
 # Without --zenoh: reach the positioning daemon on its default port, and listen on the next one
 # for status subscribers, loopback only, never scouting.
 DEFAULT_STATUS_LISTEN = "tcp/127.0.0.1:7448"
+POLL_S = 0.005  # how often the service thread looks for queued samples: a position waits <= 5 ms
+QUEUE_DEPTH = 64  # samples Zenoh keeps for the service thread (positions come at ~10 Hz)
 
 
 def zenoh_overrides(zenoh_config: str | None, listen: tuple[str, ...],
@@ -55,15 +58,25 @@ def zenoh_overrides(zenoh_config: str | None, listen: tuple[str, ...],
     return overrides
 
 
-class StatusThread(threading.Thread):
-    """Publishes status and feeds the watchdog from the loop's health (never from a timer)."""
+class ServiceThread(threading.Thread):
+    """Everything jiwyd does besides the loop, in the loop's quiet windows (``quiet_window``):
+    takes the positions and liveliness events Zenoh has queued, aims, publishes status, feeds
+    the watchdog from the loop's health (never from a timer).
 
-    def __init__(self, jiwy: Jiwy, publisher: zenoh.Publisher, counters: Counters,
-                 realtime: dict[str, Any], notifier: Notifier, rate_hz: float,
-                 max_missed_fraction: float, stop: threading.Event, boost: HelperBoost) -> None:
-        super().__init__(name="jiwy-status", daemon=True)
+    Why one thread, polling: every Python callback from Zenoh's threads takes the GIL whenever
+    a sample arrives, and a loop waking up behind it waited for the GIL for up to a switch
+    interval: p99.9 lateness 150 us with positions at 10 Hz and status at 5 Hz, 2 us with
+    neither. Zenoh queues samples in its own (Rust) channels without the GIL, and this thread
+    takes them while the loop sleeps, so the loop finds the GIL free when it wakes."""
+
+    def __init__(self, jiwy: Jiwy, positions: zenoh.Subscriber, tokens: zenoh.Subscriber | None,
+                 publisher: zenoh.Publisher, counters: Counters, realtime: dict[str, Any],
+                 notifier: Notifier, rate_hz: float, max_missed_fraction: float,
+                 stop: threading.Event, boost: HelperBoost) -> None:
+        super().__init__(name="jiwy-service", daemon=True)
         self.boost = boost
-        self.jiwy, self.publisher, self.counters = jiwy, publisher, counters
+        self.jiwy, self.positions, self.tokens = jiwy, positions, tokens
+        self.publisher, self.counters = publisher, counters
         self.realtime, self.notifier = realtime, notifier
         self.interval = 1.0 / rate_hz
         self.max_missed_fraction = max_missed_fraction
@@ -80,6 +93,24 @@ class StatusThread(threading.Thread):
         self._seen = (ticks, missed)
         return d_ticks > 0 and d_missed <= self.max_missed_fraction * (d_ticks + d_missed)
 
+    def on_position(self, sample: zenoh.Sample) -> None:
+        counters = self.counters
+        counters.positions += 1
+        try:
+            message = bus.decode_position(sample.payload.to_bytes())
+        except bus.PayloadError as exc:
+            counters.bad_payloads += 1
+            counters.last_error = str(exc)
+            log.debug("position ignored: %s", exc)
+            return
+        target = self.jiwy.aimer(message, self.jiwy.loop.clock())
+        if target is not None:
+            self.jiwy.targets.put(target)
+            counters.targets += 1
+
+    def on_token(self, sample: zenoh.Sample) -> None:
+        self.jiwy.source_alive.put(sample.kind == zenoh.SampleKind.PUT)
+
     def publish(self) -> None:
         fields = status_fields(self.jiwy, self.counters, self.realtime)
         try:
@@ -90,13 +121,34 @@ class StatusThread(threading.Thread):
 
     def run(self) -> None:
         self.boost()
-        while not self.stop.wait(self.interval):
-            self.publish()
-            if self.loop_healthy():
-                if self.notifier.watchdog():
-                    self.watchdogs += 1
-            else:
-                self.notifier.status("loop stalled or missing deadlines; watchdog not fed")
+        loop, clock = self.jiwy.loop, self.jiwy.loop.clock
+        status_due = clock() + self.interval
+        while not self.stop.is_set():
+            start, end = loop.quiet_window(clock())
+            if start > clock():
+                time.sleep(start - clock())
+            if clock() < end:
+                self.take_queued(end)
+            if clock() >= status_due and clock() < end:
+                status_due = max(status_due + self.interval, clock())
+                self.publish()
+                if self.loop_healthy():
+                    if self.notifier.watchdog():
+                        self.watchdogs += 1
+                else:
+                    self.notifier.status("loop stalled or missing deadlines; watchdog not fed")
+            self.stop.wait(POLL_S)
+
+    def take_queued(self, end: float) -> None:
+        """Handle what Zenoh queued, one sample at a time while the window lasts."""
+        clock = self.jiwy.loop.clock
+        for subscriber, handle in ((self.tokens, self.on_token),
+                                   (self.positions, self.on_position)):
+            while subscriber is not None and clock() < end:
+                sample = subscriber.try_recv()
+                if sample is None:
+                    break
+                handle(sample)
 
 
 def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
@@ -104,40 +156,22 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
                stop: threading.Event) -> dict[str, Any]:
     cfg = jiwy.config
     counters = Counters()
-    clock = jiwy.loop.clock
     boost = HelperBoost(cfg.loop["helper_priority"] if realtime_on else None)
 
-    def on_position(sample: zenoh.Sample) -> None:
-        # Zenoh's thread: decode, aim, one reference store. Nothing here can block the loop.
-        boost()
-        counters.positions += 1
-        try:
-            message = bus.decode_position(sample.payload.to_bytes())
-        except bus.PayloadError as exc:
-            counters.bad_payloads += 1
-            counters.last_error = str(exc)
-            log.debug("position ignored: %s", exc)
-            return
-        target = jiwy.aimer(message, clock())
-        if target is not None:
-            jiwy.targets.put(target)
-            counters.targets += 1
-
-    def on_token(sample: zenoh.Sample) -> None:
-        boost()
-        jiwy.source_alive.put(sample.kind == zenoh.SampleKind.PUT)
-
     robot = cfg.robot
-    subscriber = session.declare_subscriber(bus.position_key(robot), on_position)
+    # Zenoh's own channels, not Python callbacks: see ServiceThread
+    subscriber = session.declare_subscriber(bus.position_key(robot),
+                                            zenoh.handlers.FifoChannel(QUEUE_DEPTH))
     alive_sub = None
     if cfg.targets["require_alive"]:
         alive_sub = session.liveliness().declare_subscriber(
-            bus.alive_key(robot), on_token, history=True)
+            bus.alive_key(robot), zenoh.handlers.FifoChannel(QUEUE_DEPTH), history=True)
     token = session.liveliness().declare_token(bus.jiwy_alive_key(robot))
     publisher = bus.declare_json_publisher(session, bus.jiwy_status_key(robot))
     rt_summary: dict[str, Any] = {}
-    status = StatusThread(jiwy, publisher, counters, rt_summary, notifier, status_rate,
-                          cfg.status["watchdog_max_missed_fraction"], stop, boost)
+    status = ServiceThread(jiwy, subscriber, alive_sub, publisher, counters, rt_summary,
+                           notifier, status_rate, cfg.status["watchdog_max_missed_fraction"],
+                           stop, boost)
     status.start()  # before entering real time, so it cannot inherit the loop's FIFO priority
     try:
         jiwy.cycle.start()

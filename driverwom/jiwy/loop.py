@@ -9,6 +9,13 @@ would feed the motors a burst of stale commands.
 Everything the loop touches per tick is preallocated or a plain float; the lateness histogram is
 an ``array('l')`` of fixed-width bins that the non-real-time status thread reads (a torn read of
 one bin is harmless for statistics).
+
+From its wake-up to the end of the tick the loop holds the GIL against the other threads
+(``hold_gil``): CPython makes a thread that wants the GIL wait one switch interval and then
+forces the holder to drop it, so a Zenoh callback arriving during the spin would take the GIL
+for a switch interval (100 us) right before the deadline. The loop raises the switch interval
+for that window (a thread waiting meanwhile gets the GIL when the loop sleeps, ~200 us later)
+and puts it back before it sleeps, when the GIL is released anyway.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from __future__ import annotations
 import bisect
 import itertools
 import math
+import sys
 import threading
 import time
 from array import array
@@ -23,6 +31,9 @@ from collections.abc import Callable
 
 BIN_US = 5  # lateness histogram bin width
 MAX_US = 10_000  # last bin collects everything later than this
+HOLD_SWITCH_INTERVAL_S = 1.0  # while the loop spins and ticks: longer than either
+QUIET_AFTER_S = 250e-6  # a tick is over this long after its deadline (bodies take 30-100 us)
+QUIET_GUARD_S = 100e-6  # helpers stop starting work this long before the loop wakes
 
 
 class FixedRateLoop:
@@ -38,6 +49,7 @@ class FixedRateLoop:
         period_s: float = 0.001,
         spin_s: float = 120e-6,
         clock: Callable[[], float] = time.perf_counter,
+        hold_gil: bool = True,
     ) -> None:
         if period_s <= 0 or spin_s < 0:
             raise ValueError("period must be positive and spin non-negative")
@@ -45,12 +57,14 @@ class FixedRateLoop:
         self.period = period_s
         self.spin = min(spin_s, period_s)
         self.clock = clock
+        self.hold_gil = hold_gil
         self.hist = array("l", bytes(8 * (MAX_US // BIN_US + 1)))
         self.ticks = 0  # ticks run
         self.missed = 0  # deadlines skipped after an overrun
         self.overruns = 0  # ticks whose end passed the next deadline
         self.max_lateness_s = 0.0
         self.max_body_s = 0.0
+        self.next_deadline: float | None = None  # the deadline being waited for, while running
         self._cpu_clock: int | None = None  # the loop thread's CPU-time clock, once running
         self._cpu0 = 0.0
         self._start = 0.0
@@ -64,20 +78,49 @@ class FixedRateLoop:
     def run(self, duration_s: float | None = None, stop: threading.Event | None = None) -> None:
         """Run for ``duration_s`` (None: forever) or until ``stop`` (default: ``stop_event``)
         is set."""
-        period, spin, clock, tick = self.period, self.spin, self.clock, self.tick
-        hist, last_bin, per_bin = self.hist, len(self.hist) - 1, 1e6 / BIN_US
-        sleep = time.sleep
         stopped = (stop or self.stop_event).is_set
+        released = sys.getswitchinterval()  # what the other threads get while the loop sleeps
+        held = max(HOLD_SWITCH_INTERVAL_S, released) if self.hold_gil else released
         self._finished = None
         self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
         self._cpu0 = time.clock_gettime(self._cpu_clock)
-        start = self._start = clock()
-        deadline = start + period
+        start = self._start = self.clock()
         end = start + duration_s if duration_s is not None else math.inf
+        try:
+            self._run(start + self.period, end, stopped, released, held)
+        finally:
+            self.next_deadline = None
+            sys.setswitchinterval(released)
+            self._finished = self._cpu_and_wall()
+
+    def quiet_window(self, now: float) -> tuple[float, float]:
+        """(start, end) on ``clock`` of the next stretch in which the loop sleeps, for threads
+        that need the GIL (see ``ServiceThread``): from ``QUIET_AFTER_S`` after one deadline
+        to ``QUIET_GUARD_S`` before the wake-up for the next. ``(now, inf)`` while the loop
+        is not running."""
+        deadline = self.next_deadline
+        if deadline is None:
+            return now, math.inf
+        end = deadline - self.spin - QUIET_GUARD_S
+        if now >= end:  # too late for this one (or the tick is running): the next window
+            deadline += self.period * (1 + int((now - end) // self.period))
+            end = deadline - self.spin - QUIET_GUARD_S
+        return max(now, deadline - self.period + QUIET_AFTER_S), end
+
+    def _run(self, deadline: float, end: float, stopped: Callable[[], bool], released: float,
+             held: float) -> None:
+        period, spin, clock, tick = self.period, self.spin, self.clock, self.tick
+        hist, last_bin, per_bin = self.hist, len(self.hist) - 1, 1e6 / BIN_US
+        sleep, set_switch = time.sleep, sys.setswitchinterval
         while deadline <= end and not stopped():
+            self.next_deadline = deadline
             wait = deadline - clock() - spin
             if wait > 0:
+                set_switch(released)
                 sleep(wait)
+                set_switch(held)
+            else:  # no sleep, so no GIL release this tick: the others may force a switch
+                set_switch(released)
             while clock() < deadline:
                 pass
             late = clock() - deadline
@@ -96,7 +139,6 @@ class FixedRateLoop:
                 self.overruns += 1
                 self.missed += skipped
                 deadline += skipped * period
-        self._finished = self._cpu_and_wall()
 
     def _cpu_and_wall(self) -> tuple[float, float]:
         if self._finished is not None:

@@ -1,6 +1,6 @@
 """The jiwy status message: what the loop did, built outside the loop.
 
-Runs in the non-real-time status thread: it reads the loop's counters and histogram and the
+Runs in the non-real-time service thread: it reads the loop's counters and histogram and the
 cycle's latest snapshot tuple (both written by the loop without locks) and turns them into the
 JSON published on ``driverwom/<robot>/jiwy/status`` and printed as the exit summary.
 """
@@ -21,7 +21,7 @@ _ANGLES = ("pan", "tilt", "pan_sp", "tilt_sp", "pan_target", "tilt_target")
 
 
 class Counters:
-    """Written only by the Zenoh callback thread, read by the status thread."""
+    """Written and read by the service thread only (and read once more after it stopped)."""
 
     def __init__(self) -> None:
         self.positions = 0  # position samples received
