@@ -31,7 +31,7 @@ from ..errors import DriverWomError
 from ..scanner import stop_on_signals
 from .build import Jiwy, assemble
 from .config import load_jiwy_config
-from .realtime import HelperBoost, enter_realtime, leave_realtime
+from .realtime import boost_helper, enter_realtime, leave_realtime
 from .status import Counters, peak_rss_mb, status_fields
 
 log = logging.getLogger("jiwyd")
@@ -72,9 +72,9 @@ class ServiceThread(threading.Thread):
     def __init__(self, jiwy: Jiwy, positions: zenoh.Subscriber, tokens: zenoh.Subscriber | None,
                  publisher: zenoh.Publisher, counters: Counters, realtime: dict[str, Any],
                  notifier: Notifier, rate_hz: float, max_missed_fraction: float,
-                 stop: threading.Event, boost: HelperBoost) -> None:
+                 stop: threading.Event, helper_priority: int | None) -> None:
         super().__init__(name="jiwy-service", daemon=True)
-        self.boost = boost
+        self.helper_priority = helper_priority
         self.jiwy, self.positions, self.tokens = jiwy, positions, tokens
         self.publisher, self.counters = publisher, counters
         self.realtime, self.notifier = realtime, notifier
@@ -120,7 +120,9 @@ class ServiceThread(threading.Thread):
             log.warning("status not published: %s", bus.zenoh_message(exc))
 
     def run(self) -> None:
-        self.boost()
+        # refused exactly when the loop's own FIFO is, which enter_realtime reports
+        self.realtime["helper_fifo"] = (bool(self.helper_priority)
+                                        and boost_helper(self.helper_priority) is None)
         loop, clock = self.jiwy.loop, self.jiwy.loop.clock
         status_due = clock() + self.interval
         while not self.stop.is_set():
@@ -156,7 +158,6 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
                stop: threading.Event) -> dict[str, Any]:
     cfg = jiwy.config
     counters = Counters()
-    boost = HelperBoost(cfg.loop["helper_priority"] if realtime_on else None)
 
     robot = cfg.robot
     # Zenoh's own channels, not Python callbacks: see ServiceThread
@@ -171,7 +172,7 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
     rt_summary: dict[str, Any] = {}
     status = ServiceThread(jiwy, subscriber, alive_sub, publisher, counters, rt_summary,
                            notifier, status_rate, cfg.status["watchdog_max_missed_fraction"],
-                           stop, boost)
+                           stop, cfg.loop["helper_priority"] if realtime_on else None)
     status.start()  # before entering real time, so it cannot inherit the loop's FIFO priority
     try:
         jiwy.cycle.start()

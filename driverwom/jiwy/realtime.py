@@ -110,31 +110,19 @@ def enter_realtime(
     return st
 
 
-class HelperBoost:
-    """Lifts every thread that calls it (once per thread) to a low SCHED_FIFO priority.
+def boost_helper(priority: int | None) -> str | None:
+    """Lift the calling (helper) thread to a low SCHED_FIFO priority; why not, if refused.
 
-    The GIL has no priority inheritance: if the status thread or a Zenoh callback thread holds
-    it and is preempted by some other process's work, the FIFO loop waits behind it for
-    milliseconds. Threads that share the GIL with the loop therefore run at a FIFO priority too,
-    below the loop's, where ordinary load cannot preempt them mid-bytecode.
-    """
-
-    def __init__(self, priority: int | None) -> None:
-        self.priority = priority
-        self.boosted: set[int] = set()
-        self.failed = 0
-
-    def __call__(self) -> None:
-        if not self.priority:
-            return
-        ident = threading.get_ident()
-        if ident in self.boosted:
-            return
-        self.boosted.add(ident)
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
-        except OSError:
-            self.failed += 1
+    The GIL has no priority inheritance: a helper holding it that is preempted by some other
+    process's work would keep the FIFO loop waiting for milliseconds. At a FIFO priority below
+    the loop's, ordinary load cannot preempt it mid-bytecode."""
+    if not priority:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return _why(exc)
+    return None
 
 
 def leave_realtime(st: RealtimeState) -> None:
