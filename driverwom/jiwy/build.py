@@ -28,7 +28,7 @@ class Jiwy:
     aimer: TargetAimer
     targets: Mailbox  # (t_received, pan_bearing, tilt) | None, written by the Zenoh callback
     source_alive: Mailbox  # bool: the positioning daemon's liveliness token is present
-    snapshot: Mailbox  # per-tick state tuple (cycle.SNAPSHOT_FIELDS), read by the status thread
+    snapshot: Mailbox  # per-tick state tuple (cycle.SNAPSHOT_FIELDS), read by the service thread
 
 
 def assemble(

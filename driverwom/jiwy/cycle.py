@@ -1,7 +1,7 @@
 """One tick of the JIWY controller, ros2_control style: read -> update -> write.
 
 Inputs arrive through mailboxes (targets from the Zenoh callback, the positioning daemon's
-liveliness), the output goes out through another (a snapshot tuple the status thread
+liveliness), the output goes out through another (a snapshot tuple the service thread
 publishes), so the tick never takes a lock, never does I/O beyond the hardware, and allocates
 only small tuples and floats.
 """
@@ -14,7 +14,7 @@ from .mailbox import Mailbox
 from .sanity import FAULT_READ, FAULT_WRITE, Sanity
 from .setpoints import SetpointGenerator
 
-# Snapshot layout (one tuple per tick; the status thread names the fields).
+# Snapshot layout (one tuple per tick; the service thread names the fields).
 SNAPSHOT_FIELDS = (
     "t", "pan", "tilt", "pan_sp", "tilt_sp", "pan_target", "tilt_target", "pan_pwm", "tilt_pwm",
     "faults", "mode_code", "target_seq",

@@ -1,10 +1,11 @@
 """jiwyd: follow the positioning daemon's position with the JIWY camera.
 
 Threads and priorities, as in the report's Orocos build (section 4.4): the main thread runs the
-1 kHz loop at SCHED_FIFO; Zenoh's threads deliver positions and liveliness into mailboxes; a
-normal-priority status thread publishes ``driverwom/<robot>/jiwy/status`` (default 5 Hz) and
-feeds the systemd watchdog only while the loop's tick counter advances and its missed-deadline
-fraction stays within bounds, so a wedged or starved loop gets the service restarted.
+1 kHz loop at SCHED_FIFO; Zenoh's (Rust) threads queue positions and liveliness events in
+Zenoh's channels; one low-priority service thread, between ticks, takes them into the loop's
+mailboxes, publishes ``driverwom/<robot>/jiwy/status`` (default 5 Hz) and feeds the systemd
+watchdog only while the loop's tick counter advances and its missed-deadline fraction stays
+within bounds, so a wedged or starved loop gets the service restarted.
 
 On exit (SIGTERM, SIGINT, ``--duration``) the motors are unpowered, the liveliness token
 withdrawn, and a one-line JSON summary (ticks, misses, lateness percentiles and histogram,

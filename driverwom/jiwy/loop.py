@@ -171,7 +171,7 @@ class FixedRateLoop:
 def percentiles_us(hist: array, qs: tuple[float, ...]) -> tuple[float, ...]:
     """Upper edges of the bins holding each quantile: bounds the true values do not exceed.
 
-    C-level accumulate and bisect, so the status thread holds the GIL for microseconds, not
+    C-level accumulate and bisect, so the service thread holds the GIL for microseconds, not
     for a Python walk over two thousand bins.
     """
     cumulative = list(itertools.accumulate(hist.tolist()))

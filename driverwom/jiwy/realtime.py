@@ -141,7 +141,7 @@ def leave_realtime(st: RealtimeState) -> None:
 
 
 def _move_other_threads(cpus: set[int]) -> int:
-    """Every other thread of the process (Zenoh's runtime, the status thread) onto ``cpus``;
+    """Every other thread of the process (Zenoh's runtime, the service thread) onto ``cpus``;
     how many were moved. On the loop's CPU a helper holding the GIL is preempted by the loop
     at its wake-up, and the loop then waits for the GIL it cannot take back until the helper
     runs again. Threads created later inherit their creator's CPUs, so they stay off too."""
