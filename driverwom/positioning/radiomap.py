@@ -24,7 +24,6 @@ their shadowing, they are not independent evidence). Constants, none fitted to a
 from __future__ import annotations
 
 import csv
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +41,7 @@ CV_SCANS = 30  # scans of each held-out recording that decide whether the map is
 CV_CELL_M = 1.0  # the map test's candidate positions: a comparison of metre-scale errors
 CV_MAX_CELLS = 1500
 CV_MARGIN_M = 3.0
+_KEY_BITS, _KEY_OFFSET = 24, 2**23  # bin (i, j) -> ((i + offset) << bits) | (j + offset)
 
 
 @dataclass(frozen=True)
@@ -57,18 +57,29 @@ class RadioMap:
     def from_recordings(cls, link: LinkBudget, recordings: Sequence) -> RadioMap:
         """From ``dataset.Recording``s (rssi (m, n), freq, truth (m, 3)), residuals against
         ``link``'s model at its site's APs."""
-        return cls._from_bins(_merged(_residual_bins(link, rec) for rec in recordings),
+        return cls._from_bins([_residual_bins(link, rec) for rec in recordings],
                               len(link.site.aps))
 
     @classmethod
-    def _from_bins(cls, bins: dict[tuple[int, int], list[np.ndarray]], n: int) -> RadioMap:
-        if not bins:
+    def _from_bins(cls, parts: Sequence[tuple[np.ndarray, np.ndarray]], n: int) -> RadioMap:
+        """From ``_residual_bins`` pairs: each bin's mean residual per AP (NaN where that AP
+        was never heard in it)."""
+        parts = [p for p in parts if len(p[0])]
+        if not parts:
             return cls(np.zeros((0, 2)), np.zeros((n, 0)))
-        points = np.array(list(bins), dtype=float) * BIN_M
-        with warnings.catch_warnings():  # an AP never heard in a bin is NaN there: intended
-            warnings.simplefilter("ignore", RuntimeWarning)
-            means = np.array([np.nanmean(np.array(rows), axis=0) for rows in bins.values()])
-        return cls(points, means.T)
+        keys = np.concatenate([k for k, _ in parts])
+        residual = np.concatenate([r for _, r in parts])
+        bins, inverse = np.unique(keys, return_inverse=True)
+        heard = np.isfinite(residual)
+        sums = np.column_stack([np.bincount(inverse, np.where(heard[:, j], residual[:, j], 0.0),
+                                            len(bins)) for j in range(n)])
+        counts = np.column_stack([np.bincount(inverse, heard[:, j], len(bins))
+                                  for j in range(n)])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means = np.where(counts > 0, sums / counts, np.nan)
+        points = np.column_stack([(bins >> _KEY_BITS) - _KEY_OFFSET,
+                                  (bins & (2**_KEY_BITS - 1)) - _KEY_OFFSET]) * BIN_M
+        return cls(points.astype(float), means.T)
 
     def correction(self, cells: np.ndarray) -> np.ndarray:
         """Per AP the model's correction (dB, float32) at ``cells`` (c, 2): add it to the
@@ -122,22 +133,20 @@ class RadioMap:
         return cls(points, residual, length_m)
 
 
-def _residual_bins(link: LinkBudget, rec) -> dict[tuple[int, int], list[np.ndarray]]:
-    """One recording's residuals (its own receiver offset removed), per ``BIN_M`` bin of the
-    truth."""
+def _residual_bins(link: LinkBudget, rec) -> tuple[np.ndarray, np.ndarray]:
+    """The ``BIN_M`` bin of the truth each scan falls in (m,), encoded as one integer, and one
+    recording's residuals (m, n) with its own receiver offset removed; empty if nothing was
+    heard."""
     xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
     d = np.linalg.norm(rec.truth[:, None, :2] - xy[None], axis=2)
     intercept, slope = link.coefficients(link.frequencies_mhz(rec.freq, rec.rssi.shape))
     mu = link.budget_db - (intercept + slope * np.log10(np.maximum(d, NEAR_FIELD_M)))
     residual = rec.rssi - mu
-    bins: dict[tuple[int, int], list[np.ndarray]] = {}
     if not np.isfinite(residual).any():
-        return bins
+        return np.zeros(0, dtype=np.int64), np.zeros((0, rec.rssi.shape[1]))
     residual -= np.nanmean(residual)  # the recording's receiver offset
-    keys = np.round(rec.truth[:, :2] / BIN_M).astype(int)
-    for key, row in zip(map(tuple, keys), residual, strict=True):
-        bins.setdefault(key, []).append(row)
-    return bins
+    k = np.round(rec.truth[:, :2] / BIN_M).astype(np.int64) + _KEY_OFFSET
+    return (k[:, 0] << _KEY_BITS) | k[:, 1], residual  # one int per bin: a fast np.unique
 
 
 def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
@@ -154,8 +163,9 @@ def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
     Residuals are the wrong test: they improve at surveyed spots, which is exactly the pull.
     With a single recording nothing can be left out, and the map is kept."""
     n = len(link.site.aps)
-    per_recording = [(rec, bins) for rec in recordings if (bins := _residual_bins(link, rec))]
-    full = RadioMap._from_bins(_merged(b for _, b in per_recording), n)
+    per_recording = [(rec, bins) for rec in recordings
+                     if len((bins := _residual_bins(link, rec))[0])]
+    full = RadioMap._from_bins([b for _, b in per_recording], n)
     if len(per_recording) < 2:
         return full
     cells = _cells(link)
@@ -166,8 +176,7 @@ def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
     weight = 1.0 / np.square(link.sigma_db)
     with_map = without = 0.0
     for i, (rec, _) in enumerate(per_recording):
-        others = RadioMap._from_bins(_merged(b for j, (_, b) in enumerate(per_recording)
-                                             if j != i), n)
+        others = RadioMap._from_bins([b for j, (_, b) in enumerate(per_recording) if j != i], n)
         heard = np.isfinite(rec.rssi).sum(axis=1) >= 3
         if not heard.any():
             continue
@@ -177,14 +186,6 @@ def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
         without += _ml_errors(rssi, mu, weight, cells, truth).sum()
         with_map += _ml_errors(rssi, mu + others.correction(cells), weight, cells, truth).sum()
     return full if with_map < without else None
-
-
-def _merged(parts) -> dict[tuple[int, int], list[np.ndarray]]:
-    merged: dict[tuple[int, int], list[np.ndarray]] = {}
-    for bins in parts:
-        for key, rows in bins.items():
-            merged.setdefault(key, []).extend(rows)
-    return merged
 
 
 def _cells(link: LinkBudget) -> np.ndarray:
