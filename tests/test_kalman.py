@@ -13,6 +13,7 @@ from driverwom.positioning.kalman import (
     ConstantVelocityKF,
     RssiEKF,
     filter_batch,
+    inverse_2x2,
     process_noise,
     transition,
 )
@@ -173,3 +174,11 @@ def test_filter_batch_kinds():
     assert set(KINDS) | {"bayes-grid"} == set(FILTERS)  # the grid has its own grid_batch
     with pytest.raises(ValueError, match="unknown filter"):
         filter_batch("particle", t, fixes)
+
+
+def test_the_closed_form_2x2_inverse_is_the_inverse():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        a = rng.normal(size=(2, 2))
+        S = a @ a.T + np.eye(2) * 1e-3  # a covariance: symmetric, positive definite
+        np.testing.assert_allclose(inverse_2x2(S) @ S, np.eye(2), atol=1e-8)

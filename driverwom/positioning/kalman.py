@@ -128,6 +128,7 @@ class ConstantVelocityKF(_CVBase):
         super().__init__(KalmanFilter(dim_x=4, dim_z=2), q_accel, gate_sigma, max_gap_s,
                          max_rejects, v0_ms)
         self.kf.H = H_POS
+        self.kf.inv = inverse_2x2  # filterpy's hook for S^-1: LAPACK was a third of an update
         self.r_m, self.r_floor_m = r_m, r_floor_m
         self._r_default = np.eye(2) * r_m**2  # built once: _R runs on every fix
         self._r_floor = np.eye(2) * r_floor_m**2
@@ -165,6 +166,12 @@ class ConstantVelocityKF(_CVBase):
         elif accepted:
             self.kf.update(z.reshape(2, 1), R=R)
         return self.output()
+
+
+def inverse_2x2(S: np.ndarray) -> np.ndarray:
+    """The inverse of a 2 x 2 matrix in closed form (the innovation covariance of a fix)."""
+    (a, b), (c, d) = S
+    return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
 
 
 class RssiEKF(_CVBase):
