@@ -1,7 +1,7 @@
 """jiwyd's 1 kHz loop against cyclictest, idle and under stress-ng load, on this machine.
 
 Runs the real daemon (sim JIWY, Zenoh on loopback, a walking target published at 10 Hz, the
-status thread at 5 Hz) for a fixed time and reads its exit summary (lateness histogram), and
+status at 5 Hz) for a fixed time and reads its exit summary (lateness histogram), and
 runs ``cyclictest -m -p 80 -i 1000`` on the same CPU for the same time, alternating the two
 over several rounds and pooling each one's histograms; then the same again under
 ``stress-ng --cpu 2``. Headline: our p99.9 lateness over cyclictest's (target <= 1), plus missed
@@ -189,6 +189,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=4, help="alternating runs of each, per load")
     ap.add_argument("--seconds", type=float, default=5.0, help="length of one run")
+    ap.add_argument("--spin-us", type=float, default=None,
+                    help="run jiwyd with this loop.spin_us [default: etc/driverwom/jiwy.json's]")
     ap.add_argument("--compare-sleep", action="store_true",
                     help="also run with spin_us=0 (plain absolute sleeps, same RT settings)")
     args = ap.parse_args()
@@ -204,7 +206,7 @@ def main() -> None:
           f"{args.seconds:g} s each per load, histograms pooled; lateness in µs "
           "(percentiles: upper bin edges)")
     with tempfile.TemporaryDirectory() as tmp:
-        config = jiwyd_config(Path(tmp))
+        config = jiwyd_config(Path(tmp), args.spin_us)
         results = {}
         for load in loads:
             with stress() if load == "loaded" else nullcontext():

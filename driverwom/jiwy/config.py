@@ -55,7 +55,7 @@ _MOUNT = {"x_m": _REQUIRED, "y_m": _REQUIRED, "height_m": 2.5, "heading_deg": 0.
 _TARGETS = {"stale_after_s": 2.0, "on_stale": "hold", "aim_height_m": 1.2, "use_target_z": False,
             "min_range_m": 0.3, "require_alive": True}
 _LOOP = {"rate_hz": 1000.0, "spin_us": 120.0, "priority": 80, "cpu": -1, "lock_memory": True,
-         "dma_latency": True, "freeze_gc": True, "switch_interval_us": 100.0,
+         "dma_latency": True, "freeze_gc": True, "switch_interval_us": 5.0,
          "helper_priority": 1}
 _STATUS = {"rate_hz": 5.0, "watchdog_max_missed_fraction": 0.05}
 _SANITY = {"fault_pwm": 0.25, "fault_time_s": 0.2, "fault_min_move_deg": 0.05}

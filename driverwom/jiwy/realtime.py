@@ -58,13 +58,15 @@ def enter_realtime(
     lock_memory: bool = True,
     dma_latency: bool = True,
     freeze_gc: bool = True,
-    switch_interval_s: float | None = 100e-6,
+    switch_interval_s: float | None = 5e-6,
 ) -> RealtimeState:
     """Apply what is asked and permitted to the calling thread and the process."""
     st = RealtimeState()
     if switch_interval_s:
-        # The loop waits for the GIL whenever another thread holds it; the default 5 ms switch
-        # interval would make that wait longer than five periods.
+        # A loop waking while another thread holds the GIL waits one switch interval before
+        # CPython asks the holder to drop it (the default 5 ms is five periods). Measured with
+        # the service thread at work, 10 s runs: p99.9 lateness 84-147 us at 100 us, 2-32 us
+        # at 5 us. The loop itself raises it while it runs (FixedRateLoop, hold_gil).
         sys.setswitchinterval(switch_interval_s)
         st.switch_interval_s = switch_interval_s
     if cpu is not None and cpu >= 0:
