@@ -17,6 +17,7 @@ which no trilateration can use, still corrects the state.
 from __future__ import annotations
 
 from functools import lru_cache
+from itertools import pairwise
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
@@ -168,10 +169,15 @@ class ConstantVelocityKF(_CVBase):
         return self.output()
 
 
+_ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
+
+
 def inverse_2x2(S: np.ndarray) -> np.ndarray:
-    """The inverse of a 2 x 2 matrix in closed form (the innovation covariance of a fix)."""
-    (a, b), (c, d) = S
-    return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
+    """The inverse of a 2 x 2 matrix (..., 2, 2) in closed form (the innovation covariance of a
+    fix): one matrix for filterpy's hook, a stack of them for the lockstep filter."""
+    det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+    adjugate = S[..., ::-1, ::-1].swapaxes(-1, -2) * _ADJUGATE_SIGNS
+    return adjugate / det[..., None, None]
 
 
 class RssiEKF(_CVBase):
@@ -236,6 +242,99 @@ class RssiEKF(_CVBase):
             self.kf.update(z[keep, None], lambda _x: H[keep], lambda _x: hx[keep, None],
                            R=np.diag(r[keep]))
         return self.output()
+
+
+def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, np.ndarray]:
+    """``filter_batch("kalman", ...)`` for B fix sequences of one recording at once:
+    ``positions`` (B, m, 2) with NaN where no fix, ``cov`` (B, m, 2, 2) or None, the same
+    ``ConstantVelocityKF`` parameters for all; returns positions (B, m, 2) and covariances
+    (B, m, 2, 2), NaN before each filter's first fix.
+
+    Why a second implementation of ``ConstantVelocityKF``: ``evaluate`` runs eight fix-fed
+    Kalman rows per recording, and filterpy has no batched filter, so each row paid the
+    per-scan Python and small-array overhead of a filterpy step (about 135 us a scan, half of
+    the whole evaluation). Here the B filters step through the scans together, each step one
+    set of numpy operations on x (B, 4) and P (B, 4, 4); each decision ConstantVelocityKF takes
+    per scan (start at the first fix, restart after a long gap or a run of gated fixes,
+    predict-only scans, the fix noise rule) is a mask over the batch. The per-scan filter stays
+    the reference (the daemon's, one scan at a time): tests check that both give the same
+    numbers, on the recordings and on random fixes with gaps, NaN and outliers.
+
+    With strictly increasing times every filter that has started was last stepped at the
+    previous scan, so one F and Q serve the whole batch. A clock that stands still or goes
+    back leaves the filters on different clocks (one restarting there, the others not
+    predicting); such a recording is filtered row by row."""
+    ref = ConstantVelocityKF(**params)  # the same defaults, checks and noise matrices
+    times = np.asarray(times, dtype=float)
+    z = np.asarray(positions, dtype=float)[:, :, :2]
+    B, m = z.shape[:2]
+    if not np.all(np.diff(times) > 0):
+        rows = [filter_batch("kalman", times, z[k], None if cov is None else cov[k], **params)
+                for k in range(B)]
+        return (np.stack([r[0] for r in rows]).reshape(B, m, 2),
+                np.stack([r[1] for r in rows]).reshape(B, m, 2, 2))
+    fresh = np.all(np.isfinite(z), axis=2)
+    if cov is None:
+        R = np.broadcast_to(ref._r_default, (B, m, 2, 2))
+    else:  # ConstantVelocityKF._R for every scan at once
+        c = np.asarray(cov, dtype=float)
+        usable = np.isfinite(c).all(axis=(2, 3))[..., None, None]
+        with np.errstate(invalid="ignore"):
+            R = np.where(usable, c[..., :2, :2] + ref._r_floor, ref._r_default)
+    ts = times.tolist()
+    steps = [round(b - a, 6) for a, b in pairwise(ts)]  # as _predict rounds them
+    long_gap = np.diff(times) > ref.max_gap_s
+    P_start = np.diag([0.0, ref.v0_ms**2, 0.0, ref.v0_ms**2])
+    identity = np.eye(4)
+    gate2 = ref.gate_sigma**2
+    # filters not started yet are predicted along (from zeros, harmlessly: a start overwrites
+    # x and P), so that no step needs a mask
+    x = np.zeros((B, 4))
+    P = np.zeros((B, 4, 4))
+    initialised = np.zeros(B, dtype=bool)
+    started = np.zeros((B, m), dtype=bool)  # initialised after each scan
+    run = np.zeros(B, dtype=int)  # consecutive rejections
+    out_pos = np.empty((B, m, 2))
+    out_cov = np.empty((B, m, 2, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):  # rows the masks leave out
+        for i in range(m):
+            fix, zi, Ri = fresh[:, i], z[:, i], R[:, i]
+            if i and long_gap[i - 1]:  # every filter with a fix starts afresh
+                start, gated = fix.copy(), np.zeros(B, dtype=bool)
+            else:
+                start, gated = fix & ~initialised, fix & initialised
+            if i:
+                F = transition(steps[i - 1])
+                x = x @ F.T
+                P = F @ P @ F.T + process_noise(steps[i - 1], ref.q_accel)
+            # the gate and filterpy's update (Joseph form) for all rows, kept where gated
+            innovation = zi - x[:, POS]
+            S = P[:, POS, POS] + Ri
+            a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+            ix, iy = innovation[:, 0], innovation[:, 1]
+            m2 = (c * ix * ix - 2.0 * b * ix * iy + a * iy * iy) / (a * c - b * b)
+            accepted = gated & (m2 <= gate2)
+            rejected = gated ^ accepted
+            run = np.where(accepted, 0, run + rejected)
+            start |= rejected & (run >= ref.max_rejects)
+            K = P[:, :, POS] @ inverse_2x2(S)  # P H^T picks P's x and y columns
+            I_KH = identity - K @ H_POS
+            np.copyto(x, x + (K @ innovation[:, :, None])[:, :, 0], where=accepted[:, None])
+            np.copyto(P, I_KH @ P @ I_KH.swapaxes(1, 2) + K @ Ri @ K.swapaxes(1, 2),
+                      where=accepted[:, None, None])
+            if start.any():
+                x[start] = 0.0
+                x[start, 0], x[start, 2] = zi[start, 0], zi[start, 1]
+                P[start] = P_start
+                P[start, 0::2, 0::2] = Ri[start]
+                run[start] = 0
+                initialised |= start
+            started[:, i] = initialised
+            out_pos[:, i] = x[:, POS]
+            out_cov[:, i] = P[:, POS, POS]
+    out_pos[~started] = np.nan
+    out_cov[~started] = np.nan
+    return out_pos, out_cov
 
 
 KINDS = ("raw", "kalman", "ekf-rssi")  # what filter_batch runs (the registry: filters.py)
