@@ -187,13 +187,21 @@ def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 def _filtered(filt: str, rec: Recording, fixes: trilateration.BatchResult, anchors: np.ndarray,
               d: np.ndarray, sigma: np.ndarray, method: str) -> np.ndarray:
+    """A raw or distance-fed row; the fix-fed rows go through ``_fix_filtered``."""
     if filt == "raw":
         return fixes.positions[:, :2]
-    if filt in FIX_FILTERS:
-        positions, _ = kalman.filter_batch(filt, rec.timestamps, fixes.positions, fixes.cov)
-    else:
-        positions, _ = kalman.filter_batch(filt, rec.timestamps, anchors=anchors, d=d,
-                                           sigma=sigma, init_method=method)
+    positions, _ = kalman.filter_batch(filt, rec.timestamps, anchors=anchors, d=d,
+                                       sigma=sigma, init_method=method)
+    return positions
+
+
+def _fix_filtered(rec: Recording, fixes: Sequence[trilateration.BatchResult]) -> np.ndarray:
+    """Every fix-fed row of the recording (every model x method, FIX_FILTERS being the
+    Kalman filter alone) stepped through the scans together: one numpy step for all rows
+    instead of one filterpy step each, which was half of the evaluation."""
+    positions, _ = kalman.kalman_lockstep(
+        rec.timestamps, np.stack([f.positions[:, :2] for f in fixes]),
+        np.stack([f.cov[:, :2, :2] for f in fixes]))
     return positions
 
 
@@ -208,6 +216,7 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
     part of the default, as ``calibrate`` writes it; the other models' grid rows go without."""
     anchors = np.array([ap.position for ap in config.aps])
     tracks: list[Track] = []
+    fix_fed: list[tuple[Track, trilateration.BatchResult]] = []  # positions after the loop
     by_model: dict[str, list[Combination]] = {}
     for c in wanted:
         if c == BASELINE and config.pathloss is None:
@@ -240,6 +249,12 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
             if c.method not in fixes:
                 fixes[c.method] = trilateration.solve_batch(c.method, anchors, d, 2, sigma)
             batch = fixes[c.method]
+            if c.filter in FIX_FILTERS:
+                track = Track(combination=c, positions=np.empty((0, 2)), errors=np.empty(0),
+                              raw_positions=batch.positions[:, :2])
+                fix_fed.append((track, batch))
+                tracks.append(track)
+                continue
             positions = _filtered(c.filter, rec, batch, anchors, d, sigma, c.method)
             reach = sum(r == trilateration.OUT_OF_REACH for r in batch.reasons)
             tracks.append(Track(
@@ -248,6 +263,11 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
                 raw_positions=batch.positions[:, :2],
                 out_of_reach=reach if c.filter == "raw" else 0,
             ))
+    if fix_fed:
+        filtered = _fix_filtered(rec, [batch for _, batch in fix_fed])
+        for (track, _), positions in zip(fix_fed, filtered, strict=True):
+            track.positions = positions
+            track.errors = horizontal_errors(positions, rec.truth)
     return tracks
 
 
