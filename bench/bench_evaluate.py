@@ -70,6 +70,25 @@ def main() -> None:
           f"{ev.DEFAULT.filter} {t_filter / scans * 1e6:.1f} us  "
           f"({scans / (t_dist + t_solve + t_filter):.0f} scans/s)")
 
+    # the fix-fed Kalman rows (both models x every method): in lockstep, as evaluate runs
+    # them, against one filterpy filter per row (the per-scan reference), on the longest walk
+    rec, fit = max(zip(recordings, fits, strict=True), key=lambda pair: len(pair[0]))
+    site = fit.apply(config)
+    fixes = []
+    for model in ("itu", "log-distance"):
+        d, sigma = pathloss.distances(site, model, rec.rssi, rec.freq)
+        fixes += [trilateration.solve_batch(m, anchors, d, 2, sigma) for m in trilateration.METHODS]
+    _, t_rows = timed(lambda: [kalman.filter_batch("kalman", rec.timestamps, f.positions, f.cov)
+                               for f in fixes])
+    _, t_lock = timed(lambda: kalman.kalman_lockstep(
+        rec.timestamps, np.stack([f.positions[:, :2] for f in fixes]),
+        np.stack([f.cov[:, :2, :2] for f in fixes])))
+    m = len(rec)
+    print(f"{len(fixes)} kalman rows on {Path(rec.path).name} ({m} scans): lockstep "
+          f"{t_lock / m * 1e6:.0f} us/scan for all ({t_lock / m / len(fixes) * 1e6:.1f} us a "
+          f"row-scan), filterpy row by row {t_rows / m / len(fixes) * 1e6:.0f} us a row-scan: "
+          f"{t_rows / t_lock:.1f}x")
+
     jobs = ev.available_cpus()  # what the CLI uses by default
     result, t_all = timed(lambda: ev.evaluate(config, recordings, cv="leave-one-out", jobs=jobs))
     rows = {r.combination: r for r in result.aggregate()}

@@ -315,14 +315,15 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
             m2 = (c * ix * ix - 2.0 * b * ix * iy + a * iy * iy) / (a * c - b * b)
             accepted = gated & (m2 <= gate2)
             rejected = gated ^ accepted
-            run = np.where(accepted, 0, run + rejected)
+            run += rejected
+            run[accepted] = 0
             start |= rejected & (run >= ref.max_rejects)
             K = P[:, :, POS] @ inverse_2x2(S)  # P H^T picks P's x and y columns
             I_KH = identity - K @ H_POS
             np.copyto(x, x + (K @ innovation[:, :, None])[:, :, 0], where=accepted[:, None])
             np.copyto(P, I_KH @ P @ I_KH.swapaxes(1, 2) + K @ Ri @ K.swapaxes(1, 2),
                       where=accepted[:, None, None])
-            if start.any():
+            if np.count_nonzero(start):  # a cheaper test than start.any()
                 x[start] = 0.0
                 x[start, 0], x[start, 2] = zi[start, 0], zi[start, 1]
                 P[start] = P_start
