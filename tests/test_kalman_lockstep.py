@@ -5,6 +5,7 @@ gaps, NaN, outliers, gated runs and restarts."""
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -133,3 +134,21 @@ def test_rows_that_never_get_a_fix_stay_nan():
     assert np.all(np.isnan(pos[1, :2])) and np.all(np.isfinite(pos[1, 2:]))
     np.testing.assert_allclose(pos[1, 2], [3.0, 4.0])
     np.testing.assert_allclose(cov[1, 2], np.eye(2) * 3.0**2)  # r_m: no covariance given
+
+
+def test_empty_batches_and_recordings_give_empty_results():
+    pos, cov = kalman_lockstep(np.arange(3.0), np.zeros((0, 3, 2)))
+    assert pos.shape == (0, 3, 2) and cov.shape == (0, 3, 2, 2)
+    pos, cov = kalman_lockstep(np.arange(0.0), np.zeros((2, 0, 2)))
+    assert pos.shape == (2, 0, 2) and cov.shape == (2, 0, 2, 2)
+
+
+@pytest.mark.parametrize("times, fixes, cov", [
+    (np.arange(4.0), np.zeros((2, 3, 2)), None),  # one time too many
+    (np.arange(3.0), np.zeros((3, 2)), None),  # one row given without its batch axis
+    (np.arange(3.0), np.zeros((2, 3, 1)), None),  # x without y
+    (np.arange(3.0), np.zeros((2, 3, 2)), np.zeros((2, 2, 2, 2))),  # a covariance short
+])
+def test_mismatched_shapes_are_refused(times, fixes, cov):
+    with pytest.raises(ValueError, match=r"kalman_lockstep: .*expected \(m,\), \(B, m, 2\)"):
+        kalman_lockstep(times, fixes, cov)

@@ -266,18 +266,26 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
     predicting); such a recording is filtered row by row."""
     ref = ConstantVelocityKF(**params)  # the same defaults, checks and noise matrices
     times = np.asarray(times, dtype=float)
-    z = np.asarray(positions, dtype=float)[:, :, :2]
+    z = np.asarray(positions, dtype=float)
+    c = None if cov is None else np.asarray(cov, dtype=float)
+    if (times.ndim != 1 or z.ndim != 3 or z.shape[1] != len(times) or z.shape[2] < 2
+            or (c is not None and (c.ndim != 4 or c.shape[:2] != z.shape[:2]))):
+        raise ValueError(
+            f"kalman_lockstep: times {times.shape}, positions {z.shape}, cov "
+            f"{None if c is None else c.shape}: expected (m,), (B, m, 2), (B, m, 2, 2)")
+    z = z[:, :, :2]
     B, m = z.shape[:2]
+    out_pos = np.full((B, m, 2), np.nan)
+    out_cov = np.full((B, m, 2, 2), np.nan)
     if not np.all(np.diff(times) > 0):
-        rows = [filter_batch("kalman", times, z[k], None if cov is None else cov[k], **params)
-                for k in range(B)]
-        return (np.stack([r[0] for r in rows]).reshape(B, m, 2),
-                np.stack([r[1] for r in rows]).reshape(B, m, 2, 2))
+        for k in range(B):
+            out_pos[k], out_cov[k] = filter_batch("kalman", times, z[k],
+                                                  None if c is None else c[k], **params)
+        return out_pos, out_cov
     fresh = np.all(np.isfinite(z), axis=2)
-    if cov is None:
+    if c is None:
         R = np.broadcast_to(ref._r_default, (B, m, 2, 2))
     else:  # ConstantVelocityKF._R for every scan at once
-        c = np.asarray(cov, dtype=float)
         usable = np.isfinite(c).all(axis=(2, 3))[..., None, None]
         with np.errstate(invalid="ignore"):
             R = np.where(usable, c[..., :2, :2] + ref._r_floor, ref._r_default)
@@ -294,8 +302,6 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
     initialised = np.zeros(B, dtype=bool)
     started = np.zeros((B, m), dtype=bool)  # initialised after each scan
     run = np.zeros(B, dtype=int)  # consecutive rejections
-    out_pos = np.empty((B, m, 2))
-    out_cov = np.empty((B, m, 2, 2))
     with np.errstate(invalid="ignore", divide="ignore"):  # rows the masks leave out
         for i in range(m):
             fix, zi, Ri = fresh[:, i], z[:, i], R[:, i]
