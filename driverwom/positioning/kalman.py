@@ -12,6 +12,9 @@ filter at the next fix, so it cannot stay lost.
 log-distance ``ln d_i`` (an affine map of the RSSI under the path-loss model, so its noise is
 the Gaussian shadowing exactly), with ``h_i(x) = ln |p - a_i|``. A scan with one or two APs,
 which no trilateration can use, still corrects the state.
+
+``kalman_lockstep`` is ``ConstantVelocityKF`` for many fix sequences of one recording at once
+(``evaluate``'s rows), vectorised over them; the per-scan filter remains its reference.
 """
 
 from __future__ import annotations
@@ -316,9 +319,9 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
             # the gate and filterpy's update (Joseph form) for all rows, kept where gated
             innovation = zi - x[:, POS]
             S = P[:, POS, POS] + Ri
-            a, b, c = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
-            ix, iy = innovation[:, 0], innovation[:, 1]
-            m2 = (c * ix * ix - 2.0 * b * ix * iy + a * iy * iy) / (a * c - b * b)
+            sxx, sxy, syy = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+            ix, iy = innovation[:, 0], innovation[:, 1]  # y^T S^-1 y as update computes it:
+            m2 = (syy * ix * ix - 2.0 * sxy * ix * iy + sxx * iy * iy) / (sxx * syy - sxy * sxy)
             accepted = gated & (m2 <= gate2)
             rejected = gated ^ accepted
             run += rejected
@@ -331,9 +334,9 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
                       where=accepted[:, None, None])
             if np.count_nonzero(start):  # a cheaper test than start.any()
                 x[start] = 0.0
-                x[start, 0], x[start, 2] = zi[start, 0], zi[start, 1]
+                x[start, POS] = zi[start]
                 P[start] = P_start
-                P[start, 0::2, 0::2] = Ri[start]
+                P[start, POS, POS] = Ri[start]
                 run[start] = 0
                 initialised |= start
             started[:, i] = initialised
