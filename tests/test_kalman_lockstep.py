@@ -109,12 +109,14 @@ def test_matches_through_gaps_nan_outliers_gating_and_restarts():
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), B=st.integers(1, 5), m=st.integers(1, 60),
        with_cov=st.booleans(), gate_sigma=st.floats(0.5, 5.0), max_rejects=st.integers(1, 6),
-       max_gap_s=st.floats(0.5, 20.0), q_accel=st.floats(0.05, 3.0))
+       max_gap_s=st.floats(0.5, 20.0), q_accel=st.floats(0.05, 3.0),
+       r_m=st.floats(0.2, 6.0), r_floor_m=st.floats(0.0, 2.0), v0_ms=st.floats(0.0, 3.0))
 def test_matches_on_random_fixes(seed, B, m, with_cov, gate_sigma, max_rejects, max_gap_s,
-                                 q_accel):
+                                 q_accel, r_m, r_floor_m, v0_ms):
     times, fixes, cov = scenario(seed, B, m, with_cov)
     assert_rows_match(times, fixes, cov, gate_sigma=gate_sigma, max_rejects=max_rejects,
-                      max_gap_s=max_gap_s, q_accel=q_accel)
+                      max_gap_s=max_gap_s, q_accel=q_accel, r_m=r_m, r_floor_m=r_floor_m,
+                      v0_ms=v0_ms)
 
 
 def test_a_clock_that_stands_still_or_goes_back_still_matches():

@@ -53,7 +53,7 @@ from .radiomap import RadioMap, learn
 
 BASELINE_MODEL = pathloss.GLOBAL_MODEL
 BASELINE_METHOD = "gauss-newton"
-FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes
+FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes (run by kalman_lockstep)
 DISTANCE_FILTERS = ("ekf-rssi",)  # filters fed with the distances (a method only starts them)
 CV_CHOICES = ("auto", "none", "leave-one-out")
 
