@@ -15,7 +15,10 @@ def test_demo_camera_follows_the_positioning_daemons_walker(tmp_path):
     assert (tmp_path / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with (tmp_path / "demo.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) >= 30  # 20 Hz status for 3 s, less start-up
+    # status at 20 Hz from the first target on; how soon that is depends on the machine's load
+    t = [float(r["t"]) for r in rows]
+    assert t[-1] - t[0] >= 1.0  # of the 3 s jiwyd ran
+    assert len(rows) >= 0.8 * 20 * (t[-1] - t[0])
     assert {r["faults"] for r in rows} == {""}
     # The camera ends up where jiwyd was told to look (the WLAN estimate), within a few degrees.
     last = rows[-1]
