@@ -18,6 +18,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import math
 import sys
 import threading
 import time
@@ -42,6 +43,9 @@ DEFAULT_CONFIG = "/etc/driverwom/jiwy.json"
 # for status subscribers, loopback only, never scouting.
 DEFAULT_STATUS_LISTEN = "tcp/127.0.0.1:7448"
 POLL_S = 0.005  # how often the service thread looks for queued samples: a position waits <= 5 ms
+# a service thread that keeps waking too late for the loop's windows works outside them after
+# this long: a late status costs the loop one wake-up, a starved one the watchdog
+MAX_DEFER_S = 0.05
 QUEUE_DEPTH = 64  # samples Zenoh keeps for the service thread (positions come at ~10 Hz)
 
 
@@ -84,6 +88,7 @@ class ServiceThread(threading.Thread):
         self.stop = stop
         self.published = 0
         self.watchdogs = 0
+        self.outside_windows = 0  # rounds of work done outside the loop's quiet windows
         self._seen = (0, 0)  # (ticks, missed) at the last health check
 
     def loop_healthy(self) -> bool:
@@ -126,10 +131,16 @@ class ServiceThread(threading.Thread):
                                         and boost_helper(self.helper_priority) is None)
         loop, clock = self.jiwy.loop, self.jiwy.loop.clock
         status_due = clock() + self.interval
+        last_window = clock()
         while not self.stop.is_set():
             start, end = loop.quiet_window(clock())
             if start > clock():
                 time.sleep(start - clock())
+            if clock() < end:
+                last_window = clock()
+            elif clock() - last_window > MAX_DEFER_S:
+                end = math.inf  # windows keep being missed (a loaded machine): work anyway
+                self.outside_windows += 1
             if clock() < end:
                 self.take_queued(end)
             if clock() >= status_due and clock() < end:
@@ -210,6 +221,7 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
         summary["peak_rss_mb"] = peak_rss_mb()
         summary["status_published"] = status.published
         summary["watchdogs_sent"] = status.watchdogs
+        summary["service_outside_windows"] = status.outside_windows
         # Shutdown steps may fail once the session is going away; none may mask the others.
         with contextlib.suppress(zenoh.ZError):
             publisher.put(bus.encode_status(robot, summary))
