@@ -56,7 +56,7 @@ def test_loop_keeps_1khz_in_a_subprocess_on_the_sim_backend(tmp_path):
     assert loop["ticks"] >= 0.9 * 1000 * loop["run_s"]
     assert loop["missed_fraction"] < 0.1
     assert s["faults"] == [] and s["sim_end_stop_hits"] == 0
-    assert s["status_published"] >= 5  # 5 Hz for 2 s, from the status thread
+    assert s["status_published"] >= 5  # 5 Hz for 2 s, from the service thread
     assert s["peak_rss_mb"] < 60  # issue 5's budget; numpy/scipy must stay out of jiwyd
 
 
