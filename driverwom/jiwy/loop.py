@@ -7,7 +7,7 @@ skips to the next future deadline and counts what it skipped: running missed tic
 would feed the motors a burst of stale commands.
 
 Everything the loop touches per tick is preallocated or a plain float; the lateness histogram is
-an ``array('l')`` of fixed-width bins that the non-real-time status thread reads (a torn read of
+an ``array('l')`` of fixed-width bins that the non-real-time service thread reads (a torn read of
 one bin is harmless for statistics).
 
 From its wake-up to the end of the tick the loop holds the GIL against the other threads
