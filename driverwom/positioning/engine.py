@@ -74,7 +74,7 @@ class Engine:
             raise ValueError("the filters track x, y: use dim=2 or filter='raw'")
         self.dim = dim
         self.link = LinkBudget(site, self.model)
-        self.anchors = np.array([ap.position for ap in site.aps], dtype=float)
+        self.anchors = self.link.anchors
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
         self.trilaterator = Trilaterator(self.anchors, dim)
         self.filter = self._make_filter(filter_params)

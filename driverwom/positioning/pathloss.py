@@ -279,6 +279,7 @@ class LinkBudget:
 
     def __init__(self, site: SiteConfig, model_name: str | None = None) -> None:
         self.site = site
+        self.anchors = np.array([ap.position for ap in site.aps], dtype=float).reshape(-1, 3)
         self.models = [model_for(ap, site, model_name) for ap in site.aps]
         self.budget_db = np.array([ap.power_dbm + ap.gain_dbi + site.rx_gain_dbi
                                    for ap in site.aps])  # Ptx + Gtx + Grx
@@ -316,6 +317,12 @@ class LinkBudget:
             return np.broadcast_to(self.freq_mhz, shape)
         f = np.broadcast_to(np.asarray(freq_hz, dtype=float) / 1e6, shape)
         return np.where(np.isfinite(f) & (f > 0), f, self.freq_mhz)
+
+    def mean_rssi(self, d_m: np.ndarray, freq_mhz: np.ndarray) -> np.ndarray:
+        """The model's mean RSSI (dBm) at distances ``d_m`` (m, n) from each AP, on channels
+        ``freq_mhz`` (m, n): eq. 3.1 forward, clamped to the near field like calibration."""
+        intercept, slope = self.coefficients(freq_mhz)
+        return self.budget_db - (intercept + slope * np.log10(np.maximum(d_m, NEAR_FIELD_M)))
 
     def distances(self, rssi, freq_hz=None) -> tuple[np.ndarray, np.ndarray]:
         """See ``distances``."""

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DriverWomError
-from .pathloss import NEAR_FIELD_M, LinkBudget
+from .pathloss import LinkBudget
 
 LENGTH_M = 2.0
 PRIOR_WEIGHT = 1.0
@@ -137,11 +137,8 @@ def _residual_bins(link: LinkBudget, rec) -> tuple[np.ndarray, np.ndarray]:
     """The ``BIN_M`` bin of the truth each scan falls in (m,), encoded as one integer, and one
     recording's residuals (m, n) with its own receiver offset removed; empty if nothing was
     heard."""
-    xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
-    d = np.linalg.norm(rec.truth[:, None, :2] - xy[None], axis=2)
-    intercept, slope = link.coefficients(link.frequencies_mhz(rec.freq, rec.rssi.shape))
-    mu = link.budget_db - (intercept + slope * np.log10(np.maximum(d, NEAR_FIELD_M)))
-    residual = rec.rssi - mu
+    d = np.linalg.norm(rec.truth[:, None, :2] - link.anchors[None, :, :2], axis=2)
+    residual = rec.rssi - link.mean_rssi(d, link.frequencies_mhz(rec.freq, rec.rssi.shape))
     if not np.isfinite(residual).any():
         return np.zeros(0, dtype=np.int64), np.zeros((0, rec.rssi.shape[1]))
     residual -= np.nanmean(residual)  # the recording's receiver offset
@@ -169,10 +166,8 @@ def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
     if len(per_recording) < 2:
         return full
     cells = _cells(link)
-    xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
-    d = np.linalg.norm(cells[None] - xy[:, None], axis=2)  # (n, c)
-    intercept, slope = link.coefficients(link.frequencies_mhz(None, (1, n)))
-    mu = link.budget_db[:, None] - (intercept.T + slope.T * np.log10(np.maximum(d, NEAR_FIELD_M)))
+    d = np.linalg.norm(cells[:, None] - link.anchors[None, :, :2], axis=2)  # (c, n)
+    mu = link.mean_rssi(d, link.frequencies_mhz(None, d.shape)).T  # (n, c)
     weight = 1.0 / np.square(link.sigma_db)
     with_map = without = 0.0
     for i, (rec, _) in enumerate(per_recording):
@@ -190,7 +185,7 @@ def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
 
 def _cells(link: LinkBudget) -> np.ndarray:
     """Candidate positions for the map test: the APs' box plus ``CV_MARGIN_M``."""
-    xy = np.array([(ap.x, ap.y) for ap in link.site.aps])
+    xy = link.anchors[:, :2]
     low, high = xy.min(axis=0) - CV_MARGIN_M, xy.max(axis=0) + CV_MARGIN_M
     cell = max(CV_CELL_M, float(np.sqrt(np.prod(high - low) / CV_MAX_CELLS)))
     gx, gy = np.meshgrid(np.arange(low[0], high[0], cell), np.arange(low[1], high[1], cell))
