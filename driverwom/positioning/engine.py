@@ -16,8 +16,8 @@ from ..config import SiteConfig
 from ..scan import Scan
 from .filters import GRID_METHOD, RSSI_FILTERS, check_pair, filter_class
 from .grid import offset_prior_sd
-from .pathloss import CALIBRATED_MODELS, LinkBudget
-from .radiomap import RadioMap
+from .pathloss import LinkBudget
+from .radiomap import site_map
 from .trilateration import METHODS, Trilaterator
 from .zones import zone_of
 
@@ -82,18 +82,14 @@ class Engine:
                       if self.method == GRID_METHOD else f"{self.method}+{self.filter_name}")
 
     def _make_filter(self, params: dict):
-        from . import DEFAULT_MODEL
-
         cls = filter_class(self.filter_name)  # imports filterpy only for the Kalman filters
         if self.filter_name == "ekf-rssi":
             return cls(self.anchors, init_method=self.method, **params)
         if self.filter_name in RSSI_FILTERS:  # with what calibration learnt, if the site has it
-            # the offset spread was measured against the models calibration fits
-            measured = self.site.rx_offset_sd_db if self.model in CALIBRATED_MODELS else None
-            params.setdefault("offset_sd_db", offset_prior_sd(measured))
-            if (self.site.radio_map is not None and "radio_map" not in params
-                    and self.model == DEFAULT_MODEL):  # the map calibrate learnt is for it
-                params["radio_map"] = RadioMap.load_csv(self.site.radio_map, self.site.macs())
+            params.setdefault("offset_sd_db",
+                              offset_prior_sd(self.site.rx_offset_sd_db, self.model))
+            if "radio_map" not in params:
+                params["radio_map"] = site_map(self.site, self.model)
             return cls(self.link, self.anchors, **params)
         return None if cls is None else cls(**params)
 

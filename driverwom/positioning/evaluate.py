@@ -49,7 +49,7 @@ from . import (
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
 from .filters import FILTERS, GRID_METHOD
-from .radiomap import RadioMap, learn
+from .radiomap import learn, site_map
 
 BASELINE_MODEL = pathloss.GLOBAL_MODEL
 BASELINE_METHOD = "gauss-newton"
@@ -225,18 +225,17 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
     for model, combos in by_model.items():
         link = pathloss.LinkBudget(config, model)
         radio_map = None
-        if model == DEFAULT_MODEL and any(c.method == GRID_METHOD for c in combos):
-            if map_recordings:
+        if any(c.method == GRID_METHOD for c in combos):
+            if not map_recordings:
+                radio_map = site_map(config, model)
+            elif model == DEFAULT_MODEL:
                 radio_map = learn(link, map_recordings)
-            elif config.radio_map is not None:
-                radio_map = RadioMap.load_csv(config.radio_map, config.macs())
         for c in combos:
             if c.method != GRID_METHOD:
                 continue
-            measured = offset_sd_db if model in pathloss.CALIBRATED_MODELS else None
             positions, _ = grid.grid_batch(link, anchors, rec.timestamps, rec.rssi, rec.freq,
                                            radio_map=radio_map,
-                                           offset_sd_db=grid.offset_prior_sd(measured))
+                                           offset_sd_db=grid.offset_prior_sd(offset_sd_db, model))
             tracks.append(Track(combination=c, positions=positions,
                                 errors=horizontal_errors(positions, rec.truth),
                                 raw_positions=np.full_like(positions, np.nan)))

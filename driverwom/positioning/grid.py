@@ -73,7 +73,7 @@ import math
 
 import numpy as np
 
-from .pathloss import NEAR_FIELD_M, LinkBudget
+from .pathloss import CALIBRATED_MODELS, NEAR_FIELD_M, LinkBudget
 from .radiomap import RadioMap
 
 SPEED_MS = 1.5
@@ -104,16 +104,18 @@ _AS_P = 0.3275911
 _AS_A = (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429)
 
 
-def offset_prior_sd(measured_db: float | None) -> float:
-    """The receiver-offset prior: what calibration measured between its recordings, floored
-    at the RSSI's 1 dB resolution; ``OFFSET_PRIOR_SD_DB`` when nothing was measured.
+def offset_prior_sd(measured_db: float | None, model: str) -> float:
+    """The receiver-offset prior for path-loss ``model``: what calibration measured between
+    its recordings, floored at the RSSI's 1 dB resolution; ``OFFSET_PRIOR_SD_DB`` when nothing
+    was measured, or for a model calibration does not fit (the spread was measured against
+    the fitted models: ITU's own level error is not in it).
 
     Trusting the measurement pays where calibration and use share a receiver (office points:
     1.80 -> 1.63 m mean), and costs nothing measurable where they do not: on the
     conference-room walks, calibrated on one route and scored on the other (~8 dB apart),
     1 dB did as well as 6 (6.2 vs 6.1 m mean; the heavy-tailed likelihood and the per-cell
     beliefs absorb what the prior does not allow for)."""
-    if measured_db is None:
+    if measured_db is None or model not in CALIBRATED_MODELS:
         return OFFSET_PRIOR_SD_DB
     return max(float(measured_db), MIN_OFFSET_SD_DB)
 

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import SiteConfig
 from ..errors import DriverWomError
 from .pathloss import LinkBudget
 
@@ -131,6 +132,16 @@ class RadioMap:
             residual[j, k] = r
         points = np.array(list(cells), dtype=float).reshape(-1, 2)
         return cls(points, residual, length_m)
+
+
+def site_map(site: SiteConfig, model: str) -> RadioMap | None:
+    """The map ``calibrate`` wrote for ``site`` (its ``<RadioMap>``), for the grid on
+    ``model``: it was learnt against ``DEFAULT_MODEL``'s predictions, so no other model's."""
+    from . import DEFAULT_MODEL
+
+    if site.radio_map is None or model != DEFAULT_MODEL:
+        return None
+    return RadioMap.load_csv(site.radio_map, site.macs())
 
 
 def _residual_bins(link: LinkBudget, rec) -> tuple[np.ndarray, np.ndarray]:
