@@ -127,8 +127,7 @@ class ServiceThread(threading.Thread):
 
     def run(self) -> None:
         # refused exactly when the loop's own FIFO is, which enter_realtime reports
-        self.realtime["helper_fifo"] = (bool(self.helper_priority)
-                                        and boost_helper(self.helper_priority) is None)
+        self.realtime["helper_fifo"] = boost_helper(self.helper_priority)
         loop, clock = self.jiwy.loop, self.jiwy.loop.clock
         status_due = clock() + self.interval
         last_window = clock()

@@ -112,19 +112,19 @@ def enter_realtime(
     return st
 
 
-def boost_helper(priority: int | None) -> str | None:
-    """Lift the calling (helper) thread to a low SCHED_FIFO priority; why not, if refused.
+def boost_helper(priority: int | None) -> bool:
+    """Lift the calling (helper) thread to a low SCHED_FIFO priority; whether it now has it.
 
     The GIL has no priority inheritance: a helper holding it that is preempted by some other
     process's work would keep the FIFO loop waiting for milliseconds. At a FIFO priority below
     the loop's, ordinary load cannot preempt it mid-bytecode."""
     if not priority:
-        return None
+        return False
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError as exc:
-        return _why(exc)
-    return None
+    except OSError:
+        return False
+    return True
 
 
 def leave_realtime(st: RealtimeState) -> None:
