@@ -91,7 +91,7 @@ FIX_AREA_FRACTION = 0.25  # fix when sqrt(det cov) is under this fraction of a u
 MISS_PRIOR_SCANS = 10.0
 KERNEL_SDS = 4.0  # the blur kernel is cut where the Gaussian is below exp(-8)
 MAX_CACHED_BLURS = 64
-MAX_CACHED_CHANNELS = 64
+MAX_CACHED_CHANNEL_SETS = 64  # heard-channel patterns a GridFilter keeps constants for
 # cells below this fraction of the most probable one are dropped (set to exactly 0): they
 # cannot move the mean at the precision reported, and skipping them makes a scan cost in
 # proportion to the posterior's extent (~10 % of a walk site's cells) instead of the site's
@@ -296,7 +296,7 @@ class GridFilter:
             n = len(self.sigma)
             intercept, slope = self.link.coefficients(self.link.frequencies_mhz(
                 None if freq_hz is None else np.asarray(freq_hz, dtype=float)[None], (1, n)))
-            if len(self._by_channels) >= MAX_CACHED_CHANNELS:
+            if len(self._by_channels) >= MAX_CACHED_CHANNEL_SETS:
                 self._by_channels.clear()
                 self._by_slope.clear()
             slope_key = slope[0].tobytes()
