@@ -149,6 +149,19 @@ def client_overrides(connect: Sequence[str] = (DEFAULT_LISTEN,)) -> dict[str, An
     }
 
 
+def endpoint_overrides(listen: Sequence[str] = (), connect: Sequence[str] = ()
+                       ) -> dict[str, Any]:
+    """Endpoints given on a command line, over a config file's: listen here, connect there
+    (retrying fast, so a peer that restarts is found again within half a second)."""
+    overrides: dict[str, Any] = {}
+    if listen:
+        overrides["listen/endpoints"] = list(listen)
+    if connect:
+        overrides["connect/endpoints"] = list(connect)
+        overrides["connect/retry"] = FAST_RETRY
+    return overrides
+
+
 def declare_json_publisher(
     session: zenoh.Session, key: str, *, drop: bool = True
 ) -> zenoh.Publisher:

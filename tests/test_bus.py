@@ -174,3 +174,11 @@ def test_publisher_stamps_json_and_a_client_receives_it() -> None:
     assert str(sample.key_expr) == "driverwom/r1/position"
     assert sample.encoding == zenoh.Encoding.APPLICATION_JSON
     assert bus.decode_sample(str(sample.key_expr), sample.payload.to_bytes())["x"] == 1.5
+
+
+def test_endpoint_overrides_set_only_what_was_given():
+    assert bus.endpoint_overrides() == {}
+    assert bus.endpoint_overrides(listen=["tcp/127.0.0.1:1"]) == {
+        "listen/endpoints": ["tcp/127.0.0.1:1"]}
+    assert bus.endpoint_overrides(connect=("tcp/127.0.0.1:2",)) == {
+        "connect/endpoints": ["tcp/127.0.0.1:2"], "connect/retry": bus.FAST_RETRY}

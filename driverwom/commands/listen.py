@@ -176,7 +176,7 @@ def listen(robot: str, keys: tuple[str, ...], zenoh_config: str | None,
     if zenoh_config is None:
         overrides = bus.client_overrides(connect or (bus.DEFAULT_LISTEN,))
     elif connect:
-        overrides = {"connect/endpoints": list(connect), "connect/retry": bus.FAST_RETRY}
+        overrides = bus.endpoint_overrides(connect=connect)
     out = sys.stdout
     printer = Printer(out, table=out.isatty() if as_json is None else not as_json)
     arrivals: queue.SimpleQueue[Arrival] = queue.SimpleQueue()

@@ -65,13 +65,7 @@ class DaemonOptions:
     loops: int | None = None
 
     def zenoh_overrides(self) -> dict[str, Any]:
-        overrides: dict[str, Any] = {}
-        if self.listen:
-            overrides["listen/endpoints"] = list(self.listen)
-        if self.connect:
-            overrides["connect/endpoints"] = list(self.connect)
-            overrides["connect/retry"] = bus.FAST_RETRY
-        return overrides
+        return bus.endpoint_overrides(self.listen, self.connect)
 
 
 def configure_logging(level: int = logging.INFO) -> None:

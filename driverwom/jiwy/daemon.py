@@ -55,11 +55,7 @@ def zenoh_overrides(zenoh_config: str | None, listen: tuple[str, ...],
     if zenoh_config is None:
         overrides = bus.client_overrides()
         overrides["listen/endpoints"] = [DEFAULT_STATUS_LISTEN]
-    if listen:
-        overrides["listen/endpoints"] = list(listen)
-    if connect:
-        overrides["connect/endpoints"] = list(connect)
-        overrides["connect/retry"] = bus.FAST_RETRY
+    overrides.update(bus.endpoint_overrides(listen, connect))
     return overrides
 
 
