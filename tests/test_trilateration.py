@@ -17,6 +17,7 @@ from driverwom.positioning.trilateration import (
     gauss_newton,
     linear,
     ml_rssi,
+    plain_gauss_newton,
     solve_batch,
 )
 
@@ -272,3 +273,41 @@ def test_report_3_6_3_coordinate_free_fails_often_linear_never():
     # which the report kept) are refused here.
     assert set(lin.reasons) <= {"", "far outside the APs"}
     assert lin.ok.sum() >= 85 and lin.ok.sum() > 2 * cf.ok.sum()
+
+
+def test_plain_gauss_newton_is_unweighted_least_squares():
+    """The baseline's solver minimises the plain sum of squared range residuals: scipy's
+    least_squares (linear loss, no weights) agrees, sigmas change nothing, and an outlier
+    pulls it further than the robust, weighted solver."""
+    least_squares = pytest.importorskip("scipy.optimize").least_squares
+    anchors = np.array([[0, 0, 0], [30, 0, 0], [0, 30, 0], [30, 30, 0], [15, -5, 0.0]])
+    truth = np.array([12.0, 17.0])
+    d = ranges(anchors, truth) * np.array([1.05, 0.97, 1.02, 0.95, 1.6])  # the last: outlier
+    fix = plain_gauss_newton(anchors, d)
+    ref = least_squares(lambda x: np.linalg.norm(anchors[:, :2] - x, axis=1) - d,
+                        fix.position + 3.0, xtol=1e-12, ftol=1e-12)
+    np.testing.assert_allclose(fix.position, ref.x, atol=1e-6)
+    weighted = plain_gauss_newton(anchors, d, sigma=np.array([0.1, 9, 9, 9, 9]) * d)
+    np.testing.assert_allclose(weighted.position, fix.position, atol=1e-9)
+    robust = gauss_newton(anchors, d, sigma=0.1 * d)
+    assert np.linalg.norm(robust.position - truth) < np.linalg.norm(fix.position - truth)
+
+
+@pytest.mark.parametrize("name", ["gauss-newton", "ml-rssi", "plain-gauss-newton"])
+def test_batches_mixing_heard_subsets_solve_each_scan_as_alone(name):
+    """The iterative solvers take every heard-AP subset of a batch in one pass (unheard APs
+    masked out): each scan's answer is the one it gets solved with only its heard APs."""
+    rng = np.random.default_rng(11)
+    anchors = np.array([[0, 0, 0], [30, 0, 0], [0, 30, 0], [30, 30, 0], [15, -5, 0],
+                        [-4, 14, 0.0]])
+    truth = rng.uniform(0, 30, (60, 2))
+    d = ranges_rows(anchors, truth) * np.exp(rng.normal(0, 0.2, (60, 6)))
+    d[rng.random(d.shape) < 0.35] = np.nan
+    sigma = 0.2 * d
+    batch = solve_batch(name, anchors, d, 2, sigma)
+    assert batch.ok.sum() > 20 and len({tuple(np.isnan(row)) for row in d[batch.ok]}) > 5
+    for i in np.flatnonzero(batch.ok):
+        heard = ~np.isnan(d[i])
+        alone = METHODS[name](anchors[heard], d[i, heard], sigma=sigma[i, heard])
+        np.testing.assert_allclose(batch.positions[i], alone.position, atol=1e-6)
+        np.testing.assert_allclose(batch.cov[i], alone.cov, rtol=1e-6, atol=1e-9)

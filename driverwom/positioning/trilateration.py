@@ -23,6 +23,8 @@ the per-AP-subset geometry between calls, as the per-scan engine needs):
   ``(ln|x - a_i| - ln d_i) / s_i`` with ``s_i`` the ln-distance sigma (recovered from the
   distance sigma by ``pathloss.ln_sigma_from``): the same solver in a better-behaved domain,
   where a far AP's huge distance error is just a few dB.
+* ``plain-gauss-newton`` - the textbook method the others are measured against: unweighted
+  least squares on the ranges, no outlier handling, covariance from the residuals.
 
 ``dim=2`` works in the x-y plane (the report's choice): anchors' z is ignored and distances are
 taken as horizontal (an AP 1 m above the receiver at 5 m adds 0.1 m). No solver raises on bad
@@ -34,6 +36,7 @@ one-scan functions read it as bad input.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import combinations
@@ -96,7 +99,6 @@ class _Geometry:
     pinv: np.ndarray  # (dim, k-1) pseudo-inverse of appendix C's A
     base2: np.ndarray  # (k-1,) squared distances to the reference AP, C.4
     base: np.ndarray  # (dim,) positions in idx of coordinate-free's base segment / triangle
-    centred_pinv: np.ndarray  # (dim, k) pseudo-inverse of 2 (a_i - mean a), see _start
 
 
 def _widest_base(a: np.ndarray) -> np.ndarray:
@@ -236,15 +238,22 @@ def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=N
     if sig is None:
         cov = np.full((len(d), dim, dim), np.nan)
     else:
-        _, jac, _ = _model(x, base, d[:, geo.base], sig[:, geo.base], log_domain=False)
+        _, jac, _ = _model(x, base, d[:, geo.base], sig[:, geo.base], 1.0,
+                           log_domain=False)
         cov = _inv_small(np.einsum("mki,mkj->mij", jac, jac))
     return x, cov, ~reach
 
 
 # --- Gauss-Newton / Newton in a trust region, and ML in the RSSI domain ----------------------
+#
+# These solve every scan of a batch in one pass, whatever APs it heard: arrays span all the
+# anchors, and an unheard AP's residual and Jacobian row are zero (``heard``), so it adds
+# nothing to a cost, gradient or Hessian. One pass over (scans, anchors) instead of one per
+# heard-AP subset: a walk meets ~15 subsets, and numpy's per-call cost was most of the time.
 
-def _model(x, a, target, scale, log_domain: bool):
-    """Normalised residuals r (r, k), their Jacobian (r, k, dim) and curvature terms.
+def _model(x, a, target, scale, heard, log_domain: bool):
+    """Normalised residuals r (r, n), their Jacobian (r, n, dim) and curvature terms; zero
+    where ``heard`` (r, n) is 0.
 
     Each residual's Hessian is ``k2 (I - b u u^T)`` with u the unit vector from the AP; as
     u u^T is proportional to J J^T, Newton's Hessian of 0.5 sum r^2 is
@@ -254,29 +263,31 @@ def _model(x, a, target, scale, log_domain: bool):
     diff = x[:, None, :] - a[None]
     rng = np.maximum(np.sqrt(np.einsum("mkd,mkd->mk", diff, diff)), 1e-9)
     if log_domain:
-        r = (np.log(rng) - target) / scale
-        inv = 1.0 / (rng * rng * scale)
+        r = (np.log(rng) - target) / scale * heard
+        inv = heard / (rng * rng * scale)
         return r, diff * inv[..., None], (1.0 - 2.0 * r * scale, r * inv)
-    r = (rng - target) / scale
-    inv = 1.0 / (rng * scale)
+    r = (rng - target) / scale * heard
+    inv = heard / (rng * scale)
     return r, diff * inv[..., None], (1.0 - r * scale / rng, r * inv)
 
 
-def _huber_cost(r: np.ndarray) -> np.ndarray:
+def _huber_cost(r: np.ndarray, k: float) -> np.ndarray:
+    if math.isinf(k):
+        return 0.5 * np.sum(r * r, axis=1)
     ar = np.abs(r)
-    return np.sum(np.where(ar <= HUBER_K, 0.5 * r * r, HUBER_K * ar - 0.5 * HUBER_K**2), axis=1)
+    return np.sum(np.where(ar <= k, 0.5 * r * r, k * ar - 0.5 * k * k), axis=1)
 
 
-def _huber_weight(r: np.ndarray) -> np.ndarray:
-    return np.minimum(1.0, HUBER_K / np.maximum(np.abs(r), 1e-12))
+def _huber_weight(r: np.ndarray, k: float) -> np.ndarray:
+    return np.minimum(1.0, k / np.maximum(np.abs(r), 1e-12))
 
 
-def _newton_step(r, jac, curv):
+def _newton_step(r, jac, curv, k: float):
     """The step ``-H^-1 g`` on the Huber cost (IRLS weights), H Newton's Hessian where it is
     positive definite - its curvature terms converge in a few steps where Gauss-Newton crawls
     along the flat valley of three APs with large residuals - else Gauss-Newton's, which
     always is, so every step points downhill."""
-    w = _huber_weight(r)
+    w = _huber_weight(r, k)
     wj = jac * w[..., None]
     g = np.einsum("mki,mk->mi", wj, r)
     c_jj, c_eye = curv
@@ -296,12 +307,12 @@ def _positive_definite(H: np.ndarray) -> np.ndarray:
     return pd
 
 
-def _information(r, jac):
+def _information(r, jac, k: float):
     """Fisher information of the (Huber-weighted) fit: the inverse position covariance."""
-    return np.einsum("mk,mki,mkj->mij", _huber_weight(r), jac, jac)
+    return np.einsum("mk,mki,mkj->mij", _huber_weight(r, k), jac, jac)
 
 
-def _trust_newton(x0, radius, a, target, scale, log_domain: bool):
+def _trust_newton(x0, radius, a, target, scale, heard, log_domain: bool, k: float):
     """Trust-region Newton with Huber IRLS weights, all rows at once; rows leave the loop as
     they converge. Each row's step is the Newton step cut to its trust ``radius`` (metres),
     which doubles after a step that lowered the cost and shrinks to a quarter of a step that
@@ -310,9 +321,9 @@ def _trust_newton(x0, radius, a, target, scale, log_domain: bool):
     x = x0.copy()
     m = len(x)
     radius = radius.copy()
-    r, jac, curv = _model(x, a, target, scale, log_domain)
-    step = _newton_step(r, jac, curv)
-    cost = _huber_cost(r)
+    r, jac, curv = _model(x, a, target, scale, heard, log_domain)
+    step = _newton_step(r, jac, curv, k)
+    cost = _huber_cost(r, k)
     active = np.ones(m, bool)
     for _ in range(MAX_ITER):
         sel = slice(None) if active.all() else np.flatnonzero(active)
@@ -322,8 +333,9 @@ def _trust_newton(x0, radius, a, target, scale, log_domain: bool):
             cut = np.minimum(1.0, room / length)
         length *= cut
         x_try = x[sel] + step[sel] * cut[:, None]
-        r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], log_domain)
-        cost_try = _huber_cost(r_try)
+        r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], heard[sel],
+                                          log_domain)
+        cost_try = _huber_cost(r_try, k)
         better = cost_try < before
         # Converged: the step (taken or not) is negligible, or a taken one gained next to
         # nothing; a NaN step (singular Hessian) ends the row too.
@@ -331,28 +343,20 @@ def _trust_newton(x0, radius, a, target, scale, log_domain: bool):
         radius[sel] = np.where(better, np.maximum(room, 2.0 * length), 0.25 * length)
         if better.all():
             x[sel], r[sel], jac[sel], cost[sel] = x_try, r_try, jac_try, cost_try
-            step[sel] = _newton_step(r_try, jac_try, curv_try)
+            step[sel] = _newton_step(r_try, jac_try, curv_try, k)
         elif better.any():
             rows = np.arange(m)[sel][better]
             x[rows], r[rows], jac[rows], cost[rows] = (
                 x_try[better], r_try[better], jac_try[better], cost_try[better])
             step[rows] = _newton_step(r_try[better], jac_try[better],
-                                      (curv_try[0][better], curv_try[1][better]))
+                                      (curv_try[0][better], curv_try[1][better]), k)
         active[sel] = ~done
         if not active.any():
             break
     return x, r, jac
 
 
-def _domain(d, sig, log_domain: bool):
-    """Targets and residual scales: ranges and their sigmas, or ln-ranges and ln-sigmas."""
-    if log_domain:
-        scale = np.ones_like(d) if sig is None else ln_sigma_from(d, sig)
-        return np.log(d), scale
-    return d, np.ones_like(d) if sig is None else sig
-
-
-def _start(geo: _Geometry, d, target, scale, log_domain: bool) -> np.ndarray:
+def _start(a, d, heard, target, scale, log_domain: bool, k: float) -> np.ndarray:
     """Where the iterative solvers begin: the heard APs' centroid weighted by 1/d, unless the
     linearised least-squares fix explains the ranges ten times better. From the centroid,
     under heavy shadowing, the iterations land in the right one of the cost's minima more
@@ -360,40 +364,66 @@ def _start(geo: _Geometry, d, target, scale, log_domain: bool) -> np.ndarray:
     (nearly) exact ranges the linear fix is (nearly) the answer, and the centroid may lie in
     another minimum's basin. The linear fix here subtracts the mean sphere equation instead
     of appendix C's first one, so neither start depends on the order of the APs."""
-    w = 1.0 / d
-    centroid = (w @ geo.a) / w.sum(axis=1, keepdims=True)
-    # |x|^2 - 2 a_i.x + |a_i|^2 = d_i^2, minus its mean over i: 2 (a_i - mean a).x = rhs_i
-    a2 = np.sum(geo.a * geo.a, axis=1)
-    d2 = d * d
-    lin = ((a2 - a2.mean()) - (d2 - d2.mean(axis=1, keepdims=True))) @ geo.centred_pinv.T
-    lin_cost = _huber_cost(_model(lin, geo.a, target, scale, log_domain)[0])
-    centroid_cost = _huber_cost(_model(centroid, geo.a, target, scale, log_domain)[0])
+    w = heard / d
+    centroid = (w @ a) / w.sum(axis=1, keepdims=True)
+    # |x|^2 - 2 a_i.x + |a_i|^2 = d_i^2, minus its mean over the heard i:
+    # 2 (a_i - mean a).x = rhs_i, solved by its normal equations row by row
+    count = heard.sum(axis=1, keepdims=True)
+    a2 = np.sum(a * a, axis=1)
+    d2 = d * d * heard
+    mean_a = (heard @ a) / count
+    A = 2.0 * (a[None] - mean_a[:, None]) * heard[..., None]  # (r, n, dim)
+    rhs = (a2 - (heard @ a2)[:, None] / count) - (d2 - d2.sum(axis=1, keepdims=True) / count)
+    lin = np.einsum("mij,mj->mi", _inv_small(np.einsum("mki,mkj->mij", A, A)),
+                    np.einsum("mki,mk->mi", A, rhs))
+    lin_cost = _huber_cost(_model(lin, a, target, scale, heard, log_domain)[0], k)
+    centroid_cost = _huber_cost(_model(centroid, a, target, scale, heard, log_domain)[0], k)
     return np.where((lin_cost < 0.1 * centroid_cost)[:, None], lin, centroid)
 
 
-def _robust(log_domain: bool):
-    def solve(geo: _Geometry, d, sig, x0=None):
-        target, scale = _domain(d, sig, log_domain)
-        if x0 is None:
-            start = _start(geo, d, target, scale, log_domain)
+@dataclass(frozen=True)
+class _Robust:
+    """An iterative solver over whole batches: ``log_domain`` picks the ranges' or the RSSI's
+    residuals, ``weighted`` the log-normal sigmas (else equal weights, covariance from the
+    residuals) and ``huber_k`` the outlier handling (inf: plain least squares)."""
+
+    log_domain: bool
+    weighted: bool = True
+    huber_k: float = HUBER_K
+
+    def __call__(self, a, d, sig, heard, x0=None):
+        """Rows of distances ``d`` and sigmas ``sig`` (r, n) to all anchors ``a`` (n, dim),
+        ``heard`` (r, n) 1.0/0.0 (the unheard ones' values are never read)."""
+        d = np.where(heard > 0, d, 1.0)
+        sig = None if sig is None or not self.weighted else np.where(heard > 0, sig, 1.0)
+        if self.log_domain:
+            target = np.log(d)
+            scale = np.ones_like(d) if sig is None else ln_sigma_from(d, sig)
         else:
-            start = np.broadcast_to(x0, (len(d), geo.a.shape[1]))
-        radius = 0.5 * d.min(axis=1)  # the ranges' own scale: curvature changes within it
-        x, r, jac = _trust_newton(np.array(start, dtype=float), radius, geo.a, target, scale,
-                                  log_domain)
-        unit = _inv_small(_information(r, jac))
+            target, scale = d, np.ones_like(d) if sig is None else sig
+        if x0 is None:
+            start = _start(a, d, heard, target, scale, self.log_domain, self.huber_k)
+        else:
+            start = np.broadcast_to(x0, (len(d), a.shape[1]))
+        # the ranges' own scale: curvature changes within it
+        radius = 0.5 * np.where(heard > 0, d, np.inf).min(axis=1)
+        x, r, jac = _trust_newton(np.array(start, dtype=float), radius, a, target, scale,
+                                  heard, self.log_domain, self.huber_k)
+        unit = _inv_small(_information(r, jac, self.huber_k))
         if sig is None:
-            return x, _residual_cov(r, geo.a.shape[0] - geo.a.shape[1], unit), None
-        return x, unit, None
-
-    return solve
+            return x, _residual_cov(r, heard.sum(axis=1) - a.shape[1], unit)
+        return x, unit
 
 
-_SOLVERS = {
+PLAIN_GAUSS_NEWTON = "plain-gauss-newton"
+_SOLVERS = {  # closed forms, solved per heard-AP subset
     "linear": _linear,
     "coordinate-free": _coordinate_free,
-    "gauss-newton": _robust(log_domain=False),
-    "ml-rssi": _robust(log_domain=True),
+}
+_ROBUST = {  # iterative, solved over whole batches
+    "gauss-newton": _Robust(log_domain=False),
+    "ml-rssi": _Robust(log_domain=True),
+    PLAIN_GAUSS_NEWTON: _Robust(log_domain=False, weighted=False, huber_k=math.inf),
 }
 
 
@@ -430,7 +460,7 @@ class Trilaterator:
             if not _degenerate(a, self.dim):
                 A = a[1:] - a[0]  # C.7
                 geo = _Geometry(idx, a, np.linalg.pinv(A), np.sum(A * A, axis=1),
-                                _widest_base(a), np.linalg.pinv(2.0 * (a - a.mean(axis=0))))
+                                _widest_base(a))
             self._geometry[key] = geo
         return self._geometry[key]
 
@@ -438,10 +468,10 @@ class Trilaterator:
         """Positions for m scans: ``d`` (m, n) metres, NaN = unheard; ``sigma`` (m, n) each
         distance's standard deviation, or None for equal weights (covariance then from the
         residuals); ``x0`` (dim,) a start for the iterative solvers."""
-        solver = _SOLVERS.get(method)
-        if solver is None:
+        solver, robust = _SOLVERS.get(method), _ROBUST.get(method)
+        if solver is None and robust is None:
             raise ValueError(f"unknown trilateration method {method!r}, expected one of "
-                             f"{tuple(_SOLVERS)}")
+                             f"{(*_SOLVERS, *_ROBUST)}")
         d = np.asarray(d, dtype=float)
         if d.ndim == 1:
             d = d[None]
@@ -472,11 +502,20 @@ class Trilaterator:
             if geo is None:
                 code[rows] = _DEGENERATE
                 continue
+            if robust:
+                continue  # solved below, with every other subset's scans
             sub = (slice(None), geo.idx) if len(rows) == m else np.ix_(rows, geo.idx)
             x, c, failed = solver(geo, d[sub], None if sigma is None else sigma[sub], x0)
             positions[rows], cov[rows] = x, c
             if failed is not None:
                 code[rows[failed]] = _OUT_OF_REACH
+        if robust:
+            rows = np.flatnonzero(code == 0)
+            if len(rows):
+                sub = slice(None) if len(rows) == m else rows
+                positions[rows], cov[rows] = robust(
+                    self.anchors, d[sub], None if sigma is None else sigma[sub],
+                    heard[sub].astype(float), x0)
         return self._finish(positions, cov, code)
 
     def _finish(self, positions, cov, code) -> BatchResult:
@@ -537,6 +576,12 @@ def gauss_newton(anchors, d, sigma=None, dim: int = 2, x0=None) -> Fix:
     return _single("gauss-newton", anchors, d, sigma, dim, x0)
 
 
+def plain_gauss_newton(anchors, d, sigma=None, dim: int = 2, x0=None) -> Fix:
+    """Textbook Gauss-Newton: unweighted least squares on the ranges, no outlier handling
+    (``sigma`` is ignored). The plain baseline ``evaluate`` measures the others against."""
+    return _single(PLAIN_GAUSS_NEWTON, anchors, d, sigma, dim, x0)
+
+
 def ml_rssi(anchors, d, sigma=None, dim: int = 2, x0=None) -> Fix:
     """Maximum likelihood in the RSSI domain (log-normal shadowing), Huber-robust."""
     return _single("ml-rssi", anchors, d, sigma, dim, x0)
@@ -547,4 +592,5 @@ METHODS: dict[str, Callable[..., Fix]] = {
     "coordinate-free": coordinate_free,
     "gauss-newton": gauss_newton,
     "ml-rssi": ml_rssi,
+    PLAIN_GAUSS_NEWTON: plain_gauss_newton,
 }
