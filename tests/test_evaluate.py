@@ -54,7 +54,8 @@ def test_row_counts_failures_apart_from_errors():
 def test_every_combination_is_scored_and_filtered_rows_coast(sim_evaluation):
     for result in sim_evaluation.results:
         rows = {r.combination: r for r in result.rows()}
-        assert set(rows) == set(ev.combinations()) - {ev.BASELINE}  # no calibration data
+        # uncalibrated: no global fit, so neither baseline row
+        assert set(rows) == set(ev.combinations()) - {ev.BASELINE, ev.ROBUST_BASELINE}
         for c, row in rows.items():
             assert row.n == len(result.recording)
             if c.filter == "kalman":  # coasts through failed fixes: never fails more than raw

@@ -21,7 +21,10 @@ Calibration never sees the recording it scores: ``calibrate_on`` recordings are 
 out of scoring, ``cv="leave-one-out"`` fits on all the others per recording, ``cv=K`` (k-fold)
 on the other folds. The ``baseline`` row is the plain method the issue sets as the bar: one
 pooled log-distance fit for all APs (``log-distance-global``, same calibration data) plus
-unfiltered Gauss-Newton; it needs calibration data (or a calibrated config).
+unfiltered textbook Gauss-Newton (``plain-gauss-newton``: unweighted, no outlier handling); it
+needs calibration data (or a calibrated config). The row after the default is the same model
+with the weighted, robust ``gauss-newton``, so the table shows what the solver alone gains
+and what the filter adds on top.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ from .filters import FILTERS, GRID_METHOD
 from .radiomap import learn, site_map
 
 BASELINE_MODEL = pathloss.GLOBAL_MODEL
-BASELINE_METHOD = "gauss-newton"
+BASELINE_METHOD = trilateration.PLAIN_GAUSS_NEWTON
 FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes (run by kalman_lockstep)
 DISTANCE_FILTERS = ("ekf-rssi",)  # filters fed with the distances (a method only starts them)
 CV_CHOICES = ("auto", "none", "leave-one-out")
@@ -71,6 +74,9 @@ class Combination:
 
 DEFAULT = Combination(DEFAULT_MODEL, DEFAULT_METHOD, DEFAULT_FILTER)
 BASELINE = Combination(BASELINE_MODEL, BASELINE_METHOD, "raw")
+# the baseline with this project's weighted, robust Gauss-Newton: what weights from the
+# log-normal model and outlier handling alone gain over the plain method
+ROBUST_BASELINE = Combination(BASELINE_MODEL, FIX_DEFAULT_METHOD, "raw")
 # appendix D's four: both models x the report's two methods, Kalman-filtered
 REPORT_COMBINATIONS = tuple(
     Combination(model, method, "kalman")
@@ -161,24 +167,25 @@ class Evaluation:
 
 
 def combinations() -> list[Combination]:
-    """The baseline and the default first, then appendix D's table for the report's two models
-    (ITU and per-AP log-distance) x every method x (raw, kalman).
+    """The baseline, the default and the baseline solved by the robust Gauss-Newton first,
+    then appendix D's table for the report's two models (ITU and per-AP log-distance) x every
+    method x (raw, kalman).
 
     A filter that takes the distances rather than the fixes (``ekf-rssi``) uses a method only
     to start; its results barely depend on which, and it is among the costliest stages, so it
     is run once, on per-AP log-distance, started by ``FIX_DEFAULT_METHOD``. The grid filter
     (``bayes-grid``, method ``grid``) is the costliest row of all, so it runs on the default
     model only (``evaluate(wanted=...)`` scores it on the others). The global model appears
-    only in the baseline and the default: repeating the table for it would double the cost."""
+    only in these first three rows: repeating the table for it would double the cost."""
     table = [
         Combination(model, method, filt)
         for model in ("itu", "log-distance") for method in trilateration.METHODS
-        for filt in FILTERS
+        if method != BASELINE_METHOD for filt in FILTERS
         if filt in ("raw", *FIX_FILTERS)
         or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD
             and model == "log-distance")
     ]
-    return [BASELINE, DEFAULT, *(c for c in table if c not in (BASELINE, DEFAULT))]
+    return [BASELINE, DEFAULT, ROBUST_BASELINE, *table]
 
 
 def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -215,11 +222,12 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
     config's ``<RadioMap>``, which ``calibrate`` learnt against ``DEFAULT_MODEL``). The map is
     part of the default, as ``calibrate`` writes it; the other models' grid rows go without."""
     anchors = np.array([ap.position for ap in config.aps])
+    solver = trilateration.Trilaterator(anchors, 2)  # keeps each heard-AP subset's geometry
     tracks: list[Track] = []
     fix_fed: list[tuple[Track, trilateration.BatchResult]] = []  # positions after the loop
     by_model: dict[str, list[Combination]] = {}
     for c in wanted:
-        if c == BASELINE and config.pathloss is None:
+        if c in (BASELINE, ROBUST_BASELINE) and config.pathloss is None:
             continue  # uncalibrated: there is no global fit to be the baseline
         by_model.setdefault(c.model, []).append(c)
     for model, combos in by_model.items():
@@ -246,7 +254,7 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
         fixes: dict[str, trilateration.BatchResult] = {}
         for c in combos:
             if c.method not in fixes:
-                fixes[c.method] = trilateration.solve_batch(c.method, anchors, d, 2, sigma)
+                fixes[c.method] = solver.solve(c.method, d, sigma)
             batch = fixes[c.method]
             if c.filter in FIX_FILTERS:
                 track = Track(combination=c, positions=np.empty((0, 2)), errors=np.empty(0),
@@ -363,7 +371,7 @@ def _cell(value: float) -> str:
 def format_table(rows: Sequence[Row], title: str) -> str:
     """Appendix D's numbers as one table: fixes computed / out of reach out of N, then the
     errors. ``*`` marks the default combination, ``b`` the baseline."""
-    header = (f"  {'model':<22} {'method':<16} {'filter':<9} {'fixes':>11} {'reach':>6} "
+    header = (f"  {'model':<22} {'method':<18} {'filter':<10} {'fixes':>11} {'reach':>6} "
               f"{'mean m':>8} {'median m':>8} {'p90 m':>8}")
     lines = [title, header]
     for row in rows:
@@ -372,7 +380,7 @@ def format_table(rows: Sequence[Row], title: str) -> str:
         fixes = f"{row.n - row.failed}/{row.n}"
         reach = str(row.out_of_reach) if c.filter == "raw" else ""
         lines.append(
-            f"{mark} {c.model:<22} {c.method:<16} {c.filter:<9} {fixes:>11} {reach:>6} "
+            f"{mark} {c.model:<22} {c.method:<18} {c.filter:<10} {fixes:>11} {reach:>6} "
             f"{_cell(row.mean_m)} {_cell(row.median_m)} {_cell(row.p90_m)}"
         )
     return "\n".join(lines)
