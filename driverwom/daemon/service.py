@@ -30,6 +30,7 @@ from .. import __version__, bus
 from ..config import SiteConfig, load_config
 from ..errors import DriverWomError
 from ..io.base import Listener
+from ..positioning.blas import one_blas_thread
 from ..positioning.engine import Engine
 from ..radios import open_radio, parse_device
 from ..radios.base import DEFAULT_PERIOD_S, Radio
@@ -88,6 +89,7 @@ def open_daemon_radio(options: DaemonOptions, site: SiteConfig) -> Radio:
 def build_engine(site: SiteConfig, options: DaemonOptions) -> Engine:
     """An engine choice the engine refuses is a one-line user error, not a traceback."""
     chosen = {name: value for name, value in options.engine.items() if value is not None}
+    one_blas_thread()  # for the daemon's lifetime
     try:
         return Engine(site, **chosen)
     except ValueError as exc:

@@ -49,6 +49,7 @@ from . import (
     pathloss,
     trilateration,
 )
+from .blas import one_blas_thread
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
 from .filters import FILTERS, GRID_METHOD
@@ -328,7 +329,14 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
     The filters are recursive, one scan after the other, and so are most of the cost; with
     ``jobs`` > 1 the recordings are scored in that many worker processes (results identical,
     in the same order)."""
-    wanted = list(wanted or combinations())
+    with one_blas_thread():
+        return _evaluate(config, recordings, calibrate_on, cv, list(wanted or combinations()),
+                         progress, jobs)
+
+
+def _evaluate(config: SiteConfig, recordings: Sequence[Recording],
+              calibrate_on: Sequence[Recording], cv: str, wanted: list[Combination],
+              progress: Callable[[int], None] | None, jobs: int) -> Evaluation:
     cache: dict[tuple[str, ...], Calibration] = {}
     tasks = []
     for rec, train in calibration_plan(recordings, calibrate_on, cv):
@@ -350,7 +358,8 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
 
     if jobs > 1 and len(tasks) > 1:
         longest_first = sorted(range(len(tasks)), key=lambda i: -len(tasks[i][0]))
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as pool:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
+                                 initializer=one_blas_thread) as pool:
             futures = {i: pool.submit(evaluate_recording, tasks[i][0], tasks[i][2], wanted,
                                       tasks[i][3], tasks[i][4])
                        for i in longest_first}
