@@ -30,6 +30,7 @@ and what the filter adds on top.
 from __future__ import annotations
 
 import os
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -337,19 +338,14 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
 def _evaluate(config: SiteConfig, recordings: Sequence[Recording],
               calibrate_on: Sequence[Recording], cv: str, wanted: list[Combination],
               progress: Callable[[int], None] | None, jobs: int) -> Evaluation:
-    cache: dict[tuple[str, ...], Calibration] = {}
-    tasks = []
-    for rec, train in calibration_plan(recordings, calibrate_on, cv):
-        key = tuple(r.path for r in train)
-        scoring = config
-        measured = config.rx_offset_sd_db  # a config written by calibrate
-        if train:
-            if key not in cache:
-                cache[key] = calibrate(config, train)
-            scoring = cache[key].apply(config)
-            if cache[key].offset_sd_db is not None:
-                measured = cache[key].offset_sd_db
-        tasks.append((rec, key, scoring, measured, train))
+    plan = calibration_plan(recordings, calibrate_on, cv)
+    # a calibration several recordings share (--calibrate-on, k-fold) is fitted once here;
+    # each leave-one-out fold's own one in the worker that scores it, in parallel
+    trains = {_key(train): train for _, train in plan}
+    uses = Counter(_key(train) for _, train in plan)
+    shared = {key: calibrate(config, train) for key, train in trains.items()
+              if key and uses[key] > 1}
+    tasks = [(rec, config, train, shared.get(_key(train)), wanted) for rec, train in plan]
 
     def done(tracks: list[Track]) -> list[Track]:
         if progress:
@@ -360,17 +356,31 @@ def _evaluate(config: SiteConfig, recordings: Sequence[Recording],
         longest_first = sorted(range(len(tasks)), key=lambda i: -len(tasks[i][0]))
         with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
                                  initializer=one_blas_thread) as pool:
-            futures = {i: pool.submit(evaluate_recording, tasks[i][0], tasks[i][2], wanted,
-                                      tasks[i][3], tasks[i][4])
-                       for i in longest_first}
+            futures = {i: pool.submit(_score, *tasks[i]) for i in longest_first}
             for future in as_completed(futures.values()):
                 done(future.result())
             all_tracks = [futures[i].result() for i in range(len(tasks))]
     else:
-        all_tracks = [done(evaluate_recording(rec, scoring, wanted, params, train))
-                      for rec, _, scoring, params, train in tasks]
-    return Evaluation([RecordingResult(rec, key, tracks)
-                       for (rec, key, *_), tracks in zip(tasks, all_tracks, strict=True)])
+        all_tracks = [done(_score(*task)) for task in tasks]
+    return Evaluation([RecordingResult(rec, _key(train), tracks)
+                       for (rec, _, train, *_), tracks in zip(tasks, all_tracks, strict=True)])
+
+
+def _key(train: Sequence[Recording]) -> tuple[str, ...]:
+    return tuple(r.path for r in train)
+
+
+def _score(rec: Recording, config: SiteConfig, train: Sequence[Recording],
+           calibration: Calibration | None, wanted: Sequence[Combination]) -> list[Track]:
+    """``rec``'s tracks with the parameters calibrated on ``train`` (``calibration`` if it was
+    fitted already; none: the config's own)."""
+    measured = config.rx_offset_sd_db  # a config written by calibrate
+    if train:
+        calibration = calibration or calibrate(config, train)
+        config = calibration.apply(config)
+        if calibration.offset_sd_db is not None:
+            measured = calibration.offset_sd_db
+    return evaluate_recording(rec, config, wanted, measured, train)
 
 
 def _cell(value: float) -> str:
