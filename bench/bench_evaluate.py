@@ -70,14 +70,18 @@ def main() -> None:
           f"{ev.DEFAULT.filter} {t_filter / scans * 1e6:.1f} us  "
           f"({scans / (t_dist + t_solve + t_filter):.0f} scans/s)")
 
-    # the fix-fed Kalman rows (both models x every method): in lockstep, as evaluate runs
-    # them, against one filterpy filter per row (the per-scan reference), on the longest walk
+    # evaluate's fix-fed Kalman rows: in lockstep, as evaluate runs them, against one filterpy
+    # filter per row (the per-scan reference), on the longest walk
     rec, fit = max(zip(recordings, fits, strict=True), key=lambda pair: len(pair[0]))
     site = fit.apply(config)
+    distances = {}
     fixes = []
-    for model in ("itu", "log-distance"):
-        d, sigma = pathloss.distances(site, model, rec.rssi, rec.freq)
-        fixes += [trilateration.solve_batch(m, anchors, d, 2, sigma) for m in trilateration.METHODS]
+    for c in ev.combinations():
+        if c.filter in ev.FIX_FILTERS:
+            if c.model not in distances:
+                distances[c.model] = pathloss.distances(site, c.model, rec.rssi, rec.freq)
+            d, sigma = distances[c.model]
+            fixes.append(trilateration.solve_batch(c.method, anchors, d, 2, sigma))
     _, t_rows = timed(lambda: [kalman.filter_batch("kalman", rec.timestamps, f.positions, f.cov)
                                for f in fixes])
     _, t_lock = timed(lambda: kalman.kalman_lockstep(

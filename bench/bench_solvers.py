@@ -117,10 +117,10 @@ def main() -> None:
           f"{np.percentile(agree, 95) * 1000:.0f} mm (95th pct; the rest: other local minima)")
     for method in METHODS:
         _, dt = results[method]
-        print(f"  {method:16s} {SCANS / dt / sp_rate:8.0f}x scipy per scan")
+        print(f"  {method:18s} {SCANS / dt / sp_rate:8.0f}x scipy per scan")
     print(f"\nEngine.update, one scan at a time ({ENGINE_SCANS} scans, 4 APs, CPU time):")
     for method, filt, us in engine_rate():
-        print(f"  {method:16s} {filt:22s} {us:7.0f} us/scan")
+        print(f"  {method:18s} {filt:22s} {us:7.0f} us/scan")
 
 
 if __name__ == "__main__":
