@@ -151,6 +151,9 @@ class Grid:
         self.y = centre[1] + (np.arange(ny) - (ny - 1) / 2.0) * cell
         gx, gy = np.meshgrid(self.x, self.y)  # (ny, nx)
         self.points = np.column_stack([gx.ravel(), gy.ravel()])  # (cells, 2)
+        # x, y, x^2, xy, y^2 per cell: a posterior's first and second moments in one product
+        x, y = self.points.T
+        self.moment_features = np.column_stack([x, y, x * x, x * y, y * y])
 
     @property
     def cells(self) -> int:
@@ -323,7 +326,8 @@ class GridFilter:
             w = (1.0 / np.square(self.sigma[heard])).astype(np.float32)
             # residual before the offset: rssi - mu = rssi - const + slope log10 d
             r = (rssi[heard] - const[heard]).astype(np.float32)[:, None]
-            r = r + (slope_log_d[heard] if cells is None else slope_log_d[heard[:, None], cells])
+            rows = slope_log_d if len(heard) == len(rssi) else slope_log_d[heard]
+            r = r + (rows if cells is None else np.take(rows, cells, axis=1))
             if self.offset_var0 > 0:
                 prior_b, prior_v = b, v
                 info = 1.0 / prior_v + w.sum()
@@ -384,16 +388,15 @@ class GridFilter:
 
     def moments(self) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean (2,) and covariance (2, 2), the cells' own extent included."""
-        alive = np.flatnonzero(self.posterior) if self._alive is None else self._alive
-        p, pts = self.posterior[alive], self.grid.points[alive]
-        weighted = pts.T * p  # (2, cells)
-        mean = weighted.sum(axis=1)
+        # over the whole grid (pruned cells hold exactly 0): one matrix-vector product is
+        # cheaper than gathering the live cells first
+        mx, my, mxx, mxy, myy = self.posterior @ self.grid.moment_features
         # E[x x^T] - mean mean^T: coordinates are metres from the site's origin, far from
         # cancelling in float64; plus each cell's own extent
-        cov = weighted @ pts - np.outer(mean, mean)
-        cov[0, 0] += self.grid.cell_m**2 / 12.0
-        cov[1, 1] += self.grid.cell_m**2 / 12.0
-        return mean, cov
+        extent = self.grid.cell_m**2 / 12.0
+        cxy = mxy - mx * my
+        return np.array([mx, my]), np.array([[mxx - mx * mx + extent, cxy],
+                                             [cxy, myy - my * my + extent]])
 
     def output(self) -> tuple[np.ndarray, np.ndarray]:
         mean, cov = self.moments()
