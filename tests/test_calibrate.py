@@ -192,3 +192,23 @@ def test_receiver_offset_between_recordings_is_measured(tmp_path):
     assert same.offset_sd_db is not None and same.offset_sd_db < 2.0
     assert weaker.offset_sd_db == pytest.approx(10.0 / math.sqrt(2.0), abs=1.5)
     assert calibrate(config, [a]).offset_sd_db is None  # one recording: nothing to compare
+
+
+def test_scans_at_one_true_position_weigh_one_sample_per_ap():
+    """Repeated scans at one spot share one shadowing realisation: each (spot, AP) pair
+    weighs 1 in total, however many scans heard that AP there."""
+    from driverwom.positioning.calibrate import _samples
+
+    config = load_config(DATASETS / "office-static" / "config.xml")
+    n = len(config.aps)
+    rssi = np.full((7, n), -60.0)
+    rssi[1, 0] = np.nan  # AP 0 missed once at spot A (scans 0-4)
+    rssi[5, 1] = np.nan  # AP 1 missed at spot B (scan 5)
+    truth = np.array([[1.0, 2.0, 0]] * 5 + [[3.0, 2.0, 0], [1.0, 2.0, 0.5]])  # A x5, B, C
+    rec = Recording(path="x.csv", timestamps=np.arange(7.0), rssi=rssi,
+                    freq=np.full((7, n), 5180e6), truth=truth, static=False)
+    s = _samples(config, [rec])
+    np.testing.assert_allclose(s.weight[s.ap == 0], [0.25] * 4 + [1, 1])
+    np.testing.assert_allclose(s.weight[s.ap == 1], [0.2] * 5 + [1])
+    for ap in range(2, n):
+        np.testing.assert_allclose(s.weight[s.ap == ap], [0.2] * 5 + [1, 1])

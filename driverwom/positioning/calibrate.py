@@ -100,6 +100,16 @@ def observed_loss(config: SiteConfig, rssi: np.ndarray) -> np.ndarray:
     ])
 
 
+def _spots(truth: np.ndarray) -> np.ndarray:
+    """An integer per row of ``truth`` (m, 3), equal for equal positions."""
+    order = np.lexsort(truth.T)
+    ordered = truth[order]
+    new = np.concatenate([[True], np.any(ordered[1:] != ordered[:-1], axis=1)])
+    spot = np.empty(len(truth), dtype=np.int64)
+    spot[order] = np.cumsum(new) - 1
+    return spot
+
+
 def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
     anchors = np.array([ap.position for ap in config.aps])
     parts = []
@@ -107,14 +117,15 @@ def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
         heard = ~np.isnan(rec.rssi)
         scan, ap = np.nonzero(heard)
         dist = np.linalg.norm(rec.truth[scan] - anchors[ap], axis=1)
-        _, spot = np.unique(rec.truth, axis=0, return_inverse=True)
-        _, inverse, repeats = np.unique(np.column_stack([spot.ravel()[scan], ap]), axis=0,
-                                        return_inverse=True, return_counts=True)
+        # (spot, AP) pairs as one integer: np.unique on rows (axis=0) sorts them as raw
+        # bytes, ten times slower, and calibration runs once per cross-validation fold
+        key = _spots(rec.truth)[scan] * len(anchors) + ap
+        _, inverse, repeats = np.unique(key, return_inverse=True, return_counts=True)
         parts.append((
             observed_loss(config, rec.rssi)[heard],
             10.0 * np.log10(np.maximum(dist, NEAR_FIELD_M) / D0_M),
             ap,
-            1.0 / repeats[inverse.ravel()],
+            1.0 / repeats[inverse],
             np.full(len(ap), k),
         ))
     if not parts or sum(len(p[0]) for p in parts) < 2:
