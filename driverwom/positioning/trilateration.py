@@ -1,6 +1,6 @@
 """Trilateration: distances to known APs -> a position (report section 3.6, appendix C).
 
-Four solvers, all vectorised across scans by ``solve_batch`` (or a ``Trilaterator``, which keeps
+Five solvers, all vectorised across scans by ``solve_batch`` (or a ``Trilaterator``, which keeps
 the per-AP-subset geometry between calls, as the per-scan engine needs):
 
 * ``linear`` - appendix C exactly: the first heard AP is the linearising tool (j = 1), the
