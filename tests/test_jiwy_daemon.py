@@ -208,13 +208,57 @@ class _Counters:
     missed = 0
 
 
-def _status_thread(loop: _Counters, max_missed: float = 0.05):
+def _status_thread(loop, max_missed: float = 0.05, rate_hz: float = 5.0):
     from types import SimpleNamespace
 
     from driverwom.jiwy.daemon import ServiceThread
 
-    return ServiceThread(SimpleNamespace(loop=loop), None, None, None, None, {}, None, 5.0,
+    return ServiceThread(SimpleNamespace(loop=loop), None, None, None, None, {}, None, rate_hz,
                          max_missed, threading.Event(), None)
+
+
+class _PreemptedLoop(_Counters):
+    """A loop whose clock moves 0.6 ms between any two reads (the service thread preempted
+    by the FIFO loop each time) and whose next quiet window opens 1 ms after it is asked."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def clock(self) -> float:
+        self.t += 6e-4
+        return self.t
+
+    def quiet_window(self, now: float) -> tuple[float, float]:
+        return now + 1e-3, now + 10.0
+
+
+def test_service_thread_survives_being_preempted_between_clock_reads():
+    """It read the clock twice to sleep until the window (``start > clock()`` then
+    ``sleep(start - clock())``): preempted in between, it slept a negative time, raised, and
+    jiwyd drove on without taking positions or feeding the watchdog."""
+    status = _status_thread(_PreemptedLoop(), rate_hz=0.1)  # status never due
+    status.start()
+    time.sleep(0.1)
+    status.stop.set()
+    status.join(timeout=2.0)
+    assert not status.is_alive()
+    assert status.failed is None
+    assert status.rounds >= 5
+
+
+def test_a_failing_service_thread_stops_the_daemon_and_says_why():
+    class Broken(_Counters):
+        def clock(self) -> float:
+            return 0.0
+
+        def quiet_window(self, now: float):
+            raise RuntimeError("window arithmetic broke")
+
+    status = _status_thread(Broken())
+    status.start()
+    status.join(timeout=2.0)
+    assert status.stop.is_set()  # the loop ends with it: motors off, summary, exit code
+    assert status.failed == "RuntimeError: window arithmetic broke"
 
 
 def test_watchdog_is_fed_only_while_the_loop_ticks_and_keeps_its_deadlines():

@@ -85,6 +85,8 @@ class ServiceThread(threading.Thread):
         self.published = 0
         self.watchdogs = 0
         self.outside_windows = 0  # rounds of work done outside the loop's quiet windows
+        self.rounds = 0  # times it looked for work
+        self.failed: str | None = None  # what stopped it, if not ``stop``
         self._seen = (0, 0)  # (ticks, missed) at the last health check
 
     def loop_healthy(self) -> bool:
@@ -122,6 +124,17 @@ class ServiceThread(threading.Thread):
             log.warning("status not published: %s", bus.zenoh_message(exc))
 
     def run(self) -> None:
+        """Serve until ``stop``; if anything goes wrong here, stop the daemon too: a jiwyd
+        whose loop keeps driving but takes no positions and feeds no watchdog must not go on
+        looking alive. The error is in the summary and the exit code."""
+        try:
+            self._serve()
+        except Exception as exc:
+            self.failed = f"{type(exc).__name__}: {exc}"
+            log.error("service thread failed, stopping: %s", self.failed)
+            self.stop.set()
+
+    def _serve(self) -> None:
         # refused exactly when the loop's own FIFO is, which enter_realtime reports
         self.realtime["helper_fifo"] = boost_helper(self.helper_priority)
         loop, clock = self.jiwy.loop, self.jiwy.loop.clock
@@ -129,8 +142,9 @@ class ServiceThread(threading.Thread):
         last_window = clock()
         while not self.stop.is_set():
             start, end = loop.quiet_window(clock())
-            if start > clock():
-                time.sleep(start - clock())
+            delay = start - clock()  # read once: the loop may preempt us between two reads
+            if delay > 0:
+                time.sleep(delay)
             if clock() < end:
                 last_window = clock()
             elif clock() - last_window > MAX_DEFER_S:
@@ -146,6 +160,7 @@ class ServiceThread(threading.Thread):
                         self.watchdogs += 1
                 else:
                     self.notifier.status("loop stalled or missing deadlines; watchdog not fed")
+            self.rounds += 1
             self.stop.wait(POLL_S)
 
     def take_queued(self, end: float) -> None:
@@ -217,6 +232,7 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
         summary["status_published"] = status.published
         summary["watchdogs_sent"] = status.watchdogs
         summary["service_outside_windows"] = status.outside_windows
+        summary["service_error"] = status.failed
         # Shutdown steps may fail once the session is going away; none may mask the others.
         with contextlib.suppress(zenoh.ZError):
             publisher.put(bus.encode_status(robot, summary))
@@ -280,6 +296,8 @@ def jiwyd(config_path: str, robot: str | None, zenoh_config: str | None, listen:
     click.echo(json.dumps(summary, separators=(",", ":")))
     if summary["fault_bits"]:
         log.error("stopped with faults: %s", "; ".join(summary["faults"]))
+    if summary["service_error"]:
+        raise DriverWomError(f"stopped: service thread failed: {summary['service_error']}")
 
 
 def main() -> None:
