@@ -12,8 +12,10 @@ CPU share = (utime+stime) delta from /proc/<pid>/stat over the window / window l
 simulated radio's propagation model runs inside the daemon, so this overstates a real robot's
 cost. RSS is VmRSS from /proc/<pid>/status at the end, plus VmHWM (peak).
 
-A second, shorter run uses ``--method linear`` (the cheapest solver) to show what the daemon
-costs with the engine's share made small; an in-process breakdown splits one scan's time.
+A second, shorter run uses ``--method linear --filter raw`` (the cheapest solver, no filter)
+to show what the daemon costs with the engine's share made small; an in-process breakdown
+splits one scan's time. (A daemon running a filterpy filter, ``kalman`` or ``ekf-rssi``, has
+~120 MB RSS: filterpy imports scipy.stats. The default grid filter imports neither.)
 
 Targets (issue 4): p99 < 5 ms; < 3 % of one core; < 100 MB RSS.
 """
@@ -177,7 +179,7 @@ def print_ratios(results: dict[str, float]) -> None:
 def main() -> int:
     default = run_daemon([], WINDOW_S)
     print_ratios(default)
-    cheap = run_daemon(["--method", "linear"], CHEAP_WINDOW_S)
+    cheap = run_daemon(["--method", "linear", "--filter", "raw"], CHEAP_WINDOW_S)
     print_ratios(cheap)
     print("in-process breakdown per scan (default engine, same code, no subprocess):")
     for name, ms in in_process_breakdown().items():
