@@ -272,6 +272,8 @@ def _model(x, a, target, scale, heard, log_domain: bool):
 
 
 def _huber_cost(r: np.ndarray, k: float) -> np.ndarray:
+    """Half the squared residuals up to ``k``, linear beyond; ``k`` = inf: plain least
+    squares (the other branch would be inf - inf)."""
     if math.isinf(k):
         return 0.5 * np.sum(r * r, axis=1)
     ar = np.abs(r)
