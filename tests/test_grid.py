@@ -150,10 +150,11 @@ def test_an_unusable_scan_is_skipped_not_absorbed():
 
 
 def test_motion_of_scans_too_fast_for_the_cells_is_not_lost():
-    """Scans so frequent that each one's blur is under a quarter cell (10 Hz on 1 m cells:
-    0.15 cells) still spread the posterior: the variances add up until a blur is worth
-    doing. Dropped, a coarse grid at 10 Hz would never model motion and could never leave a
-    pruned posterior."""
+    """Scans so frequent that each one's blur is under half a cell (10 Hz on 1 m cells: 0.15
+    cells) still move the posterior: the time adds up until a blur is worth doing, and that
+    blur covers the whole stretch (sd = speed x 0.4 s here, every 4th scan). Dropped, a
+    coarse grid at 10 Hz would never model motion and could never leave a pruned
+    posterior."""
     link, anchors, f = make(cell_m=1.0)
     _, before = run(f, [exact_rssi(link, anchors, TRUTH)] * 20)  # concentrated near TRUTH
     unheard = np.full(len(anchors), np.nan)
@@ -161,5 +162,5 @@ def test_motion_of_scans_too_fast_for_the_cells_is_not_lost():
     for i in range(1, 41):  # 4 s of predict-only scans at 10 Hz
         _, after = f.update(t0 + 0.1 * i, unheard)
     added = (np.trace(after) - np.trace(before)) / 2.0  # per axis
-    expected = 40 * (f.speed_ms * 0.1) ** 2  # 0.9 m^2
-    assert 0.6 * expected < added < 1.4 * expected, (added, expected)
+    expected = 10 * (f.speed_ms * 0.4) ** 2  # ten blurs of 0.4 s: 3.6 m^2
+    assert 0.8 * expected < added < 1.2 * expected, (added, expected)

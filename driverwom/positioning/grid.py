@@ -27,8 +27,8 @@ multiplies it by the likelihood of the whole scan, cell by cell:
 Motion (the prediction step) is diffusion: a separable Gaussian blur whose standard deviation is
 ``speed_ms * dt`` per axis, dt from the real timestamps, ``speed_ms`` a physical bound on how
 fast the receiver moves (1.5 m/s: a brisk human walk, also a typical indoor robot's top speed),
-not a fitted constant. A blur narrower than ``MIN_BLUR_CELLS`` is put off and added (as a
-variance) to the next scan's, so scans faster than the grid is fine are still moved (10 Hz on
+not a fitted constant. A blur narrower than ``MIN_BLUR_CELLS`` is put off until the time since
+the last blur is worth one, so scans faster than the grid is fine are still moved (10 Hz on
 0.6 m cells). The estimate is the posterior mean and covariance; there is a fix only
 while the posterior is concentrated (its spread below ``FIX_AREA_FRACTION`` of the grid's).
 
@@ -93,7 +93,7 @@ FIX_AREA_FRACTION = 0.25  # fix when sqrt(det cov) is under this fraction of a u
 MISS_PRIOR_SCANS = 10.0
 KERNEL_SDS = 4.0  # the blur kernel is cut where the Gaussian is below exp(-8)
 # a Gaussian sampled at the cell centres keeps 86 % of its variance at sd = 0.5 cells, 50 % at
-# 0.4 and 1 % at 0.25: narrower blurs are put off until they add up to this (see _predict)
+# 0.4 and 1 % at 0.25: a narrower blur waits until the time since the last one is worth this
 MIN_BLUR_CELLS = 0.5
 MAX_CACHED_BLURS = 64
 MAX_CACHED_CHANNEL_SETS = 64  # heard-channel patterns a GridFilter keeps constants for
@@ -220,7 +220,7 @@ class GridFilter:
         self.scans = 0
         self.missed = np.zeros(len(self.sigma))  # scans in which each AP was not heard
         self.t_last: float | None = None
-        self._pending_var = 0.0  # m^2 of diffusion not applied yet (see _predict)
+        self._pending_dt = 0.0  # s of motion not applied yet (see _predict)
         self._alive: np.ndarray | None = None  # cells with mass after the last update
         self.status = "no scan yet"
 
@@ -239,14 +239,18 @@ class GridFilter:
             return
         self.t_last = t
         g = self.grid
-        # Blurs compose by adding variances. One narrower than MIN_BLUR_CELLS waits, added to
-        # the next: sampled at the cell centres it would carry next to none of its variance,
-        # and dropped, the motion of fast scans on a coarse grid (10 Hz at 0.6 m cells: 0.24
-        # cells a scan) would never be modelled and a pruned posterior never spread again.
-        self._pending_var += (self.speed_ms * dt) ** 2
-        key = round(100.0 * math.sqrt(self._pending_var) / g.cell_m)  # cached by 1/100 cell
+        # A blur narrower than MIN_BLUR_CELLS waits: sampled at the cell centres it would carry
+        # next to none of its variance, and dropped, the motion of fast scans on a coarse grid
+        # (10 Hz at 0.6 m cells: 0.24 cells a scan) would never be modelled and a pruned
+        # posterior never spread again. Its time goes to the next scan, which then blurs for
+        # the whole stretch, as the model does for a gap that long: sd = speed x the time since
+        # the last blur. (Adding the waiting blurs' variances instead makes many fast scans a
+        # random walk, sd growing with the square root of time: on a site with 3.7 m cells it
+        # could not keep up with a walker at 10 Hz, 32 m mean error against 12.6 m.)
+        self._pending_dt += dt
+        key = round(100.0 * self.speed_ms * self._pending_dt / g.cell_m)  # cached by 1/100 cell
         if key >= 100 * MIN_BLUR_CELLS:
-            self._pending_var = 0.0
+            self._pending_dt = 0.0
             if key not in self._blur:
                 if len(self._blur) >= MAX_CACHED_BLURS:
                     self._blur.clear()
