@@ -236,22 +236,17 @@ def write_calibrated_config(source: str | Path, calibration: Calibration, target
 def _put_pathloss(node: etree._Element, fit: ApFit) -> None:
     """``node``'s (an ``<AP>``'s or the root's) ``<PathLoss>`` set to ``fit``, in place of an
     old one so the file keeps its layout."""
-    element = etree.Element("PathLoss", {
-        "model": "log-distance", "exponent": _format(fit.exponent), "d0": _format(D0_M),
-        "pl0": _format(fit.pl0), "sigma": _format(fit.sigma),
-    })
+    attrs = {"model": "log-distance", "exponent": _format(fit.exponent), "d0": _format(D0_M),
+             "pl0": _format(fit.pl0), "sigma": _format(fit.sigma)}
     previous = node.findall("PathLoss")
     for extra in previous[1:]:
         node.remove(extra)
     if previous:
+        element = etree.Element("PathLoss", attrs)
         element.tail = previous[0].tail
         node.replace(previous[0], element)
-    elif len(node):
-        last = node[-1]
-        element.tail, last.tail = last.tail, node.text
-        node.append(element)
     else:
-        node.append(element)
+        _append(node, "PathLoss").attrib.update(attrs)
 
 
 def _append(parent: etree._Element, tag: str) -> etree._Element:
