@@ -159,12 +159,8 @@ class ConstantVelocityKF(_CVBase):
             self._start(t, z, R)
             return self.output()
         self._predict(t)
-        innovation = z - self.kf.x[POS, 0]
-        S = self.kf.P[POS, POS] + R
-        (a, b), (_, c) = S
-        ix, iy = innovation
-        m2 = (c * ix * ix - 2.0 * b * ix * iy + a * iy * iy) / (a * c - b * b)  # y^T S^-1 y
-        accepted = m2 <= self.gate_sigma**2
+        accepted = gate_distance2(self.kf.P[POS, POS] + R,
+                                  z - self.kf.x[POS, 0]) <= self.gate_sigma**2
         if self._gated(accepted):
             self._start(t, z, R)
         elif accepted:
@@ -173,6 +169,14 @@ class ConstantVelocityKF(_CVBase):
 
 
 _ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
+
+
+def gate_distance2(S: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``y^T S^-1 y`` of innovations ``y`` (..., 2) with covariances ``S`` (..., 2, 2), in
+    closed form: the fix gate, one fix or a batch of them."""
+    a, b, c = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
+    ix, iy = y[..., 0], y[..., 1]
+    return (c * ix * ix - 2.0 * b * ix * iy + a * iy * iy) / (a * c - b * b)
 
 
 def inverse_2x2(S: np.ndarray) -> np.ndarray:
@@ -319,10 +323,7 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
             # the gate and filterpy's update (Joseph form) for all rows, kept where gated
             innovation = zi - x[:, POS]
             S = P[:, POS, POS] + Ri
-            sxx, sxy, syy = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
-            ix, iy = innovation[:, 0], innovation[:, 1]  # y^T S^-1 y as update computes it:
-            m2 = (syy * ix * ix - 2.0 * sxy * ix * iy + sxx * iy * iy) / (sxx * syy - sxy * sxy)
-            accepted = gated & (m2 <= gate2)
+            accepted = gated & (gate_distance2(S, innovation) <= gate2)
             rejected = gated ^ accepted
             run += rejected
             run[accepted] = 0
