@@ -17,8 +17,7 @@ DEFAULT_METHOD = "grid"
 DEFAULT_FILTER = "bayes-grid"
 FIX_DEFAULT_METHOD = "gauss-newton"  # what a filter fed with fixes uses when told no method
 
-from . import trilateration as _trilateration  # noqa: E402
-from .engine import Engine, Estimate  # noqa: E402  (Engine reads the defaults above lazily)
+from .engine import METHODS, Engine, Estimate  # noqa: E402  (Engine reads the defaults above lazily)
 from .filters import FILTERS, GRID_METHOD, RSSI_FILTERS  # noqa: E402
 from .pathloss import (  # noqa: E402
     MODELS,
@@ -41,7 +40,6 @@ from .trilateration import (  # noqa: E402
 )
 from .zones import nearest_place, zone_of  # noqa: E402
 
-METHODS = (*_trilateration.METHODS, GRID_METHOD)  # every method the Engine accepts
 _LAZY = {"ConstantVelocityKF": "kalman", "RssiEKF": "kalman", "filter_batch": "kalman",
          "GridFilter": "grid", "grid_batch": "grid"}
 

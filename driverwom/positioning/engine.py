@@ -18,8 +18,11 @@ from .filters import GRID_METHOD, RSSI_FILTERS, check_pair, filter_class
 from .grid import offset_prior_sd
 from .pathloss import LinkBudget
 from .radiomap import site_map
-from .trilateration import METHODS, Trilaterator
+from .trilateration import METHODS as TRILATERATION_METHODS
+from .trilateration import Trilaterator
 from .zones import zone_of
+
+METHODS = (*TRILATERATION_METHODS, GRID_METHOD)  # every method the Engine accepts
 
 
 @dataclass(frozen=True)
@@ -64,9 +67,8 @@ class Engine:
             elif filter == DEFAULT_FILTER and grid_filter:
                 filter = "kalman"
         self.method, self.filter_name = method, filter
-        if self.method not in (*METHODS, GRID_METHOD):
-            raise ValueError(f"unknown method {self.method!r}, expected one of "
-                             f"{(*METHODS, GRID_METHOD)}")
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}, expected one of {METHODS}")
         check_pair(self.method, self.filter_name)
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")

@@ -20,10 +20,14 @@ FILTERS: dict[str, tuple[str, str] | None] = {
 RSSI_FILTERS = ("bayes-grid",)
 
 
-def filter_class(name: str) -> type | None:
-    """The class of filter ``name`` (None for "raw"), importing its module now."""
+def _check_known(name: str) -> None:
     if name not in FILTERS:
         raise ValueError(f"unknown filter {name!r}, expected one of {tuple(FILTERS)}")
+
+
+def filter_class(name: str) -> type | None:
+    """The class of filter ``name`` (None for "raw"), importing its module now."""
+    _check_known(name)
     where = FILTERS[name]
     if where is None:
         return None
@@ -33,8 +37,7 @@ def filter_class(name: str) -> type | None:
 
 def check_pair(method: str, filter_name: str) -> None:
     """A trilateration method with a fix/distance filter, or the grid with its own filter."""
-    if filter_name not in FILTERS:
-        raise ValueError(f"unknown filter {filter_name!r}, expected one of {tuple(FILTERS)}")
+    _check_known(filter_name)
     if (method == GRID_METHOD) != (filter_name in RSSI_FILTERS):
         raise ValueError(
             f"method {method!r} and filter {filter_name!r} do not go together: the "
