@@ -1,5 +1,5 @@
-"""Cost of ``driverwom evaluate`` on the conference-room site (10 walks, leave-one-out), and
-of the default combination per scan, split by stage so a slow stage is visible.
+"""Cost of ``driverwom evaluate`` on the conference-room site (10 walks, leave-one-out), of the
+default combination per scan, and of the fix-fed Kalman rows in lockstep against filterpy.
 
     .venv/bin/python bench/bench_evaluate.py [SITE_DIR]
 """
@@ -14,7 +14,7 @@ import numpy as np
 
 from driverwom.config import load_config
 from driverwom.positioning import evaluate as ev
-from driverwom.positioning import grid, kalman, pathloss, trilateration
+from driverwom.positioning import kalman, pathloss, trilateration
 from driverwom.positioning.calibrate import calibrate
 from driverwom.positioning.dataset import load_recordings
 
@@ -39,41 +39,22 @@ def main() -> None:
                                  for i in range(len(recordings))])
     print(f"calibrate x{len(recordings):<2} {t_cal:7.2f} s  (leave-one-out fits)")
 
-    # the default combination, stage by stage, on every walk with its leave-one-out fit
-    anchors = np.array([ap.position for ap in config.aps])
-    t_dist = t_solve = t_filter = 0.0
-    for rec, fit in zip(recordings, fits, strict=True):
-        site = fit.apply(config)
-        if ev.DEFAULT.method == ev.GRID_METHOD:  # RSSI straight into the filter
-            link = pathloss.LinkBudget(site, ev.DEFAULT.model)
-            params = {} if fit.offset_sd_db is None else {"offset_sd_db": fit.offset_sd_db}
-            _, dt = timed(lambda r=rec, k=link, p=params: grid.grid_batch(
-                k, anchors, r.timestamps, r.rssi, r.freq, **p))
-            t_filter += dt
-            continue
-        (d, sigma), dt = timed(lambda r=rec, s=site: pathloss.distances(
-            s, ev.DEFAULT.model, r.rssi, r.freq))
-        t_dist += dt
-        batch, dt = timed(lambda d=d, s=sigma: trilateration.solve_batch(
-            ev.DEFAULT.method, anchors, d, 2, s))
-        t_solve += dt
-        if ev.DEFAULT.filter in ev.FIX_FILTERS:
-            _, dt = timed(lambda r=rec, b=batch: kalman.filter_batch(
-                ev.DEFAULT.filter, r.timestamps, b.positions, b.cov))
-        else:
-            _, dt = timed(lambda r=rec, d=d, s=sigma: kalman.filter_batch(
-                ev.DEFAULT.filter, r.timestamps, anchors=anchors, d=d, sigma=s))
-        t_filter += dt
-    per_scan = (t_dist + t_solve + t_filter) / scans * 1e6
-    print(f"default {ev.DEFAULT.label}: {per_scan:.0f} us/scan = distances "
-          f"{t_dist / scans * 1e6:.1f} + {ev.DEFAULT.method} {t_solve / scans * 1e6:.1f} + "
-          f"{ev.DEFAULT.filter} {t_filter / scans * 1e6:.1f} us  "
-          f"({scans / (t_dist + t_solve + t_filter):.0f} scans/s)")
+    # the default combination on every walk with its leave-one-out fit, as evaluate scores it
+    # (evaluate_recording: the radio map chosen from the training walks, the offset prior)
+    t_default = 0.0
+    for i, (rec, fit) in enumerate(zip(recordings, fits, strict=True)):
+        train = recordings[:i] + recordings[i + 1:]
+        _, dt = timed(lambda r=rec, f=fit, t=train: ev.evaluate_recording(
+            r, f.apply(config), [ev.DEFAULT], f.offset_sd_db, t))
+        t_default += dt
+    print(f"default {ev.DEFAULT.label}: {t_default / scans * 1e6:.0f} us/scan, choosing the "
+          f"radio map included ({scans / t_default:.0f} scans/s)")
 
     # evaluate's fix-fed Kalman rows: in lockstep, as evaluate runs them, against one filterpy
     # filter per row (the per-scan reference), on the longest walk
     rec, fit = max(zip(recordings, fits, strict=True), key=lambda pair: len(pair[0]))
     site = fit.apply(config)
+    anchors = np.array([ap.position for ap in config.aps])
     distances = {}
     fixes = []
     for c in ev.combinations():
@@ -98,9 +79,8 @@ def main() -> None:
     rows = {r.combination: r for r in result.aggregate()}
     print(f"whole evaluate {t_all:6.2f} s  {scans / t_all:9.0f} scans/s  "
           f"({scans * len(rows) / t_all:.0f} scan-combinations/s, {jobs} worker process(es))")
-    print(f"filters' share: default filter alone is {t_filter / t_all:.0%} of the whole run; "
-          f"the whole run costs {t_all / (t_dist + t_solve + t_filter):.1f}x the default "
-          f"combination")
+    print(f"the default row alone, in this one process: {t_default:.2f} s; all "
+          f"{len(rows)} rows with {jobs} worker process(es): {t_all:.2f} s")
     print(ev.summary(list(rows.values())))
 
 
