@@ -26,7 +26,7 @@ class Jiwy:
     cycle: JiwyCycle
     loop: FixedRateLoop
     aimer: TargetAimer
-    targets: Mailbox  # (t_received, pan_bearing, tilt) | None, written by the Zenoh callback
+    targets: Mailbox  # (t_received, pan_bearing, tilt) | None, written by the service thread
     source_alive: Mailbox  # bool: the positioning daemon's liveliness token is present
     snapshot: Mailbox  # per-tick state tuple (cycle.SNAPSHOT_FIELDS), read by the service thread
 

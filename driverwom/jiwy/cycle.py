@@ -1,7 +1,7 @@
 """One tick of the JIWY controller, ros2_control style: read -> update -> write.
 
-Inputs arrive through mailboxes (targets from the Zenoh callback, the positioning daemon's
-liveliness), the output goes out through another (a snapshot tuple the service thread
+Inputs arrive through mailboxes (targets and the positioning daemon's liveliness, put there
+by the service thread), the output goes out through another (a snapshot tuple the service thread
 publishes), so the tick never takes a lock, never does I/O beyond the hardware, and allocates
 only small tuples and floats.
 """

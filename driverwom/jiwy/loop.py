@@ -12,7 +12,7 @@ one bin is harmless for statistics).
 
 From its wake-up to the end of the tick the loop holds the GIL against the other threads
 (``hold_gil``): CPython makes a thread that wants the GIL wait one switch interval and then
-forces the holder to drop it, so a Zenoh callback arriving during the spin would take the GIL
+forces the holder to drop it, so the service thread waking during the spin would take the GIL
 for a switch interval right before the deadline. The loop raises the switch interval
 for that window (a thread waiting meanwhile gets the GIL when the loop sleeps, ~200 us later)
 and puts it back before it sleeps, when the GIL is released anyway.

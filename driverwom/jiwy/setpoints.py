@@ -155,7 +155,7 @@ class SetpointGenerator:
 class TargetAimer:
     """Turns a decoded position message into the mailbox's ``(t_received, pan_bearing, tilt)``.
 
-    Runs in the Zenoh callback thread, not in the loop. Positions without a fix are ignored
+    Runs in the service thread, not in the loop. Positions without a fix are ignored
     (the target then goes stale); a target closer than ``min_range`` horizontally keeps the
     previous pan bearing, as the bearing of a point under the camera is noise.
     """
