@@ -83,8 +83,11 @@ def in_process_breakdown(n: int = 200) -> dict[str, list[float]]:
 
     site = load_config(CONFIG)
     engine = Engine(site)
-    parts: dict[str, list[float]] = {"sim radio (stamp -> scan)": [], "engine.update": [],
-                                     "encode scan+position": []}
+    parts: dict[str, list[float]] = {
+        "sim radio (stamp -> scan)": [],
+        "engine.update": [],
+        "encode scan+position": [],
+    }
     with open_radio("sim", site, period=0.01) as radio:
         scans = radio.scans(threading.Event())
         for _ in range(n):
@@ -119,9 +122,21 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
             " scouting: {multicast: {enabled: false}, gossip: {enabled: false}}}"
         )
         daemon = subprocess.Popen(
-            [str(DRIVERWOM), "daemon", "-c", str(CONFIG), "-w", "sim", "--robot", ROBOT,
-             "--zenoh", str(zenoh_config), *extra],
-            stderr=subprocess.PIPE, text=True,
+            [
+                str(DRIVERWOM),
+                "daemon",
+                "-c",
+                str(CONFIG),
+                "-w",
+                "sim",
+                "--robot",
+                ROBOT,
+                "--zenoh",
+                str(zenoh_config),
+                *extra,
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
         )
         overrides = bus.client_overrides([endpoint])
         overrides["scouting/gossip/enabled"] = False
@@ -153,8 +168,10 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
             latency[kind].append((arrived - json.loads(payload)["t"]) * 1000)
     positions = len(latency["position"])
     cpu_pct = 100 * (cpu1 - cpu0) / (t1 - t0)
-    print(f"driverwom daemon -w sim {' '.join(extra) or '(default engine)'}: "
-          f"{window_s:.0f} s at 10 Hz, subscriber on loopback")
+    print(
+        f"driverwom daemon -w sim {' '.join(extra) or '(default engine)'}: "
+        f"{window_s:.0f} s at 10 Hz, subscriber on loopback"
+    )
     print(f"  positions received   {positions} ({positions / (t1 - t0):.2f} Hz)")
     print(f"  scan -> position     {percentiles(latency['position'])}")
     print(f"  scan -> raw scan     {percentiles(latency['scan'])}")
@@ -172,8 +189,10 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
 def print_ratios(results: dict[str, float]) -> None:
     for name, target in TARGETS.items():
         ratio = results[name] / target
-        print(f"  {name:<8} {results[name]:8.2f} / target {target:5.1f} = {ratio:.2f}x "
-              f"{'ok' if ratio < 1 else 'OVER'}")
+        print(
+            f"  {name:<8} {results[name]:8.2f} / target {target:5.1f} = {ratio:.2f}x "
+            f"{'ok' if ratio < 1 else 'OVER'}"
+        )
 
 
 def main() -> int:

@@ -31,24 +31,34 @@ def main() -> None:
     config = load_config(SITE / "config.xml")
     recordings, t_load = timed(lambda: load_recordings(config, [SITE]))
     scans = sum(len(r) for r in recordings)
-    print(f"site {SITE.name}: {len(recordings)} recordings, {scans} scans, "
-          f"{len(ev.combinations())} combinations")
+    print(
+        f"site {SITE.name}: {len(recordings)} recordings, {scans} scans, "
+        f"{len(ev.combinations())} combinations"
+    )
     print(f"load          {t_load:7.2f} s  {scans / t_load:9.0f} scans/s")
 
-    fits, t_cal = timed(lambda: [calibrate(config, recordings[:i] + recordings[i + 1:])
-                                 for i in range(len(recordings))])
+    fits, t_cal = timed(
+        lambda: [
+            calibrate(config, recordings[:i] + recordings[i + 1 :]) for i in range(len(recordings))
+        ]
+    )
     print(f"calibrate x{len(recordings):<2} {t_cal:7.2f} s  (leave-one-out fits)")
 
     # the default combination on every walk with its leave-one-out fit, as evaluate scores it
     # (evaluate_recording: the radio map chosen from the training walks, the offset prior)
     t_default = 0.0
     for i, (rec, fit) in enumerate(zip(recordings, fits, strict=True)):
-        train = recordings[:i] + recordings[i + 1:]
-        _, dt = timed(lambda r=rec, f=fit, t=train: ev.evaluate_recording(
-            r, f.apply(config), [ev.DEFAULT], f.offset_sd_db, t))
+        train = recordings[:i] + recordings[i + 1 :]
+        _, dt = timed(
+            lambda r=rec, f=fit, t=train: ev.evaluate_recording(
+                r, f.apply(config), [ev.DEFAULT], f.offset_sd_db, t
+            )
+        )
         t_default += dt
-    print(f"default {ev.DEFAULT.label}: {t_default / scans * 1e6:.0f} us/scan, choosing the "
-          f"radio map included ({scans / t_default:.0f} scans/s)")
+    print(
+        f"default {ev.DEFAULT.label}: {t_default / scans * 1e6:.0f} us/scan, choosing the "
+        f"radio map included ({scans / t_default:.0f} scans/s)"
+    )
 
     # evaluate's fix-fed Kalman rows: in lockstep, as evaluate runs them, against one filterpy
     # filter per row (the per-scan reference), on the longest walk
@@ -63,24 +73,35 @@ def main() -> None:
                 distances[c.model] = pathloss.distances(site, c.model, rec.rssi, rec.freq)
             d, sigma = distances[c.model]
             fixes.append(trilateration.solve_batch(c.method, anchors, d, 2, sigma))
-    _, t_rows = timed(lambda: [kalman.filter_batch("kalman", rec.timestamps, f.positions, f.cov)
-                               for f in fixes])
-    _, t_lock = timed(lambda: kalman.kalman_lockstep(
-        rec.timestamps, np.stack([f.positions[:, :2] for f in fixes]),
-        np.stack([f.cov[:, :2, :2] for f in fixes])))
+    _, t_rows = timed(
+        lambda: [kalman.filter_batch("kalman", rec.timestamps, f.positions, f.cov) for f in fixes]
+    )
+    _, t_lock = timed(
+        lambda: kalman.kalman_lockstep(
+            rec.timestamps,
+            np.stack([f.positions[:, :2] for f in fixes]),
+            np.stack([f.cov[:, :2, :2] for f in fixes]),
+        )
+    )
     m = len(rec)
-    print(f"{len(fixes)} kalman rows on {Path(rec.path).name} ({m} scans): lockstep "
-          f"{t_lock / m * 1e6:.0f} us/scan for all ({t_lock / m / len(fixes) * 1e6:.1f} us a "
-          f"row-scan), filterpy row by row {t_rows / m / len(fixes) * 1e6:.0f} us a row-scan: "
-          f"{t_rows / t_lock:.1f}x")
+    print(
+        f"{len(fixes)} kalman rows on {Path(rec.path).name} ({m} scans): lockstep "
+        f"{t_lock / m * 1e6:.0f} us/scan for all ({t_lock / m / len(fixes) * 1e6:.1f} us a "
+        f"row-scan), filterpy row by row {t_rows / m / len(fixes) * 1e6:.0f} us a row-scan: "
+        f"{t_rows / t_lock:.1f}x"
+    )
 
     jobs = ev.available_cpus()  # what the CLI uses by default
     result, t_all = timed(lambda: ev.evaluate(config, recordings, cv="leave-one-out", jobs=jobs))
     rows = {r.combination: r for r in result.aggregate()}
-    print(f"whole evaluate {t_all:6.2f} s  {scans / t_all:9.0f} scans/s  "
-          f"({scans * len(rows) / t_all:.0f} scan-combinations/s, {jobs} worker process(es))")
-    print(f"the default row alone, in this one process: {t_default:.2f} s; all "
-          f"{len(rows)} rows with {jobs} worker process(es): {t_all:.2f} s")
+    print(
+        f"whole evaluate {t_all:6.2f} s  {scans / t_all:9.0f} scans/s  "
+        f"({scans * len(rows) / t_all:.0f} scan-combinations/s, {jobs} worker process(es))"
+    )
+    print(
+        f"the default row alone, in this one process: {t_default:.2f} s; all "
+        f"{len(rows)} rows with {jobs} worker process(es): {t_all:.2f} s"
+    )
     print(ev.summary(list(rows.values())))
 
 

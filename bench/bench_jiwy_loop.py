@@ -57,8 +57,12 @@ def jiwyd_config(tmp: Path, spin_us: float | None = None) -> Path:
 def walking_target():
     """A positioning daemon stand-in: liveliness token + 10 Hz positions of a walker."""
     port = free_port()
-    overrides = {"mode": "peer", "listen/endpoints": [f"tcp/127.0.0.1:{port}"],
-                 "scouting/multicast/enabled": False, "scouting/gossip/enabled": False}
+    overrides = {
+        "mode": "peer",
+        "listen/endpoints": [f"tcp/127.0.0.1:{port}"],
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+    }
     stop = threading.Event()
     with bus.open_session(None, overrides) as session:
         token = session.liveliness().declare_token(bus.alive_key(ROBOT))
@@ -69,9 +73,23 @@ def walking_target():
             while not stop.wait(0.1):
                 t = time.time() - t0
                 x = 27.5 + 15.0 * math.sin(t / 8.0)  # up and down the hallway
-                pub.put(bus.encode_position(ROBOT, Estimate(
-                    time.time(), True, x, 10.0, 1.0, np.full((2, 2), np.nan), "bench", (),
-                    "Hallway", "")))
+                pub.put(
+                    bus.encode_position(
+                        ROBOT,
+                        Estimate(
+                            time.time(),
+                            True,
+                            x,
+                            10.0,
+                            1.0,
+                            np.full((2, 2), np.nan),
+                            "bench",
+                            (),
+                            "Hallway",
+                            "",
+                        ),
+                    )
+                )
 
         thread = threading.Thread(target=walk, daemon=True)
         thread.start()
@@ -85,9 +103,19 @@ def walking_target():
 
 def run_jiwyd(config: Path, seconds: float) -> dict:
     with walking_target() as port:
-        cmd = [sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()",
-               "-c", str(config), "--duration", str(seconds),
-               "--connect", f"tcp/127.0.0.1:{port}", "--listen", f"tcp/127.0.0.1:{free_port()}"]
+        cmd = [
+            sys.executable,
+            "-c",
+            "from driverwom.jiwy.daemon import main; main()",
+            "-c",
+            str(config),
+            "--duration",
+            str(seconds),
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+            "--listen",
+            f"tcp/127.0.0.1:{free_port()}",
+        ]
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 60)
     if done.returncode != 0:
         sys.exit(f"jiwyd failed: {done.stderr.strip()}")
@@ -96,20 +124,43 @@ def run_jiwyd(config: Path, seconds: float) -> dict:
     s = json.loads(done.stdout.strip().splitlines()[-1])
     loop = s["loop"]
     hist = Counter({float(edge): n for edge, n in loop["lateness_hist_us"].items()})
-    return {"hist": hist, "max": loop["max_us"], "missed": loop["missed"],
-            "ticks": loop["ticks"], "cpu": loop["cpu_share"], "rss": s["peak_rss_mb"]}
+    return {
+        "hist": hist,
+        "max": loop["max_us"],
+        "missed": loop["missed"],
+        "ticks": loop["ticks"],
+        "cpu": loop["cpu_share"],
+        "rss": s["peak_rss_mb"],
+    }
 
 
 def run_cyclictest(seconds: float) -> dict | None:
     if not shutil.which("cyclictest"):
         return None
-    cmd = ["cyclictest", "-m", "-p", "80", "-i", "1000", "-D", f"{int(seconds)}s", "-q",
-           "-a", str(CPU), "-h", "20000"]
+    cmd = [
+        "cyclictest",
+        "-m",
+        "-p",
+        "80",
+        "-i",
+        "1000",
+        "-D",
+        f"{int(seconds)}s",
+        "-q",
+        "-a",
+        str(CPU),
+        "-h",
+        "20000",
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 30)
     # 1 µs bins; a bin's upper edge bounds its samples, as in jiwyd's histogram
-    hist = Counter({float(int(m.group(1)) + 1): int(m.group(2))
-                    for m in re.finditer(r"^(\d+)\s+(\d+)\s*$", done.stdout, re.M)
-                    if int(m.group(2))})
+    hist = Counter(
+        {
+            float(int(m.group(1)) + 1): int(m.group(2))
+            for m in re.finditer(r"^(\d+)\s+(\d+)\s*$", done.stdout, re.M)
+            if int(m.group(2))
+        }
+    )
     maximum = re.search(r"# Max Latencies:\s*(\d+)", done.stdout)
     overflow = re.search(r"# Histogram Overflows:\s*(\d+)", done.stdout)
     if overflow and int(overflow.group(1)):
@@ -132,12 +183,17 @@ def percentile(hist: Counter, q: float) -> float:
 
 def pooled(runs: list[dict]) -> dict:
     """One result from several runs: histograms and tick counts summed, maxima and RSS maxed."""
-    out: dict = {"hist": sum((r["hist"] for r in runs), Counter()),
-                 "max": max(r["max"] for r in runs)}
+    out: dict = {
+        "hist": sum((r["hist"] for r in runs), Counter()),
+        "max": max(r["max"] for r in runs),
+    }
     if "ticks" in runs[0]:
         ticks, missed = sum(r["ticks"] for r in runs), sum(r["missed"] for r in runs)
-        out.update(missed_fraction=missed / (ticks + missed) if ticks + missed else 0.0,
-                   cpu=max(r["cpu"] for r in runs), rss=max(r["rss"] for r in runs))
+        out.update(
+            missed_fraction=missed / (ticks + missed) if ticks + missed else 0.0,
+            cpu=max(r["cpu"] for r in runs),
+            rss=max(r["rss"] for r in runs),
+        )
     return out
 
 
@@ -156,15 +212,20 @@ def measure(config: Path, rounds: int, seconds: float) -> tuple[dict, dict | Non
         ours.append(got["jiwyd"])
         if got["cyclictest"] is not None:
             theirs.append(got["cyclictest"])
-            ratios.append(percentile(got["jiwyd"]["hist"], 0.999)
-                          / percentile(got["cyclictest"]["hist"], 0.999))
+            ratios.append(
+                percentile(got["jiwyd"]["hist"], 0.999)
+                / percentile(got["cyclictest"]["hist"], 0.999)
+            )
     return pooled(ours), (pooled(theirs) if theirs else None), ratios
 
 
 @contextmanager
 def stress(workers: int = 2):
-    proc = subprocess.Popen(["stress-ng", "--cpu", str(workers), "--quiet"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        ["stress-ng", "--cpu", str(workers), "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         time.sleep(1.0)
         yield
@@ -179,20 +240,31 @@ def row(name: str, r: dict | None) -> str:
     p50, p99, p999 = (percentile(r["hist"], q) for q in (0.5, 0.99, 0.999))
     extra = ""
     if "missed_fraction" in r:
-        extra = (f"  missed {100 * r['missed_fraction']:.3f} %  cpu {100 * r['cpu']:.1f} %  "
-                 f"rss {r['rss']:.1f} MB")
-    return (f"  {name:<22} p50 {p50:5.0f}  p99 {p99:5.0f}  p99.9 {p999:5.0f}  "
-            f"max {r['max']:6.0f} µs{extra}")
+        extra = (
+            f"  missed {100 * r['missed_fraction']:.3f} %  cpu {100 * r['cpu']:.1f} %  "
+            f"rss {r['rss']:.1f} MB"
+        )
+    return (
+        f"  {name:<22} p50 {p50:5.0f}  p99 {p99:5.0f}  p99.9 {p999:5.0f}  "
+        f"max {r['max']:6.0f} µs{extra}"
+    )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rounds", type=int, default=4, help="alternating runs of each, per load")
     ap.add_argument("--seconds", type=float, default=5.0, help="length of one run")
-    ap.add_argument("--spin-us", type=float, default=None,
-                    help="run jiwyd with this loop.spin_us [default: etc/driverwom/jiwy.json's]")
-    ap.add_argument("--compare-sleep", action="store_true",
-                    help="also run with spin_us=0 (plain absolute sleeps, same RT settings)")
+    ap.add_argument(
+        "--spin-us",
+        type=float,
+        default=None,
+        help="run jiwyd with this loop.spin_us [default: etc/driverwom/jiwy.json's]",
+    )
+    ap.add_argument(
+        "--compare-sleep",
+        action="store_true",
+        help="also run with spin_us=0 (plain absolute sleeps, same RT settings)",
+    )
     args = ap.parse_args()
     if os.geteuid() != 0:
         print("note: not root; SCHED_FIFO/mlock/dma_latency will be refused (warnings below)")
@@ -202,9 +274,11 @@ def main() -> None:
     if not have_stress:
         print("stress-ng not found (apt-get install -y stress-ng): loaded runs skipped")
     loads = ("idle", "loaded") if have_stress else ("idle",)
-    print(f"jiwyd loop vs cyclictest on CPU {CPU}: {args.rounds} alternating runs of "
-          f"{args.seconds:g} s each per load, histograms pooled; lateness in µs "
-          "(percentiles: upper bin edges)")
+    print(
+        f"jiwyd loop vs cyclictest on CPU {CPU}: {args.rounds} alternating runs of "
+        f"{args.seconds:g} s each per load, histograms pooled; lateness in µs "
+        "(percentiles: upper bin edges)"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         config = jiwyd_config(Path(tmp), args.spin_us)
         results = {}
@@ -215,7 +289,9 @@ def main() -> None:
                     no_spin = jiwyd_config(Path(tmp), spin_us=0.0)
                     results[f"{load}, no spin"] = (
                         pooled([run_jiwyd(no_spin, args.seconds) for _ in range(args.rounds)]),
-                        None, [])
+                        None,
+                        [],
+                    )
     for load, (ours, ref, _) in results.items():
         print(row(f"jiwyd {load}", ours))
         if ref is not None:
@@ -225,11 +301,13 @@ def main() -> None:
         if ref is None:
             continue
         ratio = percentile(ours["hist"], 0.999) / percentile(ref["hist"], 0.999)
-        print(f"HEADLINE {load}: jiwyd p99.9 / cyclictest p99.9 = "
-              f"{percentile(ours['hist'], 0.999):.0f} / {percentile(ref['hist'], 0.999):.0f} = "
-              f"{ratio:.2f}  (target <= 1; per round: "
-              f"{', '.join(f'{r:.2f}' for r in ratios)}; Orocos/RTAI 2008: "
-              f"{'120' if load == 'idle' else '220'} µs)")
+        print(
+            f"HEADLINE {load}: jiwyd p99.9 / cyclictest p99.9 = "
+            f"{percentile(ours['hist'], 0.999):.0f} / {percentile(ref['hist'], 0.999):.0f} = "
+            f"{ratio:.2f}  (target <= 1; per round: "
+            f"{', '.join(f'{r:.2f}' for r in ratios)}; Orocos/RTAI 2008: "
+            f"{'120' if load == 'idle' else '220'} µs)"
+        )
     print("note: the machine is shared with other jobs; maxima are set by the VM, not the loop")
 
 

@@ -32,8 +32,10 @@ def captured_messages() -> list[bytes]:
     with open(FIXTURES / "iw_scan_rsp.dump") as f:
         buf = load_dump(f)
     messages = [buf[m.offset : m.end] for m in split_messages(buf)]
-    hex_text = [line.split("#", 1)[0] for line in
-                (FIXTURES / "wl_nl80211_get_scan_reply.txt").read_text().splitlines()]
+    hex_text = [
+        line.split("#", 1)[0]
+        for line in (FIXTURES / "wl_nl80211_get_scan_reply.txt").read_text().splitlines()
+    ]
     payload = bytes.fromhex("".join(hex_text).replace(" ", ""))
     messages.append(struct.pack("=IHHII", 16 + len(payload), FAMILY, 2, 1, 1) + payload)
     return messages
@@ -105,8 +107,10 @@ def main() -> None:
         ratio = "" if us is reference else f"  pyroute2/ours = {reference / us:5.1f}"
         print(f"  {label:<46} {us:9.1f} us/dump{ratio}")
     per_scan = rows[-1][1]
-    print(f"  hot path at 10 Hz: {per_scan * 10 / 1e6 * 100:.3f} % of one core "
-          f"(pyroute2: {reference * 10 / 1e6 * 100:.2f} %)")
+    print(
+        f"  hot path at 10 Hz: {per_scan * 10 / 1e6 * 100:.3f} % of one core "
+        f"(pyroute2: {reference * 10 / 1e6 * 100:.2f} %)"
+    )
 
 
 if __name__ == "__main__":

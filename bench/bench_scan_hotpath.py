@@ -42,8 +42,14 @@ def main() -> None:
         return Scan(time.time(), read_period(dump, wanted, fresh))
 
     with tempfile.TemporaryDirectory() as tmp, open(os.devnull, "w") as devnull:
-        writers = open_writers(15, site, output=str(Path(tmp) / "bench"), address="127.0.0.1",
-                               port=sink.getsockname()[1], stream=devnull)
+        writers = open_writers(
+            15,
+            site,
+            output=str(Path(tmp) / "bench"),
+            address="127.0.0.1",
+            port=sink.getsockname()[1],
+            stream=devnull,
+        )
 
         def drain() -> None:
             try:
@@ -69,8 +75,10 @@ def main() -> None:
     print(f"scan hot path, {site.path}: 60-BSS dump -> 3 APs -> screen+UDP+XML+CSV")
     print(f"  netlink decode + filter + readings   {radio_us:8.1f} us/scan")
     print(f"  four writers                         {total_us - radio_us:8.1f} us/scan")
-    print(f"  total                                {total_us:8.1f} us/scan"
-          f"  (budget 1000 us: {total_us / 1000:.2f} of it)")
+    print(
+        f"  total                                {total_us:8.1f} us/scan"
+        f"  (budget 1000 us: {total_us / 1000:.2f} of it)"
+    )
     print(f"  at 10 Hz                             {total_us * 10 / 1e6 * 100:8.3f} % of one core")
 
 

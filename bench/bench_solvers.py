@@ -30,8 +30,18 @@ HUBER_K = 1.5
 
 
 def simulate(rng):
-    aps = np.array([[0, 0, 2.5], [20, -2, 2.5], [40, 0, 2.5], [42, 15, 2.5], [40, 30, 2.5],
-                    [20, 32, 2.5], [0, 30, 2.5], [-2, 15, 2.5]])
+    aps = np.array(
+        [
+            [0, 0, 2.5],
+            [20, -2, 2.5],
+            [40, 0, 2.5],
+            [42, 15, 2.5],
+            [40, 30, 2.5],
+            [20, 32, 2.5],
+            [0, 30, 2.5],
+            [-2, 15, 2.5],
+        ]
+    )
     truth = rng.uniform([2, 2], [38, 28], (SCANS, 2))
     exact = np.linalg.norm(truth[:, None, :] - aps[None, :, :2], axis=2)
     s = SIGMA_DB * math.log(10) / SLOPE
@@ -55,17 +65,23 @@ def scipy_fix(anchors, d, sigma):
     heard = np.isfinite(d)
     a, dd, ss = anchors[heard, :2], d[heard], sigma[heard]
     start = a.mean(axis=0)
-    res = least_squares(lambda x: (np.linalg.norm(a - x, axis=1) - dd) / ss, start,
-                        loss="huber", f_scale=HUBER_K)
+    res = least_squares(
+        lambda x: (np.linalg.norm(a - x, axis=1) - dd) / ss, start, loss="huber", f_scale=HUBER_K
+    )
     return res.x
 
 
 def engine_rate():
-    xml = b"""<AP-config>""" + b"".join(
-        b"<AP><ID>00:00:00:00:00:0%d</ID><X>%g</X><Y>%g</Y><Z>2.5</Z>"
-        b"<AntenneGain>2</AntenneGain><Power>20</Power><Freq>2437000000</Freq></AP>"
-        % (i + 1, x, y) for i, (x, y) in enumerate([(0, 0), (20, -2), (40, 0), (42, 15)])
-    ) + b"</AP-config>"
+    xml = (
+        b"""<AP-config>"""
+        + b"".join(
+            b"<AP><ID>00:00:00:00:00:0%d</ID><X>%g</X><Y>%g</Y><Z>2.5</Z>"
+            b"<AntenneGain>2</AntenneGain><Power>20</Power><Freq>2437000000</Freq></AP>"
+            % (i + 1, x, y)
+            for i, (x, y) in enumerate([(0, 0), (20, -2), (40, 0), (42, 15)])
+        )
+        + b"</AP-config>"
+    )
     site = parse_config(xml)
     rng = np.random.default_rng(1)
     scans = []
@@ -85,8 +101,7 @@ def engine_rate():
             rows.append((method, filt, dt / ENGINE_SCANS * 1e6))
     engine = Engine(site, "itu", "grid", "bayes-grid")  # the default: no trilateration
     _, dt = timed(lambda: [engine.update(s) for s in scans])
-    rows.append(("grid", f"bayes-grid ({engine.filter.grid.cells} cells)",
-                 dt / ENGINE_SCANS * 1e6))
+    rows.append(("grid", f"bayes-grid ({engine.filter.grid.cells} cells)", dt / ENGINE_SCANS * 1e6))
     return rows
 
 
@@ -103,18 +118,23 @@ def main() -> None:
         results[method] = (res, dt)
         print(f"{method:18s} {res.ok.sum():6d} {err.mean():8.2f}m {SCANS / dt:11.0f}")
     sample = slice(0, SCIPY_SCANS)
-    sp, dt_sp = timed(lambda: np.array([scipy_fix(anchors, d[i], sigma[i])
-                                        for i in range(SCIPY_SCANS)]))
+    sp, dt_sp = timed(
+        lambda: np.array([scipy_fix(anchors, d[i], sigma[i]) for i in range(SCIPY_SCANS)])
+    )
     sp_err = np.linalg.norm(sp - truth[sample], axis=1).mean()
     sp_rate = SCIPY_SCANS / dt_sp
-    print(f"{'scipy per scan':18s} {SCIPY_SCANS:6d} {sp_err:8.2f}m {sp_rate:11.0f}"
-          f"   (least_squares, huber, same residuals as gauss-newton, {SCIPY_SCANS} scans)")
+    print(
+        f"{'scipy per scan':18s} {SCIPY_SCANS:6d} {sp_err:8.2f}m {sp_rate:11.0f}"
+        f"   (least_squares, huber, same residuals as gauss-newton, {SCIPY_SCANS} scans)"
+    )
     gn, dt_gn = results["gauss-newton"]
     ok = gn.ok[sample]
     agree = np.linalg.norm(gn.positions[sample][ok] - sp[ok], axis=1)
-    print(f"\ngauss-newton vs scipy: {SCANS / dt_gn / sp_rate:.0f}x the positions per second; "
-          f"same answer to {np.median(agree) * 1000:.1f} mm (median), "
-          f"{np.percentile(agree, 95) * 1000:.0f} mm (95th pct; the rest: other local minima)")
+    print(
+        f"\ngauss-newton vs scipy: {SCANS / dt_gn / sp_rate:.0f}x the positions per second; "
+        f"same answer to {np.median(agree) * 1000:.1f} mm (median), "
+        f"{np.percentile(agree, 95) * 1000:.0f} mm (95th pct; the rest: other local minima)"
+    )
     for method in METHODS:
         _, dt = results[method]
         print(f"  {method:18s} {SCANS / dt / sp_rate:8.0f}x scipy per scan")

@@ -149,8 +149,7 @@ def client_overrides(connect: Sequence[str] = (DEFAULT_LISTEN,)) -> dict[str, An
     }
 
 
-def endpoint_overrides(listen: Sequence[str] = (), connect: Sequence[str] = ()
-                       ) -> dict[str, Any]:
+def endpoint_overrides(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> dict[str, Any]:
     """Endpoints given on a command line, over a config file's: listen here, connect there
     (retrying fast, so a peer that restarts is found again within half a second)."""
     overrides: dict[str, Any] = {}

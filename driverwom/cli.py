@@ -73,37 +73,104 @@ class DriverWomGroup(click.Group):
     "  driverwom -c floor8.xml -w sim:hallway -C 2 -a 239.1.2.3 -p 5555\n"
     "  driverwom -c floor8.xml -w replay:walk.csv --fast -C 8 -o again.csv\n",
 )
-@click.option("-c", "--config", "config_path", metavar="FILE", type=click.Path(dir_okay=False),
-              help="Site config (AP-config XML, listing 3.1).")
-@click.option("-w", "--device", metavar="DEVICE",
-              help="WLAN interface (wlan0), 'sim[:scenario[,key=value...]]' or 'replay:FILE'.")
-@click.option("-C", "--channels", "mask", type=click.IntRange(1, 15), default=1, show_default=True,
-              metavar="MASK", help=CHANNEL_HELP)
-@click.option("-o", "--output", metavar="FILE",
-              help="Output file; with both XML and CSV on, the base name of FILE.xml and FILE.csv.")
-@click.option("-p", "--port", type=click.IntRange(1, 65535), metavar="PORT",
-              help="UDP port for the network channel [default: 5555].")
-@click.option("-a", "--address", metavar="ADDR",
-              help="UDP address (unicast or multicast) [default: 127.0.0.1].")
-@click.option("-l", "--loops", type=click.IntRange(min=0), metavar="N",
-              help="Number of scans, then exit [default: run until Ctrl-C / SIGTERM].")
-@click.option("--comment", default="", metavar="TEXT",
-              help="Comment written into the CSV header and XML options.")
-@click.option("--period", type=click.FloatRange(min=0.001), default=DEFAULT_PERIOD_S,
-              show_default=True, metavar="SECONDS", help="Scan period of live radios.")
-@click.option("--fast", is_flag=True,
-              help="Replay as fast as possible instead of at the recorded pace.")
-@click.option("--loop", "replay_loop", is_flag=True,
-              help="Replay the recording over and over (timestamps keep increasing).")
-@click.option("--truth", "truth_path", metavar="FILE", type=click.Path(dir_okay=False),
-              help="Simulated radio only: write the receiver's true position per scan "
-                   "(<rec>.truth.csv, for calibrate/evaluate).")
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    metavar="FILE",
+    type=click.Path(dir_okay=False),
+    help="Site config (AP-config XML, listing 3.1).",
+)
+@click.option(
+    "-w",
+    "--device",
+    metavar="DEVICE",
+    help="WLAN interface (wlan0), 'sim[:scenario[,key=value...]]' or 'replay:FILE'.",
+)
+@click.option(
+    "-C",
+    "--channels",
+    "mask",
+    type=click.IntRange(1, 15),
+    default=1,
+    show_default=True,
+    metavar="MASK",
+    help=CHANNEL_HELP,
+)
+@click.option(
+    "-o",
+    "--output",
+    metavar="FILE",
+    help="Output file; with both XML and CSV on, the base name of FILE.xml and FILE.csv.",
+)
+@click.option(
+    "-p",
+    "--port",
+    type=click.IntRange(1, 65535),
+    metavar="PORT",
+    help="UDP port for the network channel [default: 5555].",
+)
+@click.option(
+    "-a",
+    "--address",
+    metavar="ADDR",
+    help="UDP address (unicast or multicast) [default: 127.0.0.1].",
+)
+@click.option(
+    "-l",
+    "--loops",
+    type=click.IntRange(min=0),
+    metavar="N",
+    help="Number of scans, then exit [default: run until Ctrl-C / SIGTERM].",
+)
+@click.option(
+    "--comment",
+    default="",
+    metavar="TEXT",
+    help="Comment written into the CSV header and XML options.",
+)
+@click.option(
+    "--period",
+    type=click.FloatRange(min=0.001),
+    default=DEFAULT_PERIOD_S,
+    show_default=True,
+    metavar="SECONDS",
+    help="Scan period of live radios.",
+)
+@click.option(
+    "--fast", is_flag=True, help="Replay as fast as possible instead of at the recorded pace."
+)
+@click.option(
+    "--loop",
+    "replay_loop",
+    is_flag=True,
+    help="Replay the recording over and over (timestamps keep increasing).",
+)
+@click.option(
+    "--truth",
+    "truth_path",
+    metavar="FILE",
+    type=click.Path(dir_okay=False),
+    help="Simulated radio only: write the receiver's true position per scan "
+    "(<rec>.truth.csv, for calibrate/evaluate).",
+)
 @click.version_option(__version__, "-V", "--version")
 @click.pass_context
-def cli(ctx: click.Context, config_path: str | None, device: str | None, mask: int,
-        output: str | None, port: int | None, address: str | None, loops: int | None,
-        comment: str, period: float, fast: bool, replay_loop: bool,
-        truth_path: str | None) -> None:
+def cli(
+    ctx: click.Context,
+    config_path: str | None,
+    device: str | None,
+    mask: int,
+    output: str | None,
+    port: int | None,
+    address: str | None,
+    loops: int | None,
+    comment: str,
+    period: float,
+    fast: bool,
+    replay_loop: bool,
+    truth_path: str | None,
+) -> None:
     """Scan the WLAN access points named in the config and write what is heard.
 
     DriverWOM-compatible: the options of the 2008 program (listing 3.2) work unchanged;
@@ -122,8 +189,9 @@ def cli(ctx: click.Context, config_path: str | None, device: str | None, mask: i
     options = radio_options(backend, fast=fast, loop=replay_loop, truth_path=truth_path)
     stop = threading.Event()
     with open_radio(device, config, period=period, **options) as radio:
-        writers = open_writers(mask, config, output=output, address=address, port=port,
-                               comment=comment)
+        writers = open_writers(
+            mask, config, output=output, address=address, port=port, comment=comment
+        )
         try:
             with stop_on_signals(stop):
                 stats = run_scan_loop(radio, writers, stop, loops=loops)
@@ -131,8 +199,11 @@ def cli(ctx: click.Context, config_path: str | None, device: str | None, mask: i
             for writer in writers:
                 writer.close()
     files = ", ".join(output_paths(mask, output).values())
-    click.echo(f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s, scan timestamps at "
-               f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}", err=True)
+    click.echo(
+        f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s, scan timestamps at "
+        f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}",
+        err=True,
+    )
 
 
 def radio_options(backend: str, **given: object) -> dict[str, object]:

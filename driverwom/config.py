@@ -230,7 +230,8 @@ class _Parser:
             ap = self.access_point(node, index)
             if ap.mac in seen:
                 raise self.fail(
-                    node.find("ID"), f"AP[{index}] <ID>",
+                    node.find("ID"),
+                    f"AP[{index}] <ID>",
                     f"duplicate ID {ap.mac} (first defined on line {seen[ap.mac]})",
                 )
             seen[ap.mac] = ap.line
@@ -241,8 +242,9 @@ class _Parser:
         label = f"AP[{index}]"
         id_node = node.find("ID")
         if id_node is None or not (id_node.text or "").strip():
-            raise self.fail(id_node if id_node is not None else node, f"{label} <ID>",
-                            "missing MAC address")
+            raise self.fail(
+                id_node if id_node is not None else node, f"{label} <ID>", "missing MAC address"
+            )
         mac = normalize_mac(id_node.text)
         if mac is None:
             raise self.fail(id_node, f"{label} <ID>", f"{id_node.text.strip()!r} is not a MAC")
@@ -284,8 +286,11 @@ class _Parser:
     def site_pathloss(self, node: etree._Element | None) -> PathLossParams | None:
         params = None if node is None else self.pathloss(node, "AP-config")
         if params is not None and params.model not in (None, "log-distance"):
-            raise self.fail(node, "AP-config <PathLoss> @model",
-                            f"{params.model!r}: the site-wide fit is log-distance")
+            raise self.fail(
+                node,
+                "AP-config <PathLoss> @model",
+                f"{params.model!r}: the site-wide fit is log-distance",
+            )
         return params
 
     def pathloss(self, node: etree._Element | None, label: str) -> PathLossParams:
@@ -329,8 +334,9 @@ class _Parser:
         if not name:
             raise self.fail(node, "Place @name", "missing attribute")
         z = self.attr_number(node, "z", f"Place {name}", default=0.0) * self.scale
-        return Place(name, self.coord(node, "x", f"Place {name}"),
-                     self.coord(node, "y", f"Place {name}"), z)
+        return Place(
+            name, self.coord(node, "x", f"Place {name}"), self.coord(node, "y", f"Place {name}"), z
+        )
 
 
 def load_config(path: str | Path) -> SiteConfig:

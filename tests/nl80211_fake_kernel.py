@@ -245,11 +245,13 @@ class FakeKernel:
 
     # test controls
 
-    def add_bss(self, template: bytes, mac: str, freq_mhz: int, signal_mbm: int,
-                age_ms: int = 5) -> None:
+    def add_bss(
+        self, template: bytes, mac: str, freq_mhz: int, signal_mbm: int, age_ms: int = 5
+    ) -> None:
         bssid = bytes.fromhex(mac.replace(":", ""))
-        self.cache[bssid] = CachedBss(template, bssid, freq_mhz, signal_mbm,
-                                      boottime_ns() - age_ms * 1_000_000)
+        self.cache[bssid] = CachedBss(
+            template, bssid, freq_mhz, signal_mbm, boottime_ns() - age_ms * 1_000_000
+        )
 
     def hear(self, mac: str, signal_mbm: int | None = None) -> None:
         entry = self.cache[bytes.fromhex(mac.replace(":", ""))]
@@ -344,8 +346,17 @@ class FakeKernel:
         msg["attrs"] = [
             ["CTRL_ATTR_FAMILY_ID", FAMILY],
             ["CTRL_ATTR_FAMILY_NAME", "nl80211"],
-            ["CTRL_ATTR_MCAST_GROUPS", [{"attrs": [["CTRL_ATTR_MCAST_GRP_NAME", "scan"],
-                                                   ["CTRL_ATTR_MCAST_GRP_ID", SCAN_GROUP]]}]],
+            [
+                "CTRL_ATTR_MCAST_GROUPS",
+                [
+                    {
+                        "attrs": [
+                            ["CTRL_ATTR_MCAST_GRP_NAME", "scan"],
+                            ["CTRL_ATTR_MCAST_GRP_ID", SCAN_GROUP],
+                        ]
+                    }
+                ],
+            ],
         ]
         msg["header"] = {"type": GENL_ID_CTRL, "flags": 0, "sequence_number": seq, "pid": pid}
         msg.encode()
@@ -373,8 +384,11 @@ class FakeKernel:
         now = boottime_ns()
         for entry in self.cache.values():
             message = rewrite_bss(
-                entry.template, bssid=entry.bssid, freq=entry.freq_mhz,
-                signal_mbm=entry.signal_mbm, last_seen_ns=entry.observed_ns,
+                entry.template,
+                bssid=entry.bssid,
+                freq=entry.freq_mhz,
+                signal_mbm=entry.signal_mbm,
+                last_seen_ns=entry.observed_ns,
                 seen_ms_ago=(now - entry.observed_ns) // 1_000_000,
             )
             replies.append(with_header(message, seq, pid))

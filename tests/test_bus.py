@@ -86,8 +86,13 @@ def test_scan_and_room_round_trip() -> None:
     message = bus.decode_scan(bus.encode_scan("r1", scan))
     assert message["t"] == 12.5
     assert message["readings"] == [
-        {"mac": "00:07:0E:15:A4:90", "rssi_dbm": -61.0, "freq_hz": 2412000000, "ssid": "uni",
-         "age_s": 0.05}
+        {
+            "mac": "00:07:0E:15:A4:90",
+            "rssi_dbm": -61.0,
+            "freq_hz": 2412000000,
+            "ssid": "uni",
+            "age_s": 0.05,
+        }
     ]
     room = bus.decode_room(bus.encode_room("r1", 3.0, "lab", None))
     assert (room["zone"], room["previous"]) == ("lab", None)
@@ -120,7 +125,7 @@ def test_unknown_fields_are_ignored_so_v1_can_grow() -> None:
         ('{\n  mode: "peer",,\n}\n', r":2: zenoh config: expected identifier or string$"),
         ('{mode: "pear"}', r": zenoh config: unknown variant `pear`"),
         ('{listen: {endpoints: ["nonsense"]}}', r": zenoh config: .*Endpoints must be"),
-        ('{bogus: 1}', r": zenoh config: unknown field `bogus`"),
+        ("{bogus: 1}", r": zenoh config: unknown field `bogus`"),
     ],
 )
 def test_bad_zenoh_config_is_one_line_naming_the_file(tmp_path, text: str, expected: str) -> None:
@@ -163,8 +168,10 @@ def test_publisher_stamps_json_and_a_client_receives_it() -> None:
 
     client = bus.client_overrides([endpoint(port)])
     client["scouting/gossip/enabled"] = False
-    with bus.open_session(None, listener_overrides(port)) as daemon_side, \
-            bus.open_session(None, client) as listen_side:
+    with (
+        bus.open_session(None, listener_overrides(port)) as daemon_side,
+        bus.open_session(None, client) as listen_side,
+    ):
         publisher = bus.declare_json_publisher(daemon_side, bus.position_key("r1"))
         with listen_side.declare_subscriber(bus.all_keys(), on_sample):
             # the subscription needs a moment to propagate: publish until one arrives
@@ -179,6 +186,9 @@ def test_publisher_stamps_json_and_a_client_receives_it() -> None:
 def test_endpoint_overrides_set_only_what_was_given():
     assert bus.endpoint_overrides() == {}
     assert bus.endpoint_overrides(listen=["tcp/127.0.0.1:1"]) == {
-        "listen/endpoints": ["tcp/127.0.0.1:1"]}
+        "listen/endpoints": ["tcp/127.0.0.1:1"]
+    }
     assert bus.endpoint_overrides(connect=("tcp/127.0.0.1:2",)) == {
-        "connect/endpoints": ["tcp/127.0.0.1:2"], "connect/retry": bus.FAST_RETRY}
+        "connect/endpoints": ["tcp/127.0.0.1:2"],
+        "connect/retry": bus.FAST_RETRY,
+    }

@@ -29,9 +29,16 @@ DATASETS = Path("/work/shared/datasets")
 WALK = DATASETS / "conference-room" / "walk1_13.csv"
 
 
-def write_sim_recording(directory: Path, name: str, config_path: Path = FLOOR8,
-                        scenario: str = "walk", n_scans: int = 400, seed: int = 1,
-                        params: SimParams | None = None, walls: bool = True) -> Path:
+def write_sim_recording(
+    directory: Path,
+    name: str,
+    config_path: Path = FLOOR8,
+    scenario: str = "walk",
+    n_scans: int = 400,
+    seed: int = 1,
+    params: SimParams | None = None,
+    walls: bool = True,
+) -> Path:
     """A simulated recording (listing B.1 CSV) with its truth file beside it."""
     config = load_config(config_path)
     if not walls:
@@ -77,8 +84,9 @@ def test_truth_is_interpolated_between_rows(tmp_path):
     rec_path = write_sim_recording(tmp_path, "w", n_scans=20)
     truth = np.loadtxt(tmp_path / "w.truth.csv", delimiter=",", skiprows=1)
     # keep every other truth row: the loader must interpolate the dropped ones back
-    np.savetxt(tmp_path / "w.truth.csv", truth[::2], delimiter=",", header="timestamp,x,y,z",
-               comments="")
+    np.savetxt(
+        tmp_path / "w.truth.csv", truth[::2], delimiter=",", header="timestamp,x,y,z", comments=""
+    )
     rec = load_recording(load_config(FLOOR8), rec_path)
     middle = (truth[0, 1:] + truth[2, 1:]) / 2
     np.testing.assert_allclose(rec.truth[1], middle, atol=1e-6)
@@ -97,17 +105,26 @@ def test_missing_truth_and_unknown_aps_are_one_line_errors(tmp_path):
 
 
 def test_calibration_recovers_simulated_exponent_and_pl0(tmp_path):
-    params = SimParams(exponent=2.5, shadow_sigma_db=3.0, rician_k_los_db=20.0,
-                       rician_k_nlos_db=20.0, dropout=0.0, weak_dropout=0.0)
-    paths = [write_sim_recording(tmp_path, f"w{s}", n_scans=1500, seed=s, params=params,
-                                 walls=False) for s in (1, 2, 3)]
+    params = SimParams(
+        exponent=2.5,
+        shadow_sigma_db=3.0,
+        rician_k_los_db=20.0,
+        rician_k_nlos_db=20.0,
+        dropout=0.0,
+        weak_dropout=0.0,
+    )
+    paths = [
+        write_sim_recording(tmp_path, f"w{s}", n_scans=1500, seed=s, params=params, walls=False)
+        for s in (1, 2, 3)
+    ]
     config = dataclasses.replace(load_config(FLOOR8), walls=())
     result = calibrate(config, [load_recording(config, p) for p in paths])
     for fit, ap in zip(result.aps, config.aps, strict=True):
         assert fit.source == "per-AP" and fit.n > 4000
         assert fit.exponent == pytest.approx(2.5, abs=0.3), fit
-        assert fit.pl0 == pytest.approx(float(pathloss.free_space_pl0(ap.freq_hz / 1e6)),
-                                        abs=3.0), fit
+        assert fit.pl0 == pytest.approx(
+            float(pathloss.free_space_pl0(ap.freq_hz / 1e6)), abs=3.0
+        ), fit
         assert 1.0 <= fit.sigma <= 6.0
 
 
@@ -120,15 +137,15 @@ def _synthetic(config, positions, exponent, pl0, heard_mask=None, seed=0) -> Rec
     if heard_mask is not None:
         rssi[:, ~heard_mask] = np.nan
     m = len(positions)
-    return Recording("synthetic.csv", np.arange(m) * 0.1, rssi, np.full(rssi.shape, 2.437e9),
-                     positions, False)
+    return Recording(
+        "synthetic.csv", np.arange(m) * 0.1, rssi, np.full(rssi.shape, 2.437e9), positions, False
+    )
 
 
 def test_rarely_heard_ap_gets_the_global_fit_and_exponents_are_clamped():
     config = load_config(FLOOR8)
     rng = np.random.default_rng(3)
-    positions = np.column_stack([rng.uniform(10, 45, 400), rng.uniform(0, 12, 400),
-                                 np.ones(400)])
+    positions = np.column_stack([rng.uniform(10, 45, 400), rng.uniform(0, 12, 400), np.ones(400)])
     heard = np.array([True, True, False])
     rec = _synthetic(config, positions, 9.0, 40.0, heard)  # implausible exponent 9
     few = _synthetic(config, positions[: MIN_SAMPLES_PER_AP - 1], 9.0, 40.0, seed=4)
@@ -172,8 +189,9 @@ def test_cli_prints_fit_per_ap_and_writes_config(tmp_path):
 def test_cli_missing_truth_is_one_line_and_nonzero(tmp_path):
     rec = write_sim_recording(tmp_path, "w", n_scans=5)
     (tmp_path / "w.truth.csv").unlink()
-    result = CliRunner().invoke(calibrate_command,
-                                ["-c", str(FLOOR8), str(rec), "-o", str(tmp_path / "o.xml")])
+    result = CliRunner().invoke(
+        calibrate_command, ["-c", str(FLOOR8), str(rec), "-o", str(tmp_path / "o.xml")]
+    )
     assert result.exit_code != 0
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and "ground-truth file missing" in lines[0]
@@ -205,8 +223,14 @@ def test_scans_at_one_true_position_weigh_one_sample_per_ap():
     rssi[1, 0] = np.nan  # AP 0 missed once at spot A (scans 0-4)
     rssi[5, 1] = np.nan  # AP 1 missed at spot B (scan 5)
     truth = np.array([[1.0, 2.0, 0]] * 5 + [[3.0, 2.0, 0], [1.0, 2.0, 0.5]])  # A x5, B, C
-    rec = Recording(path="x.csv", timestamps=np.arange(7.0), rssi=rssi,
-                    freq=np.full((7, n), 5180e6), truth=truth, static=False)
+    rec = Recording(
+        path="x.csv",
+        timestamps=np.arange(7.0),
+        rssi=rssi,
+        freq=np.full((7, n), 5180e6),
+        truth=truth,
+        static=False,
+    )
     s = _samples(config, [rec])
     np.testing.assert_allclose(s.weight[s.ap == 0], [0.25] * 4 + [1, 1])
     np.testing.assert_allclose(s.weight[s.ap == 1], [0.2] * 5 + [1])

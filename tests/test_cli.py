@@ -24,13 +24,17 @@ DRIVERWOM = str(Path(sys.executable).with_name("driverwom"))
 
 
 def run(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([DRIVERWOM, *args], capture_output=True, text=True, timeout=timeout,
-                          cwd=ROOT)
+    return subprocess.run(
+        [DRIVERWOM, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )
 
 
 def csv_rows(path: Path) -> list[str]:
-    return [line for line in path.read_text().splitlines()
-            if line.endswith("#endLine") and not line.startswith("TimeStamp")]
+    return [
+        line
+        for line in path.read_text().splitlines()
+        if line.endswith("#endLine") and not line.startswith("TimeStamp")
+    ]
 
 
 def test_csv_30_rows_paced_at_10_hz(tmp_path: Path) -> None:
@@ -39,8 +43,9 @@ def test_csv_30_rows_paced_at_10_hz(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     lines = out.read_text().splitlines()
     assert lines[0].startswith("# CVS output of AP scan created at: ")
-    assert lines[1] == ("# 00:07:0E:15:A4:90 [AP-8242] 00:07:0E:15:A0:00 [AP-8252] "
-                        "00:17:31:D6:94:F5 [AP-Lab]")
+    assert lines[1] == (
+        "# 00:07:0E:15:A4:90 [AP-8242] 00:07:0E:15:A0:00 [AP-8252] 00:17:31:D6:94:F5 [AP-Lab]"
+    )
     assert lines[2].startswith("TimeStamp, x_0") and lines[2].endswith("#endLine")
     rows = csv_rows(out)
     assert len(rows) == 30
@@ -72,8 +77,9 @@ def test_udp_one_datagram_per_scan() -> None:
     rx.bind(("127.0.0.1", 0))
     rx.settimeout(10)
     port = rx.getsockname()[1]
-    result = run("-c", FLOOR8, "-w", "sim", "-C", "2", "-a", "127.0.0.1", "-p", str(port),
-                 "-l", "12")
+    result = run(
+        "-c", FLOOR8, "-w", "sim", "-C", "2", "-a", "127.0.0.1", "-p", str(port), "-l", "12"
+    )
     assert result.returncode == 0, result.stderr
     rx.settimeout(0.5)
     messages = []
@@ -93,8 +99,22 @@ def test_all_four_channels_at_once(tmp_path: Path) -> None:
     rx.bind(("127.0.0.1", 0))
     port = rx.getsockname()[1]
     base = tmp_path / "walk"
-    result = run("-c", FLOOR8, "-w", "sim", "-C", "15", "-o", str(base), "-a", "127.0.0.1",
-                 "-p", str(port), "-l", "10")
+    result = run(
+        "-c",
+        FLOOR8,
+        "-w",
+        "sim",
+        "-C",
+        "15",
+        "-o",
+        str(base),
+        "-a",
+        "127.0.0.1",
+        "-p",
+        str(port),
+        "-l",
+        "10",
+    )
     assert result.returncode == 0, result.stderr
     assert len(csv_rows(base.with_suffix(".csv"))) == 10
     assert len(list(read_scans(str(base.with_suffix(".xml"))))) == 10
@@ -106,8 +126,23 @@ def test_all_four_channels_at_once(tmp_path: Path) -> None:
 
 def test_replay_reproduces_the_recorded_scans(tmp_path: Path) -> None:
     first, again = tmp_path / "out.csv", tmp_path / "again.csv"
-    assert run("-c", FLOOR8, "-w", "sim:walk", "-C", "8", "-o", str(first), "-l", "20",
-               "--period", "0.02").returncode == 0
+    assert (
+        run(
+            "-c",
+            FLOOR8,
+            "-w",
+            "sim:walk",
+            "-C",
+            "8",
+            "-o",
+            str(first),
+            "-l",
+            "20",
+            "--period",
+            "0.02",
+        ).returncode
+        == 0
+    )
     result = run("-c", FLOOR8, "-w", f"replay:{first}", "-C", "8", "-o", str(again))
     assert result.returncode == 0, result.stderr
     assert csv_rows(again) == csv_rows(first)
@@ -116,8 +151,13 @@ def test_replay_reproduces_the_recorded_scans(tmp_path: Path) -> None:
 
 def test_sigterm_closes_files_cleanly(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    proc = subprocess.Popen([DRIVERWOM, "-c", FLOOR8, "-w", "sim", "-C", "12", "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    proc = subprocess.Popen(
+        [DRIVERWOM, "-c", FLOOR8, "-w", "sim", "-C", "12", "-o", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     csv = out.with_suffix(".csv")
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and not (csv.exists() and len(csv_rows(csv)) >= 5):
@@ -149,8 +189,7 @@ def test_no_wlan_here_is_one_line_and_nonzero() -> None:
         (["-w", "sim"], 2, "missing -c"),
     ],
 )
-def test_bad_input_is_one_line_no_traceback(args: list[str], code: int | None,
-                                            needle: str) -> None:
+def test_bad_input_is_one_line_no_traceback(args: list[str], code: int | None, needle: str) -> None:
     result = run(*args, timeout=20)
     assert result.returncode != 0 and (code is None or result.returncode == code)
     assert "Traceback" not in result.stderr and needle in result.stderr
@@ -161,23 +200,40 @@ def test_bad_config_line_is_reported(tmp_path: Path) -> None:
     bad.write_text(Path(FLOOR8).read_text().replace("<Y>992</Y>", "<Y>9x2</Y>", 1))
     result = run("-c", str(bad), "-w", "sim", "-l", "1")
     assert result.returncode == 2
-    assert result.stderr.strip() == (f"driverwom: {bad}:11: AP[1] (AP-8242) <Y>: "
-                                     "'9x2' is not a number")
+    assert result.stderr.strip() == (
+        f"driverwom: {bad}:11: AP[1] (AP-8242) <Y>: '9x2' is not a number"
+    )
 
 
 def test_help_lists_the_classic_options() -> None:
     result = run("-h")
     assert result.returncode == 0
-    for option in ("-c, --config", "-w, --device", "-C, --channels", "-o, --output",
-                   "-p, --port", "-a, --address", "-l, --loops"):
+    for option in (
+        "-c, --config",
+        "-w, --device",
+        "-C, --channels",
+        "-o, --output",
+        "-p, --port",
+        "-a, --address",
+        "-l, --loops",
+    ):
         assert option in result.stdout
 
 
 def test_config_loads_for_replay_of_dataset(tmp_path: Path) -> None:
     site = ROOT.parent / "shared/datasets/office-static"
     out = tmp_path / "p.csv"
-    result = run("-c", str(site / "config.xml"), "-w", f"replay:{site / 'point_0_0.csv'}",
-                 "--fast", "-C", "8", "-o", str(out))
+    result = run(
+        "-c",
+        str(site / "config.xml"),
+        "-w",
+        f"replay:{site / 'point_0_0.csv'}",
+        "--fast",
+        "-C",
+        "8",
+        "-o",
+        str(out),
+    )
     assert result.returncode == 0, result.stderr
     assert len(csv_rows(out)) == len(list(read_scans(str(site / "point_0_0.csv"))))
     assert len(load_config(site / "config.xml")) == 5
@@ -186,8 +242,22 @@ def test_config_loads_for_replay_of_dataset(tmp_path: Path) -> None:
 
 def test_sim_recording_with_truth_can_be_evaluated(tmp_path: Path) -> None:
     rec, truth = tmp_path / "walk.csv", tmp_path / "walk.truth.csv"
-    result = run("-c", FLOOR8, "-w", "sim:hallway", "-C", "8", "-o", str(rec), "--truth",
-                 str(truth), "-l", "40", "--period", "0.02")
+    result = run(
+        "-c",
+        FLOOR8,
+        "-w",
+        "sim:hallway",
+        "-C",
+        "8",
+        "-o",
+        str(rec),
+        "--truth",
+        str(truth),
+        "-l",
+        "40",
+        "--period",
+        "0.02",
+    )
     assert result.returncode == 0, result.stderr
     stamps = [float(r.split(",")[0]) for r in csv_rows(rec)]
     truth_rows = truth.read_text().splitlines()

@@ -30,8 +30,15 @@ TEMPLATE_2008 = b"""<?xml version="1.0" ?>
 
 
 def ap_xml(**fields: str) -> bytes:
-    values = {"ID": "00:07:0E:15:A4:90", "Name": "A", "X": "1", "Y": "2", "Z": "3",
-              "AntenneGain": "2", "Power": "20"}
+    values = {
+        "ID": "00:07:0E:15:A4:90",
+        "Name": "A",
+        "X": "1",
+        "Y": "2",
+        "Z": "3",
+        "AntenneGain": "2",
+        "Power": "20",
+    }
     values.update(fields)
     body = "".join(f"<{k}>{v}</{k}>" for k, v in values.items() if v is not None)
     return f"<AP-config>\n<AP>{body}</AP>\n</AP-config>".encode()
@@ -69,8 +76,9 @@ def test_freq_in_mhz_is_accepted_and_stored_in_hz() -> None:
 
 def test_pathloss_extension_is_read() -> None:
     data = ap_xml().replace(
-        b"</AP>", b'<PathLoss model="log-distance" exponent="2.7" d0="1" pl0="41.5" sigma="5"/>'
-                  b"</AP>")
+        b"</AP>",
+        b'<PathLoss model="log-distance" exponent="2.7" d0="1" pl0="41.5" sigma="5"/></AP>',
+    )
     pl = parse_config(data).aps[0].pathloss
     assert (pl.model, pl.exponent, pl.d0, pl.pl0, pl.sigma) == ("log-distance", 2.7, 1, 41.5, 5)
 
@@ -82,8 +90,10 @@ def test_site_wide_pathloss_is_read_and_must_be_log_distance() -> None:
     assert (pl.exponent, pl.pl0, pl.sigma) == (2.4, 38, 6)
     assert parse_config(ap_xml()).pathloss is None
     err = error_of(data.replace(b'"log-distance" exponent', b'"itu" exponent'))
-    assert (err.field, err.problem) == ("AP-config <PathLoss> @model",
-                                        "'itu': the site-wide fit is log-distance")
+    assert (err.field, err.problem) == (
+        "AP-config <PathLoss> @model",
+        "'itu': the site-wide fit is log-distance",
+    )
     assert err.line == data.count(b"\n", 0, data.index(b"<PathLoss")) + 1
 
 
@@ -122,10 +132,13 @@ def test_bad_field_names_file_line_and_field(
 
 
 def test_duplicate_id_names_both_lines() -> None:
-    one = b"<AP><ID>00:07:0E:15:A4:90</ID><X>1</X><Y>1</Y><Z>1</Z>" \
-          b"<AntenneGain>2</AntenneGain><Power>20</Power></AP>"
-    err = error_of(b"<AP-config>\n" + one + b"\n" + one.replace(b"A4:90", b"a4:90") +
-                   b"\n</AP-config>")
+    one = (
+        b"<AP><ID>00:07:0E:15:A4:90</ID><X>1</X><Y>1</Y><Z>1</Z>"
+        b"<AntenneGain>2</AntenneGain><Power>20</Power></AP>"
+    )
+    err = error_of(
+        b"<AP-config>\n" + one + b"\n" + one.replace(b"A4:90", b"a4:90") + b"\n</AP-config>"
+    )
     assert err.line == 3 and "duplicate ID 00:07:0E:15:A4:90 (first defined on line 2)" in str(err)
 
 
@@ -144,7 +157,7 @@ def test_empty_and_missing_files(tmp_path: Path) -> None:
 
 
 def test_zone_needs_three_points() -> None:
-    data = ap_xml().replace(b"</AP-config>",
-                            b'<Zones><Zone name="Z"><Point x="0" y="0"/></Zone></Zones>'
-                            b"</AP-config>")
+    data = ap_xml().replace(
+        b"</AP-config>", b'<Zones><Zone name="Z"><Point x="0" y="0"/></Zone></Zones></AP-config>'
+    )
     assert "a zone needs at least 3 <Point>s" in str(error_of(data))

@@ -47,15 +47,26 @@ class Daemon:
     """``driverwom daemon`` as a subprocess; stderr kept for the failure message."""
 
     def __init__(self, tmp_path: Path, port: int, *extra: str) -> None:
-        self.args = driverwom_cmd("daemon", "-c", str(FLOOR8), "-w", "sim", "--robot", ROBOT,
-                                  "--zenoh", str(zenoh_file(tmp_path, port)), *extra)
+        self.args = driverwom_cmd(
+            "daemon",
+            "-c",
+            str(FLOOR8),
+            "-w",
+            "sim",
+            "--robot",
+            ROBOT,
+            "--zenoh",
+            str(zenoh_file(tmp_path, port)),
+            *extra,
+        )
         self.log = tmp_path / f"daemon-{port}.log"
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self, env: dict[str, str] | None = None) -> Daemon:
         with self.log.open("ab") as log:
-            self.proc = subprocess.Popen(self.args, stdout=log, stderr=log,
-                                         env={**os.environ, **(env or {})})
+            self.proc = subprocess.Popen(
+                self.args, stdout=log, stderr=log, env={**os.environ, **(env or {})}
+            )
         return self
 
     def stop(self, sig: int = signal.SIGTERM) -> int:
@@ -78,8 +89,9 @@ class Subscriber:
         self.alive_events: list[zenoh.SampleKind] = []
         self._lock = threading.Lock()
         self.session.declare_subscriber(bus.position_key(ROBOT), self._on_position)
-        self.session.liveliness().declare_subscriber(bus.alive_key(ROBOT), self._on_alive,
-                                                     history=True)
+        self.session.liveliness().declare_subscriber(
+            bus.alive_key(ROBOT), self._on_alive, history=True
+        )
 
     def _on_position(self, sample: zenoh.Sample) -> None:
         message = bus.decode_position(sample.payload.to_bytes())
@@ -200,7 +212,8 @@ def test_sd_notify_ready_watchdog_keepalives_then_stopping(tmp_path, port) -> No
         systemd.bind(notify_path)
         systemd.settimeout(15)
         daemon = Daemon(tmp_path, port).start(
-            {"NOTIFY_SOCKET": notify_path, "WATCHDOG_USEC": "400000"})  # ping every 0.2 s
+            {"NOTIFY_SOCKET": notify_path, "WATCHDOG_USEC": "400000"}
+        )  # ping every 0.2 s
         messages: list[str] = []
         try:
             while sum(m == "WATCHDOG=1" for m in messages) < 5:
@@ -235,10 +248,18 @@ def test_bad_start_is_a_one_line_error_and_non_zero_exit(tmp_path, args, expecte
     bad = tmp_path / "zenoh.json5"
     bad.write_text("{\n  mode: 'peer',,\n}\n")
     args = [a.replace("{zenoh_bad}", str(bad)) for a in args]
-    base = ["daemon", "-c", str(FLOOR8), "-w", "sim", "--robot", ROBOT,
-            "--listen", endpoint(free_port())]
-    done = subprocess.run(driverwom_cmd(*base, *args), capture_output=True, text=True,
-                          timeout=60)
+    base = [
+        "daemon",
+        "-c",
+        str(FLOOR8),
+        "-w",
+        "sim",
+        "--robot",
+        ROBOT,
+        "--listen",
+        endpoint(free_port()),
+    ]
+    done = subprocess.run(driverwom_cmd(*base, *args), capture_output=True, text=True, timeout=60)
     assert done.returncode not in (0, None)
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
@@ -250,8 +271,9 @@ def test_status_reply_is_plain_json_for_any_zenoh_client(tmp_path, port, subscri
     try:
         reply = subscriber.query("driverwom/*/status")[0]
         assert str(reply.key_expr) == bus.status_key(ROBOT)
-        strict = json.loads(reply.payload.to_bytes(),
-                            parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+        strict = json.loads(
+            reply.payload.to_bytes(), parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}")
+        )
         assert strict["v"] == 1
     finally:
         assert daemon.stop(signal.SIGTERM) == 0

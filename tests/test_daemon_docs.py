@@ -33,8 +33,9 @@ def test_example_subscriber_prints_status_then_positions_and_stops_on_ctrl_c(tmp
         probe.status()  # the daemon is up and its queryable known
         script = tmp_path / "subscriber.py"
         script.write_text(code.replace(bus.DEFAULT_LISTEN, endpoint(port)))
-        proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         lines = [proc.stdout.readline() for _ in range(6)]
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)

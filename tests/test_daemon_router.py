@@ -34,10 +34,15 @@ def robot_zenoh_file(tmp_path: Path, robot: str, router_port: int) -> Path:
 
 def test_two_robots_through_one_router(tmp_path) -> None:
     router_port = free_port()
-    router_conf = {"mode": "router", "listen/endpoints": [endpoint(router_port)],
-                   "scouting/multicast/enabled": False}
-    station_conf = {**bus.client_overrides([endpoint(router_port)]),
-                    "scouting/gossip/enabled": True}
+    router_conf = {
+        "mode": "router",
+        "listen/endpoints": [endpoint(router_port)],
+        "scouting/multicast/enabled": False,
+    }
+    station_conf = {
+        **bus.client_overrides([endpoint(router_port)]),
+        "scouting/gossip/enabled": True,
+    }
     seen: dict[str, set[str]] = {"position": set(), "alive": set()}
     lock = threading.Lock()
 
@@ -53,10 +58,20 @@ def test_two_robots_through_one_router(tmp_path) -> None:
         station.declare_subscriber("driverwom/*/position", on_position)
         station.liveliness().declare_subscriber("driverwom/*/alive", on_alive, history=True)
         daemons = [
-            subprocess.Popen(driverwom_cmd("daemon", "-c", str(FLOOR8), "-w", "sim",
-                                           "--robot", robot, "--zenoh",
-                                           str(robot_zenoh_file(tmp_path, robot, router_port))),
-                             stderr=subprocess.PIPE)
+            subprocess.Popen(
+                driverwom_cmd(
+                    "daemon",
+                    "-c",
+                    str(FLOOR8),
+                    "-w",
+                    "sim",
+                    "--robot",
+                    robot,
+                    "--zenoh",
+                    str(robot_zenoh_file(tmp_path, robot, router_port)),
+                ),
+                stderr=subprocess.PIPE,
+            )
             for robot in ("robot1", "robot2")
         ]
         try:
@@ -66,7 +81,9 @@ def test_two_robots_through_one_router(tmp_path) -> None:
             def both_answer_status() -> bool:
                 replies = station.get("driverwom/*/status", timeout=2.0)
                 return {bus.robot_of(str(r.ok.key_expr)) for r in replies if r.ok} == {
-                    "robot1", "robot2"}
+                    "robot1",
+                    "robot2",
+                }
 
             assert wait_for(both_answer_status, 20, step=0.1)
         finally:

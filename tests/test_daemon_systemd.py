@@ -43,8 +43,12 @@ def testable_unit(tmp_path) -> Path:
 
 def test_unit_passes_systemd_analyze_verify_without_a_single_warning(testable_unit) -> None:
     assert VENV_BIN.exists()
-    done = subprocess.run(["systemd-analyze", "verify", str(testable_unit)],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        ["systemd-analyze", "verify", str(testable_unit)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 0, done.stderr
     assert done.stderr.strip() == ""
 
@@ -53,14 +57,19 @@ def test_verify_does_catch_a_broken_unit(tmp_path, testable_unit) -> None:
     broken = tmp_path / "broken" / "driverwom.service"
     broken.parent.mkdir()
     broken.write_text(testable_unit.read_text().replace("Type=notify", "Type=notifyy"))
-    done = subprocess.run(["systemd-analyze", "verify", str(broken)],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        ["systemd-analyze", "verify", str(broken)], capture_output=True, text=True, timeout=60
+    )
     assert "notifyy" in done.stderr
 
 
 def test_hardening_exposure_is_low(testable_unit) -> None:
-    done = subprocess.run(["systemd-analyze", "security", "--offline=true", str(testable_unit)],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        ["systemd-analyze", "security", "--offline=true", str(testable_unit)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     found = re.search(r"Overall exposure level for \S+: ([0-9.]+)", done.stdout)
     assert found, done.stdout[-500:]
     assert float(found.group(1)) <= 3.0  # systemd calls < 4 "OK"; the shipped unit scores 2.0
@@ -85,15 +94,19 @@ def test_unit_has_the_required_service_settings() -> None:
         assert settings.get(key) == [value], key
     watchdog_s = int(settings["WatchdogSec"][0])
     assert watchdog_s > 2 * 10  # the daemon's radio retry back-off tops out at 10 s
-    assert all(v.startswith("DRIVERWOM_") or v.startswith("PYTHON")
-               for v in settings["Environment"])
+    assert all(
+        v.startswith("DRIVERWOM_") or v.startswith("PYTHON") for v in settings["Environment"]
+    )
     assert any("/etc/driverwom/" in v for v in settings["Environment"])
 
 
 def test_every_variable_in_the_environment_file_is_a_daemon_option() -> None:
     known = {p.envvar for p in daemon.params if p.envvar} | {"DRIVERWOM_ARGS"}
     named = set(re.findall(r"^#?(DRIVERWOM_[A-Z]+)=", DEFAULTS.read_text(), re.MULTILINE))
-    named |= {v.split("=")[0] for v in unit_settings(UNIT.read_text())["Environment"]
-              if v.startswith("DRIVERWOM_")}
+    named |= {
+        v.split("=")[0]
+        for v in unit_settings(UNIT.read_text())["Environment"]
+        if v.startswith("DRIVERWOM_")
+    }
     assert {"DRIVERWOM_CONFIG", "DRIVERWOM_DEVICE", "DRIVERWOM_ZENOH"} <= named
     assert named <= known, named - known

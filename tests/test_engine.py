@@ -19,9 +19,12 @@ from driverwom.scan import Reading, Scan
 FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
 LAB = np.array([25.0, 5.0])
 TRILATERATION = sorted(trilateration.METHODS)
-PAIRS = [(m, f) for m in TRILATERATION for f in sorted(positioning.FILTERS)
-         if f not in positioning.RSSI_FILTERS] + [
-    (positioning.GRID_METHOD, f) for f in positioning.RSSI_FILTERS]
+PAIRS = [
+    (m, f)
+    for m in TRILATERATION
+    for f in sorted(positioning.FILTERS)
+    if f not in positioning.RSSI_FILTERS
+] + [(positioning.GRID_METHOD, f) for f in positioning.RSSI_FILTERS]
 
 
 @pytest.fixture(scope="module")
@@ -38,8 +41,9 @@ def rssi_at(site, ap, point, model="itu", dim=2):
 
 def scan_at(site, point, t=1000.0, aps=None, model="itu", dim=2):
     chosen = site.aps if aps is None else [site.aps[i] for i in aps]
-    return Scan(t, tuple(Reading(ap.mac, rssi_at(site, ap, point, model, dim), ap.freq_hz)
-                         for ap in chosen))
+    return Scan(
+        t, tuple(Reading(ap.mac, rssi_at(site, ap, point, model, dim), ap.freq_hz) for ap in chosen)
+    )
 
 
 @pytest.mark.parametrize("method", TRILATERATION)
@@ -71,8 +75,13 @@ def test_too_few_aps_raw_and_filtered(site):
 
 def test_no_fix_yet_and_unknown_readings(site):
     engine = Engine(site, "itu", "linear", "kalman")
-    strangers = Scan(5.0, (Reading("AA:BB:CC:DD:EE:FF", -40.0, 2437000000),
-                           Reading(site.aps[0].mac, math.nan, 2437000000)))
+    strangers = Scan(
+        5.0,
+        (
+            Reading("AA:BB:CC:DD:EE:FF", -40.0, 2437000000),
+            Reading(site.aps[0].mac, math.nan, 2437000000),
+        ),
+    )
     est = engine.update(strangers)
     assert not est.fix and est.aps == () and est.reason == "too few APs"
 
@@ -82,8 +91,9 @@ def test_kalman_settles_on_a_fixed_point(site):
     engine = Engine(site, "itu", "linear", "kalman")
     for i in range(200):
         scan = scan_at(site, LAB, t=1000.0 + 0.1 * i)
-        noisy = tuple(Reading(r.mac, r.rssi_dbm + rng.normal(0, 1.0), r.freq_hz)
-                      for r in scan.readings)
+        noisy = tuple(
+            Reading(r.mac, r.rssi_dbm + rng.normal(0, 1.0), r.freq_hz) for r in scan.readings
+        )
         est = engine.update(Scan(scan.timestamp, noisy))
     assert math.dist((est.x, est.y), LAB) < 1.0 and est.zone == "Lab"
 
@@ -95,8 +105,15 @@ def test_engine_matches_the_batch_path(site):
     scans = []
     for i, p in enumerate(points):
         scan = scan_at(site, p, t=1000.0 + 0.3 * i)
-        scans.append(Scan(scan.timestamp, tuple(
-            Reading(r.mac, r.rssi_dbm + rng.normal(0, 3.0), r.freq_hz) for r in scan.readings)))
+        scans.append(
+            Scan(
+                scan.timestamp,
+                tuple(
+                    Reading(r.mac, r.rssi_dbm + rng.normal(0, 3.0), r.freq_hz)
+                    for r in scan.readings
+                ),
+            )
+        )
     rssi = np.array([[r.rssi_dbm for r in s.readings] for s in scans])
     freq = np.array([[r.freq_hz for r in s.readings] for s in scans], dtype=float)
     d, sigma = LinkBudget(site, "itu").distances(rssi, freq)
@@ -112,15 +129,20 @@ def test_engine_matches_the_batch_path(site):
 
 
 def test_three_dimensional_fix():
-    xml = b"""<AP-config>""" + b"".join(
-        b"<AP><ID>00:00:00:00:00:0%d</ID><X>%g</X><Y>%g</Y><Z>%g</Z><AntenneGain>2</AntenneGain>"
-        b"<Power>20</Power><Freq>2437000000</Freq></AP>" % (i + 1, x, y, z)
-        for i, (x, y, z) in enumerate([(0, 0, 3), (20, 0, 0.5), (0, 15, 2.5), (20, 15, 3)])
-    ) + b"</AP-config>"
+    xml = (
+        b"""<AP-config>"""
+        + b"".join(
+            b"<AP><ID>00:00:00:00:00:0%d</ID><X>%g</X><Y>%g</Y><Z>%g</Z><AntenneGain>2</AntenneGain>"
+            b"<Power>20</Power><Freq>2437000000</Freq></AP>" % (i + 1, x, y, z)
+            for i, (x, y, z) in enumerate([(0, 0, 3), (20, 0, 0.5), (0, 15, 2.5), (20, 15, 3)])
+        )
+        + b"</AP-config>"
+    )
     site3 = parse_config(xml)
     truth = (6.0, 5.0, 1.0)
     est = Engine(site3, "log-distance", "gauss-newton", "raw", dim=3).update(
-        scan_at(site3, truth, model="log-distance", dim=3))
+        scan_at(site3, truth, model="log-distance", dim=3)
+    )
     assert est.fix and (est.x, est.y, est.z) == pytest.approx(truth, abs=1e-6)
     with pytest.raises(ValueError, match="dim=2"):
         Engine(site3, "itu", "linear", "kalman", dim=3)
@@ -129,17 +151,22 @@ def test_three_dimensional_fix():
 def test_defaults_and_bad_names(site):
     engine = Engine(site)
     assert (engine.model, engine.method, engine.filter_name) == (
-        positioning.DEFAULT_MODEL, positioning.DEFAULT_METHOD, positioning.DEFAULT_FILTER)
+        positioning.DEFAULT_MODEL,
+        positioning.DEFAULT_METHOD,
+        positioning.DEFAULT_FILTER,
+    )
     for kwargs in ({"method": "sextant"}, {"filter": "coffee"}, {"model": "okumura"}):
         with pytest.raises(ValueError):
             Engine(site, **kwargs)
     # a default that does not go with the chosen half gives way (the daemon CLI passes its
     # defaults along); the label says what runs
-    for kwargs, runs in (({"filter": "kalman"}, ("gauss-newton", "kalman")),
-                         ({"method": "linear"}, ("linear", "kalman")),
-                         ({"method": "linear", "filter": "bayes-grid"}, ("linear", "kalman")),
-                         ({"method": "grid", "filter": "raw"}, ("gauss-newton", "raw")),
-                         ({"method": "grid"}, ("grid", "bayes-grid"))):
+    for kwargs, runs in (
+        ({"filter": "kalman"}, ("gauss-newton", "kalman")),
+        ({"method": "linear"}, ("linear", "kalman")),
+        ({"method": "linear", "filter": "bayes-grid"}, ("linear", "kalman")),
+        ({"method": "grid", "filter": "raw"}, ("gauss-newton", "raw")),
+        ({"method": "grid"}, ("grid", "bayes-grid")),
+    ):
         engine = Engine(site, **kwargs)
         assert (engine.method, engine.filter_name) == runs
     assert Engine(site, method="linear").label == "linear+kalman"
@@ -174,21 +201,28 @@ def test_default_engine_imports_no_filterpy_or_scipy():
         "Engine(site, filter='kalman')\n"
         "print(heavy())\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split("\n")
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split("\n")
     assert out[0] == "[]"
     assert out[1] == "['filterpy', 'scipy']"
 
 
-readings = st.lists(st.tuples(
-    st.integers(0, 3),  # 3 = a MAC the site does not know
-    st.one_of(st.floats(-120, 0), st.sampled_from([math.nan, math.inf, -math.inf, 50.0])),
-    st.sampled_from([0, -5, 2412000000, 2437000000, 5180000000, 60000000000])), max_size=6)
+readings = st.lists(
+    st.tuples(
+        st.integers(0, 3),  # 3 = a MAC the site does not know
+        st.one_of(st.floats(-120, 0), st.sampled_from([math.nan, math.inf, -math.inf, 50.0])),
+        st.sampled_from([0, -5, 2412000000, 2437000000, 5180000000, 60000000000]),
+    ),
+    max_size=6,
+)
 
 
 @settings(max_examples=60, deadline=None)
-@given(scans=st.lists(st.tuples(st.floats(0, 1e4), readings), min_size=1, max_size=8),
-       pair=st.sampled_from(PAIRS))
+@given(
+    scans=st.lists(st.tuples(st.floats(0, 1e4), readings), min_size=1, max_size=8),
+    pair=st.sampled_from(PAIRS),
+)
 def test_any_scan_sequence_gives_an_estimate_never_an_exception(site, scans, pair):
     """Out-of-order times, unknown or repeated MACs, NaN/inf RSSI, absurd channels."""
     method, filt = pair

@@ -22,8 +22,17 @@ from driverwom.positioning.dataset import load_recordings
 sys.path.insert(0, str(Path(__file__).parent))
 from test_calibrate import FLOOR8, ROOT, write_sim_recording
 
-ROW_KEYS = {"model", "method", "filter", "n", "failed", "out_of_reach", "mean_m", "median_m",
-            "p90_m"}
+ROW_KEYS = {
+    "model",
+    "method",
+    "filter",
+    "n",
+    "failed",
+    "out_of_reach",
+    "mean_m",
+    "median_m",
+    "p90_m",
+}
 
 
 @pytest.fixture(scope="module")
@@ -77,28 +86,45 @@ def test_report_findings_coordinate_free_out_of_reach_linear_never(sim_evaluatio
 
 def test_json_schema_and_default_row(sim_dir, tmp_path):
     out = tmp_path / "eval.json"
-    result = CliRunner().invoke(evaluate_command, [
-        "-c", str(FLOOR8), str(sim_dir / "static.csv"), str(sim_dir / "hallway.csv"),
-        "--cv", "leave-one-out", "--json", str(out), "--no-recordings"])
+    result = CliRunner().invoke(
+        evaluate_command,
+        [
+            "-c",
+            str(FLOOR8),
+            str(sim_dir / "static.csv"),
+            str(sim_dir / "hallway.csv"),
+            "--cv",
+            "leave-one-out",
+            "--json",
+            str(out),
+            "--no-recordings",
+        ],
+    )
     assert result.exit_code == 0, result.output
     doc = json.loads(out.read_text())
     assert set(doc) == {"aggregate", "recordings"}
-    assert [r["path"] for r in doc["recordings"]] == [str(sim_dir / "static.csv"),
-                                                      str(sim_dir / "hallway.csv")]
+    assert [r["path"] for r in doc["recordings"]] == [
+        str(sim_dir / "static.csv"),
+        str(sim_dir / "hallway.csv"),
+    ]
     for rows in [doc["aggregate"], *(r["rows"] for r in doc["recordings"])]:
         assert all(set(row) >= ROW_KEYS for row in rows)
         defaults = [r for r in rows if r.get("default")]
         assert len(defaults) == 1
         assert (defaults[0]["model"], defaults[0]["method"], defaults[0]["filter"]) == (
-            DEFAULT_MODEL, DEFAULT_METHOD, DEFAULT_FILTER)
+            DEFAULT_MODEL,
+            DEFAULT_METHOD,
+            DEFAULT_FILTER,
+        )
         baseline = [r for r in rows if r.get("baseline")]
         assert len(baseline) == 1 and baseline[0]["filter"] == "raw"
     total = sum(r["scans"] for r in doc["recordings"])
     assert all(row["n"] == total for row in doc["aggregate"])
     assert "aggregate over 2 recording(s), 400 scans" in result.output
     for recording in doc["recordings"]:  # leave-one-out: calibrated on the other one only
-        assert recording["calibrated_on"] == [r["path"] for r in doc["recordings"]
-                                              if r["path"] != recording["path"]]
+        assert recording["calibrated_on"] == [
+            r["path"] for r in doc["recordings"] if r["path"] != recording["path"]
+        ]
 
 
 def test_plans_never_calibrate_on_the_scored_recording(sim_dir):
@@ -120,22 +146,32 @@ def test_plans_never_calibrate_on_the_scored_recording(sim_dir):
 
 
 def test_plots_are_written_for_default_and_the_report_four(sim_dir, tmp_path):
-    result = CliRunner().invoke(evaluate_command, [
-        "-c", str(FLOOR8), str(sim_dir / "static.csv"), "--plots", str(tmp_path / "png"),
-        "--no-recordings"])
+    result = CliRunner().invoke(
+        evaluate_command,
+        [
+            "-c",
+            str(FLOOR8),
+            str(sim_dir / "static.csv"),
+            "--plots",
+            str(tmp_path / "png"),
+            "--no-recordings",
+        ],
+    )
     assert result.exit_code == 0, result.output
     pngs = sorted((tmp_path / "png").glob("*.png"))
     wanted = {ev.DEFAULT, *ev.REPORT_COMBINATIONS}
     assert len(pngs) == len(wanted)
-    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
-               for p in pngs)
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000 for p in pngs)
 
 
-@pytest.mark.parametrize("args, message", [
-    (["{rec}"], "ground-truth file missing"),
-    (["{dir}/nothing.csv"], "no such recording or folder"),
-    (["{rec}", "--cv", "sideways"], "--cv 'sideways'"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["{rec}"], "ground-truth file missing"),
+        (["{dir}/nothing.csv"], "no such recording or folder"),
+        (["{rec}", "--cv", "sideways"], "--cv 'sideways'"),
+    ],
+)
 def test_cli_errors_are_one_line_and_nonzero(tmp_path, args, message):
     rec = write_sim_recording(tmp_path, "lonely", n_scans=5)
     (tmp_path / "lonely.truth.csv").unlink()
@@ -154,15 +190,36 @@ def test_cli_errors_are_one_line_and_nonzero(tmp_path, args, message):
 def test_real_subprocess_evaluate(sim_dir, tmp_path):
     out = tmp_path / "eval.json"
     proc = subprocess.run(
-        [str(ROOT / ".venv" / "bin" / "driverwom"), "evaluate", "-c", str(FLOOR8),
-         str(sim_dir / "static.csv"), "--json", str(out), "--no-recordings"],
-        capture_output=True, text=True, timeout=120, cwd=tmp_path)
+        [
+            str(ROOT / ".venv" / "bin" / "driverwom"),
+            "evaluate",
+            "-c",
+            str(FLOOR8),
+            str(sim_dir / "static.csv"),
+            "--json",
+            str(out),
+            "--no-recordings",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "aggregate over 1 recording(s), 200 scans" in proc.stdout
     assert any(row.get("default") for row in json.loads(out.read_text())["aggregate"])
     missing = subprocess.run(
-        [str(ROOT / ".venv" / "bin" / "driverwom"), "evaluate", "-c", str(FLOOR8),
-         str(tmp_path / "absent.csv")], capture_output=True, text=True, timeout=120)
+        [
+            str(ROOT / ".venv" / "bin" / "driverwom"),
+            "evaluate",
+            "-c",
+            str(FLOOR8),
+            str(tmp_path / "absent.csv"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert missing.returncode != 0
     assert missing.stderr.strip().count("\n") == 0 and "absent.csv" in missing.stderr
 
@@ -180,9 +237,19 @@ def test_aggregate_pools_every_scan_of_every_recording(sim_evaluation):
 
 def test_calibrate_on_recordings_are_not_scored(sim_dir, tmp_path):
     out = tmp_path / "eval.json"
-    result = CliRunner().invoke(evaluate_command, [
-        "-c", str(FLOOR8), str(sim_dir), "--calibrate-on", str(sim_dir / "hallway.csv"),
-        "--json", str(out), "--no-recordings"])
+    result = CliRunner().invoke(
+        evaluate_command,
+        [
+            "-c",
+            str(FLOOR8),
+            str(sim_dir),
+            "--calibrate-on",
+            str(sim_dir / "hallway.csv"),
+            "--json",
+            str(out),
+            "--no-recordings",
+        ],
+    )
     assert result.exit_code == 0, result.output
     doc = json.loads(out.read_text())
     assert [r["path"] for r in doc["recordings"]] == [str(sim_dir / "static.csv")]
@@ -196,8 +263,9 @@ def test_worker_processes_give_the_same_results(sim_dir):
     wanted = [ev.BASELINE, ev.DEFAULT, ev.Combination("itu", "coordinate-free", "raw")]
     ticks: list[int] = []
     serial = ev.evaluate(config, recs, cv="leave-one-out", wanted=wanted, jobs=1)
-    parallel = ev.evaluate(config, recs, cv="leave-one-out", wanted=wanted,
-                           progress=ticks.append, jobs=2)
+    parallel = ev.evaluate(
+        config, recs, cv="leave-one-out", wanted=wanted, progress=ticks.append, jobs=2
+    )
     assert ticks == [len(wanted)] * len(recs)
     assert serial.to_json() == parallel.to_json()
     for a, b in zip(serial.results, parallel.results, strict=True):

@@ -17,11 +17,16 @@ TRUTH = np.array([6.3, 8.1])
 
 
 def site_xml(aps, sigma_db: float = 2.0) -> bytes:
-    return b"<AP-config>" + b"".join(
-        b"<AP><ID>00:00:00:00:00:%02X</ID><X>%g</X><Y>%g</Y><Z>0</Z><AntenneGain>2</AntenneGain>"
-        b"<Power>20</Power><Freq>2437000000</Freq><PathLoss model='log-distance' exponent='3'"
-        b" d0='1' pl0='40' sigma='%g'/></AP>" % (i + 1, x, y, sigma_db)
-        for i, (x, y) in enumerate(aps)) + b"</AP-config>"
+    return (
+        b"<AP-config>"
+        + b"".join(
+            b"<AP><ID>00:00:00:00:00:%02X</ID><X>%g</X><Y>%g</Y><Z>0</Z><AntenneGain>2</AntenneGain>"
+            b"<Power>20</Power><Freq>2437000000</Freq><PathLoss model='log-distance' exponent='3'"
+            b" d0='1' pl0='40' sigma='%g'/></AP>" % (i + 1, x, y, sigma_db)
+            for i, (x, y) in enumerate(aps)
+        )
+        + b"</AP-config>"
+    )
 
 
 def make(aps=APS_5, sigma_db: float = 2.0, **params):
@@ -34,8 +39,9 @@ def make(aps=APS_5, sigma_db: float = 2.0, **params):
 def exact_rssi(link: LinkBudget, anchors: np.ndarray, point) -> np.ndarray:
     """Eq. 3.1 forward through each AP's model, no shadowing."""
     d = np.linalg.norm(anchors[:, :2] - np.asarray(point), axis=1)
-    return np.array([link.budget_db[j] - float(m.loss_db(d[j], 2437.0))
-                     for j, m in enumerate(link.models)])
+    return np.array(
+        [link.budget_db[j] - float(m.loss_db(d[j], 2437.0)) for j, m in enumerate(link.models)]
+    )
 
 
 def run(f: GridFilter, rows, dt: float = 0.2):
@@ -91,8 +97,7 @@ def test_silence_of_a_far_ap_is_information():
     scan[2] = np.nan
     errors = {}
     for silence in (True, False):
-        f = GridFilter(link, anchors, use_silence=silence, sensitivity_dbm=floor,
-                       offset_sd_db=0.0)
+        f = GridFilter(link, anchors, use_silence=silence, sensitivity_dbm=floor, offset_sd_db=0.0)
         pos, _ = run(f, [scan] * 8)
         errors[silence] = math.dist(pos, truth) if np.all(np.isfinite(pos)) else math.inf
     assert errors[True] < 1.0
@@ -102,8 +107,10 @@ def test_silence_of_a_far_ap_is_information():
 def test_permuting_the_aps_changes_nothing():
     rng = np.random.default_rng(7)
     link, anchors, _ = make()
-    rows = [exact_rssi(link, anchors, TRUTH + np.array([0.05 * i, 0.0])) + rng.normal(0, 2.0, 5)
-            for i in range(30)]
+    rows = [
+        exact_rssi(link, anchors, TRUTH + np.array([0.05 * i, 0.0])) + rng.normal(0, 2.0, 5)
+        for i in range(30)
+    ]
     rows[4][1] = np.nan  # an AP missed now and then
     rows[9][3] = np.nan
     times = 100.0 + 0.25 * np.arange(30)

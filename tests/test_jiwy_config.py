@@ -76,8 +76,12 @@ def test_unknown_backend_and_bad_sim_options_are_hardware_errors():
 def test_cli_prints_config_errors_as_one_line_without_traceback(tmp_path):
     path = tmp_path / "jiwy.json"
     path.write_text(json.dumps({"mount": {"x_m": 1}}))
-    done = subprocess.run([sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()",
-                           "-c", str(path)], capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()", "-c", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 2
     assert done.stderr.strip() == f"jiwyd: {path}: mount.y_m: missing"
 
@@ -86,9 +90,17 @@ def test_a_dropped_in_controller_gets_its_own_free_form_gains():
     from driverwom.jiwy.build import assemble
     from driverwom.jiwy.controller import PidController
 
-    cfg = parse_jiwy_config({"mount": MOUNT, "axes": {"tilt": {
-        "controller": "driverwom.jiwy.controller:PidController",
-        "gains": {"kp": 3.0, "u_max": 0.5}}}})
+    cfg = parse_jiwy_config(
+        {
+            "mount": MOUNT,
+            "axes": {
+                "tilt": {
+                    "controller": "driverwom.jiwy.controller:PidController",
+                    "gains": {"kp": 3.0, "u_max": 0.5},
+                }
+            },
+        }
+    )
     assert cfg.tilt.gains == {"kp": 3.0, "u_max": 0.5}
     jiwy = assemble(cfg)
     assert isinstance(jiwy.cycle.tilt_ctl, PidController)

@@ -266,8 +266,13 @@ def test_end_stops_never_hit_whatever_targets_arrive(bursts):
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.floats(-4.0, 4.0), st.floats(-2.0, 2.0), st.integers(1, 800)),
-                min_size=1, max_size=6))
+@given(
+    st.lists(
+        st.tuples(st.floats(-4.0, 4.0), st.floats(-2.0, 2.0), st.integers(1, 800)),
+        min_size=1,
+        max_size=6,
+    )
+)
 def test_sanity_layer_alone_keeps_a_runaway_controller_off_the_end_stops(steps):
     """Bypass the setpoint limiter: raw setpoint steps far beyond the end stops go straight to
     the PID, which saturates the motors towards them. Only the sanity layer stands between."""
@@ -277,8 +282,10 @@ def test_sanity_layer_alone_keeps_a_runaway_controller_off_the_end_stops(steps):
         for _ in range(ticks):
             clock.t += DT
             pan, tilt = hw.read()
-            u = cycle.pan_ctl.update(pan_sp, 0.0, 0.0, pan), cycle.tilt_ctl.update(tilt_sp, 0.0,
-                                                                                  0.0, tilt)
+            u = (
+                cycle.pan_ctl.update(pan_sp, 0.0, 0.0, pan),
+                cycle.tilt_ctl.update(tilt_sp, 0.0, 0.0, tilt),
+            )
             hw.write(*cycle.sanity.limit(pan, tilt, *u))
     assert hw.end_stop_hits == 0
 

@@ -27,15 +27,24 @@ JIWYD = [sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()"]
 
 def write_config(tmp_path: Path, robot: str, **targets: object) -> Path:
     path = tmp_path / "jiwy.json"
-    doc = {"robot": robot, "mount": MOUNT, "targets": {"stale_after_s": 1.0, **targets},
-           "loop": {"cpu": os.cpu_count() - 1}}
+    doc = {
+        "robot": robot,
+        "mount": MOUNT,
+        "targets": {"stale_after_s": 1.0, **targets},
+        "loop": {"cpu": os.cpu_count() - 1},
+    }
     path.write_text(json.dumps(doc))
     return path
 
 
 def jiwyd(config: Path, *args: str, env: dict | None = None) -> subprocess.Popen:
-    return subprocess.Popen([*JIWYD, "-c", str(config), *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [*JIWYD, "-c", str(config), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def summary_of(proc: subprocess.Popen, timeout: float = 60.0) -> dict:
@@ -46,8 +55,15 @@ def summary_of(proc: subprocess.Popen, timeout: float = 60.0) -> dict:
 
 def test_loop_keeps_1khz_in_a_subprocess_on_the_sim_backend(tmp_path):
     config = write_config(tmp_path, "rate", require_alive=False)
-    proc = jiwyd(config, "--duration", "2", "--listen", endpoint(free_port()), "--connect",
-                 endpoint(free_port()))
+    proc = jiwyd(
+        config,
+        "--duration",
+        "2",
+        "--listen",
+        endpoint(free_port()),
+        "--connect",
+        endpoint(free_port()),
+    )
     s = summary_of(proc)
     loop = s["loop"]
     # Every deadline of the run is either a tick or counted as missed ...
@@ -62,9 +78,18 @@ def test_loop_keeps_1khz_in_a_subprocess_on_the_sim_backend(tmp_path):
 
 def test_jiwyd_imports_no_numerics():
     """The positioning stack (numpy, scipy, filterpy) would triple jiwyd's locked memory."""
-    done = subprocess.run([sys.executable, "-c", "import sys, driverwom.jiwy.daemon as d; "
-                           "d.Notifier(); print(sorted({'numpy', 'scipy', 'filterpy'} & "
-                           "set(sys.modules)))"], capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys, driverwom.jiwy.daemon as d; "
+            "d.Notifier(); print(sorted({'numpy', 'scipy', 'filterpy'} & "
+            "set(sys.modules)))",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.stdout.strip() == "[]", done.stderr
 
 
@@ -82,27 +107,51 @@ def test_jiwyd_follows_positions_over_zenoh_and_holds_when_the_source_goes(tmp_p
     token = session.liveliness().declare_token(bus.alive_key(robot))
     statuses: list[dict] = []
     status_sub = session.declare_subscriber(
-        bus.jiwy_status_key(robot), lambda s: statuses.append(json.loads(s.payload.to_bytes())))
+        bus.jiwy_status_key(robot), lambda s: statuses.append(json.loads(s.payload.to_bytes()))
+    )
     publisher = bus.declare_json_publisher(session, bus.position_key(robot))
     stop = threading.Event()
 
     def publish() -> None:
         while not stop.wait(0.1):
             publisher.put(b'{"v": 2, "robot": "x"}')  # a future version: counted, ignored
-            publisher.put(json.dumps({"v": 1, "robot": robot, "t": time.time(), "fix": True,
-                                      "x": 40.0, "y": 10.0, "z": 1.0, "cov": None,
-                                      "method": "test", "aps": [], "zone": "Hallway"}))
+            publisher.put(
+                json.dumps(
+                    {
+                        "v": 1,
+                        "robot": robot,
+                        "t": time.time(),
+                        "fix": True,
+                        "x": 40.0,
+                        "y": 10.0,
+                        "z": 1.0,
+                        "cov": None,
+                        "method": "test",
+                        "aps": [],
+                        "zone": "Hallway",
+                    }
+                )
+            )
 
     thread = threading.Thread(target=publish)
     thread.start()
-    proc = jiwyd(write_config(tmp_path, robot), "--connect", endpoint(port),
-                 "--listen", endpoint(free_port()), "--status-rate", "20")
+    proc = jiwyd(
+        write_config(tmp_path, robot),
+        "--connect",
+        endpoint(port),
+        "--listen",
+        endpoint(free_port()),
+        "--status-rate",
+        "20",
+    )
     try:
         expected = math.degrees(math.atan2(10.0 - 11.9, 40.0 - 27.3)) + 90.0  # 81.5 degrees
-        assert wait_for(lambda: list(session.liveliness().get(bus.jiwy_alive_key(robot))),
-                        timeout=20)
-        assert wait_for(lambda: statuses and abs(statuses[-1].get("pan_deg", 0) - expected) < 1.0,
-                        timeout=20), statuses[-1:] or proc.stderr
+        assert wait_for(
+            lambda: list(session.liveliness().get(bus.jiwy_alive_key(robot))), timeout=20
+        )
+        assert wait_for(
+            lambda: statuses and abs(statuses[-1].get("pan_deg", 0) - expected) < 1.0, timeout=20
+        ), statuses[-1:] or proc.stderr
         last = statuses[-1]
         assert last["mode"] == "track" and last["source_alive"] and last["targets_received"] > 0
         assert abs(last["target_bearing_deg"] - expected) < 0.01
@@ -128,8 +177,14 @@ def test_sigterm_stops_cleanly_and_systemd_hears_ready_watchdog_stopping(tmp_pat
     sock.bind(address)
     sock.settimeout(20)
     env = {**os.environ, "NOTIFY_SOCKET": address, "WATCHDOG_USEC": "1000000"}
-    proc = jiwyd(write_config(tmp_path, "notify", require_alive=False), "--listen",
-                 endpoint(free_port()), "--connect", endpoint(free_port()), env=env)
+    proc = jiwyd(
+        write_config(tmp_path, "notify", require_alive=False),
+        "--listen",
+        endpoint(free_port()),
+        "--connect",
+        endpoint(free_port()),
+        env=env,
+    )
     messages: list[str] = []
     try:
         while sum("WATCHDOG=1" in m for m in messages) < 3:
@@ -151,8 +206,14 @@ def _unprivileged() -> list[str]:
     setpriv = shutil.which("setpriv")
     if setpriv is None:
         pytest.skip("running as root without setpriv: cannot drop privileges")
-    return [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", "--inh-caps=-all",
-            "--bounding-set=-all"]
+    return [
+        setpriv,
+        "--reuid=65534",
+        "--regid=65534",
+        "--clear-groups",
+        "--inh-caps=-all",
+        "--bounding-set=-all",
+    ]
 
 
 def test_unprivileged_run_works_with_one_warning_per_refused_step():
@@ -161,9 +222,24 @@ def test_unprivileged_run_works_with_one_warning_per_refused_step():
         os.chmod(tmp, 0o755)
         config = write_config(Path(tmp), "nopriv", require_alive=False)
         os.chmod(config, 0o644)
-        done = subprocess.run([*prefix, *JIWYD, "-c", str(config), "--duration", "1", "--listen",
-                               endpoint(free_port()), "--connect", endpoint(free_port())],
-                              capture_output=True, text=True, timeout=60, cwd=tmp)
+        done = subprocess.run(
+            [
+                *prefix,
+                *JIWYD,
+                "-c",
+                str(config),
+                "--duration",
+                "1",
+                "--listen",
+                endpoint(free_port()),
+                "--connect",
+                endpoint(free_port()),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=tmp,
+        )
     assert done.returncode == 0, done.stderr
     s = json.loads(done.stdout.strip().splitlines()[-1])
     rt = s["realtime"]
@@ -177,11 +253,25 @@ def test_unprivileged_run_works_with_one_warning_per_refused_step():
 
 def test_read_failure_in_the_daemon_stops_the_motors_and_is_reported(tmp_path):
     path = tmp_path / "jiwy.json"
-    path.write_text(json.dumps({
-        "robot": "fault", "mount": MOUNT, "targets": {"require_alive": False},
-        "hardware": {"backend": "mock", "options": {"read_fail_after_s": 1.5}}}))
-    proc = jiwyd(path, "--duration", "2.5", "--listen", endpoint(free_port()), "--connect",
-                 endpoint(free_port()))
+    path.write_text(
+        json.dumps(
+            {
+                "robot": "fault",
+                "mount": MOUNT,
+                "targets": {"require_alive": False},
+                "hardware": {"backend": "mock", "options": {"read_fail_after_s": 1.5}},
+            }
+        )
+    )
+    proc = jiwyd(
+        path,
+        "--duration",
+        "2.5",
+        "--listen",
+        endpoint(free_port()),
+        "--connect",
+        endpoint(free_port()),
+    )
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     s = json.loads(out.strip().splitlines()[-1])
@@ -192,11 +282,24 @@ def test_read_failure_in_the_daemon_stops_the_motors_and_is_reported(tmp_path):
 
 def test_hardware_that_cannot_be_read_at_start_is_a_one_line_error(tmp_path):
     path = tmp_path / "jiwy.json"
-    path.write_text(json.dumps({
-        "robot": "dead", "mount": MOUNT,
-        "hardware": {"backend": "mock", "options": {"read_fail_after_s": 0.0}}}))
-    proc = jiwyd(path, "--duration", "1", "--listen", endpoint(free_port()), "--connect",
-                 endpoint(free_port()))
+    path.write_text(
+        json.dumps(
+            {
+                "robot": "dead",
+                "mount": MOUNT,
+                "hardware": {"backend": "mock", "options": {"read_fail_after_s": 0.0}},
+            }
+        )
+    )
+    proc = jiwyd(
+        path,
+        "--duration",
+        "1",
+        "--listen",
+        endpoint(free_port()),
+        "--connect",
+        endpoint(free_port()),
+    )
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 5
     assert err.strip() == "jiwyd: mock JIWY: read failed (injected)"
@@ -213,8 +316,19 @@ def _status_thread(loop, max_missed: float = 0.05, rate_hz: float = 5.0):
 
     from driverwom.jiwy.daemon import ServiceThread
 
-    return ServiceThread(SimpleNamespace(loop=loop), None, None, None, None, {}, None, rate_hz,
-                         max_missed, threading.Event(), None)
+    return ServiceThread(
+        SimpleNamespace(loop=loop),
+        None,
+        None,
+        None,
+        None,
+        {},
+        None,
+        rate_hz,
+        max_missed,
+        threading.Event(),
+        None,
+    )
 
 
 class _PreemptedLoop(_Counters):

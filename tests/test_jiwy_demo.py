@@ -9,8 +9,12 @@ import sys
 
 
 def test_demo_camera_follows_the_positioning_daemons_walker(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "driverwom.jiwy.demo", "--seconds", "3",
-                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "driverwom.jiwy.demo", "--seconds", "3", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr + done.stdout
     assert (tmp_path / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with (tmp_path / "demo.csv").open() as f:

@@ -64,8 +64,11 @@ def test_percentiles_from_histogram():
     p50, p99, p999, p9999 = percentiles_us(hist, (0.5, 0.99, 0.999, 0.9999))
     assert (p50, p99, p999) == (BIN_US, 10 * BIN_US, 10 * BIN_US)
     assert p9999 == len(hist) * BIN_US
-    assert sparse_histogram(hist) == {str(BIN_US): 900, str(10 * BIN_US): 99,
-                                      str(len(hist) * BIN_US): 1}
+    assert sparse_histogram(hist) == {
+        str(BIN_US): 900,
+        str(10 * BIN_US): 99,
+        str(len(hist) * BIN_US): 1,
+    }
     assert percentiles_us(FixedRateLoop(lambda d: None).hist, (0.5,)) == (0.0,)
 
 
@@ -92,8 +95,9 @@ def test_the_gil_is_held_through_the_tick_and_given_back_to_sleep():
         FixedRateLoop(boom, period_s=0.001).run(duration_s=0.05)
     assert sys.getswitchinterval() == before
     plain: list[float] = []
-    FixedRateLoop(lambda d: plain.append(sys.getswitchinterval()), period_s=0.001,
-                  hold_gil=False).run(duration_s=0.02)
+    FixedRateLoop(
+        lambda d: plain.append(sys.getswitchinterval()), period_s=0.001, hold_gil=False
+    ).run(duration_s=0.02)
     assert plain and set(plain) == {before}
 
 

@@ -27,8 +27,9 @@ def uneven_times(n, seed=0):
 
 
 def test_eq_3_11_matrices():
-    np.testing.assert_array_equal(transition(0.25), [[1, 0.25, 0, 0], [0, 1, 0, 0],
-                                                     [0, 0, 1, 0.25], [0, 0, 0, 1]])
+    np.testing.assert_array_equal(
+        transition(0.25), [[1, 0.25, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.25], [0, 0, 0, 1]]
+    )
     expected = Q_discrete_white_noise(dim=2, dt=0.37, var=0.7**2, block_size=2)
     np.testing.assert_allclose(process_noise(0.37, 0.7), expected)
 
@@ -52,8 +53,9 @@ def test_filter_beats_raw_fixes_under_noise():
     truth = np.column_stack([5 + 0.5 * (t - t[0]) % 30, np.full(len(t), 10.0)])
     truth[:, 0] = 5 + 0.3 * (t - t[0])
     noisy = truth + rng.normal(0, 2.0, truth.shape)
-    pos, _ = filter_batch("kalman", t, noisy, np.tile(np.eye(2) * 4.0, (len(t), 1, 1)),
-                          r_floor_m=0.0)
+    pos, _ = filter_batch(
+        "kalman", t, noisy, np.tile(np.eye(2) * 4.0, (len(t), 1, 1)), r_floor_m=0.0
+    )
     raw_err = np.linalg.norm(noisy - truth, axis=1)[100:].mean()
     kf_err = np.linalg.norm(pos - truth, axis=1)[100:].mean()
     assert kf_err < 0.5 * raw_err

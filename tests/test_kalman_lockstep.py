@@ -22,8 +22,9 @@ def assert_rows_match(times, fixes, cov=None, **params):
     pos, pos_cov = kalman_lockstep(times, fixes, cov, **params)
     assert pos.shape == (*fixes.shape[:2], 2) and pos_cov.shape == (*fixes.shape[:2], 2, 2)
     for k in range(len(fixes)):
-        ref_pos, ref_cov = filter_batch("kalman", times, fixes[k],
-                                        None if cov is None else cov[k], **params)
+        ref_pos, ref_cov = filter_batch(
+            "kalman", times, fixes[k], None if cov is None else cov[k], **params
+        )
         np.testing.assert_allclose(pos[k], ref_pos, rtol=0, atol=1e-9)
         np.testing.assert_allclose(pos_cov[k], ref_cov, rtol=0, atol=1e-9)
 
@@ -35,8 +36,9 @@ def reference_counts(times, fixes, cov, **params) -> dict[str, int]:
         kf = ConstantVelocityKF(**params)
         for i, t in enumerate(times.tolist()):
             fresh = np.all(np.isfinite(fixes[k, i]))
-            kf.update(t, fixes[k, i] if fresh else None,
-                      None if cov is None or not fresh else cov[k, i])
+            kf.update(
+                t, fixes[k, i] if fresh else None, None if cov is None or not fresh else cov[k, i]
+            )
         for key in counts:
             counts[key] += getattr(kf, key)
     return counts
@@ -107,16 +109,35 @@ def test_matches_through_gaps_nan_outliers_gating_and_restarts():
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 10_000), B=st.integers(1, 5), m=st.integers(1, 60),
-       with_cov=st.booleans(), gate_sigma=st.floats(0.5, 5.0), max_rejects=st.integers(1, 6),
-       max_gap_s=st.floats(0.5, 20.0), q_accel=st.floats(0.05, 3.0),
-       r_m=st.floats(0.2, 6.0), r_floor_m=st.floats(0.0, 2.0), v0_ms=st.floats(0.0, 3.0))
-def test_matches_on_random_fixes(seed, B, m, with_cov, gate_sigma, max_rejects, max_gap_s,
-                                 q_accel, r_m, r_floor_m, v0_ms):
+@given(
+    seed=st.integers(0, 10_000),
+    B=st.integers(1, 5),
+    m=st.integers(1, 60),
+    with_cov=st.booleans(),
+    gate_sigma=st.floats(0.5, 5.0),
+    max_rejects=st.integers(1, 6),
+    max_gap_s=st.floats(0.5, 20.0),
+    q_accel=st.floats(0.05, 3.0),
+    r_m=st.floats(0.2, 6.0),
+    r_floor_m=st.floats(0.0, 2.0),
+    v0_ms=st.floats(0.0, 3.0),
+)
+def test_matches_on_random_fixes(
+    seed, B, m, with_cov, gate_sigma, max_rejects, max_gap_s, q_accel, r_m, r_floor_m, v0_ms
+):
     times, fixes, cov = scenario(seed, B, m, with_cov)
-    assert_rows_match(times, fixes, cov, gate_sigma=gate_sigma, max_rejects=max_rejects,
-                      max_gap_s=max_gap_s, q_accel=q_accel, r_m=r_m, r_floor_m=r_floor_m,
-                      v0_ms=v0_ms)
+    assert_rows_match(
+        times,
+        fixes,
+        cov,
+        gate_sigma=gate_sigma,
+        max_rejects=max_rejects,
+        max_gap_s=max_gap_s,
+        q_accel=q_accel,
+        r_m=r_m,
+        r_floor_m=r_floor_m,
+        v0_ms=v0_ms,
+    )
 
 
 def test_a_clock_that_stands_still_or_goes_back_still_matches():
@@ -145,12 +166,15 @@ def test_empty_batches_and_recordings_give_empty_results():
     assert pos.shape == (2, 0, 2) and cov.shape == (2, 0, 2, 2)
 
 
-@pytest.mark.parametrize("times, fixes, cov", [
-    (np.arange(4.0), np.zeros((2, 3, 2)), None),  # one time too many
-    (np.arange(3.0), np.zeros((3, 2)), None),  # one row given without its batch axis
-    (np.arange(3.0), np.zeros((2, 3, 1)), None),  # x without y
-    (np.arange(3.0), np.zeros((2, 3, 2)), np.zeros((2, 2, 2, 2))),  # a covariance short
-])
+@pytest.mark.parametrize(
+    "times, fixes, cov",
+    [
+        (np.arange(4.0), np.zeros((2, 3, 2)), None),  # one time too many
+        (np.arange(3.0), np.zeros((3, 2)), None),  # one row given without its batch axis
+        (np.arange(3.0), np.zeros((2, 3, 1)), None),  # x without y
+        (np.arange(3.0), np.zeros((2, 3, 2)), np.zeros((2, 2, 2, 2))),  # a covariance short
+    ],
+)
 def test_mismatched_shapes_are_refused(times, fixes, cov):
     with pytest.raises(ValueError, match=r"kalman_lockstep: .*expected \(m,\), \(B, m, 2\)"):
         kalman_lockstep(times, fixes, cov)

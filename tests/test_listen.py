@@ -53,8 +53,11 @@ def publishing(port: int) -> Iterator[threading.Event]:
             while not stop.wait(0.05):
                 now = time.time()
                 position.put(bus.encode_position(ROBOT, Est(now)))
-                scan.put(bus.encode_scan(ROBOT, Scan(now, (Reading("00:07:0E:15:A4:90", -50.0,
-                                                                   2437000000),))))
+                scan.put(
+                    bus.encode_scan(
+                        ROBOT, Scan(now, (Reading("00:07:0E:15:A4:90", -50.0, 2437000000),))
+                    )
+                )
                 room.put(b"{broken")
 
         thread = threading.Thread(target=loop, daemon=True)
@@ -68,8 +71,12 @@ def publishing(port: int) -> Iterator[threading.Event]:
 
 
 def run_listen(port: int, *args: str, timeout: float = 60) -> list[dict]:
-    done = subprocess.run(driverwom_cmd("listen", "--connect", endpoint(port), *args),
-                          capture_output=True, text=True, timeout=timeout)
+    done = subprocess.run(
+        driverwom_cmd("listen", "--connect", endpoint(port), *args),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     assert done.returncode == 0, done.stderr
     return [json.loads(line) for line in done.stdout.splitlines()]
 
@@ -99,8 +106,11 @@ def test_key_filter_and_no_alive() -> None:
 
 def test_listen_started_first_picks_up_the_daemon_when_it_comes() -> None:
     port = free_port()
-    proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port), "-n", "3",
-                                          "--no-alive"), stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        driverwom_cmd("listen", "--connect", endpoint(port), "-n", "3", "--no-alive"),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(1.5)  # nobody listens on the port yet: listen keeps retrying
     assert proc.poll() is None
     with publishing(port):
@@ -112,8 +122,9 @@ def test_listen_started_first_picks_up_the_daemon_when_it_comes() -> None:
 def test_sigterm_ends_listen_cleanly() -> None:
     port = free_port()
     with publishing(port):
-        proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port)),
-                                stdout=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            driverwom_cmd("listen", "--connect", endpoint(port)), stdout=subprocess.PIPE, text=True
+        )
         first = proc.stdout.readline()  # it is up and printing
         proc.send_signal(signal.SIGTERM)
         rest, _ = proc.communicate(timeout=20)
@@ -125,8 +136,11 @@ def test_sigterm_ends_listen_cleanly() -> None:
 def test_table_is_forced_with_table_even_when_piped() -> None:
     port = free_port()
     with publishing(port):
-        proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port), "--table"),
-                                stdout=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            driverwom_cmd("listen", "--connect", endpoint(port), "--table"),
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         time.sleep(2.0)
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=20)
@@ -159,8 +173,11 @@ def test_table_rows_summarise_each_kind() -> None:
 
 def test_a_daemon_going_away_is_an_alive_false_line() -> None:
     port = free_port()
-    proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port), "--key",
-                                          bus.alive_key(ROBOT)), stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        driverwom_cmd("listen", "--connect", endpoint(port), "--key", bus.alive_key(ROBOT)),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         with publishing(port):
             came = json.loads(proc.stdout.readline())
@@ -176,8 +193,11 @@ def test_on_a_terminal_the_default_is_the_live_table() -> None:
     port = free_port()
     controller, terminal = pty.openpty()
     with publishing(port):
-        proc = subprocess.Popen(driverwom_cmd("listen", "--connect", endpoint(port)),
-                                stdout=terminal, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            driverwom_cmd("listen", "--connect", endpoint(port)),
+            stdout=terminal,
+            stderr=subprocess.DEVNULL,
+        )
         os.close(terminal)
         seen = b""
         deadline = time.monotonic() + 30
@@ -208,8 +228,12 @@ def test_status_prints_each_daemons_reply_and_fails_in_one_line_when_none_answer
     try:
         replies: list[dict] = []
         for _ in range(20):  # the daemon may still be starting: --status waits only 3 s
-            done = subprocess.run(driverwom_cmd("listen", "--connect", endpoint(port), "--status"),
-                                  capture_output=True, text=True, timeout=60)
+            done = subprocess.run(
+                driverwom_cmd("listen", "--connect", endpoint(port), "--status"),
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
             if done.returncode == 0:
                 replies = [json.loads(line) for line in done.stdout.splitlines()]
                 break
@@ -219,8 +243,13 @@ def test_status_prints_each_daemons_reply_and_fails_in_one_line_when_none_answer
     assert replies[0]["key"] == bus.status_key(DAEMON_ROBOT) and replies[0]["kind"] == "status"
     assert replies[0]["data"]["robot"] == DAEMON_ROBOT and replies[0]["data"]["scans"] >= 0
 
-    nobody = subprocess.run(driverwom_cmd("listen", "--connect", endpoint(free_port()),
-                                          "--status"), capture_output=True, text=True, timeout=60)
+    nobody = subprocess.run(
+        driverwom_cmd("listen", "--connect", endpoint(free_port()), "--status"),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert nobody.returncode == 1
     assert nobody.stderr.strip().splitlines() == [
-        "driverwom: no daemon answered on driverwom/*/status within 3 s (running? reachable?)"]
+        "driverwom: no daemon answered on driverwom/*/status within 3 s (running? reachable?)"
+    ]

@@ -57,7 +57,8 @@ def pyroute2_view(message: bytes) -> dict:
         "seen_ms_ago": bss.get_attr("NL80211_BSS_SEEN_MS_AGO"),
         "last_seen_boottime_ns": (
             int.from_bytes(bytes.fromhex(last_seen.replace(":", "")), "little")
-            if last_seen else None
+            if last_seen
+            else None
         ),
         "status": bss.get_attr("NL80211_BSS_STATUS"),
         "ssid": ies.get("SSID") if ies else None,
@@ -105,18 +106,29 @@ def test_wanted_address_inside_an_information_element_is_not_a_match() -> None:
     needle = bytes.fromhex("0a000100") + bytes.fromhex("aabbccddeeff")  # BSSID attr lookalike
     # hide it in the SSID of the first information element (same length keeps sizes valid)
     ssid_at = message.index(b"Rowan's Desk")
-    planted = message[:ssid_at] + needle + message[ssid_at + len(needle):]
+    planted = message[:ssid_at] + needle + message[ssid_at + len(needle) :]
     assert decode_dump(planted, frozenset({bytes.fromhex("aabbccddeeff")})) == []
     assert [b.mac for b in decode_dump(planted)] == ["14:22:DB:00:B6:65"]
 
 
 def test_rewritten_fields_read_back() -> None:
     """The fake kernel's rewriting is what the radio tests rely on: check it once here."""
-    message = rewrite_bss(wl_scan_message(), bssid=bytes.fromhex("00070e15a490"), freq=2437,
-                          signal_mbm=-6123, seen_ms_ago=42, last_seen_ns=123456789)
+    message = rewrite_bss(
+        wl_scan_message(),
+        bssid=bytes.fromhex("00070e15a490"),
+        freq=2437,
+        signal_mbm=-6123,
+        seen_ms_ago=42,
+        last_seen_ns=123456789,
+    )
     assert pyroute2_view(message) | {"ssid": b"Test-WIFI"} == {
-        "mac": "00:07:0E:15:A4:90", "freq_mhz": 2437, "signal_mbm": -6123, "seen_ms_ago": 42,
-        "last_seen_boottime_ns": 123456789, "status": None, "ssid": b"Test-WIFI",
+        "mac": "00:07:0E:15:A4:90",
+        "freq_mhz": 2437,
+        "signal_mbm": -6123,
+        "seen_ms_ago": 42,
+        "last_seen_boottime_ns": 123456789,
+        "status": None,
+        "ssid": b"Test-WIFI",
     }
     (bss,) = decode_dump(message)
     assert ours(bss) == pyroute2_view(message)
@@ -129,10 +141,13 @@ def test_scan_events_give_command_and_ifindex_as_pyroute2_does() -> None:
         assert (msg.type, msg.seq) == (FAMILY, 0)  # multicast: sequence 0
         assert genl_cmd(event, msg) == reference["cmd"]
         assert u32_attr(event, msg, NL80211_ATTR_IFINDEX) == reference.get_attr(
-            "NL80211_ATTR_IFINDEX")
+            "NL80211_ATTR_IFINDEX"
+        )
         assert decode_bss(event, msg) is None  # an event carries no BSS
     assert [pyroute2_parse(e)[0]["event"] for e in scan_event_messages()] == [
-        "NL80211_CMD_TRIGGER_SCAN", "NL80211_CMD_NEW_SCAN_RESULTS"]
+        "NL80211_CMD_TRIGGER_SCAN",
+        "NL80211_CMD_NEW_SCAN_RESULTS",
+    ]
 
 
 def get_scan_request() -> bytes:
@@ -201,7 +216,7 @@ def test_wrong_size_fixed_attribute_is_rejected() -> None:
     message = iw_scan_messages()[0]
     # FREQUENCY (type 2) payload 4 -> claim 3 bytes: attribute header 08 00 02 00 -> 07 00 02 00
     at = message.index(bytes.fromhex("08000200") + struct.pack("=I", 5180))
-    broken = message[:at] + bytes.fromhex("07000200") + message[at + 4:]
+    broken = message[:at] + bytes.fromhex("07000200") + message[at + 4 :]
     with pytest.raises(MalformedMessage):
         decode_dump(broken)
 

@@ -311,7 +311,9 @@ def test_recover_waits_out_an_outage(
     assert radio.stats.last_error == "device vanished (unplugged, or its driver unloaded)"
     messages = [r.getMessage() for r in caplog.records if r.name == LOGGER]
     assert messages == [
-        "wlo1: interface is down; retrying every 0.01 s", "wlo1: back, scanning again"]
+        "wlo1: interface is down; retrying every 0.01 s",
+        "wlo1: back, scanning again",
+    ]
     # each outage closed its socket and reconnected: constructor + 1 + 3 sessions
     assert len(kernel.ends) == 5 and kernel.open_ends() == 0
 

@@ -51,10 +51,10 @@ def test_eq_3_1_link_loss(site):
 
 def test_global_model_is_the_site_wide_fit_for_every_ap(site):
     # without a site-wide fit it is the per-AP log-distance model (B keeps its own 2.2)
-    assert model_for(site.aps[1], site, GLOBAL_MODEL) == model_for(site.aps[1], site,
-                                                                   "log-distance")
-    fitted = dataclasses.replace(site, pathloss=PathLossParams("log-distance", 2.6, 1.0, 37.0,
-                                                                5.0))
+    assert model_for(site.aps[1], site, GLOBAL_MODEL) == model_for(
+        site.aps[1], site, "log-distance"
+    )
+    fitted = dataclasses.replace(site, pathloss=PathLossParams("log-distance", 2.6, 1.0, 37.0, 5.0))
     models = [model_for(ap, fitted, GLOBAL_MODEL) for ap in fitted.aps]
     assert all(m == LogDistance(exponent=2.6, d0=1.0, pl0=37.0, sigma_db=5.0) for m in models)
     assert model_for(fitted.aps[1], fitted, "log-distance").exponent == 2.2  # per-AP unchanged
@@ -109,8 +109,12 @@ def test_log_distance_measured_pl0_eq_3_3b():
     assert model.loss_db(10.0, 5180.0) == pytest.approx(45 + 25 * math.log10(10 / 2))
 
 
-@given(d=st.floats(0.1, 500.0), f=st.sampled_from([2412.0, 2437.0, 2484.0, 5180.0, 5825.0]),
-       name=st.sampled_from(sorted(MODELS)), floors=st.integers(0, 3))
+@given(
+    d=st.floats(0.1, 500.0),
+    f=st.sampled_from([2412.0, 2437.0, 2484.0, 5180.0, 5825.0]),
+    name=st.sampled_from(sorted(MODELS)),
+    floors=st.integers(0, 3),
+)
 def test_forward_inverse_round_trip(d, f, name, floors):
     model = ITUIndoor(floors=floors) if name == "itu" else LogDistance(exponent=2.7)
     assert model.distance_m(model.loss_db(d, f), f) == pytest.approx(d, rel=1e-9)
@@ -121,8 +125,9 @@ def test_arrays_of_frequencies_pick_each_band():
     f = np.array([2437.0, 5180.0, 2437.0])
     np.testing.assert_allclose(model.slope_db(f), [30, 31, 30])
     many = np.tile(f, 10)
-    np.testing.assert_allclose(model.loss_db(np.full(30, 5.0), many),
-                               [float(model.loss_db(5.0, fi)) for fi in many])
+    np.testing.assert_allclose(
+        model.loss_db(np.full(30, 5.0), many), [float(model.loss_db(5.0, fi)) for fi in many]
+    )
 
 
 def test_model_for_applies_config_parameters(site):

@@ -26,19 +26,26 @@ BIAS_DB = 10.0  # AP 1 reads this much stronger, AP 2 this much weaker, wherever
 
 
 def site():
-    return parse_config(b"<AP-config>" + b"".join(
-        b"<AP><ID>00:00:00:00:00:%02X</ID><X>%g</X><Y>%g</Y><Z>0</Z><AntenneGain>2</AntenneGain>"
-        b"<Power>20</Power><Freq>2437000000</Freq><PathLoss model='log-distance' exponent='3'"
-        b" d0='1' pl0='40' sigma='2'/></AP>" % (i + 1, x, y)
-        for i, (x, y) in enumerate(APS)) + b"</AP-config>")
+    return parse_config(
+        b"<AP-config>"
+        + b"".join(
+            b"<AP><ID>00:00:00:00:00:%02X</ID><X>%g</X><Y>%g</Y><Z>0</Z><AntenneGain>2</AntenneGain>"
+            b"<Power>20</Power><Freq>2437000000</Freq><PathLoss model='log-distance' exponent='3'"
+            b" d0='1' pl0='40' sigma='2'/></AP>" % (i + 1, x, y)
+            for i, (x, y) in enumerate(APS)
+        )
+        + b"</AP-config>"
+    )
 
 
 def truth_rssi(link: LinkBudget, anchors: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """The site's 'real' radio: the model, AP 1 BIAS_DB stronger and AP 2 BIAS_DB weaker in
     the west part (two APs: the filter's robust likelihood shrugs off one)."""
     d = np.linalg.norm(xy[:, None, :] - anchors[None, :, :2], axis=2)
-    rssi = np.stack([link.budget_db[j] - link.models[j].loss_db(d[:, j], 2437.0)
-                     for j in range(len(APS))], axis=1)
+    rssi = np.stack(
+        [link.budget_db[j] - link.models[j].loss_db(d[:, j], 2437.0) for j in range(len(APS))],
+        axis=1,
+    )
     west = np.where(xy[:, 0] < 8.0, BIAS_DB, 0.0)
     rssi[:, 1] += west
     rssi[:, 2] -= west
@@ -50,8 +57,14 @@ def survey(link, anchors, x_max: float = 7.0, seed: int = 0) -> Recording:
     rng = np.random.default_rng(seed)
     xy = np.column_stack([rng.uniform(1, x_max, 600), rng.uniform(1, 11, 600)])
     rssi = truth_rssi(link, anchors, xy) + rng.normal(0, 1.0, (600, len(APS)))
-    return Recording("survey.csv", np.arange(600) * 0.1, rssi, np.full_like(rssi, 2437e6),
-                     np.column_stack([xy, np.zeros(600)]), static=False)
+    return Recording(
+        "survey.csv",
+        np.arange(600) * 0.1,
+        rssi,
+        np.full_like(rssi, 2437e6),
+        np.column_stack([xy, np.zeros(600)]),
+        static=False,
+    )
 
 
 @pytest.fixture
@@ -112,24 +125,38 @@ def test_csv_round_trip_and_bad_files(parts, tmp_path: Path) -> None:
 def _calibrate_cli(tmp_path: Path, config, recordings: list[Recording]):
     """``driverwom calibrate`` on ``recordings`` written as CSV + truth files."""
     (tmp_path / "site.xml").write_bytes(
-        b"<AP-config>" + b"".join(
+        b"<AP-config>"
+        + b"".join(
             b"<AP><ID>00:00:00:00:00:%02X</ID><X>%g</X><Y>%g</Y><Z>0</Z>"
             b"<AntenneGain>2</AntenneGain><Power>20</Power><Freq>2437000000</Freq></AP>"
-            % (i + 1, x, y) for i, (x, y) in enumerate(APS)) + b"</AP-config>")
+            % (i + 1, x, y)
+            for i, (x, y) in enumerate(APS)
+        )
+        + b"</AP-config>"
+    )
     paths = []
     for k, rec in enumerate(recordings):
         path = tmp_path / f"rec{k}.csv"
         with CsvWriter(load_config(tmp_path / "site.xml"), path) as writer:
             for t, r in zip(rec.timestamps, rec.rssi, strict=True):
-                writer.on_scan(Scan(1_700_000_000 + t, tuple(
-                    Reading(m, float(round(v)), 2437000000)
-                    for m, v in zip(config.macs(), r, strict=True))))
-        times = 1_700_000_000 + rec.timestamps[:1 if rec.static else None]
-        write_truth_csv(path.with_suffix(".truth.csv"),
-                        np.column_stack([times, rec.truth[:len(times)]]))
+                writer.on_scan(
+                    Scan(
+                        1_700_000_000 + t,
+                        tuple(
+                            Reading(m, float(round(v)), 2437000000)
+                            for m, v in zip(config.macs(), r, strict=True)
+                        ),
+                    )
+                )
+        times = 1_700_000_000 + rec.timestamps[: 1 if rec.static else None]
+        write_truth_csv(
+            path.with_suffix(".truth.csv"), np.column_stack([times, rec.truth[: len(times)]])
+        )
         paths.append(str(path))
-    return CliRunner().invoke(calibrate_command, [
-        "-c", str(tmp_path / "site.xml"), *paths, "-o", str(tmp_path / "cal.xml")])
+    return CliRunner().invoke(
+        calibrate_command,
+        ["-c", str(tmp_path / "site.xml"), *paths, "-o", str(tmp_path / "cal.xml")],
+    )
 
 
 def test_calibrate_writes_no_map_where_it_does_not_help(parts, tmp_path: Path) -> None:
@@ -155,21 +182,30 @@ def test_calibrate_writes_the_map_and_the_engine_uses_it(parts, tmp_path: Path) 
     engine = Engine(calibrated)
     assert engine.filter._map is not None and np.abs(engine.filter._map).max() > 3
     target = truth_rssi(link, anchors, np.array([[4.0, 5.0]]))  # the site's real radio
-    scan = Scan(1.0, tuple(Reading(m, float(v), 2437000000)
-                           for m, v in zip(config.macs(), target[0], strict=True)))
+    scan = Scan(
+        1.0,
+        tuple(
+            Reading(m, float(v), 2437000000) for m, v in zip(config.macs(), target[0], strict=True)
+        ),
+    )
     for k in range(30):
         estimate = engine.update(Scan(1.0 + 0.1 * k, scan.readings))
     assert estimate.fix
     assert np.hypot(estimate.x - 4.0, estimate.y - 5.0) < 1.5
 
 
-@pytest.mark.parametrize(("xml", "message"), [
-    (b'<RadioMap/>', "RadioMap @file: missing attribute"),
-    (b'<Receiver offset_sd="-1"/>', "Receiver @offset_sd: must be >= 0"),
-])
+@pytest.mark.parametrize(
+    ("xml", "message"),
+    [
+        (b"<RadioMap/>", "RadioMap @file: missing attribute"),
+        (b'<Receiver offset_sd="-1"/>', "Receiver @offset_sd: must be >= 0"),
+    ],
+)
 def test_config_extensions_are_checked(xml: bytes, message: str) -> None:
-    data = (b"<AP-config><AP><ID>00:00:00:00:00:01</ID><X>0</X><Y>0</Y><Z>0</Z>"
-            b"<AntenneGain>2</AntenneGain><Power>20</Power></AP>" + xml + b"</AP-config>")
+    data = (
+        b"<AP-config><AP><ID>00:00:00:00:00:01</ID><X>0</X><Y>0</Y><Z>0</Z>"
+        b"<AntenneGain>2</AntenneGain><Power>20</Power></AP>" + xml + b"</AP-config>"
+    )
     with pytest.raises(ConfigError, match=message):
         parse_config(data, "s.xml")
 
@@ -181,12 +217,26 @@ def _points(link, anchors, rng, shadowing) -> list[Recording]:
     for x in np.arange(2.0, 19.0, 3.0):
         for y in (2.0, 6.0, 10.0):
             d = np.linalg.norm(anchors[:, :2] - [x, y], axis=1)
-            level = np.array([link.budget_db[j] - link.models[j].loss_db(d[j], 2437.0)
-                              for j in range(len(APS))]) + shadowing()
+            level = (
+                np.array(
+                    [
+                        link.budget_db[j] - link.models[j].loss_db(d[j], 2437.0)
+                        for j in range(len(APS))
+                    ]
+                )
+                + shadowing()
+            )
             rssi = level + rng.normal(0, 1.0, (40, len(APS)))
-            recs.append(Recording(f"p{x:g}_{y:g}.csv", np.arange(40) * 0.1, rssi,
-                                  np.full_like(rssi, 2437e6),
-                                  np.tile([x, y, 0.0], (40, 1)), static=True))
+            recs.append(
+                Recording(
+                    f"p{x:g}_{y:g}.csv",
+                    np.arange(40) * 0.1,
+                    rssi,
+                    np.full_like(rssi, 2437e6),
+                    np.tile([x, y, 0.0], (40, 1)),
+                    static=True,
+                )
+            )
     return recs
 
 

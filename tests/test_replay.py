@@ -29,8 +29,7 @@ def floor8():
 def essence(scans):
     """What a recording keeps of a scan: time (to the file's microsecond) and MAC/RSSI/Freq."""
     return [
-        (round(s.timestamp, 6), [(r.mac, r.rssi_dbm, r.freq_hz) for r in s.readings])
-        for s in scans
+        (round(s.timestamp, 6), [(r.mac, r.rssi_dbm, r.freq_hz) for r in s.readings]) for s in scans
     ]
 
 

@@ -34,8 +34,10 @@ def site(aps: str, extra: str = "", environment: str = "office") -> bytes:
 
 def ap(mac: str, x: float, y: float, z: float = 0.0, freq: str = "", more: str = "") -> str:
     freq_el = f"<Freq>{freq}</Freq>" if freq else ""
-    return (f"<AP><ID>{mac}</ID><X>{x}</X><Y>{y}</Y><Z>{z}</Z><AntenneGain>2</AntenneGain>"
-            f"<Power>20</Power>{freq_el}{more}</AP>")
+    return (
+        f"<AP><ID>{mac}</ID><X>{x}</X><Y>{y}</Y><Z>{z}</Z><AntenneGain>2</AntenneGain>"
+        f"<Power>20</Power>{freq_el}{more}</AP>"
+    )
 
 
 ONE_AP = parse_config(site(ap("00:00:00:00:00:01", 0, 0, 1.0, "2437000000")), "one.xml")
@@ -75,8 +77,9 @@ def test_same_seed_is_identical_in_a_fresh_interpreter(floor8):
         f"r = simulate(load_config({str(FLOOR8)!r}), 'walk', n_scans=200, seed=3);"
         "print(repr([(s.timestamp, s.readings) for s in r.scans]))"
     )
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True).stdout.strip()
+    out = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True
+    ).stdout.strip()
     here = simulate(floor8, "walk", n_scans=200, seed=3)
     assert out == repr([(s.timestamp, s.readings) for s in here.scans])
 
@@ -85,7 +88,7 @@ def test_blocks_do_not_change_the_numbers(floor8):
     t = np.arange(1000) * 0.1
     whole = Simulator(floor8, "walk", seed=2).run(t)
     cut = Simulator(floor8, "walk", seed=2)
-    parts = [cut.run(t[i:i + 100]) for i in range(0, 1000, 100)]
+    parts = [cut.run(t[i : i + 100]) for i in range(0, 1000, 100)]
     np.testing.assert_array_equal(whole[0], np.concatenate([p[0] for p in parts]))
     np.testing.assert_array_equal(whole[1], np.concatenate([p[1] for p in parts]))
 
@@ -109,8 +112,7 @@ def test_ar1_filter_matches_the_plain_recursion():
     innovations = rng.standard_normal((1000, 3))
     state = rng.standard_normal(3)
     expected = naive_ar1(np.maximum(rho, np.exp(-10.0)), innovations, state)
-    np.testing.assert_allclose(ar1_filter(rho, innovations, state), expected, rtol=1e-9,
-                               atol=1e-9)
+    np.testing.assert_allclose(ar1_filter(rho, innovations, state), expected, rtol=1e-9, atol=1e-9)
 
 
 def test_shadowing_has_the_configured_sigma_and_correlation():
@@ -151,8 +153,9 @@ def test_mean_rssi_falls_with_distance_at_the_configured_exponent():
 
 
 def test_exponent_comes_from_the_config_first():
-    config = parse_config(site(ap("00:00:00:00:00:01", 0, 0, 0, "2437000000",
-                                   '<PathLoss exponent="2.2" pl0="35"/>')))
+    config = parse_config(
+        site(ap("00:00:00:00:00:01", 0, 0, 0, "2437000000", '<PathLoss exponent="2.2" pl0="35"/>'))
+    )
     env = RadioEnvironment(config, SimParams(exponent=4.0))
     power, _ = env.mean_power(np.array([[1.0, 0, 0], [10.0, 0, 0]]))
     assert power[0, 0] == pytest.approx(24 - 35)
@@ -174,9 +177,12 @@ def test_a_wall_between_costs_its_loss():
 
 
 def test_floors_cost_the_itu_penetration_loss():
-    config = parse_config(site(ap("00:00:00:00:00:01", 0, 0, 0, "2437000000",
-                                   "<Floors>2</Floors>")
-                               + ap("00:00:00:00:00:02", 0, 0, 0, "2437000000")))
+    config = parse_config(
+        site(
+            ap("00:00:00:00:00:01", 0, 0, 0, "2437000000", "<Floors>2</Floors>")
+            + ap("00:00:00:00:00:02", 0, 0, 0, "2437000000")
+        )
+    )
     power, _ = RadioEnvironment(config, SimParams()).mean_power(np.array([[3.0, 0, 0]]))
     assert power[0, 1] - power[0, 0] == pytest.approx(15 + 4)  # office: 15 + 4(n-1)
 
@@ -214,13 +220,22 @@ def test_weak_signals_drop_out_more_and_nothing_below_sensitivity_is_heard():
 
 
 def test_frequencies_come_from_the_config_else_channels_6_1_11():
-    config = parse_config(site(ap("00:00:00:00:00:01", 0, 0, freq="5180000000")
-                               + ap("00:00:00:00:00:02", 1, 0) + ap("00:00:00:00:00:03", 2, 0)
-                               + ap("00:00:00:00:00:04", 3, 0)))
+    config = parse_config(
+        site(
+            ap("00:00:00:00:00:01", 0, 0, freq="5180000000")
+            + ap("00:00:00:00:00:02", 1, 0)
+            + ap("00:00:00:00:00:03", 2, 0)
+            + ap("00:00:00:00:00:04", 3, 0)
+        )
+    )
     r = simulate(config, n_scans=50, params=SimParams(dropout=0.0))
     freqs = {reading.mac[-2:]: reading.freq_hz for s in r.scans for reading in s.readings}
-    assert freqs == {"01": 5_180_000_000, "02": 2_412_000_000, "03": 2_462_000_000,
-                     "04": 2_437_000_000}
+    assert freqs == {
+        "01": 5_180_000_000,
+        "02": 2_412_000_000,
+        "03": 2_462_000_000,
+        "04": 2_437_000_000,
+    }
 
 
 # ---------------------------------------------------------------- scenarios
@@ -265,8 +280,13 @@ def test_hallway_walks_from_ap8252_to_ap8242_and_back(floor8):
 
 
 def test_hallway_without_zones_goes_from_last_ap_to_first():
-    config = parse_config(site(ap("00:00:00:00:00:01", 0, 0) + ap("00:00:00:00:00:02", 5, 5)
-                               + ap("00:00:00:00:00:03", 10, 0)))
+    config = parse_config(
+        site(
+            ap("00:00:00:00:00:01", 0, 0)
+            + ap("00:00:00:00:00:02", 5, 5)
+            + ap("00:00:00:00:00:03", 10, 0)
+        )
+    )
     r = simulate(config, "hallway,speed=2", n_scans=60)
     np.testing.assert_allclose(r.truth[0, 1:3], [10, 0])
     np.testing.assert_allclose(r.truth[50, 1:3], [0, 0], atol=1e-9)  # 10 m at 2 m/s = 5 s

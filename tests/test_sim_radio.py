@@ -133,10 +133,13 @@ def test_the_sim_and_replay_radios_start_without_heavy_imports():
     neither radio may pull in filterpy, scipy, plotting or Zenoh. The simulator does import
     ``positioning.pathloss`` (the ITU tables live there once), so this also guards that the
     positioning package itself stays light."""
-    code = ("import sys, driverwom.radios.sim, driverwom.radios.replay; "
-            "assert 'driverwom.positioning.pathloss' in sys.modules; "
-            "print(sorted(m for m in sys.modules "
-            "if m.split('.')[0] in ('scipy', 'filterpy', 'matplotlib', 'zenoh')))")
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True).stdout.strip()
+    code = (
+        "import sys, driverwom.radios.sim, driverwom.radios.replay; "
+        "assert 'driverwom.positioning.pathloss' in sys.modules; "
+        "print(sorted(m for m in sys.modules "
+        "if m.split('.')[0] in ('scipy', 'filterpy', 'matplotlib', 'zenoh')))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True
+    ).stdout.strip()
     assert out == "[]"

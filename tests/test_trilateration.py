@@ -84,7 +84,8 @@ def test_coordinate_free_3d_eq_3_8():
 def anchor_sets(dim):
     n_min = dim + 1
     return st.integers(n_min, 8).flatmap(
-        lambda n: arrays(float, (n, 3), elements=st.floats(-30, 30)))
+        lambda n: arrays(float, (n, 3), elements=st.floats(-30, 30))
+    )
 
 
 def well_spread(anchors, dim):
@@ -182,9 +183,16 @@ def test_wild_fixes_are_rejected_not_returned():
 
 
 @settings(max_examples=80, deadline=None)
-@given(d=arrays(float, (6, 4), elements=st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, -1.0, 1e300]))),
-    method=st.sampled_from(ALL))
+@given(
+    d=arrays(
+        float,
+        (6, 4),
+        elements=st.one_of(
+            st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, -1.0, 1e300])
+        ),
+    ),
+    method=st.sampled_from(ALL),
+)
 def test_batch_never_raises_and_never_returns_wild_numbers(d, method):
     anchors = np.vstack([TRIANGLE, [[10.0, 10.0, 0.0]]])
     with np.errstate(all="ignore"):
@@ -229,8 +237,7 @@ def test_covariance_matches_the_scatter(solver):
     d0 = ranges(anchors, truth)
     s = 0.05
     d = d0 * np.exp(rng.normal(0, s, (3000, len(d0))))
-    res = solve_batch("gauss-newton" if solver is gauss_newton else "ml-rssi", anchors, d, 2,
-                      d * s)
+    res = solve_batch("gauss-newton" if solver is gauss_newton else "ml-rssi", anchors, d, 2, d * s)
     scatter = np.cov(res.positions[res.ok].T)
     predicted = solver(anchors, d0, sigma=d0 * s).cov
     np.testing.assert_allclose(np.diag(scatter), np.diag(predicted), rtol=0.15)
@@ -284,8 +291,12 @@ def test_plain_gauss_newton_is_unweighted_least_squares():
     truth = np.array([12.0, 17.0])
     d = ranges(anchors, truth) * np.array([1.05, 0.97, 1.02, 0.95, 1.6])  # the last: outlier
     fix = plain_gauss_newton(anchors, d)
-    ref = least_squares(lambda x: np.linalg.norm(anchors[:, :2] - x, axis=1) - d,
-                        fix.position + 3.0, xtol=1e-12, ftol=1e-12)
+    ref = least_squares(
+        lambda x: np.linalg.norm(anchors[:, :2] - x, axis=1) - d,
+        fix.position + 3.0,
+        xtol=1e-12,
+        ftol=1e-12,
+    )
     np.testing.assert_allclose(fix.position, ref.x, atol=1e-6)
     weighted = plain_gauss_newton(anchors, d, sigma=np.array([0.1, 9, 9, 9, 9]) * d)
     np.testing.assert_allclose(weighted.position, fix.position, atol=1e-9)
@@ -298,8 +309,7 @@ def test_batches_mixing_heard_subsets_solve_each_scan_as_alone(name):
     """The iterative solvers take every heard-AP subset of a batch in one pass (unheard APs
     masked out): each scan's answer is the one it gets solved with only its heard APs."""
     rng = np.random.default_rng(11)
-    anchors = np.array([[0, 0, 0], [30, 0, 0], [0, 30, 0], [30, 30, 0], [15, -5, 0],
-                        [-4, 14, 0.0]])
+    anchors = np.array([[0, 0, 0], [30, 0, 0], [0, 30, 0], [30, 30, 0], [15, -5, 0], [-4, 14, 0.0]])
     truth = rng.uniform(0, 30, (60, 2))
     d = ranges_rows(anchors, truth) * np.exp(rng.normal(0, 0.2, (60, 6)))
     d[rng.random(d.shape) < 0.35] = np.nan

@@ -18,11 +18,24 @@ from ..positioning.radiomap import learn
 
 
 @click.command("calibrate")
-@click.option("-c", "--config", "config_path", required=True, metavar="FILE",
-              type=click.Path(dir_okay=False), help="Site config (AP-config XML).")
-@click.option("-o", "--output", required=True, metavar="FILE", type=click.Path(dir_okay=False),
-              help="Where to write the calibrated config (a copy of -c with <PathLoss> per AP); "
-                   "its radio map goes beside it as FILE's stem + .radiomap.csv.")
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    required=True,
+    metavar="FILE",
+    type=click.Path(dir_okay=False),
+    help="Site config (AP-config XML).",
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    metavar="FILE",
+    type=click.Path(dir_okay=False),
+    help="Where to write the calibrated config (a copy of -c with <PathLoss> per AP); "
+    "its radio map goes beside it as FILE's stem + .radiomap.csv.",
+)
 @click.argument("recordings", nargs=-1, required=True, metavar="REC...")
 def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> None:
     """Fit log-distance path loss per AP (pl0 at 1 m, exponent, sigma) from recordings with a
@@ -36,13 +49,16 @@ def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> Non
         learnt = learn(LinkBudget(result.apply(config), DEFAULT_MODEL), loaded)
         if learnt is not None:
             learnt.save_csv(radio_map, config.macs())
-        write_calibrated_config(config_path, result, output,
-                                radio_map.name if learnt is not None else None)
+        write_calibrated_config(
+            config_path, result, output, radio_map.name if learnt is not None else None
+        )
     except DriverWomError as error:
         raise UserError(error) from None
     click.echo(format_fits(result))
     if learnt is not None:
         click.echo(f"wrote {output} and its radio map {radio_map}")
     else:
-        click.echo(f"wrote {output}; no radio map: left out in turn, the recordings were "
-                   "positioned worse with the others' map than without it")
+        click.echo(
+            f"wrote {output}; no radio map: left out in turn, the recordings were "
+            "positioned worse with the others' map than without it"
+        )

@@ -33,42 +33,144 @@ def _env(name: str) -> str:
     "  driverwom daemon -c /etc/driverwom/site.xml -w wlan0 --zenoh /etc/driverwom/zenoh.json5\n"
     "  driverwom daemon -c site.xml -w wlan0 --connect tcp/10.0.0.2:7447 -C 8 -o /var/log/r1\n",
 )
-@click.option("-c", "--config", "config_path", required=True, envvar=_env("CONFIG"),
-              type=click.Path(dir_okay=False), metavar="FILE", help="Site config (AP-config XML).")
-@click.option("-w", "--device", required=True, envvar=_env("DEVICE"), metavar="DEVICE",
-              help="WLAN interface (wlan0), 'sim[:scenario]' or 'replay:FILE'.")
-@click.option("--robot", envvar=_env("ROBOT"), default=default_robot_name, metavar="NAME",
-              help="Robot name, the <robot> in driverwom/<robot>/... [default: host name].",
-              show_default=False)
-@click.option("--zenoh", "zenoh_config", envvar=_env("ZENOH"), type=click.Path(dir_okay=False),
-              metavar="FILE", help="Zenoh JSON5 config [default: peer on tcp/127.0.0.1:7447].")
-@click.option("--listen", multiple=True, envvar=_env("LISTEN"), metavar="ENDPOINT",
-              help="Listen here instead of the config's endpoints (repeatable).")
-@click.option("--connect", multiple=True, envvar=_env("CONNECT"), metavar="ENDPOINT",
-              help="Connect here (a router, another peer) instead of the config's (repeatable).")
-@click.option("--period", type=click.FloatRange(min=0.001), default=DEFAULT_PERIOD_S,
-              envvar=_env("PERIOD"), metavar="SECONDS", help="Scan period of live radios.")
-@click.option("--model", type=click.Choice(sorted(MODELS)), default=DEFAULT_MODEL,
-              envvar=_env("MODEL"), help="Path-loss model.")
-@click.option("--method", type=click.Choice(sorted(METHODS)), default=DEFAULT_METHOD,
-              envvar=_env("METHOD"), help="Position method.")
-@click.option("--filter", "filter_", type=click.Choice(sorted(FILTERS)), default=DEFAULT_FILTER,
-              envvar=_env("FILTER"), help="Position filter.")
-@click.option("-C", "--channels", "mask", type=click.IntRange(0, 15), default=0,
-              envvar=_env("CHANNELS"), metavar="MASK", help=CHANNEL_HELP, show_default=False)
-@click.option("-o", "--output", envvar=_env("OUTPUT"), metavar="FILE",
-              help="Output file (base name when both XML and CSV are on).")
-@click.option("-p", "--port", type=click.IntRange(1, 65535), metavar="PORT",
-              help="UDP port of the network channel [default: 5555].", show_default=False)
-@click.option("-a", "--address", metavar="ADDR",
-              help="UDP address of the network channel [default: 127.0.0.1].", show_default=False)
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    required=True,
+    envvar=_env("CONFIG"),
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="Site config (AP-config XML).",
+)
+@click.option(
+    "-w",
+    "--device",
+    required=True,
+    envvar=_env("DEVICE"),
+    metavar="DEVICE",
+    help="WLAN interface (wlan0), 'sim[:scenario]' or 'replay:FILE'.",
+)
+@click.option(
+    "--robot",
+    envvar=_env("ROBOT"),
+    default=default_robot_name,
+    metavar="NAME",
+    help="Robot name, the <robot> in driverwom/<robot>/... [default: host name].",
+    show_default=False,
+)
+@click.option(
+    "--zenoh",
+    "zenoh_config",
+    envvar=_env("ZENOH"),
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="Zenoh JSON5 config [default: peer on tcp/127.0.0.1:7447].",
+)
+@click.option(
+    "--listen",
+    multiple=True,
+    envvar=_env("LISTEN"),
+    metavar="ENDPOINT",
+    help="Listen here instead of the config's endpoints (repeatable).",
+)
+@click.option(
+    "--connect",
+    multiple=True,
+    envvar=_env("CONNECT"),
+    metavar="ENDPOINT",
+    help="Connect here (a router, another peer) instead of the config's (repeatable).",
+)
+@click.option(
+    "--period",
+    type=click.FloatRange(min=0.001),
+    default=DEFAULT_PERIOD_S,
+    envvar=_env("PERIOD"),
+    metavar="SECONDS",
+    help="Scan period of live radios.",
+)
+@click.option(
+    "--model",
+    type=click.Choice(sorted(MODELS)),
+    default=DEFAULT_MODEL,
+    envvar=_env("MODEL"),
+    help="Path-loss model.",
+)
+@click.option(
+    "--method",
+    type=click.Choice(sorted(METHODS)),
+    default=DEFAULT_METHOD,
+    envvar=_env("METHOD"),
+    help="Position method.",
+)
+@click.option(
+    "--filter",
+    "filter_",
+    type=click.Choice(sorted(FILTERS)),
+    default=DEFAULT_FILTER,
+    envvar=_env("FILTER"),
+    help="Position filter.",
+)
+@click.option(
+    "-C",
+    "--channels",
+    "mask",
+    type=click.IntRange(0, 15),
+    default=0,
+    envvar=_env("CHANNELS"),
+    metavar="MASK",
+    help=CHANNEL_HELP,
+    show_default=False,
+)
+@click.option(
+    "-o",
+    "--output",
+    envvar=_env("OUTPUT"),
+    metavar="FILE",
+    help="Output file (base name when both XML and CSV are on).",
+)
+@click.option(
+    "-p",
+    "--port",
+    type=click.IntRange(1, 65535),
+    metavar="PORT",
+    help="UDP port of the network channel [default: 5555].",
+    show_default=False,
+)
+@click.option(
+    "-a",
+    "--address",
+    metavar="ADDR",
+    help="UDP address of the network channel [default: 127.0.0.1].",
+    show_default=False,
+)
 @click.option("--comment", default="", metavar="TEXT", help="Comment for CSV/XML outputs.")
-@click.option("-l", "--loops", type=click.IntRange(min=1), metavar="N",
-              help="Stop after N scans [default: run until SIGTERM].", show_default=False)
-def daemon(config_path: str, device: str, robot: str, zenoh_config: str | None,
-           listen: tuple[str, ...], connect: tuple[str, ...], period: float, model: str,
-           method: str, filter_: str, mask: int, output: str | None,
-           port: int | None, address: str | None, comment: str, loops: int | None) -> None:
+@click.option(
+    "-l",
+    "--loops",
+    type=click.IntRange(min=1),
+    metavar="N",
+    help="Stop after N scans [default: run until SIGTERM].",
+    show_default=False,
+)
+def daemon(
+    config_path: str,
+    device: str,
+    robot: str,
+    zenoh_config: str | None,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    period: float,
+    model: str,
+    method: str,
+    filter_: str,
+    mask: int,
+    output: str | None,
+    port: int | None,
+    address: str | None,
+    comment: str,
+    loops: int | None,
+) -> None:
     """Scan, estimate the position and publish it on Zenoh, until SIGTERM.
 
     Publishes driverwom/<robot>/position, /scan and /room (JSON v1), answers queries on
@@ -77,9 +179,19 @@ def daemon(config_path: str, device: str, robot: str, zenoh_config: str | None,
     """
     configure_logging()
     options = DaemonOptions(
-        config_path=config_path, device=device, robot=robot, zenoh_config=zenoh_config,
-        listen=listen, connect=connect, period=period, mask=mask, output=output,
-        address=address, port=port, comment=comment, loops=loops,
+        config_path=config_path,
+        device=device,
+        robot=robot,
+        zenoh_config=zenoh_config,
+        listen=listen,
+        connect=connect,
+        period=period,
+        mask=mask,
+        output=output,
+        address=address,
+        port=port,
+        comment=comment,
+        loops=loops,
         engine={"model": model, "method": method, "filter": filter_},
     )
     stop = threading.Event()

@@ -26,34 +26,80 @@ def _heard(rec: Recording, names: list[str]) -> str:
 def _describe(result: ev.RecordingResult, names: list[str]) -> str:
     rec = result.recording
     kind = "static point" if rec.static else "moving"
-    calibration = (f"calibrated on {len(result.calibrated_on)} other recording(s)"
-                   if result.calibrated_on else "config's own path-loss parameters")
-    return (f"{rec.path}: {len(rec)} scans, {kind}, APs heard: {_heard(rec, names)}; "
-            f"{calibration}")
+    calibration = (
+        f"calibrated on {len(result.calibrated_on)} other recording(s)"
+        if result.calibrated_on
+        else "config's own path-loss parameters"
+    )
+    return f"{rec.path}: {len(rec)} scans, {kind}, APs heard: {_heard(rec, names)}; {calibration}"
 
 
 @click.command("evaluate")
-@click.option("-c", "--config", "config_path", required=True, metavar="FILE",
-              type=click.Path(dir_okay=False), help="Site config (AP-config XML).")
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    required=True,
+    metavar="FILE",
+    type=click.Path(dir_okay=False),
+    help="Site config (AP-config XML).",
+)
 @click.argument("paths", nargs=-1, required=True, metavar="PATH...")
-@click.option("--json", "json_path", metavar="FILE", type=click.Path(dir_okay=False),
-              help="Also write the numbers as JSON (schema in docs/evaluate.md).")
-@click.option("--plots", "plots_dir", metavar="DIR", type=click.Path(file_okay=False),
-              help="Write PNG figures (positions over the AP layout, error over time).")
-@click.option("--calibrate-on", "calibrate_on", multiple=True, metavar="PATH",
-              help="Calibrate on this recording or folder (repeat the option for more); "
-                   "it is not scored.")
-@click.option("--cv", default="auto", show_default=True, metavar="auto|none|leave-one-out|K",
-              help="Cross-validation when --calibrate-on is not given: calibrate on the other "
-                   "recordings (leave-one-out) or the other K-1 folds; 'auto' = leave-one-out "
-                   "for several recordings, none for one; 'none' = the config's parameters.")
-@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None, metavar="N",
-              help="Worker processes scoring recordings in parallel [default: CPUs available].")
-@click.option("--recordings/--no-recordings", "per_recording", default=True, show_default=True,
-              help="Print one table per recording before the aggregate.")
-def evaluate(config_path: str, paths: tuple[str, ...], json_path: str | None,
-             plots_dir: str | None, calibrate_on: tuple[str, ...], cv: str,
-             jobs: int | None, per_recording: bool) -> None:
+@click.option(
+    "--json",
+    "json_path",
+    metavar="FILE",
+    type=click.Path(dir_okay=False),
+    help="Also write the numbers as JSON (schema in docs/evaluate.md).",
+)
+@click.option(
+    "--plots",
+    "plots_dir",
+    metavar="DIR",
+    type=click.Path(file_okay=False),
+    help="Write PNG figures (positions over the AP layout, error over time).",
+)
+@click.option(
+    "--calibrate-on",
+    "calibrate_on",
+    multiple=True,
+    metavar="PATH",
+    help="Calibrate on this recording or folder (repeat the option for more); it is not scored.",
+)
+@click.option(
+    "--cv",
+    default="auto",
+    show_default=True,
+    metavar="auto|none|leave-one-out|K",
+    help="Cross-validation when --calibrate-on is not given: calibrate on the other "
+    "recordings (leave-one-out) or the other K-1 folds; 'auto' = leave-one-out "
+    "for several recordings, none for one; 'none' = the config's parameters.",
+)
+@click.option(
+    "-j",
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=None,
+    metavar="N",
+    help="Worker processes scoring recordings in parallel [default: CPUs available].",
+)
+@click.option(
+    "--recordings/--no-recordings",
+    "per_recording",
+    default=True,
+    show_default=True,
+    help="Print one table per recording before the aggregate.",
+)
+def evaluate(
+    config_path: str,
+    paths: tuple[str, ...],
+    json_path: str | None,
+    plots_dir: str | None,
+    calibrate_on: tuple[str, ...],
+    cv: str,
+    jobs: int | None,
+    per_recording: bool,
+) -> None:
     """Score every path-loss model x trilateration method x filter on recordings with a
     <rec>.truth.csv beside them (PATH: a recording or a folder of them)."""
     try:
@@ -65,24 +111,39 @@ def evaluate(config_path: str, paths: tuple[str, ...], json_path: str | None,
         from tqdm import tqdm
 
         total_scans = sum(len(r) for r in recordings)
-        with tqdm(total=scored * len(wanted), unit="combination", file=sys.stderr,
-                  disable=not (sys.stderr.isatty() or total_scans > LONG_SCANS),
-                  desc="evaluate") as bar:
-            evaluation = ev.evaluate(config, recordings, training, cv, wanted, bar.update,
-                                     jobs=jobs or ev.available_cpus())
+        with tqdm(
+            total=scored * len(wanted),
+            unit="combination",
+            file=sys.stderr,
+            disable=not (sys.stderr.isatty() or total_scans > LONG_SCANS),
+            desc="evaluate",
+        ) as bar:
+            evaluation = ev.evaluate(
+                config,
+                recordings,
+                training,
+                cv,
+                wanted,
+                bar.update,
+                jobs=jobs or ev.available_cpus(),
+            )
     except DriverWomError as error:
         raise UserError(error) from None
     names = [ap.name for ap in config.aps]
     if per_recording:
         for result in evaluation.results:
-            click.echo(ev.format_table(ev.with_default_first(result.rows()),
-                                       _describe(result, names)))
+            click.echo(
+                ev.format_table(ev.with_default_first(result.rows()), _describe(result, names))
+            )
             click.echo()
     aggregate = evaluation.aggregate()
-    click.echo(ev.format_table(
-        ev.with_default_first(aggregate),
-        f"aggregate over {len(evaluation.results)} recording(s), "
-        f"{sum(len(r.recording) for r in evaluation.results)} scans"))
+    click.echo(
+        ev.format_table(
+            ev.with_default_first(aggregate),
+            f"aggregate over {len(evaluation.results)} recording(s), "
+            f"{sum(len(r.recording) for r in evaluation.results)} scans",
+        )
+    )
     click.echo(ev.summary(aggregate))
     if json_path:
         try:

@@ -70,8 +70,10 @@ def summary(line: dict[str, Any]) -> str:
         if cov and cov[0][0] is not None and cov[1][1] is not None:
             spread = f" ±{max(cov[0][0], 0.0) ** 0.5:.2f}/{max(cov[1][1], 0.0) ** 0.5:.2f}"
         z = "" if data["z"] is None else f" z={data['z']:.2f}"  # null in 2-D
-        return (f"x={data['x']:.2f} y={data['y']:.2f}{z} m{spread} "
-                f"{data['method']} {len(data['aps'])} APs zone={data['zone'] or '-'}")
+        return (
+            f"x={data['x']:.2f} y={data['y']:.2f}{z} m{spread} "
+            f"{data['method']} {len(data['aps'])} APs zone={data['zone'] or '-'}"
+        )
     if kind == "scan":
         heard = " ".join(f"{r['mac'][-5:]}:{r['rssi_dbm']:.0f}" for r in data["readings"])
         return f"{len(data['readings'])} APs {heard}"
@@ -137,38 +139,75 @@ def query_status(session: zenoh.Session, robot: str) -> list[dict[str, Any]]:
     while True:
         replies = [r.ok for r in session.get(bus.status_key(robot), timeout=1.0) if r.ok]
         if replies or time.monotonic() > deadline:
-            return [event(Arrival(str(r.key_expr), "sample", r.payload.to_bytes(), time.time()))
-                    for r in replies]
+            return [
+                event(Arrival(str(r.key_expr), "sample", r.payload.to_bytes(), time.time()))
+                for r in replies
+            ]
         time.sleep(0.1)
 
 
-@click.command("listen", context_settings={"max_content_width": 100},
-               epilog="Examples:\n\n"
-               "\b\n"
-               "  driverwom listen                          # every robot, via the local daemon\n"
-               "  driverwom listen --robot r1 | jq -c .data  # JSON lines\n"
-               "  driverwom listen --key 'driverwom/*/position' --connect tcp/10.0.0.2:7447\n"
-               "  driverwom listen --status --robot r1 | jq .data.rate_hz\n")
-@click.option("--robot", default="*", show_default=True, metavar="NAME",
-              help="Only this robot's keys.")
-@click.option("--key", "keys", multiple=True, metavar="KEYEXPR",
-              help="Key expression(s) to subscribe to [default: driverwom/<robot>/**].")
-@click.option("--zenoh", "zenoh_config", type=click.Path(dir_okay=False), metavar="FILE",
-              help="Zenoh JSON5 config of this listener (not the daemon's: it must not listen "
-                   "on the daemon's port).")
-@click.option("--connect", multiple=True, metavar="ENDPOINT",
-              help="Connect here [default without --zenoh: tcp/127.0.0.1:7447] (repeatable).")
-@click.option("--json", "as_json", flag_value=True, default=None,
-              help="JSON lines even on a terminal.")
+@click.command(
+    "listen",
+    context_settings={"max_content_width": 100},
+    epilog="Examples:\n\n"
+    "\b\n"
+    "  driverwom listen                          # every robot, via the local daemon\n"
+    "  driverwom listen --robot r1 | jq -c .data  # JSON lines\n"
+    "  driverwom listen --key 'driverwom/*/position' --connect tcp/10.0.0.2:7447\n"
+    "  driverwom listen --status --robot r1 | jq .data.rate_hz\n",
+)
+@click.option(
+    "--robot", default="*", show_default=True, metavar="NAME", help="Only this robot's keys."
+)
+@click.option(
+    "--key",
+    "keys",
+    multiple=True,
+    metavar="KEYEXPR",
+    help="Key expression(s) to subscribe to [default: driverwom/<robot>/**].",
+)
+@click.option(
+    "--zenoh",
+    "zenoh_config",
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="Zenoh JSON5 config of this listener (not the daemon's: it must not listen "
+    "on the daemon's port).",
+)
+@click.option(
+    "--connect",
+    multiple=True,
+    metavar="ENDPOINT",
+    help="Connect here [default without --zenoh: tcp/127.0.0.1:7447] (repeatable).",
+)
+@click.option(
+    "--json", "as_json", flag_value=True, default=None, help="JSON lines even on a terminal."
+)
 @click.option("--table", "as_json", flag_value=False, help="The live table even when piped.")
 @click.option("--no-alive", is_flag=True, help="Leave out liveliness (alive/gone) events.")
-@click.option("--status", "status", is_flag=True,
-              help="Query the daemons' status once, print the replies and exit.")
-@click.option("-n", "--count", type=click.IntRange(min=1), metavar="N",
-              help="Exit after N messages [default: until Ctrl-C / SIGTERM].")
-def listen(robot: str, keys: tuple[str, ...], zenoh_config: str | None,
-           connect: tuple[str, ...], as_json: bool | None, no_alive: bool, status: bool,
-           count: int | None) -> None:
+@click.option(
+    "--status",
+    "status",
+    is_flag=True,
+    help="Query the daemons' status once, print the replies and exit.",
+)
+@click.option(
+    "-n",
+    "--count",
+    type=click.IntRange(min=1),
+    metavar="N",
+    help="Exit after N messages [default: until Ctrl-C / SIGTERM].",
+)
+def listen(
+    robot: str,
+    keys: tuple[str, ...],
+    zenoh_config: str | None,
+    connect: tuple[str, ...],
+    as_json: bool | None,
+    no_alive: bool,
+    status: bool,
+    count: int | None,
+) -> None:
     """Print what driverwom daemons publish: positions, scans, room changes, who is alive;
     or, with --status, what each daemon says about itself."""
     keys = keys or (bus.all_keys(robot),)
@@ -183,19 +222,29 @@ def listen(robot: str, keys: tuple[str, ...], zenoh_config: str | None,
     stop = threading.Event()
 
     def on_sample(sample: zenoh.Sample) -> None:
-        arrivals.put(Arrival(str(sample.key_expr), "sample", sample.payload.to_bytes(),
-                             time.time()))
+        arrivals.put(
+            Arrival(str(sample.key_expr), "sample", sample.payload.to_bytes(), time.time())
+        )
 
     def on_token(sample: zenoh.Sample) -> None:
-        arrivals.put(Arrival(str(sample.key_expr), "alive", b"", time.time(),
-                             alive=sample.kind == zenoh.SampleKind.PUT))
+        arrivals.put(
+            Arrival(
+                str(sample.key_expr),
+                "alive",
+                b"",
+                time.time(),
+                alive=sample.kind == zenoh.SampleKind.PUT,
+            )
+        )
 
     if status:
         with bus.open_session(zenoh_config, overrides) as session:
             replies = query_status(session, robot)
         if not replies:
-            raise DriverWomError(f"no daemon answered on {bus.status_key(robot)} within "
-                                 f"{STATUS_WAIT_S:g} s (running? reachable?)")
+            raise DriverWomError(
+                f"no daemon answered on {bus.status_key(robot)} within "
+                f"{STATUS_WAIT_S:g} s (running? reachable?)"
+            )
         for reply in replies:
             indent = 1 if out.isatty() and as_json is None else None
             separators = None if indent else (",", ":")
@@ -205,8 +254,9 @@ def listen(robot: str, keys: tuple[str, ...], zenoh_config: str | None,
     with stop_on_signals(stop), bus.open_session(zenoh_config, overrides) as session:
         subscribers = [session.declare_subscriber(key, on_sample) for key in keys]
         if not no_alive:
-            subscribers += [session.liveliness().declare_subscriber(key, on_token, history=True)
-                            for key in keys]
+            subscribers += [
+                session.liveliness().declare_subscriber(key, on_token, history=True) for key in keys
+            ]
         shown = 0
         while not stop.is_set() and (count is None or shown < count):
             printer.tick(time.time())

@@ -99,8 +99,12 @@ def build_engine(site: SiteConfig, options: DaemonOptions) -> Engine:
 class Daemon:
     """One run of the service; ``run()`` returns the process exit code."""
 
-    def __init__(self, options: DaemonOptions, notifier: Notifier | None = None,
-                 stop: threading.Event | None = None) -> None:
+    def __init__(
+        self,
+        options: DaemonOptions,
+        notifier: Notifier | None = None,
+        stop: threading.Event | None = None,
+    ) -> None:
         self.options = options
         self.notifier = notifier or Notifier()
         self.stop = stop or threading.Event()

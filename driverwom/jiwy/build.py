@@ -39,16 +39,25 @@ def assemble(
     dt = 1.0 / cfg.loop["rate_hz"]
     hw = hardware or open_hardware(cfg.hardware["backend"], cfg.hardware["options"], clock)
     m, t = cfg.mount, cfg.targets
-    pose = MountPose(m["x_m"], m["y_m"], m["height_m"], math.radians(m["heading_deg"]),
-                     math.radians(m["tilt_zero_deg"]))
+    pose = MountPose(
+        m["x_m"],
+        m["y_m"],
+        m["height_m"],
+        math.radians(m["heading_deg"]),
+        math.radians(m["tilt_zero_deg"]),
+    )
     setpoints = SetpointGenerator(
-        _trajectory(cfg.pan), _trajectory(cfg.tilt),
+        _trajectory(cfg.pan),
+        _trajectory(cfg.tilt),
         home=(math.radians(cfg.pan.home_deg), math.radians(cfg.tilt.home_deg)),
-        stale_after_s=t["stale_after_s"], on_stale=t["on_stale"], dt=dt,
+        stale_after_s=t["stale_after_s"],
+        on_stale=t["on_stale"],
+        dt=dt,
     )
     s = cfg.sanity
     sanity = Sanity(
-        _limits(cfg.pan), _limits(cfg.tilt),
+        _limits(cfg.pan),
+        _limits(cfg.tilt),
         FaultWatch(s["fault_pwm"], s["fault_time_s"], math.radians(s["fault_min_move_deg"])),
         dt=dt,
     )
@@ -56,10 +65,14 @@ def assemble(
     source_alive: Mailbox = Mailbox(not t["require_alive"])
     snapshot: Mailbox = Mailbox(None)
     cycle = JiwyCycle(
-        hw, setpoints,
+        hw,
+        setpoints,
         make_controller(cfg.pan.controller, dt, _gains(cfg.pan)),
         make_controller(cfg.tilt.controller, dt, _gains(cfg.tilt)),
-        sanity, targets, source_alive, snapshot,
+        sanity,
+        targets,
+        source_alive,
+        snapshot,
     )
     loop = FixedRateLoop(cycle.tick, dt, cfg.loop["spin_us"] * 1e-6, clock)
     aimer = TargetAimer(pose, t["aim_height_m"], t["use_target_z"], t["min_range_m"])
@@ -72,11 +85,22 @@ def _gains(a: AxisConfig) -> dict:
 
 def _trajectory(a: AxisConfig) -> AxisTrajectory:
     r = math.radians
-    return AxisTrajectory(r(a.min_deg + a.margin_deg), r(a.max_deg - a.margin_deg),
-                          r(a.max_vel_deg_s), r(a.max_acc_deg_s2), pos=r(a.home_deg))
+    return AxisTrajectory(
+        r(a.min_deg + a.margin_deg),
+        r(a.max_deg - a.margin_deg),
+        r(a.max_vel_deg_s),
+        r(a.max_acc_deg_s2),
+        pos=r(a.home_deg),
+    )
 
 
 def _limits(a: AxisConfig) -> AxisLimits:
     r = math.radians
-    return AxisLimits(r(a.min_deg), r(a.max_deg), r(a.margin_deg / 2), a.pwm_max,
-                      r(a.velocity_limit_deg_s), r(a.brake_acc_deg_s2))
+    return AxisLimits(
+        r(a.min_deg),
+        r(a.max_deg),
+        r(a.margin_deg / 2),
+        a.pwm_max,
+        r(a.velocity_limit_deg_s),
+        r(a.brake_acc_deg_s2),
+    )

@@ -50,25 +50,66 @@ class JiwyConfig:
     tilt: AxisConfig
 
 
-_MOUNT = {"x_m": _REQUIRED, "y_m": _REQUIRED, "height_m": 2.5, "heading_deg": 0.0,
-          "tilt_zero_deg": 0.0}
-_TARGETS = {"stale_after_s": 2.0, "on_stale": "hold", "aim_height_m": 1.2, "use_target_z": False,
-            "min_range_m": 0.3, "require_alive": True}
-_LOOP = {"rate_hz": 1000.0, "spin_us": 120.0, "priority": 80, "cpu": -1, "lock_memory": True,
-         "dma_latency": True, "freeze_gc": True, "switch_interval_us": 5.0,
-         "helper_priority": 1}
+_MOUNT = {
+    "x_m": _REQUIRED,
+    "y_m": _REQUIRED,
+    "height_m": 2.5,
+    "heading_deg": 0.0,
+    "tilt_zero_deg": 0.0,
+}
+_TARGETS = {
+    "stale_after_s": 2.0,
+    "on_stale": "hold",
+    "aim_height_m": 1.2,
+    "use_target_z": False,
+    "min_range_m": 0.3,
+    "require_alive": True,
+}
+_LOOP = {
+    "rate_hz": 1000.0,
+    "spin_us": 120.0,
+    "priority": 80,
+    "cpu": -1,
+    "lock_memory": True,
+    "dma_latency": True,
+    "freeze_gc": True,
+    "switch_interval_us": 5.0,
+    "helper_priority": 1,
+}
 _STATUS = {"rate_hz": 5.0, "watchdog_max_missed_fraction": 0.05}
 _SANITY = {"fault_pwm": 0.25, "fault_time_s": 0.2, "fault_min_move_deg": 0.05}
 _HARDWARE = {"backend": "sim", "options": {}}
-_GAINS = {"kp": 15.0, "ki": 40.0, "kd": 0.2, "d_filter_s": 0.002, "kv_ff": 0.0625,
-          "ka_ff": 0.0018, "kc_ff": 0.011}
-_AXIS = {"min_deg": _REQUIRED, "max_deg": _REQUIRED, "margin_deg": 5.0, "home_deg": 0.0,
-         "max_vel_deg_s": 120.0, "max_acc_deg_s2": 600.0, "pwm_max": 1.0,
-         "velocity_limit_deg_s": 180.0, "brake_acc_deg_s2": 12000.0, "controller": "pid",
-         "gains": _GAINS}
-_AXIS_DEFAULTS = {"pan": {"min_deg": -150.0, "max_deg": 150.0},
-                  "tilt": {"min_deg": -75.0, "max_deg": 75.0, "max_vel_deg_s": 90.0,
-                           "velocity_limit_deg_s": 140.0}}
+_GAINS = {
+    "kp": 15.0,
+    "ki": 40.0,
+    "kd": 0.2,
+    "d_filter_s": 0.002,
+    "kv_ff": 0.0625,
+    "ka_ff": 0.0018,
+    "kc_ff": 0.011,
+}
+_AXIS = {
+    "min_deg": _REQUIRED,
+    "max_deg": _REQUIRED,
+    "margin_deg": 5.0,
+    "home_deg": 0.0,
+    "max_vel_deg_s": 120.0,
+    "max_acc_deg_s2": 600.0,
+    "pwm_max": 1.0,
+    "velocity_limit_deg_s": 180.0,
+    "brake_acc_deg_s2": 12000.0,
+    "controller": "pid",
+    "gains": _GAINS,
+}
+_AXIS_DEFAULTS = {
+    "pan": {"min_deg": -150.0, "max_deg": 150.0},
+    "tilt": {
+        "min_deg": -75.0,
+        "max_deg": 75.0,
+        "max_vel_deg_s": 90.0,
+        "velocity_limit_deg_s": 140.0,
+    },
+}
 _TOP = ("robot", "mount", "targets", "loop", "status", "sanity", "hardware", "axes")
 
 
@@ -110,9 +151,16 @@ def parse_jiwy_config(doc: Any, path: str = "<config>") -> JiwyConfig:
     if not isinstance(hardware["options"], dict):
         r.fail("hardware.options", "must be a table")
     return JiwyConfig(
-        path=path, robot=robot, mount=r.section(top, "mount", _MOUNT), targets=targets,
-        loop=loop, status=r.section(top, "status", _STATUS),
-        sanity=r.section(top, "sanity", _SANITY), hardware=hardware, pan=pan, tilt=tilt,
+        path=path,
+        robot=robot,
+        mount=r.section(top, "mount", _MOUNT),
+        targets=targets,
+        loop=loop,
+        status=r.section(top, "status", _STATUS),
+        sanity=r.section(top, "sanity", _SANITY),
+        hardware=hardware,
+        pan=pan,
+        tilt=tilt,
     )
 
 
@@ -152,8 +200,10 @@ class _Reader:
         if allowed is not None:
             unknown = sorted(set(doc) - set(allowed))
             if unknown:
-                self.fail(f"{where + '.' if where else ''}{unknown[0]}",
-                          f"unknown key; expected one of {', '.join(sorted(allowed))}")
+                self.fail(
+                    f"{where + '.' if where else ''}{unknown[0]}",
+                    f"unknown key; expected one of {', '.join(sorted(allowed))}",
+                )
         return doc
 
     def section(self, parent: dict, name: str, spec: dict, prefix: str = "") -> dict:
@@ -170,8 +220,13 @@ class _Reader:
                 out[key] = dict(default) if isinstance(default, dict) else default
             elif isinstance(default, dict):
                 table = self.table(doc[key], dotted, default or None)
-                out[key] = {**default, **{k: self._number(f"{dotted}.{k}", v) if default else v
-                                          for k, v in table.items()}}
+                out[key] = {
+                    **default,
+                    **{
+                        k: self._number(f"{dotted}.{k}", v) if default else v
+                        for k, v in table.items()
+                    },
+                }
             else:
                 out[key] = self._value(dotted, doc[key], default)
         return out

@@ -16,8 +16,18 @@ from .setpoints import SetpointGenerator
 
 # Snapshot layout (one tuple per tick; the service thread names the fields).
 SNAPSHOT_FIELDS = (
-    "t", "pan", "tilt", "pan_sp", "tilt_sp", "pan_target", "tilt_target", "pan_pwm", "tilt_pwm",
-    "faults", "mode_code", "target_seq",
+    "t",
+    "pan",
+    "tilt",
+    "pan_sp",
+    "tilt_sp",
+    "pan_target",
+    "tilt_target",
+    "pan_pwm",
+    "tilt_pwm",
+    "faults",
+    "mode_code",
+    "target_seq",
 )
 MODE_CODES = {"track": 0, "hold": 1, "home": 2}
 
@@ -71,10 +81,22 @@ class JiwyCycle:
         tilt_u = self.tilt_ctl.update(tilt_sp.pos, tilt_sp.vel, tilt_sp.acc, tilt)
         pan_u, tilt_u = sanity.limit(pan, tilt, pan_u, tilt_u)
         self._write(pan_u, tilt_u)
-        self.snapshot.put((
-            now, pan, tilt, pan_sp.pos, tilt_sp.pos, sp.pan_target, sp.tilt_target, pan_u, tilt_u,
-            sanity.faults, MODE_CODES[sp.mode], seq,
-        ))
+        self.snapshot.put(
+            (
+                now,
+                pan,
+                tilt,
+                pan_sp.pos,
+                tilt_sp.pos,
+                sp.pan_target,
+                sp.tilt_target,
+                pan_u,
+                tilt_u,
+                sanity.faults,
+                MODE_CODES[sp.mode],
+                seq,
+            )
+        )
 
     def _write(self, pan_u: float, tilt_u: float) -> None:
         try:

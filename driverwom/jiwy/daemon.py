@@ -49,8 +49,9 @@ MAX_DEFER_S = 0.05
 QUEUE_DEPTH = 64  # samples Zenoh keeps for the service thread (positions come at ~10 Hz)
 
 
-def zenoh_overrides(zenoh_config: str | None, listen: tuple[str, ...],
-                    connect: tuple[str, ...]) -> dict[str, Any]:
+def zenoh_overrides(
+    zenoh_config: str | None, listen: tuple[str, ...], connect: tuple[str, ...]
+) -> dict[str, Any]:
     overrides: dict[str, Any] = {}
     if zenoh_config is None:
         overrides = bus.client_overrides()
@@ -70,10 +71,20 @@ class ServiceThread(threading.Thread):
     neither. Zenoh queues samples in its own (Rust) channels without the GIL, and this thread
     takes them while the loop sleeps, so the loop finds the GIL free when it wakes."""
 
-    def __init__(self, jiwy: Jiwy, positions: zenoh.Subscriber, tokens: zenoh.Subscriber | None,
-                 publisher: zenoh.Publisher, counters: Counters, realtime: dict[str, Any],
-                 notifier: Notifier, rate_hz: float, max_missed_fraction: float,
-                 stop: threading.Event, helper_priority: int | None) -> None:
+    def __init__(
+        self,
+        jiwy: Jiwy,
+        positions: zenoh.Subscriber,
+        tokens: zenoh.Subscriber | None,
+        publisher: zenoh.Publisher,
+        counters: Counters,
+        realtime: dict[str, Any],
+        notifier: Notifier,
+        rate_hz: float,
+        max_missed_fraction: float,
+        stop: threading.Event,
+        helper_priority: int | None,
+    ) -> None:
         super().__init__(name="jiwy-service", daemon=True)
         self.helper_priority = helper_priority
         self.jiwy, self.positions, self.tokens = jiwy, positions, tokens
@@ -166,8 +177,10 @@ class ServiceThread(threading.Thread):
     def take_queued(self, end: float) -> None:
         """Handle what Zenoh queued, one sample at a time while the window lasts."""
         clock = self.jiwy.loop.clock
-        for subscriber, handle in ((self.tokens, self.on_token),
-                                   (self.positions, self.on_position)):
+        for subscriber, handle in (
+            (self.tokens, self.on_token),
+            (self.positions, self.on_position),
+        ):
             while subscriber is not None and clock() < end:
                 sample = subscriber.try_recv()
                 if sample is None:
@@ -175,26 +188,45 @@ class ServiceThread(threading.Thread):
                 handle(sample)
 
 
-def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
-               realtime_on: bool, status_rate: float, notifier: Notifier,
-               stop: threading.Event) -> dict[str, Any]:
+def run_daemon(
+    jiwy: Jiwy,
+    session: zenoh.Session,
+    *,
+    duration_s: float | None,
+    realtime_on: bool,
+    status_rate: float,
+    notifier: Notifier,
+    stop: threading.Event,
+) -> dict[str, Any]:
     cfg = jiwy.config
     counters = Counters()
 
     robot = cfg.robot
     # Zenoh's own channels, not Python callbacks: see ServiceThread
-    subscriber = session.declare_subscriber(bus.position_key(robot),
-                                            zenoh.handlers.FifoChannel(QUEUE_DEPTH))
+    subscriber = session.declare_subscriber(
+        bus.position_key(robot), zenoh.handlers.FifoChannel(QUEUE_DEPTH)
+    )
     alive_sub = None
     if cfg.targets["require_alive"]:
         alive_sub = session.liveliness().declare_subscriber(
-            bus.alive_key(robot), zenoh.handlers.FifoChannel(QUEUE_DEPTH), history=True)
+            bus.alive_key(robot), zenoh.handlers.FifoChannel(QUEUE_DEPTH), history=True
+        )
     token = session.liveliness().declare_token(bus.jiwy_alive_key(robot))
     publisher = bus.declare_json_publisher(session, bus.jiwy_status_key(robot))
     rt_summary: dict[str, Any] = {}
-    status = ServiceThread(jiwy, subscriber, alive_sub, publisher, counters, rt_summary,
-                           notifier, status_rate, cfg.status["watchdog_max_missed_fraction"],
-                           stop, cfg.loop["helper_priority"] if realtime_on else None)
+    status = ServiceThread(
+        jiwy,
+        subscriber,
+        alive_sub,
+        publisher,
+        counters,
+        rt_summary,
+        notifier,
+        status_rate,
+        cfg.status["watchdog_max_missed_fraction"],
+        stop,
+        cfg.loop["helper_priority"] if realtime_on else None,
+    )
     status.start()  # before entering real time, so it cannot inherit the loop's FIFO priority
     try:
         jiwy.cycle.start()
@@ -251,30 +283,79 @@ def run_daemon(jiwy: Jiwy, session: zenoh.Session, *, duration_s: float | None,
     "  jiwyd -c /etc/driverwom/jiwy.json --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:7448\n"
     "  jiwyd -c etc/driverwom/jiwy.json --duration 10 --no-realtime\n",
 )
-@click.option("-c", "--config", "config_path", default=DEFAULT_CONFIG, envvar="JIWY_CONFIG",
-              type=click.Path(dir_okay=False), metavar="FILE", help="jiwy config (JSON).")
-@click.option("--robot", envvar="JIWY_ROBOT", metavar="NAME",
-              help="Follow driverwom/<NAME>/position [default: the config's robot].")
-@click.option("--zenoh", "zenoh_config", envvar="JIWY_ZENOH", type=click.Path(dir_okay=False),
-              metavar="FILE", help="Zenoh JSON5 config [default: connect to tcp/127.0.0.1:7447, "
-              f"listen on {DEFAULT_STATUS_LISTEN}].", show_default=False)
+@click.option(
+    "-c",
+    "--config",
+    "config_path",
+    default=DEFAULT_CONFIG,
+    envvar="JIWY_CONFIG",
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="jiwy config (JSON).",
+)
+@click.option(
+    "--robot",
+    envvar="JIWY_ROBOT",
+    metavar="NAME",
+    help="Follow driverwom/<NAME>/position [default: the config's robot].",
+)
+@click.option(
+    "--zenoh",
+    "zenoh_config",
+    envvar="JIWY_ZENOH",
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="Zenoh JSON5 config [default: connect to tcp/127.0.0.1:7447, "
+    f"listen on {DEFAULT_STATUS_LISTEN}].",
+    show_default=False,
+)
 @click.option("--listen", multiple=True, metavar="ENDPOINT", help="Listen here (repeatable).")
 @click.option("--connect", multiple=True, metavar="ENDPOINT", help="Connect here (repeatable).")
-@click.option("--hardware", "backend", metavar="BACKEND",
-              help="sim, mock or module:Class [default: the config's].", show_default=False)
-@click.option("--duration", type=click.FloatRange(min=0.0), metavar="SECONDS",
-              help="Stop after this long [default: run until SIGTERM].", show_default=False)
-@click.option("--status-rate", type=click.FloatRange(min=0.1, max=100.0), metavar="HZ",
-              help="Status messages per second [default: the config's].", show_default=False)
-@click.option("--no-realtime", is_flag=True,
-              help="Skip SCHED_FIFO, mlockall, CPU pinning, DMA latency and the GC freeze.")
+@click.option(
+    "--hardware",
+    "backend",
+    metavar="BACKEND",
+    help="sim, mock or module:Class [default: the config's].",
+    show_default=False,
+)
+@click.option(
+    "--duration",
+    type=click.FloatRange(min=0.0),
+    metavar="SECONDS",
+    help="Stop after this long [default: run until SIGTERM].",
+    show_default=False,
+)
+@click.option(
+    "--status-rate",
+    type=click.FloatRange(min=0.1, max=100.0),
+    metavar="HZ",
+    help="Status messages per second [default: the config's].",
+    show_default=False,
+)
+@click.option(
+    "--no-realtime",
+    is_flag=True,
+    help="Skip SCHED_FIFO, mlockall, CPU pinning, DMA latency and the GC freeze.",
+)
 @click.option("-v", "--verbose", is_flag=True, help="Log debug messages.")
-def jiwyd(config_path: str, robot: str | None, zenoh_config: str | None, listen: tuple[str, ...],
-          connect: tuple[str, ...], backend: str | None, duration: float | None,
-          status_rate: float | None, no_realtime: bool, verbose: bool) -> None:
+def jiwyd(
+    config_path: str,
+    robot: str | None,
+    zenoh_config: str | None,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    backend: str | None,
+    duration: float | None,
+    status_rate: float | None,
+    no_realtime: bool,
+    verbose: bool,
+) -> None:
     """Drive the JIWY pan/tilt camera at 1 kHz towards the position published on Zenoh."""
-    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
-                        format="jiwyd: %(levelname)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO,
+        format="jiwyd: %(levelname)s: %(message)s",
+        stream=sys.stderr,
+    )
     cfg = load_jiwy_config(config_path)
     if robot:
         cfg = dataclasses.replace(cfg, robot=bus.check_robot(robot))
@@ -286,10 +367,15 @@ def jiwyd(config_path: str, robot: str | None, zenoh_config: str | None, listen:
     stop = threading.Event()
     try:
         with stop_on_signals(stop), bus.open_session_from(zconfig, zenoh_config) as session:
-            summary = run_daemon(jiwy, session, duration_s=duration,
-                                 realtime_on=not no_realtime,
-                                 status_rate=status_rate or cfg.status["rate_hz"],
-                                 notifier=notifier, stop=stop)
+            summary = run_daemon(
+                jiwy,
+                session,
+                duration_s=duration,
+                realtime_on=not no_realtime,
+                status_rate=status_rate or cfg.status["rate_hz"],
+                notifier=notifier,
+                stop=stop,
+            )
     finally:
         jiwy.hardware.close()
         notifier.close()

@@ -43,8 +43,18 @@ SITE = ROOT / "etc" / "driverwom" / "floor8.xml"
 JIWY = ROOT / "etc" / "driverwom" / "jiwy.json"
 ROBOT = "demo"
 ACQUIRED_DEG = 2.0
-COLUMNS = ("t", "pan", "pan_sp", "target_bearing", "true_bearing", "tilt", "target_tilt",
-           "true_tilt", "mode", "faults")
+COLUMNS = (
+    "t",
+    "pan",
+    "pan_sp",
+    "target_bearing",
+    "true_bearing",
+    "tilt",
+    "target_tilt",
+    "true_tilt",
+    "mode",
+    "faults",
+)
 
 
 def free_port() -> int:
@@ -55,13 +65,20 @@ def free_port() -> int:
 
 
 def _zenoh_file(path: Path, listen: int, connect: list[int]) -> Path:
-    path.write_text(json.dumps({
-        "mode": "peer",
-        "listen": {"endpoints": [f"tcp/127.0.0.1:{listen}"]},
-        "connect": {"endpoints": [f"tcp/127.0.0.1:{p}" for p in connect],
-                    "retry": bus.FAST_RETRY},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-    }, indent=2))
+    path.write_text(
+        json.dumps(
+            {
+                "mode": "peer",
+                "listen": {"endpoints": [f"tcp/127.0.0.1:{listen}"]},
+                "connect": {
+                    "endpoints": [f"tcp/127.0.0.1:{p}" for p in connect],
+                    "retry": bus.FAST_RETRY,
+                },
+                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+            },
+            indent=2,
+        )
+    )
     return path
 
 
@@ -90,19 +107,31 @@ class Recorder:
             return
         x, y, _ = self.walk.positions(np.array([s["t"] - self.first_scan]))[0]
         true_pan, true_tilt, _ = aim(self.pose, float(x), float(y), self.aim_height)
-        self.rows.append({
-            "t": s["t"], "pan": s["pan_deg"], "pan_sp": s["pan_sp_deg"],
-            "target_bearing": s["target_bearing_deg"], "true_bearing": math.degrees(true_pan),
-            "tilt": s["tilt_deg"], "target_tilt": s["target_tilt_deg"],
-            "true_tilt": math.degrees(true_tilt), "mode": s["mode"],
-            "faults": ";".join(s["faults"]),
-        })
+        self.rows.append(
+            {
+                "t": s["t"],
+                "pan": s["pan_deg"],
+                "pan_sp": s["pan_sp_deg"],
+                "target_bearing": s["target_bearing_deg"],
+                "true_bearing": math.degrees(true_pan),
+                "tilt": s["tilt_deg"],
+                "target_tilt": s["target_tilt_deg"],
+                "true_tilt": math.degrees(true_tilt),
+                "mode": s["mode"],
+                "faults": ";".join(s["faults"]),
+            }
+        )
 
 
 def _spawn(cmd: list[str], log: Path) -> subprocess.Popen:
     out = log.open("w")
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=out, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    return subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=out,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -125,8 +154,14 @@ def plot(rows: list[dict], path: Path, title: str) -> None:
     t = [r["t"] - t0 for r in rows]
     col = {k: [r[k] for r in rows] for k in COLUMNS[1:8]}
     fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
-    ax1.plot(t, col["target_bearing"], ".", ms=3, color="tab:orange",
-             label="target bearing (WLAN estimate)")
+    ax1.plot(
+        t,
+        col["target_bearing"],
+        ".",
+        ms=3,
+        color="tab:orange",
+        label="target bearing (WLAN estimate)",
+    )
     ax1.plot(t, col["true_bearing"], "--", color="tab:green", label="walker's true bearing")
     ax1.plot(t, col["pan"], color="tab:blue", label="camera pan")
     ax1.set_ylabel("pan (deg)")
@@ -136,10 +171,18 @@ def plot(rows: list[dict], path: Path, title: str) -> None:
     ax2.plot(t, col["tilt"], color="tab:blue", label="camera tilt")
     ax2.set_ylabel("tilt (deg)")
     ax2.legend(loc="best", fontsize=8)
-    ax3.plot(t, [_wrap_deg(a - b) for a, b in zip(col["target_bearing"], col["pan"], strict=True)],
-             color="tab:orange", label="target bearing - pan")
-    ax3.plot(t, [_wrap_deg(a - b) for a, b in zip(col["true_bearing"], col["pan"], strict=True)],
-             color="tab:green", label="true bearing - pan")
+    ax3.plot(
+        t,
+        [_wrap_deg(a - b) for a, b in zip(col["target_bearing"], col["pan"], strict=True)],
+        color="tab:orange",
+        label="target bearing - pan",
+    )
+    ax3.plot(
+        t,
+        [_wrap_deg(a - b) for a, b in zip(col["true_bearing"], col["pan"], strict=True)],
+        color="tab:green",
+        label="true bearing - pan",
+    )
     ax3.set_ylabel("tracking error (deg)")
     ax3.set_xlabel("time (s)")
     ax3.axhline(0.0, color="grey", lw=0.5)
@@ -152,16 +195,26 @@ def plot(rows: list[dict], path: Path, title: str) -> None:
 
 @click.command(context_settings={"show_default": True})
 @click.option("--seconds", type=click.FloatRange(min=3.0), default=30.0, help="Recording time.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="demo-out",
-              help="Directory for demo.csv, demo.png, logs and the Zenoh configs.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    default="demo-out",
+    help="Directory for demo.csv, demo.png, logs and the Zenoh configs.",
+)
 def demo(seconds: float, out_dir: str) -> None:
     """Run the hallway demo and plot how well the camera followed the walker."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cfg = load_jiwy_config(JIWY)
     m = cfg.mount
-    pose = MountPose(m["x_m"], m["y_m"], m["height_m"], math.radians(m["heading_deg"]),
-                     math.radians(m["tilt_zero_deg"]))
+    pose = MountPose(
+        m["x_m"],
+        m["y_m"],
+        m["height_m"],
+        math.radians(m["heading_deg"]),
+        math.radians(m["tilt_zero_deg"]),
+    )
     pos_port, jiwy_port = free_port(), free_port()
     pos_cfg = _zenoh_file(out / "zenoh-driverwom.json5", pos_port, [])
     jiwy_cfg = _zenoh_file(out / "zenoh-jiwyd.json5", jiwy_port, [pos_port])
@@ -170,13 +223,29 @@ def demo(seconds: float, out_dir: str) -> None:
     overrides["scouting/gossip/enabled"] = False
     procs: list[subprocess.Popen] = []
     with bus.open_session(None, overrides) as session:
-        subs = [session.declare_subscriber(bus.position_key(ROBOT), recorder.on_position),
-                session.declare_subscriber(bus.jiwy_status_key(ROBOT), recorder.on_status)]
+        subs = [
+            session.declare_subscriber(bus.position_key(ROBOT), recorder.on_position),
+            session.declare_subscriber(bus.jiwy_status_key(ROBOT), recorder.on_status),
+        ]
         try:
             click.echo(f"starting driverwom daemon (sim:hallway) on tcp/127.0.0.1:{pos_port}")
-            daemon = _spawn([sys.executable, "-c", "from driverwom import cli; cli.main()",
-                             "daemon", "-c", str(SITE), "-w", "sim:hallway", "--robot", ROBOT,
-                             "--zenoh", str(pos_cfg)], out / "driverwom-daemon.log")
+            daemon = _spawn(
+                [
+                    sys.executable,
+                    "-c",
+                    "from driverwom import cli; cli.main()",
+                    "daemon",
+                    "-c",
+                    str(SITE),
+                    "-w",
+                    "sim:hallway",
+                    "--robot",
+                    ROBOT,
+                    "--zenoh",
+                    str(pos_cfg),
+                ],
+                out / "driverwom-daemon.log",
+            )
             procs.append(daemon)
             deadline = time.monotonic() + 60
             while recorder.first_scan is None and time.monotonic() < deadline:
@@ -186,10 +255,24 @@ def demo(seconds: float, out_dir: str) -> None:
             if recorder.first_scan is None:
                 sys.exit("demo: no position from the driverwom daemon within 60 s")
             click.echo(f"first position received; running jiwyd for {seconds:g} s")
-            jiwyd = _spawn([sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()",
-                            "-c", str(JIWY), "--robot", ROBOT, "--zenoh", str(jiwy_cfg),
-                            "--duration", str(seconds), "--status-rate", "20"],
-                           out / "jiwyd.log")
+            jiwyd = _spawn(
+                [
+                    sys.executable,
+                    "-c",
+                    "from driverwom.jiwy.daemon import main; main()",
+                    "-c",
+                    str(JIWY),
+                    "--robot",
+                    ROBOT,
+                    "--zenoh",
+                    str(jiwy_cfg),
+                    "--duration",
+                    str(seconds),
+                    "--status-rate",
+                    "20",
+                ],
+                out / "jiwyd.log",
+            )
             procs.append(jiwyd)
             out_text, _ = jiwyd.communicate(timeout=seconds + 60)
         finally:
@@ -214,22 +297,32 @@ def demo(seconds: float, out_dir: str) -> None:
     err_target = err_target[first:]
     err_true = [abs(_wrap_deg(r["true_bearing"] - r["pan"])) for r in rows[first:]]
     loop = summary["loop"]
-    title = (f"jiwyd following the hallway walker ({seconds:g} s): pan error vs target "
-             f"mean {np.mean(err_target):.1f} deg, vs truth mean {np.mean(err_true):.1f} deg")
+    title = (
+        f"jiwyd following the hallway walker ({seconds:g} s): pan error vs target "
+        f"mean {np.mean(err_target):.1f} deg, vs truth mean {np.mean(err_true):.1f} deg"
+    )
     plot(rows, out / "demo.png", title)
     click.echo(f"recorded {len(rows)} status rows -> {out / 'demo.csv'}, {out / 'demo.png'}")
     click.echo(f"acquired the target after {rows[first]['t'] - rows[0]['t']:.2f} s; from then:")
-    click.echo(f"pan tracking error vs target bearing: mean {np.mean(err_target):.2f} deg, "
-               f"max {np.max(err_target):.2f} deg")
-    click.echo(f"pan error vs the walker's true bearing: mean {np.mean(err_true):.2f} deg, "
-               f"max {np.max(err_true):.2f} deg (WLAN position error included)")
-    click.echo(f"loop: {loop['ticks']} ticks, {loop['overruns']} overruns, {loop['missed']} "
-               f"missed ({100 * loop['missed_fraction']:.3f} %), p99.9 lateness "
-               f"{loop['p999_us']:.0f} us, max {loop['max_us']:.0f} us, "
-               f"CPU {100 * loop['cpu_share']:.1f} %")
-    click.echo(f"targets received {summary['targets_received']}, faults: "
-               f"{', '.join(summary['faults']) or 'none'}, end-stop hits "
-               f"{summary.get('sim_end_stop_hits', 'n/a')}")
+    click.echo(
+        f"pan tracking error vs target bearing: mean {np.mean(err_target):.2f} deg, "
+        f"max {np.max(err_target):.2f} deg"
+    )
+    click.echo(
+        f"pan error vs the walker's true bearing: mean {np.mean(err_true):.2f} deg, "
+        f"max {np.max(err_true):.2f} deg (WLAN position error included)"
+    )
+    click.echo(
+        f"loop: {loop['ticks']} ticks, {loop['overruns']} overruns, {loop['missed']} "
+        f"missed ({100 * loop['missed_fraction']:.3f} %), p99.9 lateness "
+        f"{loop['p999_us']:.0f} us, max {loop['max_us']:.0f} us, "
+        f"CPU {100 * loop['cpu_share']:.1f} %"
+    )
+    click.echo(
+        f"targets received {summary['targets_received']}, faults: "
+        f"{', '.join(summary['faults']) or 'none'}, end-stop hits "
+        f"{summary.get('sim_end_stop_hits', 'n/a')}"
+    )
 
 
 if __name__ == "__main__":

@@ -107,8 +107,9 @@ class FixedRateLoop:
             end = deadline - self.spin - QUIET_GUARD_S
         return max(now, deadline - self.period + QUIET_AFTER_S), end
 
-    def _run(self, deadline: float, end: float, stopped: Callable[[], bool], released: float,
-             held: float) -> None:
+    def _run(
+        self, deadline: float, end: float, stopped: Callable[[], bool], released: float, held: float
+    ) -> None:
         period, spin, clock, tick = self.period, self.spin, self.clock, self.tick
         hist, last_bin, per_bin = self.hist, len(self.hist) - 1, 1e6 / BIN_US
         sleep, set_switch = time.sleep, sys.setswitchinterval

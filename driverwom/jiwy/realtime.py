@@ -85,12 +85,15 @@ def enter_realtime(
         except (OSError, AttributeError) as exc:
             st.warnings.append(
                 f"SCHED_FIFO {priority} not permitted ({_why(exc)}): needs CAP_SYS_NICE or "
-                "LimitRTPRIO; running at normal priority")
+                "LimitRTPRIO; running at normal priority"
+            )
     if lock_memory:
         problem = _mlockall()
         if problem:
-            st.warnings.append(f"memory not locked ({problem}): needs CAP_IPC_LOCK or "
-                               "LimitMEMLOCK=infinity; page faults may stall the loop")
+            st.warnings.append(
+                f"memory not locked ({problem}): needs CAP_IPC_LOCK or "
+                "LimitMEMLOCK=infinity; page faults may stall the loop"
+            )
         else:
             st.memory_locked = True
     if dma_latency:
@@ -99,8 +102,10 @@ def enter_realtime(
             os.write(fd, struct.pack("i", 0))
             st.dma_latency_fd = fd  # the request holds only while the file stays open
         except OSError as exc:
-            st.warnings.append(f"{DMA_LATENCY_DEVICE} not held at 0: {_why(exc)}; deep CPU "
-                               "idle states may add wake-up latency")
+            st.warnings.append(
+                f"{DMA_LATENCY_DEVICE} not held at 0: {_why(exc)}; deep CPU "
+                "idle states may add wake-up latency"
+            )
     if freeze_gc:
         # Move everything allocated so far out of the collector's sight and stop automatic
         # collections: a gen-2 collection holds the GIL for milliseconds. The loop allocates

@@ -63,8 +63,18 @@ class FaultWatch:
 class _AxisGuard:
     """Velocity estimate and encoder watchdog of one axis (plain floats, no allocation)."""
 
-    __slots__ = ("alpha", "anchor", "applied", "driven_s", "fault_bit", "hi_guard", "last", "lim",
-                 "lo_guard", "velocity")
+    __slots__ = (
+        "alpha",
+        "anchor",
+        "applied",
+        "driven_s",
+        "fault_bit",
+        "hi_guard",
+        "last",
+        "lim",
+        "lo_guard",
+        "velocity",
+    )
 
     def __init__(self, lim: AxisLimits, fault_bit: int, dt: float, velocity_filter_s: float):
         self.lim = lim

@@ -40,8 +40,13 @@ from .trilateration import (  # noqa: E402
 )
 from .zones import nearest_place, zone_of  # noqa: E402
 
-_LAZY = {"ConstantVelocityKF": "kalman", "RssiEKF": "kalman", "filter_batch": "kalman",
-         "GridFilter": "grid", "grid_batch": "grid"}
+_LAZY = {
+    "ConstantVelocityKF": "kalman",
+    "RssiEKF": "kalman",
+    "filter_batch": "kalman",
+    "GridFilter": "grid",
+    "grid_batch": "grid",
+}
 
 
 def __getattr__(name: str):

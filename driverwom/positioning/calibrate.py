@@ -95,9 +95,9 @@ class _Samples:
 
 def observed_loss(config: SiteConfig, rssi: np.ndarray) -> np.ndarray:
     """L of eq. 3.1 for an (m, n) RSSI array in config AP order."""
-    return np.column_stack([
-        link_loss_db(ap, config.rx_gain_dbi, rssi[:, j]) for j, ap in enumerate(config.aps)
-    ])
+    return np.column_stack(
+        [link_loss_db(ap, config.rx_gain_dbi, rssi[:, j]) for j, ap in enumerate(config.aps)]
+    )
 
 
 def _spots(truth: np.ndarray) -> np.ndarray:
@@ -121,20 +121,23 @@ def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
         # bytes, ten times slower, and calibration runs once per cross-validation fold
         key = _spots(rec.truth)[scan] * len(anchors) + ap
         _, inverse, repeats = np.unique(key, return_inverse=True, return_counts=True)
-        parts.append((
-            observed_loss(config, rec.rssi)[heard],
-            10.0 * np.log10(np.maximum(dist, NEAR_FIELD_M) / D0_M),
-            ap,
-            1.0 / repeats[inverse],
-            np.full(len(ap), k),
-        ))
+        parts.append(
+            (
+                observed_loss(config, rec.rssi)[heard],
+                10.0 * np.log10(np.maximum(dist, NEAR_FIELD_M) / D0_M),
+                ap,
+                1.0 / repeats[inverse],
+                np.full(len(ap), k),
+            )
+        )
     if not parts or sum(len(p[0]) for p in parts) < 2:
         raise DriverWomError("calibration needs recordings in which APs were heard")
     return _Samples(*(np.concatenate(column) for column in zip(*parts, strict=True)))
 
 
-def _line(x: np.ndarray, y: np.ndarray, w: np.ndarray, slope_prior: tuple[float, float] | None
-          ) -> tuple[float, float, bool]:
+def _line(
+    x: np.ndarray, y: np.ndarray, w: np.ndarray, slope_prior: tuple[float, float] | None
+) -> tuple[float, float, bool]:
     """Weighted least squares y = a + b x (b with an optional Gaussian prior (mean, weight)),
     b clamped to EXPONENT_RANGE with a refitted for the clamped b; returns (a, b, clamped)."""
     sw, sx, sy = w.sum(), (w * x).sum(), (w * y).sum()
@@ -150,14 +153,27 @@ def _line(x: np.ndarray, y: np.ndarray, w: np.ndarray, slope_prior: tuple[float,
     return float((sy - slope * sx) / sw), slope, clamped
 
 
-def _fit(name: str, mac: str, s: _Samples, mask: np.ndarray, source: str,
-         slope_prior: tuple[float, float] | None = None) -> ApFit:
+def _fit(
+    name: str,
+    mac: str,
+    s: _Samples,
+    mask: np.ndarray,
+    source: str,
+    slope_prior: tuple[float, float] | None = None,
+) -> ApFit:
     y, x = s.loss[mask], s.x[mask]
     pl0, slope, clamped = _line(x, y, s.weight[mask], slope_prior)
     rms = float(np.sqrt(np.mean((y - pl0 - slope * x) ** 2)))
     return ApFit(
-        mac=mac, name=name, n=int(mask.sum()), exponent=slope, pl0=pl0,
-        sigma=float(np.clip(rms, *SIGMA_RANGE_DB)), rms_db=rms, source=source, clamped=clamped,
+        mac=mac,
+        name=name,
+        n=int(mask.sum()),
+        exponent=slope,
+        pl0=pl0,
+        sigma=float(np.clip(rms, *SIGMA_RANGE_DB)),
+        rms_db=rms,
+        source=source,
+        clamped=clamped,
     )
 
 
@@ -169,21 +185,26 @@ def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibratio
     counts = np.bincount(s.ap, minlength=len(config.aps))
     fits = tuple(
         _fit(ap.name, ap.mac, s, s.ap == j, "per-AP", prior)
-        if counts[j] >= MIN_SAMPLES_PER_AP else
-        dataclasses.replace(pooled, mac=ap.mac, name=ap.name, n=int(counts[j]),
-                            source="global (too few samples)")
+        if counts[j] >= MIN_SAMPLES_PER_AP
+        else dataclasses.replace(
+            pooled, mac=ap.mac, name=ap.name, n=int(counts[j]), source="global (too few samples)"
+        )
         for j, ap in enumerate(config.aps)
     )
-    return Calibration(aps=fits, pooled=pooled,
-                       recordings=tuple(rec.path for rec in recordings),
-                       offset_sd_db=_offset_spread(s, fits, len(recordings)))
+    return Calibration(
+        aps=fits,
+        pooled=pooled,
+        recordings=tuple(rec.path for rec in recordings),
+        offset_sd_db=_offset_spread(s, fits, len(recordings)),
+    )
 
 
 def _offset_spread(s: _Samples, fits: Sequence[ApFit], count: int) -> float | None:
     """Standard deviation (dB) of the recordings' common RSSI offsets beyond what shadowing
     explains; None with fewer than two recordings that heard anything."""
-    pl0, slope, sigma = (np.array([getattr(f, k) for f in fits]) for k in (
-        "pl0", "exponent", "sigma"))
+    pl0, slope, sigma = (
+        np.array([getattr(f, k) for f in fits]) for k in ("pl0", "exponent", "sigma")
+    )
     residual = pl0[s.ap] + slope[s.ap] * s.x - s.loss  # RSSI above the fit, dB
     w = s.weight / np.square(sigma[s.ap])
     sw = np.bincount(s.rec, w, minlength=count)
@@ -199,8 +220,12 @@ def _format(value: float) -> str:
     return f"{value:.3f}".rstrip("0").rstrip(".")
 
 
-def write_calibrated_config(source: str | Path, calibration: Calibration, target: str | Path,
-                            radio_map_file: str | None = None) -> None:
+def write_calibrated_config(
+    source: str | Path,
+    calibration: Calibration,
+    target: str | Path,
+    radio_map_file: str | None = None,
+) -> None:
     """Copy ``source`` (comments, order, unknown elements and all) with each ``<AP>``'s
     ``<PathLoss>`` replaced by its fit, the pooled fit as the site's own ``<PathLoss>``, the
     measured offset spread on ``<Receiver>`` and ``<RadioMap file=...>`` naming
@@ -236,8 +261,13 @@ def write_calibrated_config(source: str | Path, calibration: Calibration, target
 def _put_pathloss(node: etree._Element, fit: ApFit) -> None:
     """``node``'s (an ``<AP>``'s or the root's) ``<PathLoss>`` set to ``fit``, in place of an
     old one so the file keeps its layout."""
-    attrs = {"model": "log-distance", "exponent": _format(fit.exponent), "d0": _format(D0_M),
-             "pl0": _format(fit.pl0), "sigma": _format(fit.sigma)}
+    attrs = {
+        "model": "log-distance",
+        "exponent": _format(fit.exponent),
+        "d0": _format(D0_M),
+        "pl0": _format(fit.pl0),
+        "sigma": _format(fit.sigma),
+    }
     previous = node.findall("PathLoss")
     for extra in previous[1:]:
         node.remove(extra)
@@ -293,6 +323,8 @@ def format_fits(calibration: Calibration) -> str:
         f"{MIN_SAMPLES_PER_AP} times get the global fit"
     )
     if calibration.offset_sd_db is not None:
-        lines.append(f"receiver offset between recordings: {calibration.offset_sd_db:.1f} dB sd "
-                     "(beyond shadowing)")
+        lines.append(
+            f"receiver offset between recordings: {calibration.offset_sd_db:.1f} dB sd "
+            "(beyond shadowing)"
+        )
     return "\n".join(lines)

@@ -60,8 +60,10 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
         path = Path(raw)
         if path.is_dir():
             inside = sorted(
-                p for p in path.iterdir()
-                if p.suffix in RECORDING_SUFFIXES and not p.name.endswith(TRUTH_SUFFIX)
+                p
+                for p in path.iterdir()
+                if p.suffix in RECORDING_SUFFIXES
+                and not p.name.endswith(TRUTH_SUFFIX)
                 and truth_path(p).is_file()
             )
             if not inside:

@@ -53,8 +53,15 @@ class Engine:
     ``FIX_DEFAULT_METHOD`` + "kalman". ``label`` (and each ``Estimate.method``) says what runs.
     """
 
-    def __init__(self, site: SiteConfig, model: str | None = None, method: str | None = None,
-                 filter: str | None = None, dim: int = 2, **filter_params) -> None:
+    def __init__(
+        self,
+        site: SiteConfig,
+        model: str | None = None,
+        method: str | None = None,
+        filter: str | None = None,
+        dim: int = 2,
+        **filter_params,
+    ) -> None:
         from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FIX_DEFAULT_METHOD
 
         self.site = site
@@ -80,16 +87,22 @@ class Engine:
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
         self.trilaterator = Trilaterator(self.anchors, dim)
         self.filter = self._make_filter(filter_params)
-        self.label = (self.method if self.filter_name == "raw" else self.filter_name
-                      if self.method == GRID_METHOD else f"{self.method}+{self.filter_name}")
+        self.label = (
+            self.method
+            if self.filter_name == "raw"
+            else self.filter_name
+            if self.method == GRID_METHOD
+            else f"{self.method}+{self.filter_name}"
+        )
 
     def _make_filter(self, params: dict):
         cls = filter_class(self.filter_name)  # imports filterpy only for the Kalman filters
         if self.filter_name == "ekf-rssi":
             return cls(self.anchors, init_method=self.method, **params)
         if self.filter_name in RSSI_FILTERS:  # with what calibration learnt, if the site has it
-            params.setdefault("offset_sd_db",
-                              offset_prior_sd(self.site.rx_offset_sd_db, self.model))
+            params.setdefault(
+                "offset_sd_db", offset_prior_sd(self.site.rx_offset_sd_db, self.model)
+            )
             if "radio_map" not in params:
                 params["radio_map"] = site_map(self.site, self.model)
             return cls(self.link, self.anchors, **params)
@@ -122,8 +135,9 @@ class Engine:
         if self.filter is None:
             z = res.positions[0, 2] if self.dim == 3 else np.nan
             return self._estimate(t, res.positions[0, :2], z, res.cov[0, :2, :2], heard, why)
-        pos, cov = self.filter.update(t, res.positions[0] if ok else None,
-                                      res.cov[0] if ok else None)
+        pos, cov = self.filter.update(
+            t, res.positions[0] if ok else None, res.cov[0] if ok else None
+        )
         if ok:
             reason = self.filter.status
         else:
@@ -134,5 +148,15 @@ class Engine:
         x, y = float(pos[0]), float(pos[1])
         fix = math.isfinite(x) and math.isfinite(y)
         zone = zone_of(self.site, x, y) if fix else None
-        return Estimate(t, fix, x, y, float(z), np.asarray(cov, dtype=float), self.label,
-                        heard, zone.name if zone else None, reason)
+        return Estimate(
+            t,
+            fix,
+            x,
+            y,
+            float(z),
+            np.asarray(cov, dtype=float),
+            self.label,
+            heard,
+            zone.name if zone else None,
+            reason,
+        )

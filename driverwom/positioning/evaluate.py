@@ -82,7 +82,8 @@ ROBUST_BASELINE = Combination(BASELINE_MODEL, FIX_DEFAULT_METHOD, "raw")
 # appendix D's four: both models x the report's two methods, Kalman-filtered
 REPORT_COMBINATIONS = tuple(
     Combination(model, method, "kalman")
-    for model in ("log-distance", "itu") for method in ("coordinate-free", "linear")
+    for model in ("log-distance", "itu")
+    for method in ("coordinate-free", "linear")
 )
 
 
@@ -110,15 +111,29 @@ class Row:
     @classmethod
     def of(cls, combination: Combination, errors: np.ndarray, out_of_reach: int = 0) -> Row:
         scored = errors[np.isfinite(errors)]
-        stats = (np.mean(scored), np.median(scored), np.percentile(scored, 90)) if len(
-            scored) else (np.nan, np.nan, np.nan)
-        return cls(combination, len(errors), int(len(errors) - len(scored)),
-                   *(float(s) for s in stats), out_of_reach)
+        stats = (
+            (np.mean(scored), np.median(scored), np.percentile(scored, 90))
+            if len(scored)
+            else (np.nan, np.nan, np.nan)
+        )
+        return cls(
+            combination,
+            len(errors),
+            int(len(errors) - len(scored)),
+            *(float(s) for s in stats),
+            out_of_reach,
+        )
 
     def to_json(self) -> dict:
         c = self.combination
-        row: dict = {"model": c.model, "method": c.method, "filter": c.filter, "n": self.n,
-                     "failed": self.failed, "out_of_reach": self.out_of_reach}
+        row: dict = {
+            "model": c.model,
+            "method": c.method,
+            "filter": c.filter,
+            "n": self.n,
+            "failed": self.failed,
+            "out_of_reach": self.out_of_reach,
+        }
         for key in ("mean_m", "median_m", "p90_m"):
             value = getattr(self, key)
             row[key] = round(value, 4) if np.isfinite(value) else None
@@ -160,9 +175,13 @@ class Evaluation:
         return {
             "aggregate": [row.to_json() for row in self.aggregate()],
             "recordings": [
-                {"path": r.recording.path, "scans": len(r.recording),
-                 "static": r.recording.static, "calibrated_on": list(r.calibrated_on),
-                 "rows": [row.to_json() for row in r.rows()]}
+                {
+                    "path": r.recording.path,
+                    "scans": len(r.recording),
+                    "static": r.recording.static,
+                    "calibrated_on": list(r.calibrated_on),
+                    "rows": [row.to_json() for row in r.rows()],
+                }
                 for r in self.results
             ],
         }
@@ -181,11 +200,12 @@ def combinations() -> list[Combination]:
     only in these first three rows: repeating the table for it would double the cost."""
     table = [
         Combination(model, method, filt)
-        for model in ("itu", "log-distance") for method in trilateration.METHODS
-        if method != BASELINE_METHOD for filt in FILTERS
+        for model in ("itu", "log-distance")
+        for method in trilateration.METHODS
+        if method != BASELINE_METHOD
+        for filt in FILTERS
         if filt in ("raw", *FIX_FILTERS)
-        or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD
-            and model == "log-distance")
+        or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD and model == "log-distance")
     ]
     return [BASELINE, DEFAULT, ROBUST_BASELINE, *table]
 
@@ -194,13 +214,21 @@ def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.linalg.norm(positions[:, :2] - truth[:, :2], axis=1)
 
 
-def _filtered(filt: str, rec: Recording, fixes: trilateration.BatchResult, anchors: np.ndarray,
-              d: np.ndarray, sigma: np.ndarray, method: str) -> np.ndarray:
+def _filtered(
+    filt: str,
+    rec: Recording,
+    fixes: trilateration.BatchResult,
+    anchors: np.ndarray,
+    d: np.ndarray,
+    sigma: np.ndarray,
+    method: str,
+) -> np.ndarray:
     """A raw or distance-fed row; the fix-fed rows go through ``_fix_filtered``."""
     if filt == "raw":
         return fixes.positions[:, :2]
-    positions, _ = kalman.filter_batch(filt, rec.timestamps, anchors=anchors, d=d,
-                                       sigma=sigma, init_method=method)
+    positions, _ = kalman.filter_batch(
+        filt, rec.timestamps, anchors=anchors, d=d, sigma=sigma, init_method=method
+    )
     return positions
 
 
@@ -209,14 +237,20 @@ def _fix_filtered(rec: Recording, fixes: Sequence[trilateration.BatchResult]) ->
     Kalman filter alone) stepped through the scans together: one numpy step for all rows
     instead of one filterpy step each, which was half of the evaluation."""
     positions, _ = kalman.kalman_lockstep(
-        rec.timestamps, np.stack([f.positions[:, :2] for f in fixes]),
-        np.stack([f.cov[:, :2, :2] for f in fixes]))
+        rec.timestamps,
+        np.stack([f.positions[:, :2] for f in fixes]),
+        np.stack([f.cov[:, :2, :2] for f in fixes]),
+    )
     return positions
 
 
-def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Combination],
-                       offset_sd_db: float | None = None,
-                       map_recordings: Sequence[Recording] = ()) -> list[Track]:
+def evaluate_recording(
+    rec: Recording,
+    config: SiteConfig,
+    wanted: Sequence[Combination],
+    offset_sd_db: float | None = None,
+    map_recordings: Sequence[Recording] = (),
+) -> list[Track]:
     """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP and global
     parameters (no baseline track without a global fit), ``offset_sd_db`` the receiver offset
     spread calibration measured (for the grid on the models it fitted), ``map_recordings`` the
@@ -243,12 +277,23 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
         for c in combos:
             if c.method != GRID_METHOD:
                 continue
-            positions, _ = grid.grid_batch(link, anchors, rec.timestamps, rec.rssi, rec.freq,
-                                           radio_map=radio_map,
-                                           offset_sd_db=grid.offset_prior_sd(offset_sd_db, model))
-            tracks.append(Track(combination=c, positions=positions,
-                                errors=horizontal_errors(positions, rec.truth),
-                                raw_positions=np.full_like(positions, np.nan)))
+            positions, _ = grid.grid_batch(
+                link,
+                anchors,
+                rec.timestamps,
+                rec.rssi,
+                rec.freq,
+                radio_map=radio_map,
+                offset_sd_db=grid.offset_prior_sd(offset_sd_db, model),
+            )
+            tracks.append(
+                Track(
+                    combination=c,
+                    positions=positions,
+                    errors=horizontal_errors(positions, rec.truth),
+                    raw_positions=np.full_like(positions, np.nan),
+                )
+            )
         combos = [c for c in combos if c.method != GRID_METHOD]
         if not combos:
             continue
@@ -259,19 +304,26 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
                 fixes[c.method] = solver.solve(c.method, d, sigma)
             batch = fixes[c.method]
             if c.filter in FIX_FILTERS:
-                track = Track(combination=c, positions=np.empty((0, 2)), errors=np.empty(0),
-                              raw_positions=batch.positions[:, :2])
+                track = Track(
+                    combination=c,
+                    positions=np.empty((0, 2)),
+                    errors=np.empty(0),
+                    raw_positions=batch.positions[:, :2],
+                )
                 fix_fed.append((track, batch))
                 tracks.append(track)
                 continue
             positions = _filtered(c.filter, rec, batch, anchors, d, sigma, c.method)
             reach = sum(r == trilateration.OUT_OF_REACH for r in batch.reasons)
-            tracks.append(Track(
-                combination=c, positions=positions,
-                errors=horizontal_errors(positions, rec.truth),
-                raw_positions=batch.positions[:, :2],
-                out_of_reach=reach if c.filter == "raw" else 0,
-            ))
+            tracks.append(
+                Track(
+                    combination=c,
+                    positions=positions,
+                    errors=horizontal_errors(positions, rec.truth),
+                    raw_positions=batch.positions[:, :2],
+                    out_of_reach=reach if c.filter == "raw" else 0,
+                )
+            )
     if fix_fed:
         filtered = _fix_filtered(rec, [batch for _, batch in fix_fed])
         for (track, _), positions in zip(fix_fed, filtered, strict=True):
@@ -280,8 +332,9 @@ def evaluate_recording(rec: Recording, config: SiteConfig, wanted: Sequence[Comb
     return tracks
 
 
-def calibration_plan(recordings: Sequence[Recording], calibrate_on: Sequence[Recording],
-                     cv: str) -> list[tuple[Recording, list[Recording]]]:
+def calibration_plan(
+    recordings: Sequence[Recording], calibrate_on: Sequence[Recording], cv: str
+) -> list[tuple[Recording, list[Recording]]]:
     """(recording to score, recordings to calibrate on) pairs; never the scored one itself."""
     if calibrate_on:
         held = {str(Path(r.path).resolve()) for r in calibrate_on}
@@ -320,10 +373,15 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def evaluate(config: SiteConfig, recordings: Sequence[Recording],
-             calibrate_on: Sequence[Recording] = (), cv: str = "auto",
-             wanted: Sequence[Combination] | None = None,
-             progress: Callable[[int], None] | None = None, jobs: int = 1) -> Evaluation:
+def evaluate(
+    config: SiteConfig,
+    recordings: Sequence[Recording],
+    calibrate_on: Sequence[Recording] = (),
+    cv: str = "auto",
+    wanted: Sequence[Combination] | None = None,
+    progress: Callable[[int], None] | None = None,
+    jobs: int = 1,
+) -> Evaluation:
     """Score ``wanted`` (default: every combination) on ``recordings``; ``progress(k)`` is
     called after each recording's k combinations.
 
@@ -331,20 +389,28 @@ def evaluate(config: SiteConfig, recordings: Sequence[Recording],
     ``jobs`` > 1 the recordings are scored in that many worker processes (results identical,
     in the same order)."""
     with one_blas_thread():
-        return _evaluate(config, recordings, calibrate_on, cv, list(wanted or combinations()),
-                         progress, jobs)
+        return _evaluate(
+            config, recordings, calibrate_on, cv, list(wanted or combinations()), progress, jobs
+        )
 
 
-def _evaluate(config: SiteConfig, recordings: Sequence[Recording],
-              calibrate_on: Sequence[Recording], cv: str, wanted: list[Combination],
-              progress: Callable[[int], None] | None, jobs: int) -> Evaluation:
+def _evaluate(
+    config: SiteConfig,
+    recordings: Sequence[Recording],
+    calibrate_on: Sequence[Recording],
+    cv: str,
+    wanted: list[Combination],
+    progress: Callable[[int], None] | None,
+    jobs: int,
+) -> Evaluation:
     plan = calibration_plan(recordings, calibrate_on, cv)
     # a calibration several recordings share (--calibrate-on, k-fold) is fitted once here;
     # each leave-one-out fold's own one in the worker that scores it, in parallel
     trains = {_key(train): train for _, train in plan}
     uses = Counter(_key(train) for _, train in plan)
-    shared = {key: calibrate(config, train) for key, train in trains.items()
-              if key and uses[key] > 1}
+    shared = {
+        key: calibrate(config, train) for key, train in trains.items() if key and uses[key] > 1
+    }
     tasks = [(rec, config, train, shared.get(_key(train)), wanted) for rec, train in plan]
 
     def done(tracks: list[Track]) -> list[Track]:
@@ -354,24 +420,34 @@ def _evaluate(config: SiteConfig, recordings: Sequence[Recording],
 
     if jobs > 1 and len(tasks) > 1:
         longest_first = sorted(range(len(tasks)), key=lambda i: -len(tasks[i][0]))
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
-                                 initializer=one_blas_thread) as pool:
+        with ProcessPoolExecutor(
+            max_workers=min(jobs, len(tasks)), initializer=one_blas_thread
+        ) as pool:
             futures = {i: pool.submit(_score, *tasks[i]) for i in longest_first}
             for future in as_completed(futures.values()):
                 done(future.result())
             all_tracks = [futures[i].result() for i in range(len(tasks))]
     else:
         all_tracks = [done(_score(*task)) for task in tasks]
-    return Evaluation([RecordingResult(rec, _key(train), tracks)
-                       for (rec, _, train, *_), tracks in zip(tasks, all_tracks, strict=True)])
+    return Evaluation(
+        [
+            RecordingResult(rec, _key(train), tracks)
+            for (rec, _, train, *_), tracks in zip(tasks, all_tracks, strict=True)
+        ]
+    )
 
 
 def _key(train: Sequence[Recording]) -> tuple[str, ...]:
     return tuple(r.path for r in train)
 
 
-def _score(rec: Recording, config: SiteConfig, train: Sequence[Recording],
-           calibration: Calibration | None, wanted: Sequence[Combination]) -> list[Track]:
+def _score(
+    rec: Recording,
+    config: SiteConfig,
+    train: Sequence[Recording],
+    calibration: Calibration | None,
+    wanted: Sequence[Combination],
+) -> list[Track]:
     """``rec``'s tracks with the parameters calibrated on ``train`` (``calibration`` if it was
     fitted already; none: the config's own)."""
     measured = config.rx_offset_sd_db  # a config written by calibrate
@@ -390,8 +466,10 @@ def _cell(value: float) -> str:
 def format_table(rows: Sequence[Row], title: str) -> str:
     """Appendix D's numbers as one table: fixes computed / out of reach out of N, then the
     errors. ``*`` marks the default combination, ``b`` the baseline."""
-    header = (f"  {'model':<22} {'method':<18} {'filter':<10} {'fixes':>11} {'reach':>6} "
-              f"{'mean m':>8} {'median m':>8} {'p90 m':>8}")
+    header = (
+        f"  {'model':<22} {'method':<18} {'filter':<10} {'fixes':>11} {'reach':>6} "
+        f"{'mean m':>8} {'median m':>8} {'p90 m':>8}"
+    )
     lines = [title, header]
     for row in rows:
         c = row.combination
@@ -411,12 +489,16 @@ def summary(rows: Sequence[Row]) -> str:
     default, base = by.get(DEFAULT), by.get(BASELINE)
     if default is None:
         return f"default {DEFAULT.label}: not evaluated"
-    text = (f"default {DEFAULT.label}: mean {default.mean_m:.2f} m, median "
-            f"{default.median_m:.2f} m, p90 {default.p90_m:.2f} m")
+    text = (
+        f"default {DEFAULT.label}: mean {default.mean_m:.2f} m, median "
+        f"{default.median_m:.2f} m, p90 {default.p90_m:.2f} m"
+    )
     if base is None:
         return text + " (no baseline: it needs calibration data, --calibrate-on or --cv)"
-    return (text + f" | baseline: mean {base.mean_m:.2f} m, median {base.median_m:.2f} m, "
-            f"p90 {base.p90_m:.2f} m")
+    return (
+        text + f" | baseline: mean {base.mean_m:.2f} m, median {base.median_m:.2f} m, "
+        f"p90 {base.p90_m:.2f} m"
+    )
 
 
 def with_default_first(rows: Sequence[Row]) -> list[Row]:

@@ -42,4 +42,5 @@ def check_pair(method: str, filter_name: str) -> None:
         raise ValueError(
             f"method {method!r} and filter {filter_name!r} do not go together: the "
             f"{GRID_METHOD!r} method is the {'/'.join(RSSI_FILTERS)} filter's own and needs "
-            "no trilateration; the other filters need a trilateration method")
+            "no trilateration; the other filters need a trilateration method"
+        )

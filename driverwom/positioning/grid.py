@@ -137,8 +137,9 @@ def normal_cdf(z: np.ndarray) -> np.ndarray:
 class Grid:
     """Cell centres over the APs' box plus margin, at ``cell_m`` or coarser (``max_cells``)."""
 
-    def __init__(self, anchors: np.ndarray, cell_m: float = CELL_M,
-                 max_cells: int = MAX_CELLS) -> None:
+    def __init__(
+        self, anchors: np.ndarray, cell_m: float = CELL_M, max_cells: int = MAX_CELLS
+    ) -> None:
         xy = np.asarray(anchors, dtype=float)[:, :2]
         low, high = xy.min(axis=0), xy.max(axis=0)
         margin = max(MARGIN_M, MARGIN_FRACTION * float(np.linalg.norm(high - low)))
@@ -182,11 +183,20 @@ class GridFilter:
     (NaN = unheard), returns the posterior mean (2,) and covariance (2, 2), NaN while the
     posterior is not concentrated enough to call it a fix."""
 
-    def __init__(self, link: LinkBudget, anchors, speed_ms: float = SPEED_MS,
-                 cell_m: float = CELL_M, max_cells: int = MAX_CELLS,
-                 use_silence: bool = USE_SILENCE, nu: float = STUDENT_NU,
-                 p_miss: float = P_MISS, offset_sd_db: float = OFFSET_PRIOR_SD_DB,
-                 sensitivity_dbm: float = math.inf, radio_map: RadioMap | None = None) -> None:
+    def __init__(
+        self,
+        link: LinkBudget,
+        anchors,
+        speed_ms: float = SPEED_MS,
+        cell_m: float = CELL_M,
+        max_cells: int = MAX_CELLS,
+        use_silence: bool = USE_SILENCE,
+        nu: float = STUDENT_NU,
+        p_miss: float = P_MISS,
+        offset_sd_db: float = OFFSET_PRIOR_SD_DB,
+        sensitivity_dbm: float = math.inf,
+        radio_map: RadioMap | None = None,
+    ) -> None:
         if speed_ms <= 0 or nu <= 0 or not 0 <= p_miss < 1 or offset_sd_db < 0:
             raise ValueError("speed_ms and nu must be > 0, p_miss in [0, 1), offset_sd_db >= 0")
         self.link = link
@@ -255,16 +265,21 @@ class GridFilter:
                 if len(self._blur) >= MAX_CACHED_BLURS:
                     self._blur.clear()
                 sd = key * g.cell_m / 100.0
-                self._blur[key] = (_blur_matrix(g.y, sd).T, _blur_matrix(g.x, sd),
-                                   math.ceil(KERNEL_SDS * sd / g.cell_m))
+                self._blur[key] = (
+                    _blur_matrix(g.y, sd).T,
+                    _blur_matrix(g.x, sd),
+                    math.ceil(KERNEL_SDS * sd / g.cell_m),
+                )
             by, bx, reach = self._blur[key]
             p = self.posterior.reshape(g.shape)
             # only the box holding mass is blurred, into that box grown by the kernel's reach
             # (everything else is exactly 0, see PRUNE)
             (r0, r1), (c0, c1) = self._mass_box()
             src = (slice(r0, r1 + 1), slice(c0, c1 + 1))
-            dst = (slice(max(r0 - reach, 0), r1 + 1 + reach),
-                   slice(max(c0 - reach, 0), c1 + 1 + reach))
+            dst = (
+                slice(max(r0 - reach, 0), r1 + 1 + reach),
+                slice(max(c0 - reach, 0), c1 + 1 + reach),
+            )
             by, bx = by[dst[0], src[0]], bx[src[1], dst[1]]
             out = np.zeros(g.shape)
             if self.offset_var0 > 0:
@@ -275,14 +290,18 @@ class GridFilter:
                 # stacked one (numpy loops a stacked matmul in Python-sized pieces)
                 rs, cd = pb.shape[0], bx.shape[1]
                 right = np.vstack([pb, pb * b, pb * (v + b * b)]) @ bx  # (3 rs, cd)
-                moved = (by @ right.reshape(3, rs, cd).transpose(1, 0, 2).reshape(rs, 3 * cd)
-                         ).reshape(-1, 3, cd).transpose(1, 0, 2)
+                moved = (
+                    (by @ right.reshape(3, rs, cd).transpose(1, 0, 2).reshape(rs, 3 * cd))
+                    .reshape(-1, 3, cd)
+                    .transpose(1, 0, 2)
+                )
                 out[dst] = moved[0]
                 inv = 1.0 / np.maximum(moved[0], 1e-300)  # no mass reached: b = v = 0
                 b = moved[1] * inv
                 self.cell_offset.reshape(g.shape)[dst] = b
                 self.cell_offset_var.reshape(g.shape)[dst] = np.maximum(
-                    moved[2] * inv - b * b, MIN_OFFSET_VAR)
+                    moved[2] * inv - b * b, MIN_OFFSET_VAR
+                )
             else:
                 out[dst] = by @ p[src] @ bx
             self.posterior = out.ravel()
@@ -298,8 +317,10 @@ class GridFilter:
         nx = self.grid.shape[1]
         if self._alive is not None and len(self._alive):
             cols = self._alive % nx
-            return ((int(self._alive[0]) // nx, int(self._alive[-1]) // nx),
-                    (int(cols.min()), int(cols.max())))
+            return (
+                (int(self._alive[0]) // nx, int(self._alive[-1]) // nx),
+                (int(cols.min()), int(cols.max())),
+            )
         p = self.posterior.reshape(self.grid.shape)
         rows, cols = np.flatnonzero(p.any(axis=1)), np.flatnonzero(p.any(axis=0))
         return (int(rows[0]), int(rows[-1])), (int(cols[0]), int(cols[-1]))
@@ -313,8 +334,11 @@ class GridFilter:
         cached = self._by_channels.get(key)
         if cached is None:
             n = len(self.sigma)
-            intercept, slope = self.link.coefficients(self.link.frequencies_mhz(
-                None if freq_hz is None else np.asarray(freq_hz, dtype=float)[None], (1, n)))
+            intercept, slope = self.link.coefficients(
+                self.link.frequencies_mhz(
+                    None if freq_hz is None else np.asarray(freq_hz, dtype=float)[None], (1, n)
+                )
+            )
             if len(self._by_channels) >= MAX_CACHED_CHANNEL_SETS:
                 self._by_channels.clear()
                 self._by_slope.clear()
@@ -328,8 +352,9 @@ class GridFilter:
             self._by_channels[key] = cached
         return cached
 
-    def log_likelihood(self, rssi: np.ndarray, freq_hz=None, cells: np.ndarray | None = None
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def log_likelihood(
+        self, rssi: np.ndarray, freq_hz=None, cells: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Log-likelihood of one scan at ``cells`` (indices; None = all), and the offset's
         posterior mean and variance given each of them (profiled against its prior)."""
         const, slope_log_d = self._constants(freq_hz)  # mu_j = const_j - slope_j log10 d
@@ -411,8 +436,9 @@ class GridFilter:
         # cancelling in float64; plus each cell's own extent
         extent = self.grid.cell_m**2 / 12.0
         cxy = mxy - mx * my
-        return np.array([mx, my]), np.array([[mxx - mx * mx + extent, cxy],
-                                             [cxy, myy - my * my + extent]])
+        return np.array([mx, my]), np.array(
+            [[mxx - mx * mx + extent, cxy], [cxy, myy - my * my + extent]]
+        )
 
     def output(self) -> tuple[np.ndarray, np.ndarray]:
         mean, cov = self.moments()
@@ -424,8 +450,9 @@ class GridFilter:
         return mean, cov
 
 
-def grid_batch(link: LinkBudget, anchors, times, rssi, freq_hz=None,
-               **params) -> tuple[np.ndarray, np.ndarray]:
+def grid_batch(
+    link: LinkBudget, anchors, times, rssi, freq_hz=None, **params
+) -> tuple[np.ndarray, np.ndarray]:
     """Run a ``GridFilter`` over one recording: times (m,), rssi (m, n) dBm (NaN = unheard),
     freq_hz (m, n) or None -> positions (m, 2) and covariances (m, 2, 2), NaN where no fix."""
     f = GridFilter(link, anchors, **params)
@@ -433,6 +460,7 @@ def grid_batch(link: LinkBudget, anchors, times, rssi, freq_hz=None,
     m = len(rssi)
     out_pos, out_cov = np.full((m, 2), np.nan), np.full((m, 2, 2), np.nan)
     for i in range(m):
-        out_pos[i], out_cov[i] = f.update(float(times[i]), rssi[i],
-                                          None if freq_hz is None else freq_hz[i])
+        out_pos[i], out_cov[i] = f.update(
+            float(times[i]), rssi[i], None if freq_hz is None else freq_hz[i]
+        )
     return out_pos, out_cov

@@ -35,8 +35,9 @@ POS = slice(0, 4, 2)  # x, y in the state [x, vx, y, vy]
 @lru_cache(maxsize=256)  # scans come at a few fixed intervals: build each matrix once
 def transition(dt: float) -> np.ndarray:
     """Eq. 3.11's state matrix for one step of dt seconds."""
-    F = np.array([[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
-                  [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]])
+    F = np.array(
+        [[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]]
+    )
     F.setflags(write=False)  # shared through the cache
     return F
 
@@ -58,8 +59,15 @@ def process_noise(dt: float, q_accel: float) -> np.ndarray:
 class _CVBase:
     """Time keeping, prediction, re-initialisation and counters shared by both filters."""
 
-    def __init__(self, kf, q_accel: float, gate_sigma: float, max_gap_s: float,
-                 max_rejects: int, v0_ms: float) -> None:
+    def __init__(
+        self,
+        kf,
+        q_accel: float,
+        gate_sigma: float,
+        max_gap_s: float,
+        max_rejects: int,
+        v0_ms: float,
+    ) -> None:
         if q_accel <= 0 or gate_sigma <= 0 or max_gap_s <= 0:
             raise ValueError("q_accel, gate_sigma and max_gap_s must be > 0")
         self.kf = kf
@@ -126,11 +134,19 @@ class ConstantVelocityKF(_CVBase):
     """Eq. 3.11 on trilaterated fixes; ``update`` returns the filtered position and its
     covariance (NaN until the first fix)."""
 
-    def __init__(self, q_accel: float = 0.5, r_m: float = 3.0, gate_sigma: float = 4.0,
-                 max_gap_s: float = 10.0, max_rejects: int = 5, r_floor_m: float = 0.5,
-                 v0_ms: float = 1.0) -> None:
-        super().__init__(KalmanFilter(dim_x=4, dim_z=2), q_accel, gate_sigma, max_gap_s,
-                         max_rejects, v0_ms)
+    def __init__(
+        self,
+        q_accel: float = 0.5,
+        r_m: float = 3.0,
+        gate_sigma: float = 4.0,
+        max_gap_s: float = 10.0,
+        max_rejects: int = 5,
+        r_floor_m: float = 0.5,
+        v0_ms: float = 1.0,
+    ) -> None:
+        super().__init__(
+            KalmanFilter(dim_x=4, dim_z=2), q_accel, gate_sigma, max_gap_s, max_rejects, v0_ms
+        )
         self.kf.H = H_POS
         self.kf.inv = inverse_2x2  # filterpy's hook for S^-1: LAPACK was a third of an update
         self.r_m, self.r_floor_m = r_m, r_floor_m
@@ -159,8 +175,9 @@ class ConstantVelocityKF(_CVBase):
             self._start(t, z, R)
             return self.output()
         self._predict(t)
-        accepted = gate_distance2(self.kf.P[POS, POS] + R,
-                                  z - self.kf.x[POS, 0]) <= self.gate_sigma**2
+        accepted = (
+            gate_distance2(self.kf.P[POS, POS] + R, z - self.kf.x[POS, 0]) <= self.gate_sigma**2
+        )
         if self._gated(accepted):
             self._start(t, z, R)
         elif accepted:
@@ -191,11 +208,25 @@ class RssiEKF(_CVBase):
     """Extended Kalman filter on the constant-velocity state whose measurements are the heard
     APs' log-distances; each AP is gated on its own normalised innovation."""
 
-    def __init__(self, anchors, q_accel: float = 0.5, gate_sigma: float = 3.0,
-                 max_gap_s: float = 10.0, max_rejects: int = 5, v0_ms: float = 1.0,
-                 init_method: str = "ml-rssi", r_scale: float = 1.0) -> None:
-        super().__init__(ExtendedKalmanFilter(dim_x=4, dim_z=1), q_accel, gate_sigma, max_gap_s,
-                         max_rejects, v0_ms)
+    def __init__(
+        self,
+        anchors,
+        q_accel: float = 0.5,
+        gate_sigma: float = 3.0,
+        max_gap_s: float = 10.0,
+        max_rejects: int = 5,
+        v0_ms: float = 1.0,
+        init_method: str = "ml-rssi",
+        r_scale: float = 1.0,
+    ) -> None:
+        super().__init__(
+            ExtendedKalmanFilter(dim_x=4, dim_z=1),
+            q_accel,
+            gate_sigma,
+            max_gap_s,
+            max_rejects,
+            v0_ms,
+        )
         self.anchors = np.asarray(anchors, dtype=float)[:, :2]
         self.init_method = init_method
         self.r_scale = r_scale
@@ -246,8 +277,9 @@ class RssiEKF(_CVBase):
         if keep.any():
             # filterpy evaluates h and its Jacobian at the predicted state, which is where
             # the gate just did: hand it those values rather than computing them twice
-            self.kf.update(z[keep, None], lambda _x: H[keep], lambda _x: hx[keep, None],
-                           R=np.diag(r[keep]))
+            self.kf.update(
+                z[keep, None], lambda _x: H[keep], lambda _x: hx[keep, None], R=np.diag(r[keep])
+            )
         return self.output()
 
 
@@ -275,19 +307,26 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
     times = np.asarray(times, dtype=float)
     z = np.asarray(positions, dtype=float)
     c = None if cov is None else np.asarray(cov, dtype=float)
-    if (times.ndim != 1 or z.ndim != 3 or z.shape[1] != len(times) or z.shape[2] < 2
-            or (c is not None and (c.ndim != 4 or c.shape[:2] != z.shape[:2]))):
+    if (
+        times.ndim != 1
+        or z.ndim != 3
+        or z.shape[1] != len(times)
+        or z.shape[2] < 2
+        or (c is not None and (c.ndim != 4 or c.shape[:2] != z.shape[:2]))
+    ):
         raise ValueError(
             f"kalman_lockstep: times {times.shape}, positions {z.shape}, cov "
-            f"{None if c is None else c.shape}: expected (m,), (B, m, 2), (B, m, 2, 2)")
+            f"{None if c is None else c.shape}: expected (m,), (B, m, 2), (B, m, 2, 2)"
+        )
     z = z[:, :, :2]
     B, m = z.shape[:2]
     out_pos = np.full((B, m, 2), np.nan)
     out_cov = np.full((B, m, 2, 2), np.nan)
     if not np.all(np.diff(times) > 0):
         for k in range(B):
-            out_pos[k], out_cov[k] = filter_batch("kalman", times, z[k],
-                                                  None if c is None else c[k], **params)
+            out_pos[k], out_cov[k] = filter_batch(
+                "kalman", times, z[k], None if c is None else c[k], **params
+            )
         return out_pos, out_cov
     fresh = np.all(np.isfinite(z), axis=2)
     if c is None:
@@ -331,8 +370,11 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
             K = P[:, :, POS] @ inverse_2x2(S)  # P H^T picks P's x and y columns
             I_KH = identity - K @ H_POS
             np.copyto(x, x + (K @ innovation[:, :, None])[:, :, 0], where=accepted[:, None])
-            np.copyto(P, I_KH @ P @ I_KH.swapaxes(1, 2) + K @ Ri @ K.swapaxes(1, 2),
-                      where=accepted[:, None, None])
+            np.copyto(
+                P,
+                I_KH @ P @ I_KH.swapaxes(1, 2) + K @ Ri @ K.swapaxes(1, 2),
+                where=accepted[:, None, None],
+            )
             if np.count_nonzero(start):  # a cheaper test than start.any()
                 x[start] = 0.0
                 x[start, POS] = zi[start]
@@ -351,8 +393,9 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
 KINDS = ("raw", "kalman", "ekf-rssi")  # what filter_batch runs (the registry: filters.py)
 
 
-def filter_batch(kind: str, times, positions=None, cov=None, *, anchors=None, d=None,
-                 sigma=None, **params) -> tuple[np.ndarray, np.ndarray]:
+def filter_batch(
+    kind: str, times, positions=None, cov=None, *, anchors=None, d=None, sigma=None, **params
+) -> tuple[np.ndarray, np.ndarray]:
     """Filter one recording: ``times`` (m,), and for "raw"/"kalman" the fixes ``positions``
     (m, 2) with NaN where none and optional ``cov`` (m, 2, 2); for "ekf-rssi" ``anchors``
     (n, 3), distances ``d`` (m, n) and ``sigma`` (m, n). Returns positions (m, 2) and
@@ -384,4 +427,3 @@ def filter_batch(kind: str, times, positions=None, cov=None, *, anchors=None, d=
     for i in range(m):
         out_pos[i], out_cov[i] = ekf.update(float(times[i]), d[i], sigma[i])
     return out_pos, out_cov
-

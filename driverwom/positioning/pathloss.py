@@ -198,15 +198,20 @@ class LogDistance(LogLinearModel):
         return np.broadcast_to(np.float64(10.0 * self.exponent), np.shape(freq_mhz))
 
     def intercept_db(self, freq_mhz):
-        pl0 = free_space_pl0(freq_mhz, self.d0) if self.pl0 is None else np.broadcast_to(
-            np.float64(self.pl0), np.shape(freq_mhz))
+        pl0 = (
+            free_space_pl0(freq_mhz, self.d0)
+            if self.pl0 is None
+            else np.broadcast_to(np.float64(self.pl0), np.shape(freq_mhz))
+        )
         return pl0 - 10.0 * self.exponent * math.log10(self.d0)
 
 
 GLOBAL_MODEL = "log-distance-global"
 CALIBRATED_MODELS = ("log-distance", GLOBAL_MODEL)  # what ``calibrate`` fits
 MODELS: dict[str, type] = {
-    "itu": ITUIndoor, "log-distance": LogDistance, GLOBAL_MODEL: LogDistance,
+    "itu": ITUIndoor,
+    "log-distance": LogDistance,
+    GLOBAL_MODEL: LogDistance,
 }
 
 
@@ -243,8 +248,10 @@ def model_for(ap: AccessPoint, site: SiteConfig, name: str | None = None) -> Log
     sigma = DEFAULT_SIGMA_DB if p.sigma is None else p.sigma
     if name == "itu":
         model = ITUIndoor(
-            environment=site.environment, floors=ap.floors,
-            n_coeff=None if p.exponent is None else 10.0 * p.exponent, sigma_db=sigma,
+            environment=site.environment,
+            floors=ap.floors,
+            n_coeff=None if p.exponent is None else 10.0 * p.exponent,
+            sigma_db=sigma,
         )
         if p.pl0 is None:
             return model
@@ -254,7 +261,9 @@ def model_for(ap: AccessPoint, site: SiteConfig, name: str | None = None) -> Log
         return replace(model, pl_offset_db=offset)
     return LogDistance(
         exponent=3.0 if p.exponent is None else p.exponent,
-        d0=1.0 if p.d0 is None else p.d0, pl0=p.pl0, sigma_db=sigma,
+        d0=1.0 if p.d0 is None else p.d0,
+        pl0=p.pl0,
+        sigma_db=sigma,
     )
 
 
@@ -281,10 +290,12 @@ class LinkBudget:
         self.site = site
         self.anchors = np.array([ap.position for ap in site.aps], dtype=float).reshape(-1, 3)
         self.models = [model_for(ap, site, model_name) for ap in site.aps]
-        self.budget_db = np.array([ap.power_dbm + ap.gain_dbi + site.rx_gain_dbi
-                                   for ap in site.aps])  # Ptx + Gtx + Grx
-        self.freq_mhz = np.array([ap.freq_hz / 1e6 if ap.freq_hz else DEFAULT_FREQ_MHZ
-                                  for ap in site.aps])
+        self.budget_db = np.array(
+            [ap.power_dbm + ap.gain_dbi + site.rx_gain_dbi for ap in site.aps]
+        )  # Ptx + Gtx + Grx
+        self.freq_mhz = np.array(
+            [ap.freq_hz / 1e6 if ap.freq_hz else DEFAULT_FREQ_MHZ for ap in site.aps]
+        )
         self.sigma_db = np.array([m.sigma_db for m in self.models])
         self._coef: dict[tuple[int, float], tuple[float, float]] = {}
 
@@ -334,14 +345,14 @@ class LinkBudget:
         intercept, slope = self.coefficients(self.frequencies_mhz(freq_hz, rssi.shape))
         loss = self.budget_db - rssi  # eq. 3.1
         with np.errstate(over="ignore", invalid="ignore"):
-            d = np.clip(np.power(10.0, (loss - intercept) / slope), MIN_DISTANCE_M,
-                        MAX_DISTANCE_M)
+            d = np.clip(np.power(10.0, (loss - intercept) / slope), MIN_DISTANCE_M, MAX_DISTANCE_M)
         d[~np.isfinite(rssi)] = np.nan
         return d, lognormal_sigma_m(d, self.sigma_db * LN10 / slope)
 
 
-def distances(site: SiteConfig, model_name: str | None, rssi,
-              freq_hz=None) -> tuple[np.ndarray, np.ndarray]:
+def distances(
+    site: SiteConfig, model_name: str | None, rssi, freq_hz=None
+) -> tuple[np.ndarray, np.ndarray]:
     """RSSI (m, n) dBm, NaN = unheard, columns in ``site.aps`` order, and frequencies (m, n) or
     (n,) in Hz (None or NaN: the AP's <Freq>) -> distances (m, n) in metres and their standard
     deviations (m, n), NaN where unheard.

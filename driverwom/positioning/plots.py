@@ -21,27 +21,29 @@ def _mean(errors: np.ndarray) -> float:
     return float(scored.mean()) if len(scored) else float("nan")
 
 
-def plot_track(config: SiteConfig, result: RecordingResult, track: Track,
-               raw: Track | None, path: Path) -> None:
+def plot_track(
+    config: SiteConfig, result: RecordingResult, track: Track, raw: Track | None, path: Path
+) -> None:
     """One figure: positions (blue + raw fixes, yellow + filtered, black truth) and errors."""
     rec = result.recording
     c = track.combination
     fig, (ax_xy, ax_err) = plt.subplots(1, 2, figsize=(12, 5))
     aps = np.array([ap.position for ap in config.aps])
     fixes = raw.positions if raw is not None else track.raw_positions
-    ax_xy.plot(fixes[:, 0], fixes[:, 1], "+", color="tab:blue", ms=5, alpha=0.5,
-               label=f"{c.method} (raw)")
+    ax_xy.plot(
+        fixes[:, 0], fixes[:, 1], "+", color="tab:blue", ms=5, alpha=0.5, label=f"{c.method} (raw)"
+    )
     if c.filter != "raw":
-        ax_xy.plot(track.positions[:, 0], track.positions[:, 1], "+", color="gold", ms=5,
-                   label=c.filter)
+        ax_xy.plot(
+            track.positions[:, 0], track.positions[:, 1], "+", color="gold", ms=5, label=c.filter
+        )
     if rec.static:
         ax_xy.plot(*rec.truth[0, :2], "ks", ms=9, label="real position")
     else:
         ax_xy.plot(rec.truth[:, 0], rec.truth[:, 1], "k-", lw=2, label="real path")
     ax_xy.plot(aps[:, 0], aps[:, 1], "s", color="tab:red", ms=9, label="access points")
     for ap in config.aps:
-        ax_xy.annotate(ap.name, (ap.x, ap.y), textcoords="offset points", xytext=(4, 4),
-                       fontsize=8)
+        ax_xy.annotate(ap.name, (ap.x, ap.y), textcoords="offset points", xytext=(4, 4), fontsize=8)
     margin = 5.0
     ax_xy.set_xlim(aps[:, 0].min() - margin, aps[:, 0].max() + margin)
     ax_xy.set_ylim(aps[:, 1].min() - margin, aps[:, 1].max() + margin)
@@ -49,12 +51,14 @@ def plot_track(config: SiteConfig, result: RecordingResult, track: Track,
     ax_xy.set_xlabel("x [m]")
     ax_xy.set_ylabel("y [m]")
     failed = int(np.sum(~np.isfinite(fixes[:, 0])))
-    ax_xy.set_title(f'Path loss "{c.model}" with "{c.method}" trilateration failed '
-                    f'"{failed}" times out of {len(rec)}', fontsize=9)
+    ax_xy.set_title(
+        f'Path loss "{c.model}" with "{c.method}" trilateration failed '
+        f'"{failed}" times out of {len(rec)}',
+        fontsize=9,
+    )
     ax_xy.legend(fontsize=7, loc="best")
     t = rec.timestamps - rec.timestamps[0]
-    raw_errors = raw.errors if raw is not None else np.linalg.norm(
-        fixes - rec.truth[:, :2], axis=1)
+    raw_errors = raw.errors if raw is not None else np.linalg.norm(fixes - rec.truth[:, :2], axis=1)
     ax_err.plot(t, raw_errors, "-", color="tab:blue", lw=0.8, label="raw")
     title = f"Mean error {_mean(raw_errors):05.2f} m"
     if c.filter != "raw":
@@ -75,8 +79,12 @@ def _slug(text: str) -> str:
     return "".join(ch if ch.isalnum() else "-" for ch in text).strip("-")
 
 
-def write_plots(config: SiteConfig, results: Sequence[RecordingResult],
-                combinations: Sequence[Combination], directory: str | Path) -> list[Path]:
+def write_plots(
+    config: SiteConfig,
+    results: Sequence[RecordingResult],
+    combinations: Sequence[Combination],
+    directory: str | Path,
+) -> list[Path]:
     """One PNG per recording and combination (of those evaluated); returns the paths."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -87,8 +95,10 @@ def write_plots(config: SiteConfig, results: Sequence[RecordingResult],
             if track is None:
                 continue
             raw = result.track(Combination(c.model, c.method, "raw"))
-            path = directory / f"{_slug(result.recording.name)}_{_slug(c.model)}_" \
-                               f"{_slug(c.method)}_{_slug(c.filter)}.png"
+            path = (
+                directory / f"{_slug(result.recording.name)}_{_slug(c.model)}_"
+                f"{_slug(c.method)}_{_slug(c.filter)}.png"
+            )
             plot_track(config, result, track, raw, path)
             written.append(path)
     return written

@@ -58,8 +58,7 @@ class RadioMap:
     def from_recordings(cls, link: LinkBudget, recordings: Sequence) -> RadioMap:
         """From ``dataset.Recording``s (rssi (m, n), freq, truth (m, 3)), residuals against
         ``link``'s model at its site's APs."""
-        return cls._from_bins([_residual_bins(link, rec) for rec in recordings],
-                              len(link.site.aps))
+        return cls._from_bins([_residual_bins(link, rec) for rec in recordings], len(link.site.aps))
 
     @classmethod
     def _from_bins(cls, parts: Sequence[tuple[np.ndarray, np.ndarray]], n: int) -> RadioMap:
@@ -72,14 +71,21 @@ class RadioMap:
         residual = np.concatenate([r for _, r in parts])
         bins, inverse = np.unique(keys, return_inverse=True)
         heard = np.isfinite(residual)
-        sums = np.column_stack([np.bincount(inverse, np.where(heard[:, j], residual[:, j], 0.0),
-                                            len(bins)) for j in range(n)])
-        counts = np.column_stack([np.bincount(inverse, heard[:, j], len(bins))
-                                  for j in range(n)])
+        sums = np.column_stack(
+            [
+                np.bincount(inverse, np.where(heard[:, j], residual[:, j], 0.0), len(bins))
+                for j in range(n)
+            ]
+        )
+        counts = np.column_stack([np.bincount(inverse, heard[:, j], len(bins)) for j in range(n)])
         with np.errstate(invalid="ignore", divide="ignore"):
             means = np.where(counts > 0, sums / counts, np.nan)
-        points = np.column_stack([(bins >> _KEY_BITS) - _KEY_OFFSET,
-                                  (bins & (2**_KEY_BITS - 1)) - _KEY_OFFSET]) * BIN_M
+        points = (
+            np.column_stack(
+                [(bins >> _KEY_BITS) - _KEY_OFFSET, (bins & (2**_KEY_BITS - 1)) - _KEY_OFFSET]
+            )
+            * BIN_M
+        )
         return cls(points.astype(float), means.T)
 
     def correction(self, cells: np.ndarray) -> np.ndarray:
@@ -105,8 +111,9 @@ class RadioMap:
                         out.writerow((f"{x:.2f}", f"{y:.2f}", mac, f"{r:.2f}"))
 
     @classmethod
-    def load_csv(cls, path: str | Path, macs: Sequence[str],
-                 length_m: float = LENGTH_M) -> RadioMap:
+    def load_csv(
+        cls, path: str | Path, macs: Sequence[str], length_m: float = LENGTH_M
+    ) -> RadioMap:
         """Read what ``save_csv`` wrote; rows of APs not in ``macs`` are ignored."""
         column = {mac: j for j, mac in enumerate(macs)}
         cells: dict[tuple[float, float], int] = {}
@@ -115,8 +122,9 @@ class RadioMap:
             with open(path, newline="") as f:
                 rows = csv.reader(f)
                 if tuple(next(rows, ())) != CSV_HEADER:
-                    raise DriverWomError(f"{path}:1: not a radio map (expected header "
-                                         f"{','.join(CSV_HEADER)})")
+                    raise DriverWomError(
+                        f"{path}:1: not a radio map (expected header {','.join(CSV_HEADER)})"
+                    )
                 for line, row in enumerate(rows, start=2):
                     try:
                         x, y, mac, r = float(row[0]), float(row[1]), row[2].upper(), float(row[3])
@@ -171,8 +179,9 @@ def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
     Residuals are the wrong test: they improve at surveyed spots, which is exactly the pull.
     With a single recording nothing can be left out, and the map is kept."""
     n = len(link.site.aps)
-    per_recording = [(rec, bins) for rec in recordings
-                     if len((bins := _residual_bins(link, rec))[0])]
+    per_recording = [
+        (rec, bins) for rec in recordings if len((bins := _residual_bins(link, rec))[0])
+    ]
     full = RadioMap._from_bins([b for _, b in per_recording], n)
     if len(per_recording) < 2:
         return full
@@ -203,8 +212,9 @@ def _cells(link: LinkBudget) -> np.ndarray:
     return np.column_stack([gx.ravel(), gy.ravel()])
 
 
-def _ml_errors(rssi: np.ndarray, mu: np.ndarray, weight: np.ndarray, cells: np.ndarray,
-               truth: np.ndarray) -> np.ndarray:
+def _ml_errors(
+    rssi: np.ndarray, mu: np.ndarray, weight: np.ndarray, cells: np.ndarray, truth: np.ndarray
+) -> np.ndarray:
     """Horizontal errors of each scan's best cell: weighted least squares of ``rssi`` (s, n)
     against ``mu`` (n, c) with a common offset per scan and cell profiled out."""
     heard = np.isfinite(rssi)

@@ -52,10 +52,25 @@ NON_FINITE = "non-finite input"
 NON_POSITIVE = "non-positive distance"
 FAR_OUTSIDE = "far outside the APs"
 NO_CONVERGENCE = "did not converge"
-_REASONS = ("", TOO_FEW, OUT_OF_REACH, DEGENERATE, NON_FINITE, NON_POSITIVE, FAR_OUTSIDE,
-            NO_CONVERGENCE)
-(_TOO_FEW, _OUT_OF_REACH, _DEGENERATE, _NON_FINITE, _NON_POSITIVE, _FAR_OUTSIDE,
- _NO_CONVERGENCE) = range(1, len(_REASONS))
+_REASONS = (
+    "",
+    TOO_FEW,
+    OUT_OF_REACH,
+    DEGENERATE,
+    NON_FINITE,
+    NON_POSITIVE,
+    FAR_OUTSIDE,
+    NO_CONVERGENCE,
+)
+(
+    _TOO_FEW,
+    _OUT_OF_REACH,
+    _DEGENERATE,
+    _NON_FINITE,
+    _NON_POSITIVE,
+    _FAR_OUTSIDE,
+    _NO_CONVERGENCE,
+) = range(1, len(_REASONS))
 
 GEOMETRY_RTOL = 1e-3  # thinnest/longest spread of the heard APs below this = collinear/coplanar
 MIN_MARGIN_M = 10.0  # a fix may lie this far (or one AP-box diagonal) outside the APs' box
@@ -89,6 +104,7 @@ class BatchResult:
 
 
 # --- geometry of one set of heard APs ---------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class _Geometry:
@@ -154,6 +170,7 @@ def _residual_cov(resid: np.ndarray, dof: int, unit_cov: np.ndarray) -> np.ndarr
 
 # --- linear least squares (appendix C) --------------------------------------------------------
 
+
 def _linear(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=None):
     """Positions and covariances for rows of distances d (r, k)."""
     a, pinv = geo.a, geo.pinv
@@ -171,6 +188,7 @@ def _linear(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=None):
 
 
 # --- coordinate-free (Thomas & Ros 2005, eq. 3.8) ---------------------------------------------
+
 
 def cayley_menger(sq: np.ndarray) -> np.ndarray:
     """Thomas & Ros' bideterminant ``D(p1..pk; q1..qk) = 2 (-1/2)^k det [[0, 1^T], [1, M]]``
@@ -238,8 +256,7 @@ def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=N
     if sig is None:
         cov = np.full((len(d), dim, dim), np.nan)
     else:
-        _, jac, _ = _model(x, base, d[:, geo.base], sig[:, geo.base], 1.0,
-                           log_domain=False)
+        _, jac, _ = _model(x, base, d[:, geo.base], sig[:, geo.base], 1.0, log_domain=False)
         cov = _inv_small(np.einsum("mki,mkj->mij", jac, jac))
     return x, cov, ~reach
 
@@ -250,6 +267,7 @@ def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=N
 # anchors, and an unheard AP's residual and Jacobian row are zero (``heard``), so it adds
 # nothing to a cost, gradient or Hessian. One pass over (scans, anchors) instead of one per
 # heard-AP subset: a walk meets ~15 subsets, and numpy's per-call cost was most of the time.
+
 
 def _model(x, a, target, scale, heard, log_domain: bool):
     """Normalised residuals r (r, n), their Jacobian (r, n, dim) and curvature terms; zero
@@ -335,8 +353,7 @@ def _trust_newton(x0, radius, a, target, scale, heard, log_domain: bool, k: floa
             cut = np.minimum(1.0, room / length)
         length *= cut
         x_try = x[sel] + step[sel] * cut[:, None]
-        r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], heard[sel],
-                                          log_domain)
+        r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], heard[sel], log_domain)
         cost_try = _huber_cost(r_try, k)
         better = cost_try < before
         # Converged: the step (taken or not) is negligible, or a taken one gained next to
@@ -349,9 +366,14 @@ def _trust_newton(x0, radius, a, target, scale, heard, log_domain: bool, k: floa
         elif better.any():
             rows = np.arange(m)[sel][better]
             x[rows], r[rows], jac[rows], cost[rows] = (
-                x_try[better], r_try[better], jac_try[better], cost_try[better])
-            step[rows] = _newton_step(r_try[better], jac_try[better],
-                                      (curv_try[0][better], curv_try[1][better]), k)
+                x_try[better],
+                r_try[better],
+                jac_try[better],
+                cost_try[better],
+            )
+            step[rows] = _newton_step(
+                r_try[better], jac_try[better], (curv_try[0][better], curv_try[1][better]), k
+            )
         active[sel] = ~done
         if not active.any():
             break
@@ -376,8 +398,9 @@ def _start(a, d, heard, target, scale, log_domain: bool, k: float) -> np.ndarray
     mean_a = (heard @ a) / count
     A = 2.0 * (a[None] - mean_a[:, None]) * heard[..., None]  # (r, n, dim)
     rhs = (a2 - (heard @ a2)[:, None] / count) - (d2 - d2.sum(axis=1, keepdims=True) / count)
-    lin = np.einsum("mij,mj->mi", _inv_small(np.einsum("mki,mkj->mij", A, A)),
-                    np.einsum("mki,mk->mi", A, rhs))
+    lin = np.einsum(
+        "mij,mj->mi", _inv_small(np.einsum("mki,mkj->mij", A, A)), np.einsum("mki,mk->mi", A, rhs)
+    )
     lin_cost = _huber_cost(_model(lin, a, target, scale, heard, log_domain)[0], k)
     centroid_cost = _huber_cost(_model(centroid, a, target, scale, heard, log_domain)[0], k)
     return np.where((lin_cost < 0.1 * centroid_cost)[:, None], lin, centroid)
@@ -409,8 +432,16 @@ class _Robust:
             start = np.broadcast_to(x0, (len(d), a.shape[1]))
         # the ranges' own scale: curvature changes within it
         radius = 0.5 * np.where(heard > 0, d, np.inf).min(axis=1)
-        x, r, jac = _trust_newton(np.array(start, dtype=float), radius, a, target, scale,
-                                  heard, self.log_domain, self.huber_k)
+        x, r, jac = _trust_newton(
+            np.array(start, dtype=float),
+            radius,
+            a,
+            target,
+            scale,
+            heard,
+            self.log_domain,
+            self.huber_k,
+        )
         unit = _inv_small(_information(r, jac, self.huber_k))
         if sig is None:
             return x, _residual_cov(r, heard.sum(axis=1) - a.shape[1], unit)
@@ -430,6 +461,7 @@ _ROBUST = {  # iterative, solved over whole batches
 
 
 # --- public API -------------------------------------------------------------------------------
+
 
 class Trilaterator:
     """Solvers bound to one set of anchors (n, 3): validates once and caches the geometry of
@@ -461,8 +493,7 @@ class Trilaterator:
             geo = None
             if not _degenerate(a, self.dim):
                 A = a[1:] - a[0]  # C.7
-                geo = _Geometry(idx, a, np.linalg.pinv(A), np.sum(A * A, axis=1),
-                                _widest_base(a))
+                geo = _Geometry(idx, a, np.linalg.pinv(A), np.sum(A * A, axis=1), _widest_base(a))
             self._geometry[key] = geo
         return self._geometry[key]
 
@@ -472,8 +503,9 @@ class Trilaterator:
         residuals); ``x0`` (dim,) a start for the iterative solvers."""
         solver, robust = _SOLVERS.get(method), _ROBUST.get(method)
         if solver is None and robust is None:
-            raise ValueError(f"unknown trilateration method {method!r}, expected one of "
-                             f"{(*_SOLVERS, *_ROBUST)}")
+            raise ValueError(
+                f"unknown trilateration method {method!r}, expected one of {(*_SOLVERS, *_ROBUST)}"
+            )
         d = np.asarray(d, dtype=float)
         if d.ndim == 1:
             d = d[None]
@@ -488,12 +520,13 @@ class Trilaterator:
                 sigma = np.broadcast_to(sigma, d.shape)
             heard &= ~np.isnan(sigma)
             values = np.concatenate([d, sigma], axis=1)  # one pass of checks over both
-        filled = np.where(np.concatenate([heard, heard], axis=1) if sigma is not None
-                          else heard, values, 1.0)
+        filled = np.where(
+            np.concatenate([heard, heard], axis=1) if sigma is not None else heard, values, 1.0
+        )
         # Reason codes (index into _REASONS, 0 = fine); later checks take precedence.
         code = np.where(heard.sum(axis=1) < dim + 1, _TOO_FEW, 0)
         if sigma is not None:
-            code[(filled[:, self.n:] <= 0).any(axis=1)] = _NON_FINITE
+            code[(filled[:, self.n :] <= 0).any(axis=1)] = _NON_FINITE
         code[(filled[:, : self.n] <= 0).any(axis=1)] = _NON_POSITIVE
         code[~np.isfinite(filled).all(axis=1) | (not self.finite)] = _NON_FINITE
         keys = np.where(code == 0, heard @ self._bits, -1)
@@ -516,8 +549,12 @@ class Trilaterator:
             if len(rows):
                 sub = slice(None) if len(rows) == m else rows
                 positions[rows], cov[rows] = robust(
-                    self.anchors, d[sub], None if sigma is None else sigma[sub],
-                    heard[sub].astype(float), x0)
+                    self.anchors,
+                    d[sub],
+                    None if sigma is None else sigma[sub],
+                    heard[sub].astype(float),
+                    x0,
+                )
         return self._finish(positions, cov, code)
 
     def _finish(self, positions, cov, code) -> BatchResult:
@@ -543,7 +580,7 @@ def _groups(keys: np.ndarray):
     bounds = np.searchsorted(inverse[order], np.arange(len(uniq) + 1))
     for g, key in enumerate(uniq):
         if key >= 0:
-            yield int(key), order[bounds[g]:bounds[g + 1]]
+            yield int(key), order[bounds[g] : bounds[g + 1]]
 
 
 def solve_batch(method: str, anchors, d, dim: int = 2, sigma=None) -> BatchResult:

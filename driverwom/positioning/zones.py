@@ -35,8 +35,9 @@ def zone_of(site: SiteConfig, x: float, y: float) -> Zone | None:
     return None
 
 
-def nearest_place(site: SiteConfig, x: float, y: float,
-                  name_contains: str | None = None) -> tuple[Place | None, float]:
+def nearest_place(
+    site: SiteConfig, x: float, y: float, name_contains: str | None = None
+) -> tuple[Place | None, float]:
     """The named place nearest to (x, y) in the horizontal plane and its distance in metres;
     ``name_contains`` (case-insensitive) narrows the choice, e.g. "recharger".
     ``(None, inf)`` when no place matches or the position is unknown."""

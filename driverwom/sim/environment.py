@@ -30,8 +30,10 @@ def floor_loss_db(floors: int, environment: str) -> float:
 def ap_frequencies(aps: tuple[AccessPoint, ...]) -> np.ndarray:
     """Each AP's channel centre in Hz: its <Freq>, else the next of channels 6, 1, 11."""
     return np.array(
-        [ap.freq_hz or DEFAULT_CHANNELS_HZ[i % len(DEFAULT_CHANNELS_HZ)]
-         for i, ap in enumerate(aps)],
+        [
+            ap.freq_hz or DEFAULT_CHANNELS_HZ[i % len(DEFAULT_CHANNELS_HZ)]
+            for i, ap in enumerate(aps)
+        ],
         dtype=np.int64,
     )
 
@@ -55,10 +57,12 @@ class RadioEnvironment:
         default_n = _given(params.exponent, default_exponent(env))
         self.exponent = np.array([_given(ap.pathloss.exponent, default_n) for ap in aps])
         self.d0 = np.array([_given(ap.pathloss.d0, params.d0_m) for ap in aps])
-        self.pl0 = np.array([  # PL(d0): free space at the AP's own frequency (eq. 3.3a)
-            _given(ap.pathloss.pl0, float(free_space_pl0(f / 1e6, d0)))
-            for ap, f, d0 in zip(aps, self.freq_hz.tolist(), self.d0, strict=True)
-        ])
+        self.pl0 = np.array(
+            [  # PL(d0): free space at the AP's own frequency (eq. 3.3a)
+                _given(ap.pathloss.pl0, float(free_space_pl0(f / 1e6, d0)))
+                for ap, f, d0 in zip(aps, self.freq_hz.tolist(), self.d0, strict=True)
+            ]
+        )
         self.sigma = np.array([_given(ap.pathloss.sigma, params.shadow_sigma_db) for ap in aps])
         self.budget_db = np.array(
             [ap.power_dbm + ap.gain_dbi + config.rx_gain_dbi for ap in aps]

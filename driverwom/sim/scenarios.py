@@ -141,4 +141,3 @@ class RandomWalk(Scenario):
 
 
 SCENARIOS: dict[str, type[Scenario]] = {s.name: s for s in (Static, Hallway, RandomWalk)}
-

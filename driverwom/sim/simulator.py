@@ -70,8 +70,9 @@ class Simulator:
         ages = np.round(self._age_rng.uniform(0, self.period / 2, rssi.shape), 3).tolist()
         macs, freqs, ssid = self.env.macs, self._freqs, self.spec.params.ssid
         out = []
-        for stamp, row, row_ages in zip(np.asarray(timestamps).tolist(), rssi.tolist(), ages,
-                                        strict=True):
+        for stamp, row, row_ages in zip(
+            np.asarray(timestamps).tolist(), rssi.tolist(), ages, strict=True
+        ):
             readings = tuple(
                 Reading(macs[j], value, freqs[j], ssid, row_ages[j])
                 for j, value in enumerate(row)

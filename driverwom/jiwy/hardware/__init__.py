@@ -25,7 +25,8 @@ def open_hardware(
     module, _, attr = target.partition(":")
     if not attr:
         raise HardwareError(
-            f"unknown JIWY backend {backend!r}: use {', '.join(BACKENDS)} or 'module:Class'")
+            f"unknown JIWY backend {backend!r}: use {', '.join(BACKENDS)} or 'module:Class'"
+        )
     try:
         cls = getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError) as exc:

@@ -56,8 +56,19 @@ TILT = AxisModel(stop_lo_deg=-75.0, stop_hi_deg=75.0, load_inertia=1.5e-3)
 class _Joint:
     """Mutable state of one simulated joint; plain floats, advanced by ``step``."""
 
-    __slots__ = ("angle", "drive_gain", "emf_gain", "hi", "hits", "inv_j", "lo", "m", "pwm",
-                 "touching", "velocity")
+    __slots__ = (
+        "angle",
+        "drive_gain",
+        "emf_gain",
+        "hi",
+        "hits",
+        "inv_j",
+        "lo",
+        "m",
+        "pwm",
+        "touching",
+        "velocity",
+    )
 
     def __init__(self, m: AxisModel) -> None:
         self.m = m
@@ -143,6 +154,7 @@ def _override(model: AxisModel, options: dict | None) -> AxisModel:
     known = {f.name for f in fields(AxisModel)}
     unknown = sorted(set(options) - known)
     if unknown:
-        raise ValueError(f"unknown sim axis parameter(s) {', '.join(unknown)}; "
-                         f"known: {', '.join(sorted(known))}")
+        raise ValueError(
+            f"unknown sim axis parameter(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+        )
     return replace(model, **options)

@@ -289,7 +289,8 @@ class Nl80211Radio(Radio):
             elif exc.code == errno.EINVAL and freqs:
                 log.warning(
                     "%s: the driver refused channels %s MHz; scanning all channels instead",
-                    self.ifname, ",".join(map(str, freqs)),
+                    self.ifname,
+                    ",".join(map(str, freqs)),
                 )
                 self._restrict = False
                 self._error(exc)
@@ -332,7 +333,8 @@ class Nl80211Radio(Radio):
         self.stats.mode = "dump-only"
         log.warning(
             "%s: no permission to trigger scans (needs CAP_NET_ADMIN); reading the kernel's "
-            "scan cache only, which is fresh only while another program scans", self.ifname,
+            "scan cache only, which is fresh only while another program scans",
+            self.ifname,
         )
 
     def _check_gone(self, exc: BaseException) -> None:
