@@ -18,7 +18,8 @@ from driverwom.positioning import kalman, pathloss, trilateration
 from driverwom.positioning.calibrate import calibrate
 from driverwom.positioning.dataset import load_recordings
 
-SITE = Path(sys.argv[1] if len(sys.argv) > 1 else "/work/shared/datasets/conference-room")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from helpers.paths import DatasetsMissing, shared_datasets
 
 
 def timed(fn):
@@ -27,12 +28,23 @@ def timed(fn):
     return value, time.perf_counter() - start
 
 
+def site_dir() -> Path:
+    """The site named on the command line, else the shared datasets' conference room."""
+    if len(sys.argv) > 1:
+        return Path(sys.argv[1])
+    try:
+        return shared_datasets() / "conference-room"
+    except DatasetsMissing as missing:
+        sys.exit(f"bench_evaluate: {missing}")
+
+
 def main() -> None:
-    config = load_config(SITE / "config.xml")
-    recordings, t_load = timed(lambda: load_recordings(config, [SITE]))
+    site = site_dir()
+    config = load_config(site / "config.xml")
+    recordings, t_load = timed(lambda: load_recordings(config, [site]))
     scans = sum(len(r) for r in recordings)
     print(
-        f"site {SITE.name}: {len(recordings)} recordings, {scans} scans, "
+        f"site {site.name}: {len(recordings)} recordings, {scans} scans, "
         f"{len(ev.combinations())} combinations"
     )
     print(f"load          {t_load:7.2f} s  {scans / t_load:9.0f} scans/s")

@@ -22,12 +22,10 @@ from driverwom.io.base import Listener
 from driverwom.io.udp import encode_scan
 from driverwom.scan import Reading, Scan
 
-ROOT = Path(__file__).resolve().parents[1]
-SITES = {
-    "floor8 (3 APs)": ROOT / "etc/driverwom/floor8.xml",
-    "conference-room (8 APs)": Path("/work/shared/datasets/conference-room/config.xml"),
-}
-BIGGEST = Path("/work/shared/datasets/conference-room/walk2_13.csv")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from helpers.paths import FLOOR8, DatasetsMissing, shared_datasets
+
+BIGGEST = Path("conference-room", "walk2_13.csv")  # in the shared datasets
 SCANS, REPEATS = 2000, 5
 
 
@@ -89,15 +87,15 @@ def bench_site(label: str, config: SiteConfig, workdir: Path, port: int) -> None
     print(f"   UDP datagram, {len(scans[0].readings)} APs heard: {size} bytes")
 
 
-def bench_readers(workdir: Path) -> None:
-    print(f"-- readers on {BIGGEST.name} ({BIGGEST.stat().st_size / 1e6:.1f} MB)")
+def bench_readers(biggest: Path, workdir: Path) -> None:
+    print(f"-- readers on {biggest.name} ({biggest.stat().st_size / 1e6:.1f} MB)")
     start = time.perf_counter()
-    reader = CsvReader(BIGGEST)
+    reader = CsvReader(biggest)
     scans = list(reader)
     csv_s = time.perf_counter() - start
     print(f"   CsvReader: {len(scans)} scans in {csv_s * 1000:.0f} ms "
           f"({csv_s / len(scans) * 1e6:.1f} µs/scan)")  # fmt: skip
-    config = load_config(BIGGEST.parent / "config.xml")
+    config = load_config(biggest.parent / "config.xml")
     with XmlWriter(config, workdir / "big.xml") as writer:
         for scan in scans:
             writer.on_scan(scan)
@@ -115,9 +113,15 @@ def main() -> int:
     sink.bind(("127.0.0.1", 0))  # datagrams queue then drop here; nobody reads them
     with tempfile.TemporaryDirectory() as tmp:
         workdir = Path(tmp)
-        for label, path in SITES.items():
-            bench_site(label, load_config(path), workdir, sink.getsockname()[1])
-        bench_readers(workdir)
+        bench_site("floor8 (3 APs)", load_config(FLOOR8), workdir, sink.getsockname()[1])
+        try:
+            datasets = shared_datasets()
+        except DatasetsMissing as missing:
+            print(f"conference-room and the readers skipped: {missing}")
+        else:
+            room = load_config(datasets / BIGGEST.parent / "config.xml")
+            bench_site("conference-room (8 APs)", room, workdir, sink.getsockname()[1])
+            bench_readers(datasets / BIGGEST, workdir)
     sink.close()
     print(f"(python {sys.version.split()[0]}, {os.cpu_count()} CPUs, shared machine: expect noise)")
     return 0

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 import zenoh
-from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
+from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus
 from driverwom.errors import ConfigError

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from helpers.paths import FLOOR8
+from helpers.recordings import write_sim_recording
 
 from driverwom.commands.calibrate import calibrate as calibrate_command
 from driverwom.config import load_config
 from driverwom.errors import RecordingError
-from driverwom.io.csv import CsvWriter
 from driverwom.positioning import pathloss
 from driverwom.positioning.calibrate import (
     MIN_SAMPLES_PER_AP,
@@ -21,42 +22,15 @@ from driverwom.positioning.calibrate import (
     write_calibrated_config,
 )
 from driverwom.positioning.dataset import Recording, expand_paths, load_recording
-from driverwom.sim import SimParams, simulate, write_truth_csv
+from driverwom.sim import SimParams
 
-ROOT = Path(__file__).resolve().parents[1]
-FLOOR8 = ROOT / "etc" / "driverwom" / "floor8.xml"
-DATASETS = Path("/work/shared/datasets")
-WALK = DATASETS / "conference-room" / "walk1_13.csv"
+WALK = Path("conference-room", "walk1_13.csv")  # in the shared datasets
 
 
-def write_sim_recording(
-    directory: Path,
-    name: str,
-    config_path: Path = FLOOR8,
-    scenario: str = "walk",
-    n_scans: int = 400,
-    seed: int = 1,
-    params: SimParams | None = None,
-    walls: bool = True,
-) -> Path:
-    """A simulated recording (listing B.1 CSV) with its truth file beside it."""
-    config = load_config(config_path)
-    if not walls:
-        config = dataclasses.replace(config, walls=())
-    sim = simulate(config, scenario, n_scans=n_scans, period=0.1, seed=seed, params=params)
-    path = directory / f"{name}.csv"
-    writer = CsvWriter(config, path, comment=f"sim {scenario}")
-    for scan in sim.scans:
-        writer.on_scan(scan)
-    writer.close()
-    write_truth_csv(directory / f"{name}.truth.csv", sim.truth)
-    return path
-
-
-def test_loads_a_real_walk_in_config_order_with_truth_at_the_scans():
-    config = load_config(DATASETS / "conference-room" / "config.xml")
-    rec = load_recording(config, WALK)
-    truth = np.loadtxt(WALK.with_name("walk1_13.truth.csv"), delimiter=",", skiprows=1)
+def test_loads_a_real_walk_in_config_order_with_truth_at_the_scans(datasets):
+    config = load_config(datasets / "conference-room" / "config.xml")
+    rec = load_recording(config, datasets / WALK)
+    truth = np.loadtxt((datasets / WALK).with_name("walk1_13.truth.csv"), delimiter=",", skiprows=1)
     assert rec.rssi.shape == (len(truth), len(config.aps)) == rec.freq.shape
     # first row of the file: -68, -80, (empty), -72, -79, -72, -80, -68
     np.testing.assert_array_equal(rec.rssi[0, [0, 1, 3]], [-68, -80, -72])
@@ -67,15 +41,15 @@ def test_loads_a_real_walk_in_config_order_with_truth_at_the_scans():
     assert not rec.static
 
 
-def test_single_truth_row_is_a_static_point():
-    config = load_config(DATASETS / "office-static" / "config.xml")
-    rec = load_recording(config, DATASETS / "office-static" / "point_10_2.csv")
+def test_single_truth_row_is_a_static_point(datasets):
+    config = load_config(datasets / "office-static" / "config.xml")
+    rec = load_recording(config, datasets / "office-static" / "point_10_2.csv")
     assert rec.static and len(rec) == 60
     np.testing.assert_allclose(rec.truth, np.tile([6.0, 1.2, 0.0], (60, 1)))
 
 
-def test_folder_expands_to_its_recordings_with_truth():
-    paths = expand_paths([DATASETS / "conference-room"])
+def test_folder_expands_to_its_recordings_with_truth(datasets):
+    paths = expand_paths([datasets / "conference-room"])
     assert len(paths) == 10
     assert all(p.suffix == ".csv" and not p.name.endswith(".truth.csv") for p in paths)
 
@@ -92,15 +66,15 @@ def test_truth_is_interpolated_between_rows(tmp_path):
     np.testing.assert_allclose(rec.truth[1], middle, atol=1e-6)
 
 
-def test_missing_truth_and_unknown_aps_are_one_line_errors(tmp_path):
+def test_missing_truth_and_unknown_aps_are_one_line_errors(tmp_path, datasets):
     config = load_config(FLOOR8)
     rec_path = write_sim_recording(tmp_path, "w", n_scans=5)
     (tmp_path / "w.truth.csv").unlink()
     with pytest.raises(RecordingError, match="ground-truth file missing"):
         load_recording(config, rec_path)
-    other = load_config(DATASETS / "office-static" / "config.xml")
+    other = load_config(datasets / "office-static" / "config.xml")
     with pytest.raises(RecordingError, match="APs not in the config") as err:
-        load_recording(other, WALK)
+        load_recording(other, datasets / WALK)
     assert "\n" not in str(err.value)
 
 
@@ -212,12 +186,12 @@ def test_receiver_offset_between_recordings_is_measured(tmp_path):
     assert calibrate(config, [a]).offset_sd_db is None  # one recording: nothing to compare
 
 
-def test_scans_at_one_true_position_weigh_one_sample_per_ap():
+def test_scans_at_one_true_position_weigh_one_sample_per_ap(datasets):
     """Repeated scans at one spot share one shadowing realisation: each (spot, AP) pair
     weighs 1 in total, however many scans heard that AP there."""
     from driverwom.positioning.calibrate import _samples
 
-    config = load_config(DATASETS / "office-static" / "config.xml")
+    config = load_config(datasets / "office-static" / "config.xml")
     n = len(config.aps)
     rssi = np.full((7, n), -60.0)
     rssi[1, 0] = np.nan  # AP 0 missed once at spot A (scans 0-4)

@@ -220,8 +220,8 @@ def test_help_lists_the_classic_options() -> None:
         assert option in result.stdout
 
 
-def test_config_loads_for_replay_of_dataset(tmp_path: Path) -> None:
-    site = ROOT.parent / "shared/datasets/office-static"
+def test_config_loads_for_replay_of_dataset(tmp_path: Path, datasets: Path) -> None:
+    site = datasets / "office-static"
     out = tmp_path / "p.csv"
     result = run(
         "-c",

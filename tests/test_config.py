@@ -10,7 +10,6 @@ from driverwom.config import load_config, normalize_mac, parse_config
 from driverwom.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
-DATASETS = ROOT.parent / "shared" / "datasets"
 
 # Listing 3.1 filled in with AP-8242 of listing B.1, exactly the 2008 element names.
 TEMPLATE_2008 = b"""<?xml version="1.0" ?>
@@ -65,8 +64,8 @@ def test_floor8_example_is_listing_b1_in_centimetres() -> None:
 
 
 @pytest.mark.parametrize("site", ["conference-room", "office-static"])
-def test_dataset_configs_load(site: str) -> None:
-    cfg = load_config(DATASETS / site / "config.xml")
+def test_dataset_configs_load(site: str, datasets: Path) -> None:
+    cfg = load_config(datasets / site / "config.xml")
     assert len(cfg) >= 5 and len(set(cfg.macs())) == len(cfg)
 
 

@@ -9,8 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from test_daemon import ROBOT, Daemon, Subscriber
-from zenoh_helpers import endpoint, free_port
+from helpers.daemon import ROBOT, Daemon, Subscriber
+from helpers.zenoh_peers import endpoint, free_port
 
 from driverwom import bus
 

@@ -12,8 +12,9 @@ import socket
 import threading
 from pathlib import Path
 
-from test_daemon import FLOOR8, Daemon, Subscriber
-from zenoh_helpers import free_port, wait_for
+from helpers.daemon import Daemon, Subscriber
+from helpers.paths import FLOOR8
+from helpers.zenoh_peers import free_port, wait_for
 
 from driverwom.config import load_config
 from driverwom.io.csv import CsvReader, CsvWriter

@@ -12,8 +12,8 @@ import subprocess
 import threading
 from pathlib import Path
 
-from test_daemon import FLOOR8
-from zenoh_helpers import driverwom_cmd, endpoint, free_port, wait_for
+from helpers.paths import FLOOR8
+from helpers.zenoh_peers import driverwom_cmd, endpoint, free_port, wait_for
 
 from driverwom import bus
 

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from helpers.paths import FLOOR8, ROOT
+from helpers.recordings import write_sim_recording
 
 from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
@@ -18,9 +19,6 @@ from driverwom.errors import DriverWomError
 from driverwom.positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL
 from driverwom.positioning import evaluate as ev
 from driverwom.positioning.dataset import load_recordings
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_calibrate import FLOOR8, ROOT, write_sim_recording
 
 ROW_KEYS = {
     "model",

@@ -16,8 +16,6 @@ from driverwom.scan import Reading, Scan
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = load_config(ROOT / "etc/driverwom/floor8.xml")
-DATASETS = Path("/work/shared/datasets")
-RECORDINGS = sorted(p for p in DATASETS.glob("*/*.csv") if not p.name.endswith(".truth.csv"))
 
 readings = st.builds(
     Reading,
@@ -95,13 +93,8 @@ def test_datagram_round_trip(scans: list[Scan], ssid: str, age_ms: int) -> None:
         assert_same([back], [full])
 
 
-def test_the_datasets_are_there() -> None:
-    # an empty list would make the parametrised reader test below pass vacuously
-    assert len(RECORDINGS) >= 2
-
-
-@pytest.mark.parametrize("path", RECORDINGS, ids=lambda p: f"{p.parent.name}/{p.name}")
-def test_reader_takes_every_dataset_recording(path: Path) -> None:
+def test_reader_takes_every_dataset_recording(dataset_recording: Path) -> None:
+    path = dataset_recording
     reader = open_recording(path)
     assert isinstance(reader, CsvReader)
     scans = list(reader)

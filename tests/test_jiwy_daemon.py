@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
+from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus
 

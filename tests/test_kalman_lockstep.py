@@ -2,8 +2,6 @@
 re-implements: the same numbers, row for row, on the real recordings and on random fixes with
 gaps, NaN, outliers, gated runs and restarts."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -13,8 +11,6 @@ from driverwom.config import load_config
 from driverwom.positioning import pathloss, trilateration
 from driverwom.positioning.dataset import load_recording
 from driverwom.positioning.kalman import ConstantVelocityKF, filter_batch, kalman_lockstep
-
-DATASETS = Path("/work/shared/datasets")
 
 
 def assert_rows_match(times, fixes, cov=None, **params):
@@ -74,10 +70,10 @@ def scenario(seed: int, B: int, m: int, with_cov: bool):
     return times, fixes, cov
 
 
-def test_matches_the_per_scan_filter_on_the_recordings_all_methods_both_models():
+def test_matches_the_per_scan_filter_on_the_recordings_all_methods_both_models(datasets):
     for site, name in (("conference-room", "walk3_24.csv"), ("office-static", "point_10_2.csv")):
-        config = load_config(DATASETS / site / "config.xml")
-        rec = load_recording(config, DATASETS / site / name)
+        config = load_config(datasets / site / "config.xml")
+        rec = load_recording(config, datasets / site / name)
         anchors = np.array([ap.position for ap in config.aps])
         rows, covs = [], []
         for model in ("itu", "log-distance"):

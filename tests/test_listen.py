@@ -15,7 +15,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
-from zenoh_helpers import driverwom_cmd, endpoint, free_port, listener_overrides
+from helpers.daemon import ROBOT as DAEMON_ROBOT
+from helpers.daemon import Daemon
+from helpers.zenoh_peers import driverwom_cmd, endpoint, free_port, listener_overrides
 
 from driverwom import bus
 from driverwom.commands.listen import CLEAR, Table, event, summary
@@ -220,9 +222,6 @@ def test_on_a_terminal_the_default_is_the_live_table() -> None:
 def test_status_prints_each_daemons_reply_and_fails_in_one_line_when_none_answers(
     tmp_path,
 ) -> None:
-    from test_daemon import ROBOT as DAEMON_ROBOT
-    from test_daemon import Daemon
-
     port = free_port()
     daemon = Daemon(tmp_path, port).start()
     try:

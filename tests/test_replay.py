@@ -18,7 +18,6 @@ from driverwom.sim import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 FLOOR8 = ROOT / "etc" / "driverwom" / "floor8.xml"
-DATASET = Path("/work/shared/datasets/conference-room")
 
 
 @pytest.fixture(scope="module")
@@ -106,9 +105,9 @@ def test_loop_keeps_timestamps_increasing(floor8, tmp_path):
     assert got == pytest.approx([1000.0, 1000.5, 1001.0, 1001.5, 1002.0, 1002.5, 1003.0, 1003.5])
 
 
-def test_a_real_dataset_recording_replays_completely():
-    config = load_config(DATASET / "config.xml")
-    path = DATASET / "walk1_13.csv"
+def test_a_real_dataset_recording_replays_completely(datasets):
+    config = load_config(datasets / "conference-room" / "config.xml")
+    path = datasets / "conference-room" / "walk1_13.csv"
     with open_radio(f"replay:{path}", config, fast=True) as radio:
         replayed = everything(radio)
     assert essence(replayed) == essence(CsvReader(path))

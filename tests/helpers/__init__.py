@@ -1,0 +1,1 @@
+"""What several test modules share, so that no test module imports another one."""
