@@ -1,10 +1,10 @@
 """The fixed-rate loop: absolute deadlines, sleep-then-spin wake-up, skipped overruns.
 
-Measured on these machines (/work/shared/notes/realtime.md): relative sleeps drift by 4-14 %,
-plain absolute sleeps wake 0.3-3 ms late at p99.9, while sleeping until ~120-200 us before the
-deadline and spinning the rest keeps p99.9 near 60-180 us with SCHED_FIFO. After a stall the loop
-skips to the next future deadline and counts what it skipped: running missed ticks back to back
-would feed the motors a burst of stale commands.
+Relative sleeps drift, and plain absolute sleeps wake late by the scheduler's timer slack, so
+the loop sleeps until shortly before the deadline and spins the rest (docs/jiwy.md measures
+both against cyclictest). After a stall the loop skips to the next future deadline and counts
+what it skipped: running missed ticks back to back would feed the motors a burst of stale
+commands.
 
 Everything the loop touches per tick is preallocated or a plain float; the lateness histogram is
 an ``array('l')`` of fixed-width bins that the non-real-time service thread reads (a torn read of
@@ -14,8 +14,12 @@ From its wake-up to the end of the tick the loop holds the GIL against the other
 (``hold_gil``): CPython makes a thread that wants the GIL wait one switch interval and then
 forces the holder to drop it, so the service thread waking during the spin would take the GIL
 for a switch interval right before the deadline. The loop raises the switch interval
-for that window (a thread waiting meanwhile gets the GIL when the loop sleeps, ~200 us later)
-and puts it back before it sleeps, when the GIL is released anyway.
+for that window (a thread waiting meanwhile gets the GIL when the loop next sleeps) and puts it
+back before it sleeps, when the GIL is released anyway.
+
+The clock and the sleep are parameters so that the bookkeeping (ticks, skips, histogram, quiet
+windows, switch interval) can be checked in simulated time, where a stall is exactly as long as
+the test says, whatever else the machine is doing.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from collections.abc import Callable
 BIN_US = 5  # lateness histogram bin width
 MAX_US = 10_000  # last bin collects everything later than this
 HOLD_SWITCH_INTERVAL_S = 1.0  # while the loop spins and ticks: longer than either
-QUIET_AFTER_S = 250e-6  # a tick is over this long after its deadline (bodies take 30-100 us)
+QUIET_AFTER_S = 250e-6  # a tick is over this long after its deadline (a margin over the bodies)
 QUIET_GUARD_S = 100e-6  # helpers stop starting work this long before the loop wakes
 
 
@@ -50,6 +54,7 @@ class FixedRateLoop:
         spin_s: float = 120e-6,
         clock: Callable[[], float] = time.perf_counter,
         hold_gil: bool = True,
+        sleep: Callable[[float], object] = time.sleep,
     ) -> None:
         if period_s <= 0 or spin_s < 0:
             raise ValueError("period must be positive and spin non-negative")
@@ -57,6 +62,7 @@ class FixedRateLoop:
         self.period = period_s
         self.spin = min(spin_s, period_s)
         self.clock = clock
+        self.sleep = sleep
         self.hold_gil = hold_gil
         self.hist = array("l", bytes(8 * (MAX_US // BIN_US + 1)))
         self.ticks = 0  # ticks run
@@ -112,7 +118,7 @@ class FixedRateLoop:
     ) -> None:
         period, spin, clock, tick = self.period, self.spin, self.clock, self.tick
         hist, last_bin, per_bin = self.hist, len(self.hist) - 1, 1e6 / BIN_US
-        sleep, set_switch = time.sleep, sys.setswitchinterval
+        sleep, set_switch = self.sleep, sys.setswitchinterval
         while deadline <= end and not stopped():
             self.next_deadline = deadline
             wait = deadline - clock() - spin
