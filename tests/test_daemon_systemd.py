@@ -8,6 +8,7 @@ ExecStart names this checkout's venv ``driverwom``; everything else is the shipp
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,6 +22,12 @@ UNIT = ROOT / "systemd" / "driverwom.service"
 DEFAULTS = ROOT / "etc" / "default" / "driverwom"
 INSTALLED_BIN = "/opt/driverwom/bin/driverwom"
 VENV_BIN = Path(sys.executable).with_name("driverwom")
+
+# the unit's own settings are still checked below without it
+needs_systemd_analyze = pytest.mark.skipif(
+    shutil.which("systemd-analyze") is None,
+    reason="systemd-analyze not installed (Debian: apt-get install systemd)",
+)
 
 
 def unit_settings(text: str) -> dict[str, list[str]]:
@@ -41,6 +48,7 @@ def testable_unit(tmp_path) -> Path:
     return copy
 
 
+@needs_systemd_analyze
 def test_unit_passes_systemd_analyze_verify_without_a_single_warning(testable_unit) -> None:
     assert VENV_BIN.exists()
     done = subprocess.run(
@@ -53,6 +61,7 @@ def test_unit_passes_systemd_analyze_verify_without_a_single_warning(testable_un
     assert done.stderr.strip() == ""
 
 
+@needs_systemd_analyze
 def test_verify_does_catch_a_broken_unit(tmp_path, testable_unit) -> None:
     broken = tmp_path / "broken" / "driverwom.service"
     broken.parent.mkdir()
@@ -63,6 +72,7 @@ def test_verify_does_catch_a_broken_unit(tmp_path, testable_unit) -> None:
     assert "notifyy" in done.stderr
 
 
+@needs_systemd_analyze
 def test_hardening_exposure_is_low(testable_unit) -> None:
     done = subprocess.run(
         ["systemd-analyze", "security", "--offline=true", str(testable_unit)],
