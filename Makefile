@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 CONFIG ?= etc/driverwom/floor8.xml
 LOOPS  ?= 100
 
-.PHONY: run test lint bench demo install clean
+.PHONY: run test lint typecheck bench golden demo install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,10 @@ test: lint
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+## golden: re-pin tests/golden/evaluate.json; only for a change meant to move the numbers
+golden: $(STAMP)
+	PYTHONPATH=tests $(BIN)/python -m helpers.golden
 
 ## bench: hot-path costs, printed as numbers and ratios
 bench: $(STAMP)

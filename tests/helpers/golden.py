@@ -1,0 +1,56 @@
+"""The rows of ``driverwom evaluate --json`` that the golden regression test pins, and the
+deliberate way to re-pin them: ``make golden`` (``PYTHONPATH=tests python -m helpers.golden``).
+
+Regenerate only when a change is meant to move the numbers, and say so in the CHANGELOG: the
+file is what tells a reviewer that accuracy changed.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from helpers.paths import ROOT, DatasetsMissing, shared_datasets
+from helpers.zenoh_peers import driverwom_cmd
+
+GOLDEN = ROOT / "tests" / "golden" / "evaluate.json"
+SITES = ("conference-room", "office-static")
+ROLES = ("default", "baseline")  # the daemon's combination, and the report's method
+
+
+def pinned_rows(site: Path) -> dict[str, dict[str, Any]]:
+    """The default and baseline aggregate rows of ``driverwom evaluate`` on one site, run as a
+    user runs it (leave-one-out calibration, the installed command)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "evaluate.json"
+        done = subprocess.run(
+            driverwom_cmd(
+                "evaluate", "-c", str(site / "config.xml"), str(site), "--json", str(out),
+                "--no-recordings",
+            ),
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )  # fmt: skip
+        if done.returncode != 0:
+            raise RuntimeError(f"driverwom evaluate failed on {site}: {done.stderr.strip()}")
+        rows = json.loads(out.read_text())["aggregate"]
+    return {role: next(row for row in rows if row.get(role)) for role in ROLES}
+
+
+def main() -> None:
+    try:
+        datasets = shared_datasets()
+        golden = {site: pinned_rows(datasets / site) for site in SITES}
+    except (DatasetsMissing, RuntimeError) as failed:
+        sys.exit(f"golden: {failed}")
+    GOLDEN.write_text(json.dumps(golden, indent=2) + "\n")
+    print(f"wrote {GOLDEN.relative_to(ROOT)}: review the diff before committing it")
+
+
+if __name__ == "__main__":
+    main()
