@@ -29,6 +29,7 @@ def test_example_subscriber_prints_status_then_positions_and_stops_on_ctrl_c(tmp
     port = free_port()
     daemon = Daemon(tmp_path, port).start()
     probe = Subscriber(port)
+    proc = None
     try:
         probe.status()  # the daemon is up and its queryable known
         script = tmp_path / "subscriber.py"
@@ -40,6 +41,9 @@ def test_example_subscriber_prints_status_then_positions_and_stops_on_ctrl_c(tmp
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
     finally:
+        if proc is not None and proc.poll() is None:  # it ignored Ctrl-C: fail, but leak nothing
+            proc.kill()
+            proc.wait()
         probe.close()
         daemon.stop(signal.SIGTERM)
     assert re.fullmatch(rf"{ROBOT}: \d+\.\d+ Hz, 0 errors\n", lines[0]), lines
