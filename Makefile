@@ -20,12 +20,16 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(BIN)/driverwom -c $(CONFIG) -w sim -C 9 -o run.csv -l $(LOOPS)
 
-## test: lint, then the whole test suite
-test: lint
-	$(BIN)/pytest -q
+## test: what CI runs: ruff check, ruff format --check, mypy, then the suite on every CPU
+test: lint typecheck
+	$(BIN)/pytest -q -n auto
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+typecheck: $(STAMP)
+	$(BIN)/mypy
 
 ## golden: re-pin tests/golden/evaluate.json; only for a change meant to move the numbers
 golden: $(STAMP)
@@ -66,4 +70,4 @@ install:
 	@echo "next: systemctl daemon-reload && systemctl enable --now driverwom jiwyd"
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache demo-out
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache demo-out
