@@ -172,7 +172,7 @@ def test_sigterm_closes_files_cleanly(tmp_path: Path) -> None:
 
 
 def test_no_wlan_here_is_one_line_and_nonzero() -> None:
-    result = run("-c", FLOOR8, "-w", "wlan0", "-C", "1", "-l", "1", timeout=20)
+    result = run("-c", FLOOR8, "-w", "wlan0", "-C", "1", "-l", "1")
     assert result.returncode != 0
     assert "Traceback" not in result.stderr
     lines = result.stderr.strip().splitlines()
@@ -190,7 +190,7 @@ def test_no_wlan_here_is_one_line_and_nonzero() -> None:
     ],
 )
 def test_bad_input_is_one_line_no_traceback(args: list[str], code: int | None, needle: str) -> None:
-    result = run(*args, timeout=20)
+    result = run(*args)
     assert result.returncode != 0 and (code is None or result.returncode == code)
     assert "Traceback" not in result.stderr and needle in result.stderr
 
