@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import signal
 import socket
+import subprocess
 import threading
 from pathlib import Path
 
@@ -94,9 +95,11 @@ def test_watchdog_is_fed_only_while_scans_arrive(tmp_path) -> None:
             while not messages or not messages[-1].startswith("STOPPING=1"):
                 messages.append(systemd.recv(4096).decode())  # the replay ends by itself
         finally:
-            if daemon.proc.poll() is None:
+            try:  # STOPPING=1 comes before the exit: a SIGTERM now would race it
+                daemon.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
                 daemon.stop(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=20) == 0, daemon.output()
+        assert daemon.proc.returncode == 0, daemon.output()
     kinds = [m.split("\n")[0] for m in messages]
     # pings every 0.5 s while scans come and up to 1 s (the timeout) after, then none until
     # the hole ends: about 3-5 in all, where pinging regardless would give 11 over the 5.6 s
