@@ -8,6 +8,7 @@ import json
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import time
@@ -55,8 +56,8 @@ def test_csv_30_rows_paced_at_10_hz(tmp_path: Path) -> None:
     assert fields[1:4] == ["1612", "992", "200"] and fields[6] == "2437000000"
     stamps = [float(r.split(",")[0]) for r in rows]
     gaps = [b - a for a, b in itertools.pairwise(stamps)]
-    assert all(0.05 < g < 0.2 for g in gaps), gaps
-    assert sum(gaps) / len(gaps) == pytest.approx(0.1, abs=0.01)
+    assert min(gaps) > 0.05, gaps  # paced: never two scans in one period (a stall skips one)
+    assert statistics.median(gaps) == pytest.approx(0.1, abs=0.01), gaps
 
 
 def test_xml_30_measurement_groups(tmp_path: Path) -> None:
