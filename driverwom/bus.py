@@ -30,7 +30,7 @@ from typing import Any, Protocol
 
 import zenoh
 
-from .errors import ConfigError, DriverWomError
+from .errors import ConfigError, DriverWomError, ExitCode
 from .scan import Scan
 
 PAYLOAD_VERSION = 1
@@ -60,13 +60,13 @@ _JSON5_LOCATION_RE = re.compile(r"-->\s*(\d+):(\d+)")
 class BusError(DriverWomError):
     """The Zenoh session cannot be opened or used (port taken, bad endpoint, bad key)."""
 
-    exit_code = 5
+    exit_code = ExitCode.BUS
 
 
 class PayloadError(DriverWomError):
     """A sample whose payload is not a v1 driverwom message of the expected kind."""
 
-    exit_code = 6
+    exit_code = ExitCode.PAYLOAD
 
 
 # ---------------------------------------------------------------------------------------------

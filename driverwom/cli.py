@@ -8,18 +8,17 @@ zenoh) never slow it down.
 
 from __future__ import annotations
 
-import importlib
-import sys
+import pkgutil
 import threading
 
 import click
 
 from . import __version__
 from .config import load_config
-from .errors import DriverWomError
 from .io.channels import open_writers, output_paths
 from .radios import DEFAULT_PERIOD_S, open_radio, parse_device
-from .scanner import run_scan_loop, stop_on_signals
+from .runtime import run_command, stop_on_signals
+from .scanner import run_scan_loop
 
 # subcommand name -> "module:attribute" of its click command
 SUBCOMMANDS: dict[str, str] = {
@@ -32,34 +31,17 @@ SUBCOMMANDS: dict[str, str] = {
 CHANNEL_HELP = "Output channel bit mask: 1 screen, 2 network (UDP), 4 XML file, 8 CSV file."
 
 
-class UserError(click.ClickException):
-    """A ``DriverWomError`` on its way out: one line on stderr, its own exit code."""
-
-    def __init__(self, error: DriverWomError) -> None:
-        super().__init__(str(error))
-        self.exit_code = error.exit_code
-
-    def show(self, file: object = None) -> None:
-        click.echo(f"driverwom: {self.format_message()}", err=True)
-
-
 class DriverWomGroup(click.Group):
-    """Lazily imported subcommands, and DriverWomError turned into a one-line message."""
+    """Subcommands imported only when named."""
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted([*super().list_commands(ctx), *SUBCOMMANDS])
 
     def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
         if cmd_name in SUBCOMMANDS:
-            module_name, _, attr = SUBCOMMANDS[cmd_name].partition(":")
-            return getattr(importlib.import_module(module_name), attr)
+            command: click.Command = pkgutil.resolve_name(SUBCOMMANDS[cmd_name])
+            return command
         return super().get_command(ctx, cmd_name)
-
-    def invoke(self, ctx: click.Context) -> object:
-        try:
-            return super().invoke(ctx)
-        except DriverWomError as e:
-            raise UserError(e) from None
 
 
 @click.group(
@@ -179,13 +161,16 @@ def cli(
     if ctx.invoked_subcommand is not None:
         return
     if config_path is None or device is None:
-        click.echo(ctx.get_help())
+        if config_path is None and device is None:
+            click.echo(ctx.get_help())  # a bare ``driverwom``: show what it takes
         missing = "-c <config file>" if config_path is None else "-w <WLAN device>"
-        raise click.UsageError(f"missing {missing} (try: -c etc/driverwom/floor8.xml -w sim)")
+        raise click.UsageError(
+            f"missing {missing}, e.g. -c etc/driverwom/floor8.xml -w sim", ctx=ctx
+        )
     config = load_config(config_path)
     backend, _ = parse_device(device)
     if truth_path and backend != "sim":
-        raise click.UsageError("--truth needs the simulated radio (-w sim...)")
+        raise click.UsageError("--truth needs the simulated radio (-w sim...)", ctx=ctx)
     options = radio_options(backend, fast=fast, loop=replay_loop, truth_path=truth_path)
     stop = threading.Event()
     with open_radio(device, config, period=period, **options) as radio:
@@ -213,8 +198,5 @@ def radio_options(backend: str, **given: object) -> dict[str, object]:
 
 
 def main() -> None:
-    """Console-script entry point."""
-    try:
-        cli.main(prog_name="driverwom")
-    except KeyboardInterrupt:
-        sys.exit(130)
+    """Console-script entry point: one line and the documented exit code on any user error."""
+    run_command(cli, "driverwom")

@@ -2,17 +2,15 @@
 
 It owns no timing of its own (radios pace themselves, see ``radios.base.Pacer``), so the same
 loop serves a live 10 Hz radio, a replay at recorded pace and a replay as fast as possible.
-Signals only set the ``stop`` event; files are closed by the caller's ``with`` blocks, so a
-SIGTERM ends the run with complete files.
+Signals only set the ``stop`` event (``runtime.stop_on_signals``); files are closed by the
+caller's ``with`` blocks, so a SIGTERM ends the run with complete files.
 """
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
-from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from .io.base import Listener
@@ -71,24 +69,3 @@ def run_scan_loop(
             break
     stats.ended = time.monotonic()
     return stats
-
-
-@contextmanager
-def stop_on_signals(stop: threading.Event) -> Iterator[threading.Event]:
-    """Turn SIGINT/SIGTERM into ``stop.set()`` for the duration of the block.
-
-    A second SIGINT while stopping falls through to the default handler, so a wedged run can
-    still be interrupted.
-    """
-
-    def handler(signum: int, frame: object) -> None:
-        if stop.is_set() and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        stop.set()
-
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield stop
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)

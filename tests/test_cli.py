@@ -195,6 +195,47 @@ def test_bad_input_is_one_line_no_traceback(args: list[str], code: int | None, n
     assert "Traceback" not in result.stderr and needle in result.stderr
 
 
+@pytest.mark.parametrize(
+    ("tool", "args", "start"),
+    [
+        ("driverwom", ["--bogus"], "driverwom: No such option '--bogus'"),
+        ("driverwom", ["-c", FLOOR8, "-w", "sim", "-C", "16"], "driverwom: Invalid value for '-C'"),
+        ("driverwom", ["-w", "sim"], "driverwom: missing -c <config file>"),
+        ("driverwom", ["-c", FLOOR8], "driverwom: missing -w <WLAN device>"),
+        ("driverwom", ["daemon", "--period", "x"], "driverwom: Invalid value for '--period'"),
+        ("driverwom", ["nosuchcommand"], "driverwom: No such command 'nosuchcommand'"),
+        ("jiwyd", ["--status-rate", "0"], "jiwyd: Invalid value for '--status-rate'"),
+        ("jiwyd", ["--bogus"], "jiwyd: No such option '--bogus'"),
+    ],
+)
+def test_usage_errors_are_one_line_of_our_own_and_exit_2(
+    tool: str, args: list[str], start: str
+) -> None:
+    """Not click's three-line usage block: one line that says where to look, code 2 as ever."""
+    result = subprocess.run(
+        [str(Path(DRIVERWOM).with_name(tool)), *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert result.returncode == 2
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(start), result.stderr
+    assert "Usage:" not in result.stderr and lines[0].endswith(
+        "-h')" if tool == "driverwom" else "--help')"
+    )
+
+
+def test_a_bare_driverwom_shows_its_help_and_one_error_line() -> None:
+    result = run()
+    assert result.returncode == 2 and "-c, --config" in result.stdout
+    assert result.stderr.splitlines() == [
+        "driverwom: missing -c <config file>, e.g. -c etc/driverwom/floor8.xml -w sim "
+        "(see 'driverwom -h')"
+    ]
+
+
 def test_bad_config_line_is_reported(tmp_path: Path) -> None:
     bad = tmp_path / "bad.xml"
     bad.write_text(Path(FLOOR8).read_text().replace("<Y>992</Y>", "<Y>9x2</Y>", 1))

@@ -20,6 +20,7 @@ import pytest
 from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus
+from driverwom.errors import ExitCode
 
 MOUNT = {"x_m": 27.3, "y_m": 11.9, "height_m": 2.5, "heading_deg": -90.0}
 JIWYD = [sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()"]
@@ -301,7 +302,7 @@ def test_hardware_that_cannot_be_read_at_start_is_a_one_line_error(tmp_path):
         endpoint(free_port()),
     )
     out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 5
+    assert proc.returncode == ExitCode.HARDWARE
     assert err.strip() == "jiwyd: mock JIWY: read failed (injected)"
     assert out == ""  # no summary: it never ran
 

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from driverwom.daemon.sdnotify import Notifier
+from driverwom.runtime import Notifier
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import click
 
-from ..cli import UserError
 from ..config import load_config
 from ..errors import DriverWomError
 from ..positioning import DEFAULT_MODEL
@@ -15,6 +14,7 @@ from ..positioning.calibrate import format_fits, write_calibrated_config
 from ..positioning.dataset import load_recordings
 from ..positioning.pathloss import LinkBudget
 from ..positioning.radiomap import learn
+from ..runtime import UserError
 
 
 @click.command("calibrate")

@@ -12,10 +12,10 @@ import threading
 import click
 
 from ..bus import default_robot_name
-from ..daemon.service import Daemon, DaemonOptions, configure_logging
+from ..daemon.service import Daemon, DaemonOptions
 from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
 from ..radios.base import DEFAULT_PERIOD_S
-from ..scanner import stop_on_signals
+from ..runtime import configure_logging, stop_on_signals
 
 CHANNEL_HELP = "Extra outputs, as the scanner's -C: 1 screen, 2 UDP, 4 XML, 8 CSV [default: 0]."
 
@@ -177,7 +177,7 @@ def daemon(
     driverwom/<robot>/status and holds the liveliness token driverwom/<robot>/alive.
     Under systemd (Type=notify) it reports READY, STATUS and WATCHDOG.
     """
-    configure_logging()
+    configure_logging("driverwom daemon")
     options = DaemonOptions(
         config_path=config_path,
         device=device,

@@ -9,11 +9,11 @@ import sys
 import click
 import numpy as np
 
-from ..cli import UserError
 from ..config import load_config
 from ..errors import DriverWomError
 from ..positioning import evaluate as ev
 from ..positioning.dataset import Recording, load_recordings
+from ..runtime import UserError
 
 LONG_SCANS = 20000  # a bar is worth showing even in a log beyond this many scans
 

@@ -21,7 +21,7 @@ import zenoh
 
 from .. import bus
 from ..errors import DriverWomError
-from ..scanner import stop_on_signals
+from ..runtime import stop_on_signals
 
 REDRAW_EVERY_S = 0.2  # table refresh: 5 Hz is plenty for eyes
 STATUS_WAIT_S = 3.0  # a fresh session learns of the daemons' queryables within ~0.1 s

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import logging
 import os
-import sys
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,10 +33,10 @@ from ..positioning.blas import one_blas_thread
 from ..positioning.engine import Engine
 from ..radios import open_radio, parse_device
 from ..radios.base import DEFAULT_PERIOD_S, Radio
+from ..runtime import Notifier
 from ..scanner import run_scan_loop
 from .health import Health
 from .publisher import BusPublisher, Guarded, report_error
-from .sdnotify import Notifier
 
 log = logging.getLogger("driverwom.daemon")
 
@@ -67,16 +66,6 @@ class DaemonOptions:
 
     def zenoh_overrides(self) -> dict[str, Any]:
         return bus.endpoint_overrides(self.listen, self.connect)
-
-
-def configure_logging(level: int = logging.INFO) -> None:
-    """Plain lines on stderr: journald adds time and unit name, so we add neither."""
-    if not log.handlers:
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("driverwom daemon: %(message)s"))
-        log.addHandler(handler)
-    log.setLevel(level)
-    log.propagate = False
 
 
 def open_daemon_radio(options: DaemonOptions, site: SiteConfig) -> Radio:

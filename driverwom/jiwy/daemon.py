@@ -19,7 +19,6 @@ import dataclasses
 import json
 import logging
 import math
-import sys
 import threading
 import time
 from typing import Any
@@ -28,9 +27,8 @@ import click
 import zenoh
 
 from .. import bus
-from ..daemon.sdnotify import Notifier
 from ..errors import DriverWomError
-from ..scanner import stop_on_signals
+from ..runtime import Notifier, configure_logging, run_command, stop_on_signals
 from .build import Jiwy, assemble
 from .config import load_jiwy_config
 from .realtime import boost_helper, enter_realtime, leave_realtime
@@ -351,11 +349,7 @@ def jiwyd(
     verbose: bool,
 ) -> None:
     """Drive the JIWY pan/tilt camera at 1 kHz towards the position published on Zenoh."""
-    logging.basicConfig(
-        level=logging.DEBUG if verbose else logging.INFO,
-        format="jiwyd: %(levelname)s: %(message)s",
-        stream=sys.stderr,
-    )
+    configure_logging("jiwyd", verbose=verbose)
     cfg = load_jiwy_config(config_path)
     if robot:
         cfg = dataclasses.replace(cfg, robot=bus.check_robot(robot))
@@ -388,18 +382,4 @@ def jiwyd(
 
 def main() -> None:
     """Console entry: one-line errors, no tracebacks, the error's exit code."""
-    try:
-        jiwyd.main(standalone_mode=False)
-    except click.exceptions.Abort:
-        sys.exit(130)
-    except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
-    except DriverWomError as exc:
-        click.echo(f"jiwyd: {exc}", err=True)
-        sys.exit(exc.exit_code)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
-    except OSError as exc:
-        click.echo(f"jiwyd: {exc}", err=True)
-        sys.exit(1)
+    run_command(jiwyd, "jiwyd")

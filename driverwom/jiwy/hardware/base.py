@@ -20,13 +20,13 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from ...errors import DriverWomError
+from ...errors import DriverWomError, ExitCode
 
 
 class HardwareError(DriverWomError):
     """The JIWY I/O failed (no answer, bad frame, device gone)."""
 
-    exit_code = 5
+    exit_code = ExitCode.HARDWARE
 
 
 class JiwyHardware(ABC):

@@ -1,0 +1,22 @@
+"""What every driverwom process needs around its real work, whichever command it is.
+
+Stopping on SIGINT/SIGTERM (``stop_on_signals``), talking to systemd (``Notifier``), log lines
+(``configure_logging``) and ending with one line and the documented exit code (``run_command``,
+``exit_status``). Nothing here imports the positioning stack, so jiwyd stays small.
+"""
+
+from __future__ import annotations
+
+from .exits import UserError, exit_status, run_command
+from .logs import configure_logging
+from .sdnotify import Notifier
+from .signals import stop_on_signals
+
+__all__ = [
+    "Notifier",
+    "UserError",
+    "configure_logging",
+    "exit_status",
+    "run_command",
+    "stop_on_signals",
+]
