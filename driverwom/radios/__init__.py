@@ -9,7 +9,8 @@ Backends are imported only when chosen, so a missing optional piece of one never
 
 from __future__ import annotations
 
-import importlib
+import pkgutil
+from collections.abc import Callable
 from typing import Any
 
 from ..config import SiteConfig
@@ -37,9 +38,9 @@ def open_radio(
 ) -> Radio:
     """Build the backend ``spec`` names; ``options`` are passed to its constructor."""
     backend, arg = parse_device(spec)
-    module_name, _, class_name = BACKENDS[backend].partition(":")
-    cls = getattr(importlib.import_module(module_name), class_name)
-    return cls(config, arg, period=period, **options)
+    # every backend's constructor takes (config, arg, period=..., **its own options)
+    backend_class: Callable[..., Radio] = pkgutil.resolve_name(BACKENDS[backend])
+    return backend_class(config, arg, period=period, **options)
 
 
 __all__ = ["BACKENDS", "DEFAULT_PERIOD_S", "Radio", "open_radio", "parse_device"]
