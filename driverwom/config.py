@@ -32,6 +32,7 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import overload
 
 from lxml import etree
 
@@ -172,6 +173,12 @@ class _Parser:
             raise self.fail(ap, f"{label} <{tag}>", "missing element")
         return self.number(node.text, node, f"{label} <{tag}>")
 
+    @overload
+    def attr_number(self, node: etree._Element, name: str, label: str) -> float | None: ...
+
+    @overload
+    def attr_number(self, node: etree._Element, name: str, label: str, default: float) -> float: ...
+
     def attr_number(
         self, node: etree._Element, name: str, label: str, default: float | None = None
     ) -> float | None:
@@ -188,7 +195,7 @@ class _Parser:
 
     def parse(self, root: etree._Element) -> SiteConfig:
         if root.tag != "AP-config":
-            raise self.fail(root, "root", f"expected <AP-config>, found <{root.tag}>")
+            raise self.fail(root, "root", f"expected <AP-config>, found <{root.tag!s}>")
         units = root.get("units", "m").strip().lower()
         if units not in UNIT_SCALE:
             raise self.fail(root, "AP-config @units", f"{units!r} is not one of m, cm, mm")
@@ -241,13 +248,14 @@ class _Parser:
     def access_point(self, node: etree._Element, index: int) -> AccessPoint:
         label = f"AP[{index}]"
         id_node = node.find("ID")
-        if id_node is None or not (id_node.text or "").strip():
+        id_text = (id_node.text or "").strip() if id_node is not None else ""
+        if id_node is None or not id_text:
             raise self.fail(
                 id_node if id_node is not None else node, f"{label} <ID>", "missing MAC address"
             )
-        mac = normalize_mac(id_node.text)
+        mac = normalize_mac(id_text)
         if mac is None:
-            raise self.fail(id_node, f"{label} <ID>", f"{id_node.text.strip()!r} is not a MAC")
+            raise self.fail(id_node, f"{label} <ID>", f"{id_text!r} is not a MAC")
         name = (node.findtext("Name") or "").strip() or mac
         label = f"AP[{index}] ({name})"
         freq = None
@@ -312,10 +320,8 @@ class _Parser:
         )
 
     def wall(self, node: etree._Element) -> Wall:
-        return Wall(
-            *(self.coord(node, k, "Wall") for k in ("x1", "y1", "x2", "y2")),
-            loss_db=self.attr_number(node, "loss", "Wall", default=5.0),
-        )
+        x1, y1, x2, y2 = (self.coord(node, k, "Wall") for k in ("x1", "y1", "x2", "y2"))
+        return Wall(x1, y1, x2, y2, loss_db=self.attr_number(node, "loss", "Wall", default=5.0))
 
     def zone(self, node: etree._Element) -> Zone:
         name = (node.get("name") or "").strip()

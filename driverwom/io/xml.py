@@ -209,8 +209,9 @@ class XmlReader:
                 timestamp = self._number(text, node, "timestamp", float)
             readings.extend(self._reading(entry) for entry in node.iterchildren("AP"))
             node.clear()  # drop what is parsed: memory stays flat on long recordings
-            while node.getprevious() is not None:
-                del node.getparent()[0]
+            parent = node.getparent()
+            while parent is not None and node.getprevious() is not None:
+                del parent[0]
         if stamp_text is not None:
             yield Scan(timestamp, tuple(readings))
 
