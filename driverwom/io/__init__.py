@@ -1,7 +1,8 @@
 """Output channels (writers, one ``Listener`` each) and the recording readers.
 
 ``open_writers(mask, config, ...)`` builds the writers of a ``-C`` mask; ``read_scans(path)``
-replays a CSV or XML recording, whichever the file holds.
+replays a CSV or XML recording, whichever the file holds; ``TruthReader`` / ``TruthWriter``
+read and write the ground truth beside a recording.
 """
 
 from __future__ import annotations
@@ -11,10 +12,11 @@ from pathlib import Path
 
 from ..errors import RecordingError
 from ..scan import Scan
-from .base import Listener
+from .base import Listener, Reader, open_input
 from .channels import CSV, SCREEN, UDP, XML, open_writers, output_paths
-from .csv import CsvReader, CsvWriter, open_input
+from .csv import CsvReader, CsvWriter
 from .screen import ScreenWriter
+from .truth import TruthReader, TruthWriter, truth_path, write_truth_csv
 from .udp import DatagramError, UdpWriter, decode_datagram
 from .xml import XmlReader, XmlWriter
 
@@ -27,7 +29,10 @@ __all__ = [
     "CsvWriter",
     "DatagramError",
     "Listener",
+    "Reader",
     "ScreenWriter",
+    "TruthReader",
+    "TruthWriter",
     "UdpWriter",
     "XmlReader",
     "XmlWriter",
@@ -36,6 +41,8 @@ __all__ = [
     "open_writers",
     "output_paths",
     "read_scans",
+    "truth_path",
+    "write_truth_csv",
 ]
 
 

@@ -19,12 +19,10 @@ import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
 
 from ..config import SiteConfig, normalize_mac
-from ..errors import DriverWomError, RecordingError
 from ..scan import Reading, Scan
-from .base import Listener
+from .base import Listener, Reader, open_input, open_output
 
 END_MARK = "#endLine"
 FIELDS_PER_AP = 8
@@ -47,30 +45,6 @@ def format_number(value: float) -> str:
         return str(int(value))
     text = f"{value:.6f}".rstrip("0").rstrip(".")
     return "0" if text == "-0" else text
-
-
-def open_output(path: str | Path, what: str) -> IO[bytes]:
-    """Open a recording for writing, or fail with one line the user can act on."""
-    try:
-        return open(path, "wb")
-    except OSError as err:
-        raise DriverWomError(f"cannot write {what} file {path}: {err.strerror}") from err
-
-
-def open_input(path: str | Path, binary: bool = False) -> IO:
-    """Open a recording for reading; a BOM is skipped (spreadsheet exports) and undecodable
-    bytes become U+FFFD rather than a traceback."""
-    try:
-        if binary:
-            return open(path, "rb")
-        return open(path, encoding="utf-8-sig", errors="replace")
-    except OSError as err:
-        raise RecordingError(f"cannot read recording {path}: {err.strerror}") from err
-
-
-def recording_error(path: str, line: int | None, problem: str) -> RecordingError:
-    where = f"{path}:{line}" if line else path
-    return RecordingError(f"{where}: {problem}")
 
 
 class CsvWriter(Listener):
@@ -142,7 +116,7 @@ class CsvWriter(Listener):
         self._file.close()
 
 
-class CsvReader:
+class CsvReader(Reader[Scan]):
     """Iterates the scans of a listing-B.1 file (ours, the 2008 program's, the datasets').
 
     The header is read at construction (``macs``, ``names``, ``created``, ``comment``); each
@@ -151,18 +125,14 @@ class CsvReader:
     """
 
     def __init__(self, path: str | Path) -> None:
-        self.path = str(path)
+        super().__init__(path)
         self.created = ""
         self.comment = ""
         self.macs: list[str] = []
         self.names: list[str] = []
-        self.truncated = False
         self._columns = 0
         self._data_line = 0  # 1-based line of the first data row
         self._read_header()
-
-    def _fail(self, line: int | None, problem: str) -> RecordingError:
-        return recording_error(self.path, line, problem)
 
     def _read_header(self) -> None:
         with open_input(self.path) as lines:

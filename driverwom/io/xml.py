@@ -23,10 +23,9 @@ from typing import TypeVar
 from lxml import etree
 
 from ..config import SiteConfig, normalize_mac
-from ..errors import RecordingError
 from ..scan import Reading, Scan
-from .base import Listener
-from .csv import format_number, open_input, open_output, recording_error
+from .base import Listener, Reader, open_input, open_output
+from .csv import format_number
 
 DECLARATION = b'<?xml version="1.0" ?>\n'
 NEXT_COMMENT = " Next measurement "
@@ -127,7 +126,7 @@ def _template(
     return measurement, rssi, freq
 
 
-class XmlReader:
+class XmlReader(Reader[Scan]):
     """Iterates the scans of a listing-B.2 file.
 
     Consecutive ``Measurement`` elements with the same timestamp form one scan; a ``Next
@@ -138,11 +137,10 @@ class XmlReader:
     """
 
     def __init__(self, path: str | Path) -> None:
-        self.path = str(path)
+        super().__init__(path)
         self.created = ""
         self.filename = ""
         self.comment = ""
-        self.truncated = False
         self._macs: list[str] | None = None
         for event, node in self._events():
             if event == "end" and node.tag == "ScanOptions":
@@ -164,9 +162,6 @@ class XmlReader:
     @property
     def names(self) -> list[str]:
         return [""] * len(self.macs)
-
-    def _fail(self, line: int | None, problem: str) -> RecordingError:
-        return recording_error(self.path, line, problem)
 
     def _events(self) -> Iterator[tuple[str, etree._Element]]:
         """Parse events of complete elements only; sets ``truncated`` if the data ends early."""

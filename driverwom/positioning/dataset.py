@@ -2,14 +2,13 @@
 
 Evaluation is vectorised across scans, so a recording is turned once into dense arrays in the
 config's AP order (NaN = not heard) instead of being walked scan by scan. The truth file
-(``<rec>.truth.csv``: ``timestamp,x,y,z`` in seconds and metres, see
-``../shared/datasets/README.md``) is interpolated at the scan timestamps; a single row is a
-static point. A folder stands for every recording in it that has a truth file beside it.
+(``<rec>.truth.csv``, ``timestamp,x,y,z`` in seconds and metres, read by
+``io.truth.TruthReader``) is interpolated at the scan timestamps; a single row is a static
+point. A folder stands for every recording in it that has a truth file beside it.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,8 +18,8 @@ import numpy as np
 from ..config import SiteConfig
 from ..errors import RecordingError
 from ..io import read_scans
+from ..io.truth import TRUTH_SUFFIX, TruthReader, truth_path
 
-TRUTH_SUFFIX = ".truth.csv"
 RECORDING_SUFFIXES = (".csv", ".xml")
 
 
@@ -41,12 +40,6 @@ class Recording:
 
     def __len__(self) -> int:
         return len(self.timestamps)
-
-
-def truth_path(recording: str | Path) -> Path:
-    """``walk1.csv`` -> ``walk1.truth.csv`` beside it."""
-    path = Path(recording)
-    return path.with_name(path.stem + TRUTH_SUFFIX)
 
 
 def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
@@ -81,22 +74,7 @@ def load_truth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: ground-truth file missing (needed beside the recording)")
-    rows: list[tuple[float, float, float, float]] = []
-    with open(path, encoding="utf-8", errors="replace") as lines:
-        for number, line in enumerate(lines, 1):
-            text = line.strip()
-            if not text or text.startswith("#") or text.lower().startswith("timestamp"):
-                continue
-            fields = text.split(",")
-            if len(fields) != 4:
-                raise RecordingError(f"{path}:{number}: expected timestamp,x,y,z")
-            try:
-                row = tuple(float(f) for f in fields)
-            except ValueError:
-                raise RecordingError(f"{path}:{number}: not a number in {text!r}") from None
-            if not all(math.isfinite(v) for v in row):
-                raise RecordingError(f"{path}:{number}: non-finite value in {text!r}")
-            rows.append(row)  # type: ignore[arg-type]
+    rows = list(TruthReader(path))
     if not rows:
         raise RecordingError(f"{path}: ground-truth file has no rows")
     table = np.array(rows)

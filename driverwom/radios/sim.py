@@ -16,9 +16,9 @@ from collections.abc import Iterator
 import numpy as np
 
 from ..config import SiteConfig
+from ..io.truth import TruthWriter
 from ..scan import Scan
 from ..sim.simulator import Simulator
-from ..sim.truth import TruthWriter
 from .base import DEFAULT_PERIOD_S, Pacer, Radio
 
 # Scans are simulated a second ahead in one vectorised call (numpy's per-call overhead makes one

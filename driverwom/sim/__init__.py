@@ -18,11 +18,11 @@ shadowing correlated along the walk, Rician fast fading per scan, integer dBm, a
 sensitivity floor and random dropouts that grow as the signal weakens.
 """
 
+from ..io.truth import TruthWriter, write_truth_csv
 from .params import SimParams
 from .scenarios import SCENARIOS
 from .simulator import DEFAULT_T0, SimulatedRecording, Simulator, simulate
 from .spec import SimSpec, parse_spec
-from .truth import TruthWriter, write_truth_csv
 
 __all__ = [
     "DEFAULT_T0",
