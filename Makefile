@@ -33,7 +33,7 @@ bench: $(STAMP)
 
 ## demo: sim radio -> driverwom daemon -> Zenoh -> jiwyd; demo-out/demo.png + summary
 demo: $(STAMP)
-	$(BIN)/python -m driverwom.jiwy.demo --seconds 30 --out demo-out
+	$(BIN)/python tools/jiwy_demo.py --seconds 30 --out demo-out
 
 ## install: venv in $(APPDIR), both units, example configs (existing configs are kept)
 PREFIX     ?= /usr/local

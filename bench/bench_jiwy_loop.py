@@ -32,9 +32,9 @@ from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import numpy as np
+from bench_daemon import free_port
 
 from driverwom import bus
-from driverwom.jiwy.demo import free_port
 from driverwom.positioning.engine import Estimate
 
 ROOT = Path(__file__).resolve().parent.parent

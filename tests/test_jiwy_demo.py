@@ -6,11 +6,14 @@ import csv
 import re
 import subprocess
 import sys
+from pathlib import Path
+
+DEMO = Path(__file__).resolve().parents[1] / "tools" / "jiwy_demo.py"
 
 
 def test_demo_camera_follows_the_positioning_daemons_walker(tmp_path):
     done = subprocess.run(
-        [sys.executable, "-m", "driverwom.jiwy.demo", "--seconds", "3", "--out", str(tmp_path)],
+        [sys.executable, str(DEMO), "--seconds", "3", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=120,

@@ -12,7 +12,10 @@ The "target" is the position jiwyd was given (the positioning daemon's estimate)
 the hallway scenario's own path, recomputed here from the same config, to show how much of the
 camera's error is the WLAN position's (chapter 3: a lot) and how much the servo's (little).
 
-    .venv/bin/python -m driverwom.jiwy.demo [--seconds 30] [--out demo-out]
+    .venv/bin/python tools/jiwy_demo.py [--seconds 30] [--out demo-out]     (what make demo runs)
+
+It lives beside the package, not in it: it drives the example configs of the checkout's
+``etc/``, which an installed driverwom does not carry.
 """
 
 from __future__ import annotations
@@ -27,18 +30,20 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
+import zenoh
 
-from .. import bus
-from ..config import load_config
-from ..sim.params import SimParams
-from ..sim.scenarios import SCENARIOS
-from .config import load_jiwy_config
-from .setpoints import MountPose, aim
+from driverwom import bus
+from driverwom.config import load_config
+from driverwom.jiwy.config import load_jiwy_config
+from driverwom.jiwy.setpoints import MountPose, aim
+from driverwom.sim.params import SimParams
+from driverwom.sim.scenarios import SCENARIOS
 
-ROOT = Path(__file__).resolve().parent.parent.parent
+ROOT = Path(__file__).resolve().parent.parent
 SITE = ROOT / "etc" / "driverwom" / "floor8.xml"
 JIWY = ROOT / "etc" / "driverwom" / "jiwy.json"
 ROBOT = "demo"
@@ -95,13 +100,13 @@ class Recorder:
         self.walk = SCENARIOS["hallway"](site, params, np.random.default_rng(0))
         self.pose, self.aim_height = pose, aim_height
         self.first_scan: float | None = None
-        self.rows: list[dict] = []
+        self.rows: list[dict[str, Any]] = []
 
-    def on_position(self, sample) -> None:
+    def on_position(self, sample: zenoh.Sample) -> None:
         if self.first_scan is None:
             self.first_scan = bus.decode_position(sample.payload.to_bytes())["t"]
 
-    def on_status(self, sample) -> None:
+    def on_status(self, sample: zenoh.Sample) -> None:
         s = json.loads(sample.payload.to_bytes())
         if self.first_scan is None or "pan_deg" not in s or "target_bearing_deg" not in s:
             return
@@ -123,7 +128,7 @@ class Recorder:
         )
 
 
-def _spawn(cmd: list[str], log: Path) -> subprocess.Popen:
+def _spawn(cmd: list[str], log: Path) -> subprocess.Popen[str]:
     out = log.open("w")
     return subprocess.Popen(
         cmd,
@@ -134,7 +139,7 @@ def _spawn(cmd: list[str], log: Path) -> subprocess.Popen:
     )
 
 
-def _stop(proc: subprocess.Popen) -> None:
+def _stop(proc: subprocess.Popen[str]) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
         try:
@@ -144,7 +149,7 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-def plot(rows: list[dict], path: Path, title: str) -> None:
+def plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -221,7 +226,7 @@ def demo(seconds: float, out_dir: str) -> None:
     recorder = Recorder(pose, cfg.targets["aim_height_m"])
     overrides = bus.client_overrides([f"tcp/127.0.0.1:{pos_port}", f"tcp/127.0.0.1:{jiwy_port}"])
     overrides["scouting/gossip/enabled"] = False
-    procs: list[subprocess.Popen] = []
+    procs: list[subprocess.Popen[str]] = []
     with bus.open_session(None, overrides) as session:
         subs = [
             session.declare_subscriber(bus.position_key(ROBOT), recorder.on_position),
