@@ -46,7 +46,7 @@ class XmlWriter(Listener):
         self._fsync = fsync
         self._aps = config.aps
         self._scans = 0
-        # Filling in a prebuilt element per AP costs a third of building one per scan.
+        # Filling in a prebuilt element per AP is cheaper than building one per scan (make bench).
         self._templates = [(_template(ap.mac, False), _template(ap.mac, True)) for ap in config.aps]
         self._file = open_output(path, "XML")
         # lxml writes its declaration with single quotes and an encoding; listing B.2 has

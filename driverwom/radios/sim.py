@@ -21,9 +21,9 @@ from ..scan import Scan
 from ..sim.simulator import Simulator
 from .base import DEFAULT_PERIOD_S, Pacer, Radio
 
-# Scans are simulated a second ahead in one vectorised call (numpy's per-call overhead makes one
-# scan at a time cost ~10x more); the receiver's path is a function of the deadline index, so
-# computing ahead changes nothing but the cost.
+# Scans are simulated a second ahead in one vectorised call (numpy's per-call overhead dominates
+# when scans are simulated one at a time); the receiver's path is a function of the deadline
+# index, so computing ahead changes nothing but the cost.
 LOOKAHEAD_S = 1.0
 MAX_LOOKAHEAD_SCANS = 50
 CATCH_UP_S = 600.0
