@@ -11,6 +11,7 @@ from .config import AxisConfig, JiwyConfig
 from .controller import make_controller
 from .cycle import JiwyCycle
 from .hardware import JiwyHardware, open_hardware
+from .hardware.base import MotorBounds
 from .loop import FixedRateLoop
 from .mailbox import Mailbox
 from .sanity import AxisLimits, FaultWatch, Sanity
@@ -55,9 +56,10 @@ def assemble(
         dt=dt,
     )
     s = cfg.sanity
+    pan_motor, tilt_motor = hw.motor_bounds()
     sanity = Sanity(
-        _limits(cfg.pan),
-        _limits(cfg.tilt),
+        _limits(cfg.pan, pan_motor),
+        _limits(cfg.tilt, tilt_motor),
         FaultWatch(s["fault_pwm"], s["fault_time_s"], math.radians(s["fault_min_move_deg"])),
         dt=dt,
     )
@@ -94,7 +96,7 @@ def _trajectory(a: AxisConfig) -> AxisTrajectory:
     )
 
 
-def _limits(a: AxisConfig) -> AxisLimits:
+def _limits(a: AxisConfig, motor: MotorBounds) -> AxisLimits:
     r = math.radians
     return AxisLimits(
         r(a.min_deg),
@@ -103,4 +105,5 @@ def _limits(a: AxisConfig) -> AxisLimits:
         a.pwm_max,
         r(a.velocity_limit_deg_s),
         r(a.brake_acc_deg_s2),
+        motor,
     )

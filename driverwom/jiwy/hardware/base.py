@@ -14,11 +14,15 @@ Contract, per call from the 1 kHz loop:
 - ``write(pan, tilt)`` sets the motor duty cycles in [-1, 1] (sign = direction, positive moves the
   joint angle up). The sanity layer has already limited them.
 - ``close()`` leaves the motors unpowered; it must be safe to call twice.
+- ``motor_bounds()`` says how far each motor could move its joint unseen (``MotorBounds``): the
+  sanity layer's guarantee against a stuck encoder rests on it. The default describes the
+  report's JIWY motors; a backend for other motors overrides it.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 
 from ...errors import DriverWomError
 
@@ -27,6 +31,22 @@ class HardwareError(DriverWomError):
     """The JIWY I/O failed (no answer, bad frame, device gone)."""
 
     exit_code = 5
+
+
+@dataclass(frozen=True, slots=True)
+class MotorBounds:
+    """Worst-case motion of one joint for a given duty cycle: bounds, not estimates, because a
+    stuck encoder leaves the sanity layer with nothing else to go by.
+
+    Speed then obeys dv/dt <= accel_per_pwm * (duty - breakaway_pwm) - v / time_const_s while
+    moving outwards (a DC motor behind an H-bridge, friction only ever helping), so the fastest
+    the joint can turn is ``accel_per_pwm * time_const_s`` and an unpowered (shorted) motor
+    coasts at most ``v * time_const_s`` further.
+    """
+
+    accel_per_pwm: float  # rad/s^2 at full duty from rest, at least what the motor gives
+    time_const_s: float  # mechanical time constant with the motor shorted, at least the real one
+    breakaway_pwm: float = 0.0  # duty that friction surely holds, at most the real one
 
 
 class JiwyHardware(ABC):
@@ -41,6 +61,12 @@ class JiwyHardware(ABC):
     @abstractmethod
     def write(self, pan_pwm: float, tilt_pwm: float) -> None:
         """Duty cycles in [-1, 1]."""
+
+    def motor_bounds(self) -> tuple[MotorBounds, MotorBounds]:
+        """(pan, tilt) motion bounds; these are the report's JIWY motors (the simulator's)."""
+        from .sim import PAN, TILT, model_bounds
+
+        return model_bounds(PAN), model_bounds(TILT)
 
     def close(self) -> None:
         """Unpower both motors."""

@@ -13,8 +13,9 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 
-from .base import HardwareError, JiwyHardware
+from .base import HardwareError, JiwyHardware, MotorBounds
 from .sim import SimJiwy
 
 
@@ -27,7 +28,7 @@ class MockJiwy(JiwyHardware):
         stuck_axis: str | None = None,
         stuck_after_s: float = math.inf,
         read_fail_after_s: float = math.inf,
-        **sim_options: object,
+        **sim_options: Any,
     ) -> None:
         if stuck_axis not in (None, "pan", "tilt"):
             raise ValueError(f"stuck_axis must be 'pan' or 'tilt', not {stuck_axis!r}")
@@ -63,6 +64,9 @@ class MockJiwy(JiwyHardware):
         self.writes += 1
         self.last_write = (pan_pwm, tilt_pwm)
         self.plant.write(pan_pwm, tilt_pwm)
+
+    def motor_bounds(self) -> tuple[MotorBounds, MotorBounds]:
+        return self.plant.motor_bounds()
 
     @property
     def end_stop_hits(self) -> int:

@@ -19,9 +19,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
-from .base import JiwyHardware
+from .base import JiwyHardware, MotorBounds
 
 MAX_CATCH_UP_S = 0.1  # after a longer stall the model skips ahead instead of integrating it all
+# The model's own constants, widened this much in the bounds it declares: its fixed sub-steps
+# integrate a little faster than the continuous motor the bounds describe.
+BOUND_SLACK = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +50,17 @@ class AxisModel:
     @property
     def rad_per_count(self) -> float:
         return 2.0 * math.pi / (self.gear * self.counts_per_rev)
+
+
+def model_bounds(m: AxisModel) -> MotorBounds:
+    """The worst case the sanity layer may assume of this joint (see ``MotorBounds``)."""
+    torque_per_volt = m.gear * m.torque_const / m.resistance_ohm
+    damping = torque_per_volt * m.gear * m.torque_const + m.viscous  # N*m*s/rad, motor shorted
+    return MotorBounds(
+        accel_per_pwm=torque_per_volt * m.supply_v / m.inertia * (1.0 + BOUND_SLACK),
+        time_const_s=m.inertia / damping * (1.0 + BOUND_SLACK),
+        breakaway_pwm=m.coulomb / (torque_per_volt * m.supply_v) * (1.0 - BOUND_SLACK),
+    )
 
 
 PAN = AxisModel(stop_lo_deg=-150.0, stop_hi_deg=150.0)
@@ -142,6 +156,9 @@ class SimJiwy(JiwyHardware):
     def write(self, pan_pwm: float, tilt_pwm: float) -> None:
         self.pan.pwm = max(-1.0, min(1.0, pan_pwm))
         self.tilt.pwm = max(-1.0, min(1.0, tilt_pwm))
+
+    def motor_bounds(self) -> tuple[MotorBounds, MotorBounds]:
+        return model_bounds(self.pan.m), model_bounds(self.tilt.m)
 
     @property
     def end_stop_hits(self) -> int:
