@@ -47,6 +47,7 @@ POLL_S = 0.005  # how often the service thread looks for queued samples: a posit
 # this long: a late status costs the loop one wake-up, a starved one the watchdog
 MAX_DEFER_S = 0.05
 QUEUE_DEPTH = 64  # samples Zenoh keeps for the service thread (positions come at ~10 Hz)
+MAX_DECODED = 4  # positions decoded per round; older queued ones are dropped (a flood)
 
 
 def zenoh_overrides(
@@ -175,17 +176,37 @@ class ServiceThread(threading.Thread):
             self.stop.wait(POLL_S)
 
     def take_queued(self, end: float) -> None:
-        """Handle what Zenoh queued, one sample at a time while the window lasts."""
+        """Handle what Zenoh queued. Only the latest liveliness event and the newest
+        ``MAX_DECODED`` positions count (the loop wants the latest target anyway): older
+        positions are dropped and counted, so a flood costs a bounded drain per round and
+        status and the watchdog keep their rates."""
         clock = self.jiwy.loop.clock
-        for subscriber, handle in (
-            (self.tokens, self.on_token),
-            (self.positions, self.on_position),
-        ):
-            while subscriber is not None and clock() < end:
-                sample = subscriber.try_recv()
-                if sample is None:
-                    break
-                handle(sample)
+        events = _drain(self.tokens)
+        if events:
+            self.on_token(events[-1])
+        queued = _drain(self.positions)
+        decoded = 0
+        for sample in queued[-MAX_DECODED:]:
+            if clock() >= end:
+                break
+            self.on_position(sample)
+            decoded += 1
+        dropped = len(queued) - decoded
+        if dropped:
+            self.counters.positions += dropped
+            self.counters.dropped += dropped
+
+
+def _drain(subscriber: zenoh.Subscriber | None) -> list[zenoh.Sample]:
+    """What the channel holds now, at most its depth: a sender faster than us cannot keep
+    this loop going."""
+    samples: list[zenoh.Sample] = []
+    while subscriber is not None and len(samples) < QUEUE_DEPTH:
+        sample = subscriber.try_recv()
+        if sample is None:
+            break
+        samples.append(sample)
+    return samples
 
 
 def run_daemon(

@@ -27,6 +27,7 @@ class Counters:
         self.positions = 0  # position samples received
         self.targets = 0  # ... that became a target (had a fix)
         self.bad_payloads = 0
+        self.dropped = 0  # ... left undecoded because newer ones were queued (a flood)
         self.last_error = ""
 
 
@@ -54,6 +55,7 @@ def status_fields(jiwy: Jiwy, counters: Counters, realtime: dict[str, Any]) -> d
     out["positions_received"] = counters.positions
     out["targets_received"] = counters.targets
     out["bad_payloads"] = counters.bad_payloads
+    out["positions_dropped"] = counters.dropped
     if counters.last_error:
         out["last_bad_payload"] = counters.last_error
     out["sanity_interventions"] = jiwy.cycle.sanity.interventions
