@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 CONFIG ?= etc/driverwom/floor8.xml
 LOOPS  ?= 100
 
-.PHONY: run test lint bench demo install clean
+.PHONY: run test test-kernel lint bench demo install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,10 @@ run: $(STAMP)
 ## test: lint, then the whole test suite
 test: lint
 	$(BIN)/pytest -q
+
+## test-kernel: the nl80211 radio against a real Debian kernel under QEMU (root; docs/kernel.md)
+test-kernel: $(STAMP)
+	timeout -k 10 900 $(BIN)/pytest -q -p no:cacheprovider tests/kernel
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

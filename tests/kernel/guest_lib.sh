@@ -1,0 +1,44 @@
+# Sourced by every script the harness runs in the guest: access points and radios.
+set -u
+DW=${DW_VENV:?}/bin/driverwom
+PY=$DW_VENV/bin/python
+
+# start_ap IFACE CHANNEL: hostapd on IFACE, waits until it beacons
+start_ap() {
+    local ifc=$1 ch=$2
+    cat >"/tmp/hostapd-$ifc.conf" <<CONF
+interface=$ifc
+driver=nl80211
+ssid=dw-$ifc
+hw_mode=g
+channel=$ch
+beacon_int=100
+ctrl_interface=/run/hostapd
+CONF
+    rm -f "/tmp/hostapd-$ifc.log"
+    hostapd -B -P "/run/hostapd-$ifc.pid" -f "/tmp/hostapd-$ifc.log" "/tmp/hostapd-$ifc.conf" >/dev/null
+    for _ in $(seq 100); do
+        grep -q AP-ENABLED "/tmp/hostapd-$ifc.log" 2>/dev/null && return 0
+        sleep 0.1
+    done
+    echo "hostapd on $ifc never enabled: $(tail -3 /tmp/hostapd-$ifc.log)" >&2
+    return 1
+}
+
+# stop_ap IFACE: hostapd gone (its interface back to managed mode)
+stop_ap() {
+    local pidf=/run/hostapd-$1.pid
+    [ -e "$pidf" ] || return 0
+    local pid
+    pid=$(cat "$pidf")
+    kill "$pid" 2>/dev/null
+    for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    rm -f "$pidf"
+}
+
+stop_all_aps() { for f in /run/hostapd-*.pid; do [ -e "$f" ] && stop_ap "$(basename "$f" .pid | cut -d- -f2)"; done; return 0; }
+
+# set_power IFACE DBM: what a scanner hears becomes -50 + DBM (hwsim without a medium)
+set_power() { iw dev "$1" set txpower fixed "$(($2 * 100))"; }
+
+mac_of() { tr a-z A-Z <"/sys/class/net/$1/address"; }
