@@ -117,12 +117,16 @@ def test_wired_interface_is_not_wireless(site: SiteConfig, kernel: FakeKernel) -
     assert kernel.open_ends() == 0
 
 
-def test_start_up_probe_joins_scan_group_and_closes(site: SiteConfig, kernel: FakeKernel) -> None:
+def test_start_up_joins_scan_group_and_starts_the_first_scan(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
     radio = radio_on(kernel, site)
     assert kernel.memberships == [7]  # the fake family's 'scan' group, joined via pyroute2
     assert len(kernel.commands("NL80211_CMD_GET_INTERFACE")) == 1
-    assert kernel.open_ends() == 0
+    assert len(kernel.commands("NL80211_CMD_TRIGGER_SCAN")) == 1
+    assert kernel.open_ends() == 1  # kept for the first scans, whose events it will receive
     radio.close()
+    assert kernel.open_ends() == 0
 
 
 # -- what gets reported --------------------------------------------------------------------------
@@ -257,7 +261,8 @@ def test_ebusy_keeps_reading_the_cache(site: SiteConfig, kernel: FakeKernel) -> 
     scans.close()
     assert len(first.readings) == 3 and second.readings == ()
     assert [(r.mac, r.rssi_dbm) for r in third.readings] == [(AP_LAB, -42.0)]
-    assert radio.stats.busy == 3 and radio.stats.triggered == 0 and radio.stats.dumps == 3
+    # the constructor's trigger, then one per period (no scan event of ours ever comes)
+    assert radio.stats.busy == 4 and radio.stats.triggered == 0 and radio.stats.dumps == 3
     assert radio.stats.mode == "scanning"
 
 
@@ -276,13 +281,88 @@ def test_eperm_switches_to_dump_only_with_one_warning(
     assert len(scans[0].readings) == 3
 
 
-def test_interface_down_is_a_one_line_error(site: SiteConfig, kernel: FakeKernel) -> None:
+def test_interface_down_is_a_one_line_error_before_any_scan(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
     stocked(kernel).trigger_errors.append(errno.ENETDOWN)
-    radio = radio_on(kernel, site, period=0.01)
-    with pytest.raises(RadioError) as caught:
-        take(radio, 3)
+    with pytest.raises(RadioError) as caught:  # in the constructor: before any file is opened
+        radio_on(kernel, site, period=0.01)
     assert str(caught.value) == "wlo1: interface is down"
     assert kernel.open_ends() == 0
+
+
+def test_interface_down_mid_run_is_a_one_line_error(site: SiteConfig, kernel: FakeKernel) -> None:
+    radio = radio_on(stocked(kernel), site, period=0.01)
+    kernel.scan_outcome = "abort"
+    kernel.always_refuse_trigger = errno.ENETDOWN
+    with pytest.raises(RadioError) as caught:
+        take(radio, 5)
+    assert str(caught.value) == "wlo1: interface is down"
+    assert kernel.open_ends() == 0
+
+
+def test_an_interface_that_cannot_scan_fails_at_start(site: SiteConfig, kernel: FakeKernel) -> None:
+    # an access point's own interface: every trigger is refused with EOPNOTSUPP
+    stocked(kernel).always_refuse_trigger = errno.EOPNOTSUPP
+    with pytest.raises(RadioError) as caught:
+        radio_on(kernel, site, period=0.01)
+    assert str(caught.value).startswith("wlo1: this interface cannot scan (operation not supp")
+    assert "\n" not in str(caught.value)
+    assert kernel.open_ends() == 0
+
+
+def test_the_daemon_warns_again_and_again_that_its_radio_cannot_scan(
+    site: SiteConfig, kernel: FakeKernel, caplog: pytest.LogCaptureFixture
+) -> None:
+    stocked(kernel).always_refuse_trigger = errno.EOPNOTSUPP
+    with caplog.at_level(logging.WARNING, logger=LOGGER):
+        radio = radio_on(kernel, site, period=0.01, recover=True)
+        radio.CANNOT_SCAN_WARN_S = 0.05
+        scans = take(radio, 12)
+    warnings = [r.getMessage() for r in caplog.records if r.name == LOGGER]
+    assert len(warnings) >= 2 and all("cannot scan" in w for w in warnings)
+    assert radio.stats.mode == "cannot-scan" and "cannot scan" in radio.stats.last_error
+    assert radio.stats.errors >= 12 and len(scans[0].readings) == 3  # the cache is still read
+    kernel.always_refuse_trigger = 0
+    take(radio, 2)
+    assert radio.stats.mode == "scanning" and radio.stats.triggered >= 1
+
+
+def test_next_scan_starts_when_the_kernel_ends_the_last(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
+    # scans end on their own, 20 ms after they start, well inside a 200 ms period: each end
+    # must start the next scan at once, not at the next period
+    stocked(kernel).scan_outcome = "hang"  # a dump does not end them; the timer below does
+    done = threading.Event()
+
+    def end_scans() -> None:
+        while not done.wait(0.02):
+            if kernel.running_scan is not None:
+                kernel.running_scan = None
+                kernel.ends[-1][1].send(scan_event("NL80211_CMD_NEW_SCAN_RESULTS", 3))
+
+    ender = threading.Thread(target=end_scans)
+    ender.start()
+    try:
+        radio = radio_on(kernel, site, period=0.2)
+        take(radio, 3)
+    finally:
+        done.set()
+        ender.join()
+    assert radio.stats.completed >= 10  # about one per 20 ms over ~0.4-0.6 s
+    assert radio.stats.triggered >= radio.stats.completed
+
+
+def test_rotating_one_channel_per_trigger(site: SiteConfig, kernel: FakeKernel) -> None:
+    radio = radio_on(stocked(kernel), site, period=0.01)
+    radio.CHANNELS_PER_TRIGGER = 1
+    take(radio, 6)
+    chunks = [
+        nested_u32s(t.get_attr("NL80211_ATTR_SCAN_FREQUENCIES"))
+        for t in kernel.commands("NL80211_CMD_TRIGGER_SCAN")[1:]
+    ]
+    assert chunks[:3] == [[2412], [2437], [2462]] or chunks[:3] == [[2437], [2462], [2412]]
 
 
 def test_vanished_device_is_a_one_line_error(site: SiteConfig, kernel: FakeKernel) -> None:
@@ -314,8 +394,9 @@ def test_recover_waits_out_an_outage(
         "wlo1: interface is down; retrying every 0.01 s",
         "wlo1: back, scanning again",
     ]
-    # each outage closed its socket and reconnected: constructor + 1 + 3 sessions
-    assert len(kernel.ends) == 5 and kernel.open_ends() == 0
+    # each outage closed its socket and reconnected: the constructor's (its first trigger met
+    # the outage) + 3 sessions
+    assert len(kernel.ends) == 4 and kernel.open_ends() == 0
 
 
 def test_recover_waits_for_the_device_to_come_back(site: SiteConfig, kernel: FakeKernel) -> None:

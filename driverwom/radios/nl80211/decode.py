@@ -84,7 +84,7 @@ class Message(NamedTuple):
 
 def split_messages(buf: bytes) -> list[Message]:
     """The netlink messages of one datagram, each checked to lie wholly inside it."""
-    out = []
+    out: list[Message] = []
     append, unpack = out.append, _HDR.unpack_from
     offset, size = 0, len(buf)
     while offset < size:

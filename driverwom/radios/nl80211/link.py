@@ -124,6 +124,10 @@ class Nl80211Link:
             found.extend(decode_bss_messages(buf, messages, wanted))
         return found
 
+    def wait_readable(self, timeout: float) -> bool:
+        """Block until the kernel sends something (a scan event) or ``timeout`` s pass."""
+        return bool(self.events) or bool(select.select([self.sock.fileno()], [], [], timeout)[0])
+
     def poll_events(self) -> list[ScanEvent]:
         """Scan events received so far, including any waiting in the socket; clears the list."""
         for _ in range(MAX_EVENT_DATAGRAMS):

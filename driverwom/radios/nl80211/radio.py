@@ -1,22 +1,24 @@
 """A real WLAN interface as a 10 Hz scan source (nl80211 through pyroute2).
 
 A full scan of every channel takes 1.5-4 s, so 10 scans per second cannot mean 10 full scans.
-Instead, each period:
-
-1. take the ``scan`` multicast events (NEW_SCAN_RESULTS / SCAN_ABORTED for our interface);
-2. if no scan of ours is running, trigger a short active one restricted to the configured APs'
-   channels (a few tens of ms per channel); the kernel updates its BSS cache frame by frame;
-3. read the cache with the GET_SCAN dump (allowed without CAP_NET_ADMIN) through the raw decoder,
-   keep the configured APs and report only observations made since the last report
-   (``fresh.py``).
+Instead the radio keeps short active scans, restricted to the configured APs' channels, running
+back to back: the next one is triggered the moment the kernel's ``scan`` multicast group says
+the last ended (NEW_SCAN_RESULTS / SCAN_ABORTED), not at the next period, so the radio is never
+idle between scans. Rows still leave once per period: each reads the kernel's BSS cache with the
+GET_SCAN dump (allowed without CAP_NET_ADMIN) through the raw decoder, keeps the configured APs
+and reports only observations made since the last report (``fresh.py``). A row therefore holds
+the APs whose channel was visited since the previous row; on real hardware a channel visit takes
+longer than a period, so rows are partial (docs/kernel.md has the measured dwell and cycle).
 
 A config without ``<Freq>`` costs one full scan first; the channels heard there are used from
 then on, and any AP unheard for ``RESCAN_ALL_S`` triggers another full scan (it may have moved).
 
-Misconfiguration fails in the constructor with a one-line ``RadioError``. At run time, EBUSY
-(someone else is scanning: their results land in the same cache), SCAN_ABORTED and lost scans
-are counted and retried; EPERM switches to reading the cache only; a downed or vanished
-interface raises ``RadioError``, or with ``recover=True`` (the daemon) is waited out.
+The constructor triggers the first scan, so that a radio that can never scan (interface down,
+an access point's own interface: EOPNOTSUPP) fails there, in one line, before any output file
+is created. At run time, EBUSY (someone else is scanning: their results land in the same cache),
+SCAN_ABORTED and lost scans are counted and retried; EPERM switches to reading the cache only; a
+downed or vanished interface, or one that cannot scan, raises ``RadioError``, or with
+``recover=True`` (the daemon) is warned about and waited out.
 """
 
 from __future__ import annotations
@@ -57,6 +59,10 @@ DEVICE_GONE = {
     errno.ENODEV: "device vanished (unplugged, or its driver unloaded)",
 }
 TRIGGER_DENIED = (errno.EPERM, errno.EACCES)
+CANNOT_SCAN = {
+    errno.EOPNOTSUPP: "this interface cannot scan (operation not supported: is it an access "
+    "point's own interface?)",
+}
 RUN_TIME_ERRORS = (NetlinkError, LinkTimeout, MalformedMessage, OSError)
 
 
@@ -64,7 +70,8 @@ RUN_TIME_ERRORS = (NetlinkError, LinkTimeout, MalformedMessage, OSError)
 class Nl80211Stats:
     """Counters for the daemon's status; they only ever grow (except ``mode``)."""
 
-    mode: str = "scanning"  # scanning | dump-only (no CAP_NET_ADMIN) | down (recovering)
+    # scanning | dump-only (no CAP_NET_ADMIN) | down (recovering) | cannot-scan (EOPNOTSUPP)
+    mode: str = "scanning"
     triggered: int = 0  # scans the kernel accepted
     completed: int = 0  # ... that ended with NEW_SCAN_RESULTS
     aborted: int = 0  # ... that ended with SCAN_ABORTED (retried)
@@ -92,6 +99,10 @@ class Nl80211Radio(Radio):
     MIN_SCAN_TIMEOUT_S = 1.0
     RESCAN_ALL_S = 30.0  # an AP unheard this long may have changed channel
     RECOVER_WAIT_S = 1.0  # between reconnection attempts with recover=True
+    CANNOT_SCAN_WARN_S = 10.0  # how often the daemon repeats that its radio cannot scan
+    # channels per trigger: 0 = every configured channel in one scan, k = rotate k at a time.
+    # All at once wins on the kernel harness (fewer per-scan overheads per channel visit).
+    CHANNELS_PER_TRIGGER = 0
     REPLY_TIMEOUT_S = REPLY_TIMEOUT_S  # a kernel answers in microseconds: this means never
 
     def __init__(
@@ -118,9 +129,24 @@ class Nl80211Radio(Radio):
         self._scan_deadline: float | None = None  # set while a scan of ours is running
         self._restrict = True  # False after the kernel refused our channel list (EINVAL)
         self._dump_only = False
+        self._rotation = 0  # next channel index when CHANNELS_PER_TRIGGER rotates
+        self._cannot_scan_warned = -math.inf
         self._link: Nl80211Link | None = None
-        link, _ = self._connect()  # fail now, in one line, if this can never work
-        link.close()
+        self._first: tuple[Nl80211Link, int] | None = None
+        # fail now, in one line, if this can never work; else the first scan is under way
+        link, ifindex = self._connect()
+        try:
+            self._maybe_trigger(link, ifindex, time.monotonic())
+        except _DeviceGone as gone:
+            link.close()
+            if not recover:
+                raise RadioError(f"{self.ifname}: {gone.reason}") from None
+            self._outage(gone.reason)
+        except BaseException:
+            link.close()
+            raise
+        else:
+            self._first = (link, ifindex)
 
     # -- sockets ---------------------------------------------------------------------------------
 
@@ -175,6 +201,9 @@ class Nl80211Radio(Radio):
         raise RadioError(f"{self.ifname}: no such network interface (have: {', '.join(names)})")
 
     def close(self) -> None:
+        if self._first is not None:
+            self._first[0].close()
+            self._first = None
         if self._link is not None:
             self._link.close()
             self._link = None
@@ -190,7 +219,7 @@ class Nl80211Radio(Radio):
             link, ifindex = session
             self._link = link
             try:
-                while pacer.wait() and self._link is link:  # close() ends the iteration too
+                while self._link is link and self._idle(pacer, link, ifindex):  # close() ends it
                     yield self._one_scan(link, ifindex)
                 return
             except _DeviceGone as gone:
@@ -204,6 +233,9 @@ class Nl80211Radio(Radio):
 
     def _session(self, stop: threading.Event) -> tuple[Nl80211Link, int] | None:
         """Connect; with ``recover`` keep trying (once per RECOVER_WAIT_S) until ``stop``."""
+        if self._first is not None:  # the constructor's link, its first scan running
+            first, self._first = self._first, None
+            return first
         while True:
             try:
                 return self._connect()
@@ -225,15 +257,26 @@ class Nl80211Radio(Radio):
         self.stats.errors += 1
         self.stats.last_error = str(what)
 
-    def _one_scan(self, link: Nl80211Link, ifindex: int) -> Scan:
-        now = time.monotonic()
+    def _idle(self, pacer: Pacer, link: Nl80211Link, ifindex: int) -> bool:
+        """Wait for the next period, starting the next scan as soon as the kernel ends one."""
+        while not self._dump_only:
+            self._take_events(link, ifindex)
+            self._maybe_trigger(link, ifindex, time.monotonic())
+            remaining = pacer.next - time.monotonic()
+            if remaining <= 0 or not link.wait_readable(remaining):
+                break
+        return pacer.wait()
+
+    def _take_events(self, link: Nl80211Link, ifindex: int) -> None:
         try:
             for event in link.poll_events():
                 self._on_event(event, ifindex)
         except RUN_TIME_ERRORS as exc:  # e.g. ENOBUFS: events were lost, the timeout covers it
             self._error(exc)
-        if not self._dump_only:
-            self._maybe_trigger(link, ifindex, now)
+
+    def _one_scan(self, link: Nl80211Link, ifindex: int) -> Scan:
+        now = time.monotonic()
+        self._take_events(link, ifindex)
         try:
             entries = link.dump_scan(ifindex, self._wanted)
         except RUN_TIME_ERRORS as exc:
@@ -278,7 +321,7 @@ class Nl80211Radio(Radio):
                 return
             self.stats.timeouts += 1
             self._scan_deadline = None
-        freqs = self._scan_freqs(now)
+        freqs = self._next_chunk(self._scan_freqs(now))
         try:
             link.trigger_scan(ifindex, freqs)
         except NetlinkError as exc:
@@ -286,6 +329,8 @@ class Nl80211Radio(Radio):
                 self.stats.busy += 1
             elif exc.code in TRIGGER_DENIED:
                 self._enter_dump_only()
+            elif exc.code in CANNOT_SCAN:
+                self._cannot_scan(CANNOT_SCAN[exc.code], now)
             elif exc.code == errno.EINVAL and freqs:
                 log.warning(
                     "%s: the driver refused channels %s MHz; scanning all channels instead",
@@ -302,6 +347,8 @@ class Nl80211Radio(Radio):
             self._error(exc)
             return
         self.stats.triggered += 1
+        if self.stats.mode == "cannot-scan":
+            self.stats.mode = "scanning"
         if freqs is None:
             self._last_full_scan = now
             timeout = self.FULL_SCAN_TIMEOUT_S
@@ -321,6 +368,30 @@ class Nl80211Radio(Radio):
         if not known or (lost and now - self._last_full_scan > self.RESCAN_ALL_S):
             return None
         return known
+
+    def _next_chunk(self, freqs: list[int] | None) -> list[int] | None:
+        """The part of ``freqs`` this trigger scans (all of it unless CHANNELS_PER_TRIGGER)."""
+        per = self.CHANNELS_PER_TRIGGER
+        if not freqs or per <= 0 or per >= len(freqs):
+            return freqs
+        start = self._rotation % len(freqs)
+        self._rotation = start + per
+        return [freqs[(start + i) % len(freqs)] for i in range(per)]
+
+    def _cannot_scan(self, reason: str, now: float) -> None:
+        """A trigger the kernel will never accept: fatal in the CLI, a repeated warning else."""
+        if not self.recover:
+            raise RadioError(f"{self.ifname}: {reason}")
+        self._error(reason)
+        self.stats.mode = "cannot-scan"
+        if now - self._cannot_scan_warned >= self.CANNOT_SCAN_WARN_S:
+            self._cannot_scan_warned = now
+            log.warning(
+                "%s: %s; no readings until it can (retrying, this repeats every %g s)",
+                self.ifname,
+                reason,
+                self.CANNOT_SCAN_WARN_S,
+            )
 
     def _learn_channels(self, entries: list[Bss]) -> None:
         # stale cache entries are fine for this: an AP's channel is what the kernel last saw
