@@ -42,3 +42,12 @@ stop_all_aps() { for f in /run/hostapd-*.pid; do [ -e "$f" ] && stop_ap "$(basen
 set_power() { iw dev "$1" set txpower fixed "$(($2 * 100))"; }
 
 mac_of() { tr a-z A-Z <"/sys/class/net/$1/address"; }
+
+# wait_count FILE PATTERN N SECONDS: until FILE has N lines matching PATTERN (or time is up)
+wait_count() {
+    for _ in $(seq $(($4 * 10))); do
+        [ "$(grep -c "$2" "$1" 2>/dev/null)" -ge "$3" ] && return 0
+        sleep 0.1
+    done
+    return 1
+}
