@@ -23,10 +23,9 @@ from typing import TypeVar
 from lxml import etree
 
 from ..config import SiteConfig, normalize_mac
-from ..errors import RecordingError
 from ..scan import Reading, Scan
-from .base import Listener
-from .csv import format_number, open_input, open_output, recording_error
+from .base import Listener, Reader, open_input, open_output
+from .csv import format_number
 
 DECLARATION = b'<?xml version="1.0" ?>\n'
 NEXT_COMMENT = " Next measurement "
@@ -47,7 +46,7 @@ class XmlWriter(Listener):
         self._fsync = fsync
         self._aps = config.aps
         self._scans = 0
-        # Filling in a prebuilt element per AP costs a third of building one per scan.
+        # Filling in a prebuilt element per AP is cheaper than building one per scan (make bench).
         self._templates = [(_template(ap.mac, False), _template(ap.mac, True)) for ap in config.aps]
         self._file = open_output(path, "XML")
         # lxml writes its declaration with single quotes and an encoding; listing B.2 has
@@ -127,7 +126,7 @@ def _template(
     return measurement, rssi, freq
 
 
-class XmlReader:
+class XmlReader(Reader[Scan]):
     """Iterates the scans of a listing-B.2 file.
 
     Consecutive ``Measurement`` elements with the same timestamp form one scan; a ``Next
@@ -138,11 +137,10 @@ class XmlReader:
     """
 
     def __init__(self, path: str | Path) -> None:
-        self.path = str(path)
+        super().__init__(path)
         self.created = ""
         self.filename = ""
         self.comment = ""
-        self.truncated = False
         self._macs: list[str] | None = None
         for event, node in self._events():
             if event == "end" and node.tag == "ScanOptions":
@@ -164,9 +162,6 @@ class XmlReader:
     @property
     def names(self) -> list[str]:
         return [""] * len(self.macs)
-
-    def _fail(self, line: int | None, problem: str) -> RecordingError:
-        return recording_error(self.path, line, problem)
 
     def _events(self) -> Iterator[tuple[str, etree._Element]]:
         """Parse events of complete elements only; sets ``truncated`` if the data ends early."""
@@ -209,8 +204,9 @@ class XmlReader:
                 timestamp = self._number(text, node, "timestamp", float)
             readings.extend(self._reading(entry) for entry in node.iterchildren("AP"))
             node.clear()  # drop what is parsed: memory stays flat on long recordings
-            while node.getprevious() is not None:
-                del node.getparent()[0]
+            parent = node.getparent()
+            while parent is not None and node.getprevious() is not None:
+                del parent[0]
         if stamp_text is not None:
             yield Scan(timestamp, tuple(readings))
 

@@ -24,13 +24,13 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
-from ...errors import DriverWomError
+from ...errors import DriverWomError, ExitCode
 
 
 class HardwareError(DriverWomError):
     """The JIWY I/O failed (no answer, bad frame, device gone)."""
 
-    exit_code = 5
+    exit_code = ExitCode.HARDWARE
 
 
 @dataclass(frozen=True, slots=True)
