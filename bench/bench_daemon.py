@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from driverwom import bus
+from driverwom import bus, payloads
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "etc" / "driverwom" / "floor8.xml"
@@ -96,8 +96,8 @@ def in_process_breakdown(n: int = 200) -> dict[str, list[float]]:
             t0 = time.perf_counter()
             estimate = engine.update(scan)
             t1 = time.perf_counter()
-            bus.encode_scan(ROBOT, scan)
-            bus.encode_position(ROBOT, estimate)
+            payloads.encode_scan(ROBOT, scan)
+            payloads.encode_position(ROBOT, estimate)
             t2 = time.perf_counter()
             parts["engine.update"].append((t1 - t0) * 1000)
             parts["encode scan+position"].append((t2 - t1) * 1000)

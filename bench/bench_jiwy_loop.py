@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from driverwom import bus
+from driverwom import bus, payloads
 from driverwom.jiwy.demo import free_port
 from driverwom.positioning.engine import Estimate
 
@@ -74,7 +74,7 @@ def walking_target():
                 t = time.time() - t0
                 x = 27.5 + 15.0 * math.sin(t / 8.0)  # up and down the hallway
                 pub.put(
-                    bus.encode_position(
+                    payloads.encode_position(
                         ROBOT,
                         Estimate(
                             time.time(),

@@ -19,7 +19,7 @@ from pathlib import Path
 from driverwom.config import SiteConfig, load_config
 from driverwom.io import CsvReader, CsvWriter, ScreenWriter, UdpWriter, XmlReader, XmlWriter
 from driverwom.io.base import Listener
-from driverwom.io.udp import encode_scan
+from driverwom.io.udp import encode_datagram
 from driverwom.scan import Reading, Scan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,7 +85,7 @@ def bench_site(label: str, config: SiteConfig, workdir: Path, port: int) -> None
     print(f"   {'screen table (a draw)':<22} {table_us:8.1f} µs  (at most 10 draws/s)")
     share = total / 1000  # µs per scan x 10 scans/s / 1e6 µs/s x 100 %
     print(f"   {'all four, no fsync':<22} {total:8.1f} µs  = {share:.2f} % of a core at 10 Hz")
-    size = len(encode_scan(config, Scan(0.0, scans[0].readings), 10**6))
+    size = len(encode_datagram(config, Scan(0.0, scans[0].readings), 10**6))
     print(f"   UDP datagram, {len(scans[0].readings)} APs heard: {size} bytes")
 
 

@@ -1,8 +1,8 @@
-"""The Zenoh bus: session setup, the key space and the JSON v1 payloads, in one place.
+"""The Zenoh bus: session setup and the key space, in one place.
 
 Every process that talks on the bus (``driverwom daemon``, ``driverwom listen``, ``jiwyd``,
-user scripts) builds its keys and payloads here, so the documented contract (docs/daemon.md)
-has exactly one implementation.
+user scripts) builds its keys here, and its payloads with ``driverwom.payloads``, so the
+documented contract (docs/daemon.md) has exactly one implementation.
 
 Key space, one robot = one ``<robot>`` segment::
 
@@ -13,27 +13,21 @@ Key space, one robot = one ``<robot>`` segment::
     driverwom/<robot>/alive        liveliness token of the positioning daemon
     driverwom/<robot>/jiwy/status  JIWY camera daemon status
     driverwom/<robot>/jiwy/alive   liveliness token of the JIWY daemon
-
-Payloads carry ``"v": 1``; a decoder refuses any other version instead of misreading it, and
-ignores fields it does not know, so v1 can grow fields without breaking old readers.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import re
 import socket
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import zenoh
 
 from .errors import ConfigError, DriverWomError
-from .scan import Scan
 
-PAYLOAD_VERSION = 1
 ROOT = "driverwom"
 JSON = zenoh.Encoding.APPLICATION_JSON
 
@@ -61,12 +55,6 @@ class BusError(DriverWomError):
     """The Zenoh session cannot be opened or used (port taken, bad endpoint, bad key)."""
 
     exit_code = 5
-
-
-class PayloadError(DriverWomError):
-    """A sample whose payload is not a v1 driverwom message of the expected kind."""
-
-    exit_code = 6
 
 
 # ---------------------------------------------------------------------------------------------
@@ -236,164 +224,3 @@ def kind_of(key: str) -> str | None:
     """The message kind a key carries: position, scan, room, status, alive, jiwy/status, ..."""
     parts = str(key).split("/")
     return "/".join(parts[2:]) if len(parts) >= 3 and parts[0] == ROOT else None
-
-
-# ---------------------------------------------------------------------------------------------
-# payloads
-
-
-class PositionLike(Protocol):
-    """What ``encode_position`` reads: the engine's Estimate fits."""
-
-    timestamp: float
-    fix: bool
-    x: float | None
-    y: float | None
-    z: float | None
-    cov: Any  # 2x2 (or larger, the xy block is used) nested sequence / array, or None
-    method: str
-    aps: Sequence[str]
-    zone: str | None
-
-
-def _number(value: Any) -> float | None:
-    """JSON has no NaN/inf: a missing coordinate is null."""
-    if value is None:
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
-def _cov_xy(cov: Any) -> list[list[float | None]] | None:
-    if cov is None:
-        return None
-    return [[_number(cov[0][0]), _number(cov[0][1])], [_number(cov[1][0]), _number(cov[1][1])]]
-
-
-def _dump(message: dict[str, Any]) -> bytes:
-    return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
-
-
-def encode_position(robot: str, est: PositionLike) -> bytes:
-    return _dump(
-        {
-            "v": PAYLOAD_VERSION,
-            "robot": robot,
-            "t": float(est.timestamp),
-            "fix": bool(est.fix),
-            "x": _number(est.x),
-            "y": _number(est.y),
-            "z": _number(est.z),
-            "cov": _cov_xy(est.cov),
-            "method": str(est.method),
-            "aps": [str(mac) for mac in est.aps],
-            "zone": est.zone,
-        }
-    )
-
-
-def encode_scan(robot: str, scan: Scan) -> bytes:
-    return _dump(
-        {
-            "v": PAYLOAD_VERSION,
-            "robot": robot,
-            "t": float(scan.timestamp),
-            "readings": [
-                {
-                    "mac": r.mac,
-                    "rssi_dbm": float(r.rssi_dbm),
-                    "freq_hz": int(r.freq_hz),
-                    "ssid": r.ssid,
-                    "age_s": float(r.age_s),
-                }
-                for r in scan.readings
-            ],
-        }
-    )
-
-
-def encode_room(robot: str, t: float, zone: str | None, previous: str | None) -> bytes:
-    return _dump(
-        {"v": PAYLOAD_VERSION, "robot": robot, "t": float(t), "zone": zone, "previous": previous}
-    )
-
-
-def encode_status(robot: str, fields: Mapping[str, Any]) -> bytes:
-    """Status replies are free-form beyond ``v`` and ``robot`` (documented in docs/daemon.md)."""
-    return _dump({"v": PAYLOAD_VERSION, "robot": robot, **fields})
-
-
-# field -> accepted types; None in a tuple means the field may be null
-_REQUIRED: dict[str, dict[str, tuple[type | None, ...]]] = {
-    "position": {
-        "robot": (str,),
-        "t": (int, float),
-        "fix": (bool,),
-        "x": (int, float, None),
-        "y": (int, float, None),
-        "z": (int, float, None),
-        "cov": (list, None),
-        "method": (str,),
-        "aps": (list,),
-        "zone": (str, None),
-    },
-    "scan": {"robot": (str,), "t": (int, float), "readings": (list,)},
-    "room": {"robot": (str,), "t": (int, float), "zone": (str, None), "previous": (str, None)},
-    "status": {"robot": (str,)},
-}
-KINDS = tuple(_REQUIRED)
-
-
-def decode(kind: str, payload: bytes | bytearray | memoryview | str) -> dict[str, Any]:
-    """Parse and check one message of ``kind`` (position, scan, room, status)."""
-    if kind not in _REQUIRED:
-        raise PayloadError(f"unknown message kind {kind!r} (known: {', '.join(KINDS)})")
-    try:
-        message = json.loads(bytes(payload) if not isinstance(payload, str) else payload)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise PayloadError(f"{kind}: not JSON: {exc}") from None
-    if not isinstance(message, dict):
-        raise PayloadError(f"{kind}: expected a JSON object, got {type(message).__name__}")
-    version = message.get("v")
-    if version != PAYLOAD_VERSION:
-        raise PayloadError(f"{kind}: payload version {version!r}, this reader knows v1")
-    for name, types in _REQUIRED[kind].items():
-        if name not in message:
-            raise PayloadError(f"{kind}: missing field {name!r}")
-        value = message[name]
-        if value is None and None in types:
-            continue
-        allowed = tuple(t for t in types if t is not None)
-        if not isinstance(value, allowed) or (isinstance(value, bool) and bool not in allowed):
-            raise PayloadError(f"{kind}: field {name!r} has type {type(value).__name__}")
-    return message
-
-
-def decode_position(payload: bytes) -> dict[str, Any]:
-    return decode("position", payload)
-
-
-def decode_scan(payload: bytes) -> dict[str, Any]:
-    return decode("scan", payload)
-
-
-def decode_room(payload: bytes) -> dict[str, Any]:
-    return decode("room", payload)
-
-
-def decode_status(payload: bytes) -> dict[str, Any]:
-    return decode("status", payload)
-
-
-def decode_sample(key: str, payload: bytes) -> dict[str, Any]:
-    """Decode by key: checked for our kinds, plain JSON for others (e.g. jiwy/status)."""
-    kind = kind_of(key)
-    if kind in _REQUIRED:
-        return decode(kind, payload)
-    try:
-        message = json.loads(bytes(payload))
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise PayloadError(f"{key}: not JSON: {exc}") from None
-    if not isinstance(message, dict):
-        raise PayloadError(f"{key}: expected a JSON object")
-    return message

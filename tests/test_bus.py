@@ -1,9 +1,8 @@
-"""The bus contract: keys, JSON v1 payloads, config errors, and a real loopback round trip."""
+"""The bus contract: keys, config errors, and a real loopback round trip."""
 
 from __future__ import annotations
 
 import json
-import math
 import threading
 from dataclasses import dataclass
 from typing import Any
@@ -12,9 +11,8 @@ import pytest
 import zenoh
 from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
 
-from driverwom import bus
+from driverwom import bus, payloads
 from driverwom.errors import ConfigError
-from driverwom.scan import Reading, Scan
 
 
 @dataclass
@@ -54,69 +52,6 @@ def test_robot_names_that_would_break_the_key_space_are_refused(bad: str) -> Non
 
 def test_default_robot_name_is_a_valid_segment() -> None:
     assert bus.check_robot(bus.default_robot_name())
-
-
-def test_position_round_trip_keeps_every_field_and_only_the_xy_covariance() -> None:
-    message = bus.decode_position(bus.encode_position("r1", Est()))
-    assert message == {
-        "v": 1,
-        "robot": "r1",
-        "t": 1700000000.25,
-        "fix": True,
-        "x": 1.5,
-        "y": -2.0,
-        "z": 1.0,
-        "cov": [[0.25, 0.01], [0.01, 0.36]],
-        "method": "trilateration",
-        "aps": ["00:07:0E:15:A4:90", "00:07:0E:15:A4:91"],
-        "zone": "hallway",
-    }
-
-
-def test_no_fix_with_nan_coordinates_is_still_valid_json() -> None:
-    est = Est(fix=False, x=math.nan, y=math.inf, z=None, cov=None, aps=(), zone=None)
-    raw = bus.encode_position("r1", est)
-    strict = json.loads(raw, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
-    assert strict["x"] is None and strict["y"] is None and strict["cov"] is None
-    assert bus.decode_position(raw)["fix"] is False
-
-
-def test_scan_and_room_round_trip() -> None:
-    scan = Scan(12.5, (Reading("00:07:0E:15:A4:90", -61.0, 2412000000, "uni", 0.05),))
-    message = bus.decode_scan(bus.encode_scan("r1", scan))
-    assert message["t"] == 12.5
-    assert message["readings"] == [
-        {
-            "mac": "00:07:0E:15:A4:90",
-            "rssi_dbm": -61.0,
-            "freq_hz": 2412000000,
-            "ssid": "uni",
-            "age_s": 0.05,
-        }
-    ]
-    room = bus.decode_room(bus.encode_room("r1", 3.0, "lab", None))
-    assert (room["zone"], room["previous"]) == ("lab", None)
-
-
-@pytest.mark.parametrize(
-    ("payload", "problem"),
-    [
-        (b"not json", "not JSON"),
-        (b"[1, 2]", "JSON object"),
-        (b'{"v": 2, "robot": "r1"}', "version 2"),
-        (b'{"robot": "r1"}', "version None"),
-        (b'{"v": 1, "robot": "r1", "t": 1, "zone": null}', "missing field 'previous'"),
-        (b'{"v": 1, "robot": "r1", "t": true, "zone": null, "previous": null}', "'t'"),
-    ],
-)
-def test_decoders_refuse_what_is_not_v1(payload: bytes, problem: str) -> None:
-    with pytest.raises(bus.PayloadError, match=problem):
-        bus.decode_room(payload)
-
-
-def test_unknown_fields_are_ignored_so_v1_can_grow() -> None:
-    raw = json.dumps({"v": 1, "robot": "r1", "t": 1, "zone": None, "previous": None, "new": 1})
-    assert bus.decode_room(raw.encode())["new"] == 1
 
 
 @pytest.mark.parametrize(
@@ -175,12 +110,12 @@ def test_publisher_stamps_json_and_a_client_receives_it() -> None:
         publisher = bus.declare_json_publisher(daemon_side, bus.position_key("r1"))
         with listen_side.declare_subscriber(bus.all_keys(), on_sample):
             # the subscription needs a moment to propagate: publish until one arrives
-            payload = bus.encode_position("r1", Est())
+            payload = payloads.encode_position("r1", Est())
             assert wait_for(lambda: publisher.put(payload) or arrived.is_set())
     sample = got[0]
     assert str(sample.key_expr) == "driverwom/r1/position"
     assert sample.encoding == zenoh.Encoding.APPLICATION_JSON
-    assert bus.decode_sample(str(sample.key_expr), sample.payload.to_bytes())["x"] == 1.5
+    assert payloads.decode_position(sample.payload.to_bytes()).x == 1.5
 
 
 def test_endpoint_overrides_set_only_what_was_given():

@@ -21,11 +21,12 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import pytest
 import zenoh
 from zenoh_helpers import driverwom_cmd, endpoint, free_port, wait_for
 
-from driverwom import bus
+from driverwom import bus, payloads
 from driverwom.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -94,7 +95,7 @@ class Subscriber:
         )
 
     def _on_position(self, sample: zenoh.Sample) -> None:
-        message = bus.decode_position(sample.payload.to_bytes())
+        message = msgspec.to_builtins(payloads.decode_position(sample.payload.to_bytes()))
         with self._lock:
             self.positions.append(message)
 
@@ -120,7 +121,7 @@ class Subscriber:
     def status(self) -> dict[str, Any]:
         reply = self.query(bus.status_key(ROBOT))[0]
         assert reply.encoding == zenoh.Encoding.APPLICATION_JSON
-        return bus.decode_status(reply.payload.to_bytes())
+        return msgspec.to_builtins(payloads.decode_status(reply.payload.to_bytes()))
 
     def close(self) -> None:
         self.session.close()

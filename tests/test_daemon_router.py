@@ -15,7 +15,7 @@ from pathlib import Path
 from test_daemon import FLOOR8
 from zenoh_helpers import driverwom_cmd, endpoint, free_port, wait_for
 
-from driverwom import bus
+from driverwom import bus, payloads
 
 
 def robot_zenoh_file(tmp_path: Path, robot: str, router_port: int) -> Path:
@@ -48,7 +48,7 @@ def test_two_robots_through_one_router(tmp_path) -> None:
 
     def on_position(sample) -> None:
         with lock:
-            seen["position"].add(bus.decode_position(sample.payload.to_bytes())["robot"])
+            seen["position"].add(payloads.decode_position(sample.payload.to_bytes()).robot)
 
     def on_alive(sample) -> None:
         with lock:

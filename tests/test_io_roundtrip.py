@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from driverwom.config import load_config
 from driverwom.errors import RecordingError
 from driverwom.io import CsvReader, CsvWriter, XmlReader, XmlWriter, open_recording, read_scans
-from driverwom.io.udp import decode_datagram, encode_scan
+from driverwom.io.udp import decode_datagram, encode_datagram
 from driverwom.scan import Reading, Scan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,7 +91,7 @@ def test_datagram_round_trip(scans: list[Scan], ssid: str, age_ms: int) -> None:
                 Reading(r.mac, r.rssi_dbm, r.freq_hz, ssid, age_ms / 1000) for r in scan.readings
             ),
         )
-        back = decode_datagram(encode_scan(CONFIG, full, seq))
+        back = decode_datagram(encode_datagram(CONFIG, full, seq))
         assert_same([back], [full])
 
 

@@ -15,7 +15,7 @@ import pytest
 
 from driverwom.config import AccessPoint, SiteConfig, load_config
 from driverwom.errors import DriverWomError
-from driverwom.io.udp import MAX_PAYLOAD, DatagramError, UdpWriter, decode_datagram, encode_scan
+from driverwom.io.udp import MAX_PAYLOAD, DatagramError, UdpWriter, decode_datagram, encode_datagram
 from driverwom.scan import Reading, Scan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,8 +116,8 @@ def test_big_site_drops_the_optional_names_to_fit() -> None:
     )
     site = SiteConfig("site.xml", aps)
     scan = Scan(1.0, tuple(Reading(ap.mac, -60, 2412000000, "eduroam") for ap in aps))
-    assert len(encode_scan(site, scan, 0)) > MAX_PAYLOAD
-    compact = encode_scan(site, scan, 0, compact=True)
+    assert len(encode_datagram(site, scan, 0)) > MAX_PAYLOAD
+    compact = encode_datagram(site, scan, 0, compact=True)
     assert len(compact) <= MAX_PAYLOAD
     assert [r.ssid for r in decode_datagram(compact).readings] == [""] * 16
 
@@ -125,13 +125,16 @@ def test_big_site_drops_the_optional_names_to_fit() -> None:
 @pytest.mark.parametrize(
     ("data", "problem"),
     [
-        (b'{"v":2,"type":"scan","seq":0,"t":1,"aps":[]}', "version 2 is not supported"),
-        (b'{"type":"scan"}', "version None is not supported"),
+        (b'{"v":2,"type":"scan","seq":0,"t":1,"aps":[]}', "version 2, this reader knows v1"),
+        (b'{"type":"scan"}', "version None, this reader knows v1"),
         (b'{"v":1,"type":"status"}', "type 'status' is not 'scan'"),
-        (b'{"v":1,"type":"scan","seq":0,"aps":[]}', "malformed v1 scan datagram"),
-        (b'{"v":1,"type":"scan","t":1,"aps":[{"mac":"nope","rssi":1}]}', "malformed"),
-        (b"\xff\xfe", "not JSON"),
-        (b"[1, 2]", "not a JSON object"),
+        (b'{"v":1,"type":"scan","seq":0,"aps":[]}', "missing required field `t`"),
+        (b'{"v":1,"type":"scan","t":1,"aps":[{"mac":"nope","rssi":1}]}', "'nope' is not a MAC"),
+        (b'{"v":1,"type":"scan","t":1,"aps":[{"mac":"00:07:0E:15:A4:90"}]}', "`rssi`"),
+        (b'{"v":1,"type":"scan","t":1e999,"aps":[]}', r"out of range - at `\$.t`"),
+        (b'{"v":1,"type":"scan","t":NaN,"aps":[]}', "malformed"),
+        (b"\xff\xfe", "malformed"),
+        (b"[1, 2]", "Expected `object`, got `array`"),
     ],
 )
 def test_decode_rejects_what_it_cannot_read(data: bytes, problem: str) -> None:

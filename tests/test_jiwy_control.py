@@ -17,6 +17,7 @@ from driverwom.jiwy.hardware.sim import SimJiwy
 from driverwom.jiwy.sanity import FAULT_ENCODER_PAN, FAULT_READ
 from driverwom.jiwy.setpoints import AxisTrajectory, MountPose, aim, legal_pan
 from driverwom.jiwy.simtime import SimClock, run_ticks
+from driverwom.payloads import Position
 
 DT = 0.001
 MOUNT = {"x_m": 27.3, "y_m": 11.9, "height_m": 2.5, "heading_deg": -90.0}
@@ -33,8 +34,14 @@ def make(targets: dict | None = None, **mock: object) -> tuple[Jiwy, SimClock, M
     return jiwy, clock, hw
 
 
+def position(fix: bool, x: float | None, y: float) -> Position:
+    return Position(
+        robot="r", t=0.0, fix=fix, x=x, y=y, z=1.0, cov=None, method="m", aps=[], zone=None
+    )
+
+
 def feed(jiwy: Jiwy, clock: SimClock, x: float, y: float) -> None:
-    jiwy.targets.put(jiwy.aimer({"fix": True, "x": x, "y": y, "z": 1.0}, clock.t))
+    jiwy.targets.put(jiwy.aimer(position(True, x, y), clock.t))
 
 
 def snapshot(jiwy: Jiwy) -> dict[str, float]:
@@ -235,8 +242,8 @@ def test_lost_liveliness_token_makes_it_hold_even_with_fresh_positions():
 
 def test_position_without_fix_is_no_target():
     jiwy, clock, _ = make()
-    assert jiwy.aimer({"fix": False, "x": 40.0, "y": 10.0, "z": 1.0}, clock.t) is None
-    assert jiwy.aimer({"fix": True, "x": None, "y": 10.0, "z": 1.0}, clock.t) is None
+    assert jiwy.aimer(position(False, 40.0, 10.0), clock.t) is None
+    assert jiwy.aimer(position(True, None, 10.0), clock.t) is None
 
 
 # --- safety -------------------------------------------------------------------------------------

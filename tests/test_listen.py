@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import json
+import math
 import os
 import pty
 import select
@@ -15,10 +17,11 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 from zenoh_helpers import driverwom_cmd, endpoint, free_port, listener_overrides
 
-from driverwom import bus
-from driverwom.commands.listen import CLEAR, Table, event, summary
+from driverwom import bus, payloads
+from driverwom.commands.listen import CLEAR, Printer, Table, event, summary
 from driverwom.commands.listen import Arrival as ListenArrival
 from driverwom.scan import Reading, Scan
 
@@ -52,9 +55,9 @@ def publishing(port: int) -> Iterator[threading.Event]:
         def loop() -> None:
             while not stop.wait(0.05):
                 now = time.time()
-                position.put(bus.encode_position(ROBOT, Est(now)))
+                position.put(payloads.encode_position(ROBOT, Est(now)))
                 scan.put(
-                    bus.encode_scan(
+                    payloads.encode_scan(
                         ROBOT, Scan(now, (Reading("00:07:0E:15:A4:90", -50.0, 2437000000),))
                     )
                 )
@@ -94,7 +97,7 @@ def test_piped_output_is_one_json_object_per_line_with_every_kind() -> None:
     assert position["data"]["x"] == 3.0 and position["data"]["z"] is None
     assert position["data"]["cov"] == [[0.04, 0.0], [0.0, 0.09]]
     bad = next(line for line in lines if line["kind"] == "room")
-    assert "not JSON" in bad["error"] and "data" not in bad  # reported, and listen went on
+    assert "JSON is malformed" in bad["error"] and "data" not in bad  # reported, and listen went on
 
 
 def test_key_filter_and_no_alive() -> None:
@@ -156,10 +159,10 @@ def test_table_rows_summarise_each_kind() -> None:
         return event(ListenArrival(key, kind, payload, now, alive))
 
     table = Table()
-    table.add(line(bus.position_key("a"), bus.encode_position("a", Est(now))))
-    table.add(line(bus.position_key("c"), bus.encode_position("c", Est(now, z=1.25))))
-    table.add(line(bus.position_key("b"), bus.encode_position("b", Est(now, fix=False))))
-    table.add(line(bus.room_key("a"), bus.encode_room("a", now, "Lab", "Hallway")))
+    table.add(line(bus.position_key("a"), payloads.encode_position("a", Est(now))))
+    table.add(line(bus.position_key("c"), payloads.encode_position("c", Est(now, z=1.25))))
+    table.add(line(bus.position_key("b"), payloads.encode_position("b", Est(now, fix=False))))
+    table.add(line(bus.room_key("a"), payloads.encode_room("a", now, "Lab", "Hallway")))
     table.add(line(bus.alive_key("a"), b"", kind="alive", alive=False))
     text = table.render(now + 1.0)
     assert "x=3.00 y=4.00 m ±0.20/0.30" in text  # z unknown (2-D): not shown
@@ -169,6 +172,30 @@ def test_table_rows_summarise_each_kind() -> None:
     assert "GONE" in text
     assert summary({"kind": "room", "error": "room: not JSON"}).startswith("!")
     assert text.splitlines()[2].startswith(bus.alive_key("a"))  # rows sorted by key
+
+
+def strict_json(text: str) -> dict:
+    return json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+
+
+def test_output_is_valid_json_whatever_arrives() -> None:
+    """Non-finite numbers sent by anyone become an error line or null, never a bare NaN."""
+    out = io.StringIO()
+    printer = Printer(out, table=False)
+    now = time.time()
+    for key, payload in [
+        (bus.position_key("a"), b'{"v":1,"robot":"a","t":1e400}'),
+        (bus.position_key("a"), b'{"v":1,"robot":"a","t":NaN}'),
+        ("elsewhere/x", b'{"deep":' + b"[" * 100_000 + b"]" * 100_000 + b"}"),
+        ("elsewhere/x", b'{"n":' + b"9" * 400 + b"}"),
+        (bus.room_key("a"), b"\xff\xfe"),
+    ]:
+        printer.show(event(ListenArrival(key, "sample", payload, now)))
+    printer.show({"key": "k", "kind": "x", "received": math.nan, "data": {"x": math.inf}})
+    lines = [strict_json(text) for text in out.getvalue().splitlines()]
+    assert [("error" in line) for line in lines] == [True, True, True, False, True, False]
+    assert lines[3]["data"]["n"] == int("9" * 400)
+    assert lines[5]["received"] is None and lines[5]["data"]["x"] is None
 
 
 def test_a_daemon_going_away_is_an_alive_false_line() -> None:

@@ -7,7 +7,6 @@ Liveliness tokens (daemons coming and going) are shown as ``alive`` events next 
 
 from __future__ import annotations
 
-import json
 import queue
 import shutil
 import sys
@@ -17,9 +16,10 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 import click
+import msgspec
 import zenoh
 
-from .. import bus
+from .. import bus, payloads
 from ..errors import DriverWomError
 from ..scanner import stop_on_signals
 
@@ -47,11 +47,20 @@ def event(arrival: Arrival) -> dict[str, Any]:
     if arrival.kind == "alive":
         line["data"] = {"alive": arrival.alive}
         return line
+    kind = line["kind"]
     try:
-        line["data"] = bus.decode_sample(arrival.key, arrival.payload)
-    except bus.PayloadError as exc:
+        if kind in payloads.KINDS:
+            line["data"] = msgspec.to_builtins(payloads.decode_message(kind, arrival.payload))
+        else:
+            line["data"] = payloads.decode_object(arrival.payload)
+    except payloads.PayloadError as exc:
         line["error"] = str(exc)
     return line
+
+
+def _json(value: Any) -> str:
+    """Compact JSON that is always valid: a NaN or infinity anywhere becomes null."""
+    return msgspec.json.encode(value).decode()
 
 
 def summary(line: dict[str, Any]) -> str:
@@ -75,11 +84,11 @@ def summary(line: dict[str, Any]) -> str:
             f"{data['method']} {len(data['aps'])} APs zone={data['zone'] or '-'}"
         )
     if kind == "scan":
-        heard = " ".join(f"{r['mac'][-5:]}:{r['rssi_dbm']:.0f}" for r in data["readings"])
-        return f"{len(data['readings'])} APs {heard}"
+        heard = " ".join(f"{r['mac'][-5:]}:{r['rssi']:.0f}" for r in data["aps"])
+        return f"{len(data['aps'])} APs {heard}"
     if kind == "room":
         return f"{data['previous'] or '-'} -> {data['zone'] or '-'}"
-    return json.dumps(data, separators=(",", ":"))
+    return _json(data)
 
 
 @dataclass
@@ -119,7 +128,7 @@ class Printer:
 
     def show(self, line: dict[str, Any]) -> None:
         if self.table is None:
-            self.out.write(json.dumps(line, separators=(",", ":")) + "\n")
+            self.out.write(_json(line) + "\n")
             self.out.flush()
         else:
             self.table.add(line)
@@ -246,9 +255,10 @@ def listen(
                 f"{STATUS_WAIT_S:g} s (running? reachable?)"
             )
         for reply in replies:
-            indent = 1 if out.isatty() and as_json is None else None
-            separators = None if indent else (",", ":")
-            out.write(json.dumps(reply, indent=indent, separators=separators) + "\n")
+            text = _json(reply)
+            if out.isatty() and as_json is None:
+                text = msgspec.json.format(text, indent=1)
+            out.write(text + "\n")
         return
 
     with stop_on_signals(stop), bus.open_session(zenoh_config, overrides) as session:

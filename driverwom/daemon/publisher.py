@@ -13,7 +13,7 @@ from typing import Protocol
 
 import zenoh
 
-from .. import bus
+from .. import bus, payloads
 from ..io.base import Listener
 from ..scan import Scan
 from .health import Health
@@ -23,7 +23,7 @@ LOGGED_ERRORS = 10  # then every 100th, so a broken writer cannot flood the jour
 
 
 class PositionEngine(Protocol):
-    def update(self, scan: Scan) -> bus.PositionLike: ...
+    def update(self, scan: Scan) -> payloads.PositionLike: ...
 
 
 def report_error(health: Health, where: str, exc: BaseException) -> None:
@@ -52,13 +52,13 @@ class BusPublisher(Listener):
         if self._closed:
             return
         try:
-            self._scan.put(bus.encode_scan(self.robot, scan))
+            self._scan.put(payloads.encode_scan(self.robot, scan))
             estimate = self.engine.update(scan)
-            self._position.put(bus.encode_position(self.robot, estimate))
+            self._position.put(payloads.encode_position(self.robot, estimate))
             self.health.position_published(scan.timestamp)
             if estimate.zone != self._zone:
                 self._room.put(
-                    bus.encode_room(self.robot, scan.timestamp, estimate.zone, self._zone)
+                    payloads.encode_room(self.robot, scan.timestamp, estimate.zone, self._zone)
                 )
                 self._zone = self.health.zone = estimate.zone
         except Exception as exc:  # one bad scan (engine, encoding) must not end the service

@@ -26,7 +26,7 @@ from typing import Any
 
 import zenoh
 
-from .. import __version__, bus
+from .. import __version__, bus, payloads
 from ..config import SiteConfig, load_config
 from ..errors import DriverWomError
 from ..io.base import Listener
@@ -167,7 +167,7 @@ class Daemon:
         try:
             query.reply(
                 bus.status_key(self.robot),
-                bus.encode_status(self.robot, self.status()),
+                payloads.encode_status(self.robot, self.status()),
                 encoding=bus.JSON,
             )
         except Exception as exc:  # a zenoh thread: never let it raise into zenoh

@@ -12,6 +12,8 @@ datagram that would exceed ``MAX_PAYLOAD`` (1400 bytes, under a 1500-byte Ethern
 IP/UDP headers and tunnel overhead) is sent without them, and one still too big is sent anyway
 (the IP layer fragments it) and counted in ``oversize``.
 
+The format is ``driverwom.payloads.Datagram``; ``decode_datagram`` reads it back into a Scan.
+
 The socket is non-blocking and send errors are counted, never raised: a network hiccup must not
 stop the scanner or the files it writes.
 """
@@ -19,84 +21,20 @@ stop the scanner or the files it writes.
 from __future__ import annotations
 
 import ipaddress
-import json
 import socket
-from typing import Any
 
-from ..config import SiteConfig, normalize_mac
+from ..config import SiteConfig
 from ..errors import DriverWomError
-from ..scan import Reading, Scan
+from ..payloads import DatagramError, decode_datagram, encode_datagram
+from ..scan import Scan
 from .base import Listener
 
-VERSION = 1
 MAX_PAYLOAD = 1400
 DEFAULT_ADDRESS = "127.0.0.1"
 DEFAULT_PORT = 5555
 
 
-class DatagramError(DriverWomError):
-    """A datagram that is not a driverwom scan this version can read."""
-
-
-def _number(value: float, digits: int) -> float | int:
-    """-54.0 -> -54: integral values as JSON integers keep datagrams short."""
-    value = round(float(value), digits)
-    return int(value) if value.is_integer() else value
-
-
-def encode_scan(config: SiteConfig, scan: Scan, seq: int, compact: bool = False) -> bytes:
-    heard = scan.by_mac()
-    aps: list[dict[str, Any]] = []
-    for ap in config.aps:
-        reading = heard.get(ap.mac)
-        if reading is None:
-            continue
-        entry: dict[str, Any] = {"mac": ap.mac}
-        if not compact:
-            entry["name"] = ap.name
-        entry["rssi"] = _number(reading.rssi_dbm, 2)
-        entry["freq"] = reading.freq_hz or ap.freq_hz or 0
-        if not compact:
-            entry["ssid"] = reading.ssid
-        entry["age"] = _number(reading.age_s, 3)
-        aps.append(entry)
-    message = {"v": VERSION, "type": "scan", "seq": seq, "t": round(scan.timestamp, 6), "aps": aps}
-    return json.dumps(message, separators=(",", ":"), ensure_ascii=False).encode()
-
-
-def decode_datagram(data: bytes) -> Scan:
-    """A received datagram -> the ``Scan`` it carries; anything else is a ``DatagramError``."""
-    try:
-        message = json.loads(data)
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise DatagramError(f"datagram is not JSON: {err}") from None
-    if not isinstance(message, dict):
-        raise DatagramError("datagram is not a JSON object")
-    version = message.get("v")
-    if version != VERSION:
-        raise DatagramError(
-            f"datagram version {version!r} is not supported (this driverwom reads v{VERSION})"
-        )
-    if message.get("type") != "scan":
-        raise DatagramError(f"datagram type {message.get('type')!r} is not 'scan'")
-    try:
-        readings = tuple(_reading(entry) for entry in message["aps"])
-        return Scan(float(message["t"]), readings)
-    except (KeyError, TypeError, ValueError) as err:
-        raise DatagramError(f"malformed v{VERSION} scan datagram: {err!r}") from None
-
-
-def _reading(entry: dict[str, Any]) -> Reading:
-    mac = normalize_mac(entry["mac"])
-    if mac is None:
-        raise ValueError(f"mac {entry['mac']!r}")
-    return Reading(
-        mac,
-        float(entry["rssi"]),
-        int(entry.get("freq") or 0),
-        str(entry.get("ssid", "")),
-        float(entry.get("age", 0.0)),
-    )
+__all__ = ["MAX_PAYLOAD", "DatagramError", "UdpWriter", "decode_datagram", "encode_datagram"]
 
 
 class UdpWriter(Listener):
@@ -116,11 +54,12 @@ class UdpWriter(Listener):
         if not 0 < port < 65536:
             raise DriverWomError(f"UDP port {port} is out of range 1..65535")
         try:
-            family, _, _, _, self.destination = socket.getaddrinfo(
+            family, _, _, _, destination = socket.getaddrinfo(
                 address, port, type=socket.SOCK_DGRAM
             )[0]
         except socket.gaierror as err:
             raise DriverWomError(f"cannot resolve UDP address {address!r}: {err.strerror}") from err
+        self.destination = destination
         self._config = config
         self.multicast = ipaddress.ip_address(self.destination[0]).is_multicast
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
@@ -151,9 +90,9 @@ class UdpWriter(Listener):
             raise DriverWomError(f"cannot send multicast via {interface!r}: {err}") from err
 
     def on_scan(self, scan: Scan) -> None:
-        payload = encode_scan(self._config, scan, self.seq)
+        payload = encode_datagram(self._config, scan, self.seq)
         if len(payload) > MAX_PAYLOAD:
-            payload = encode_scan(self._config, scan, self.seq, compact=True)
+            payload = encode_datagram(self._config, scan, self.seq, compact=True)
             if len(payload) > MAX_PAYLOAD:
                 self.oversize += 1
         self.seq += 1

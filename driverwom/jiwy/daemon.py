@@ -27,7 +27,7 @@ from typing import Any
 import click
 import zenoh
 
-from .. import bus
+from .. import bus, payloads
 from ..daemon.sdnotify import Notifier
 from ..errors import DriverWomError
 from ..scanner import stop_on_signals
@@ -109,19 +109,28 @@ class ServiceThread(threading.Thread):
         return d_ticks > 0 and d_missed <= self.max_missed_fraction * (d_ticks + d_missed)
 
     def on_position(self, sample: zenoh.Sample) -> None:
+        """Anyone on the bus can send anything here: whatever is not a valid finite position
+        is counted and ignored, so no sample can stop the daemon."""
         counters = self.counters
         counters.positions += 1
         try:
-            message = bus.decode_position(sample.payload.to_bytes())
-        except bus.PayloadError as exc:
-            counters.bad_payloads += 1
-            counters.last_error = str(exc)
-            log.debug("position ignored: %s", exc)
+            message = payloads.decode_position(sample.payload.to_bytes())
+            target = self.jiwy.aimer(message, self.jiwy.loop.clock())
+        except (payloads.PayloadError, ArithmeticError, ValueError) as exc:
+            self.bad_position(str(exc))
             return
-        target = self.jiwy.aimer(message, self.jiwy.loop.clock())
-        if target is not None:
-            self.jiwy.targets.put(target)
-            counters.targets += 1
+        if target is None:
+            return
+        if not all(math.isfinite(angle) for angle in target[1:]):
+            self.bad_position(f"position x={message.x} y={message.y} gives no finite aim")
+            return
+        self.jiwy.targets.put(target)
+        counters.targets += 1
+
+    def bad_position(self, problem: str) -> None:
+        self.counters.bad_payloads += 1
+        self.counters.last_error = problem[:200]  # status stays small whatever was sent
+        log.debug("position ignored: %s", problem)
 
     def on_token(self, sample: zenoh.Sample) -> None:
         self.jiwy.source_alive.put(sample.kind == zenoh.SampleKind.PUT)
@@ -129,7 +138,7 @@ class ServiceThread(threading.Thread):
     def publish(self) -> None:
         fields = status_fields(self.jiwy, self.counters, self.realtime)
         try:
-            self.publisher.put(bus.encode_status(self.jiwy.config.robot, fields))
+            self.publisher.put(payloads.encode_status(self.jiwy.config.robot, fields))
             self.published += 1
         except zenoh.ZError as exc:
             log.warning("status not published: %s", bus.zenoh_message(exc))
@@ -267,7 +276,7 @@ def run_daemon(
         summary["service_error"] = status.failed
         # Shutdown steps may fail once the session is going away; none may mask the others.
         with contextlib.suppress(zenoh.ZError):
-            publisher.put(bus.encode_status(robot, summary))
+            publisher.put(payloads.encode_status(robot, summary))
         for entity in (publisher, token, subscriber, alive_sub):
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):

@@ -31,7 +31,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .. import bus
+from .. import bus, payloads
 from ..config import load_config
 from ..sim.params import SimParams
 from ..sim.scenarios import SCENARIOS
@@ -99,7 +99,7 @@ class Recorder:
 
     def on_position(self, sample) -> None:
         if self.first_scan is None:
-            self.first_scan = bus.decode_position(sample.payload.to_bytes())["t"]
+            self.first_scan = payloads.decode_position(sample.payload.to_bytes()).t
 
     def on_status(self, sample) -> None:
         s = json.loads(sample.payload.to_bytes())

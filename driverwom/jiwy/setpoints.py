@@ -22,6 +22,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..payloads import Position
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -167,13 +169,13 @@ class TargetAimer:
         self.min_range = min_range
         self.last_pan = 0.0
 
-    def __call__(self, message: dict, received: float) -> tuple[float, float, float] | None:
-        x, y, z = message.get("x"), message.get("y"), message.get("z")
-        if not message.get("fix") or x is None or y is None:
+    def __call__(self, message: Position, received: float) -> tuple[float, float, float] | None:
+        x, y, z = message.x, message.y, message.z
+        if not message.fix or x is None or y is None:
             return None
         if not self.use_target_z or z is None:
             z = self.aim_height
-        pan, tilt, horizontal = aim(self.pose, float(x), float(y), float(z))
+        pan, tilt, horizontal = aim(self.pose, x, y, z)
         if horizontal < self.min_range:
             pan = self.last_pan
         self.last_pan = pan

@@ -60,9 +60,7 @@ def status_fields(jiwy: Jiwy, counters: Counters, realtime: dict[str, Any]) -> d
     hits = getattr(jiwy.hardware, "end_stop_hits", None)
     if hits is not None:
         out["sim_end_stop_hits"] = hits
-    loop = jiwy.loop.stats()
-    loop["lateness_hist_us"] = sparse_histogram(jiwy.loop.hist)
-    out["loop"] = loop
+    out["loop"] = {**jiwy.loop.stats(), "lateness_hist_us": sparse_histogram(jiwy.loop.hist)}
     out["realtime"] = realtime
     return out
 
