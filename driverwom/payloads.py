@@ -41,8 +41,6 @@ _INT_MAX = 2**63 - 1
 Finite = Annotated[float, Meta(ge=-_BIG, le=_BIG)]
 Int = Annotated[int, Meta(ge=-_INT_MAX, le=_INT_MAX)]
 Count = Annotated[int, Meta(ge=0, le=_INT_MAX)]
-# An integral value goes on the wire as a JSON integer (shorter datagrams); it reads back as int.
-Number = Int | Finite
 
 
 class PayloadError(DriverWomError):
@@ -64,10 +62,10 @@ class ApReading(Struct, kw_only=True):
 
     mac: str
     name: str | UnsetType = UNSET
-    rssi: Number
+    rssi: Finite  # encoders put integral values in as int: shorter, and read back as float
     freq: Count = 0
     ssid: str | UnsetType = UNSET
-    age: Number = 0
+    age: Finite = 0.0
 
 
 class Datagram(Struct, kw_only=True):
@@ -286,7 +284,7 @@ def to_scan(message: Datagram | ScanMessage) -> Scan:
         if mac is None:
             raise PayloadError(f"{type(message).__name__}: mac {ap.mac!r} is not a MAC address")
         ssid = "" if isinstance(ap.ssid, UnsetType) else ap.ssid
-        readings.append(Reading(mac, float(ap.rssi), ap.freq, ssid, float(ap.age)))
+        readings.append(Reading(mac, ap.rssi, ap.freq, ssid, ap.age))
     return Scan(message.t, tuple(readings))
 
 
