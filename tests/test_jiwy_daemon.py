@@ -386,3 +386,87 @@ def test_watchdog_is_fed_only_while_the_loop_ticks_and_keeps_its_deadlines():
     assert status.loop_healthy()
     loop.ticks, loop.missed = 560, 40  # 30 of 200 missed
     assert not status.loop_healthy()
+
+
+def _position(robot: str, x: object, y: object = 10.0, **fields: object) -> bytes:
+    doc = {"v": 1, "robot": robot, "t": time.time(), "fix": True, "x": x, "y": y, "z": 1.0}
+    doc.update({"cov": None, "method": "test", "aps": [], "zone": None, **fields})
+    return json.dumps(doc).encode()
+
+
+def _hostile(robot: str) -> list[bytes]:
+    """What anyone on the bus may send: each must be counted and ignored, none may stop jiwyd."""
+    good = _position(robot, 40.0)
+    return [
+        good.replace(b'"x": 40.0', b'"x": NaN'),
+        good.replace(b'"x": 40.0', b'"x": 1e400'),
+        good.replace(b'"x": 40.0', b'"x": ' + b"9" * 400),
+        good.replace(b'"x": 40.0', b'"x": ' + b"[" * 100_000 + b"]" * 100_000),
+        b"[" * 100_000,
+        bytes(range(256)),
+        b'{"v": 1, "robot": "\\ud800"}',
+        _position(robot, "40"),
+        _position(robot, 40.0, fix="yes"),
+        _position(robot, 40.0, cov=[[1, 2]]),
+        _position(robot, 40.0, t=None),
+        _position(robot, 1e308, 1e308).replace(b"1e+308", b"-1e308", 1),  # finite, but no aim
+    ]
+
+
+def test_hostile_positions_are_counted_and_ignored_and_good_ones_still_followed(tmp_path, source):
+    session, port = source
+    robot = "hostile"
+    statuses: list[dict] = []
+    status_sub = session.declare_subscriber(
+        bus.jiwy_status_key(robot), lambda s: statuses.append(json.loads(s.payload.to_bytes()))
+    )
+    # BLOCK, so every sample sent arrives and the counts can be checked one for one
+    publisher = bus.declare_json_publisher(session, bus.position_key(robot), drop=False)
+    target = {"x": 40.0}
+    stop = threading.Event()
+    rounds = [0]
+
+    def publish() -> None:
+        while not stop.wait(0.1):
+            for payload in _hostile(robot):
+                publisher.put(payload)
+            publisher.put(_position(robot, target["x"]))
+            rounds[0] += 1
+
+    def pan_near(x: float) -> bool:
+        expected = math.degrees(math.atan2(10.0 - 11.9, x - 27.3)) + 90.0
+        return bool(statuses) and abs(statuses[-1].get("pan_deg", 1e9) - expected) < 1.0
+
+    thread = threading.Thread(target=publish)
+    thread.start()
+    proc = jiwyd(
+        write_config(tmp_path, robot, require_alive=False),
+        "--connect",
+        endpoint(port),
+        "--listen",
+        endpoint(free_port()),
+        "--status-rate",
+        "20",
+    )
+    try:
+        assert wait_for(lambda: pan_near(40.0), timeout=30), statuses[-1:] or proc.stderr
+        target["x"] = 15.0  # the other side of the mount: it must swing over, bad input or not
+        assert wait_for(lambda: pan_near(15.0), timeout=30), statuses[-1:]
+        seen = len(statuses)
+        assert wait_for(lambda: len(statuses) >= seen + 10, timeout=10)  # status keeps coming
+        last = statuses[-1]
+        assert proc.poll() is None and last["faults"] == []
+        # samples beyond what Zenoh's queue holds may be lost before jiwyd sees them (a flood
+        # is another test's matter); most of the 12 bad ones per good one must be counted
+        assert last["bad_payloads"] >= 5 * last["targets_received"] > 0
+    finally:
+        stop.set()
+        thread.join()
+        proc.send_signal(signal.SIGTERM)
+        s = summary_of(proc)
+        status_sub.undeclare()
+    assert s["service_error"] is None and s["faults"] == [] and s["sim_end_stop_hits"] == 0
+    assert s["loop"]["missed_fraction"] < 0.1
+    # every sample is either a target or a counted bad one (one may be in flight at exit)
+    assert 0 <= s["positions_received"] - s["targets_received"] - s["bad_payloads"] <= 1
+    assert len(s["last_bad_payload"]) <= 200
