@@ -6,6 +6,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from .config import AxisConfig, JiwyConfig
 from .controller import make_controller
@@ -36,33 +37,29 @@ def assemble(
     hardware: JiwyHardware | None = None,
     clock: Callable[[], float] = time.perf_counter,
 ) -> Jiwy:
-    dt = 1.0 / cfg.loop["rate_hz"]
-    hw = hardware or open_hardware(cfg.hardware["backend"], cfg.hardware["options"], clock)
+    dt = 1.0 / cfg.loop.rate_hz
+    hw = hardware or open_hardware(cfg.hardware.backend, cfg.hardware.options, clock)
     m, t = cfg.mount, cfg.targets
     pose = MountPose(
-        m["x_m"],
-        m["y_m"],
-        m["height_m"],
-        math.radians(m["heading_deg"]),
-        math.radians(m["tilt_zero_deg"]),
+        m.x_m, m.y_m, m.height_m, math.radians(m.heading_deg), math.radians(m.tilt_zero_deg)
     )
     setpoints = SetpointGenerator(
         _trajectory(cfg.pan),
         _trajectory(cfg.tilt),
         home=(math.radians(cfg.pan.home_deg), math.radians(cfg.tilt.home_deg)),
-        stale_after_s=t["stale_after_s"],
-        on_stale=t["on_stale"],
+        stale_after_s=t.stale_after_s,
+        on_stale=t.on_stale,
         dt=dt,
     )
     s = cfg.sanity
     sanity = Sanity(
         _limits(cfg.pan),
         _limits(cfg.tilt),
-        FaultWatch(s["fault_pwm"], s["fault_time_s"], math.radians(s["fault_min_move_deg"])),
+        FaultWatch(s.fault_pwm, s.fault_time_s, math.radians(s.fault_min_move_deg)),
         dt=dt,
     )
     targets: Mailbox = Mailbox(None)
-    source_alive: Mailbox = Mailbox(not t["require_alive"])
+    source_alive: Mailbox = Mailbox(not t.require_alive)
     snapshot: Mailbox = Mailbox(None)
     cycle = JiwyCycle(
         hw,
@@ -74,12 +71,12 @@ def assemble(
         source_alive,
         snapshot,
     )
-    loop = FixedRateLoop(cycle.tick, dt, cfg.loop["spin_us"] * 1e-6, clock)
-    aimer = TargetAimer(pose, t["aim_height_m"], t["use_target_z"], t["min_range_m"])
+    loop = FixedRateLoop(cycle.tick, dt, cfg.loop.spin_us * 1e-6, clock)
+    aimer = TargetAimer(pose, t.aim_height_m, t.use_target_z, t.min_range_m)
     return Jiwy(cfg, hw, cycle, loop, aimer, targets, source_alive, snapshot)
 
 
-def _gains(a: AxisConfig) -> dict:
+def _gains(a: AxisConfig) -> dict[str, Any]:
     return {**a.gains, "u_max": a.pwm_max} if a.controller == "pid" else dict(a.gains)
 
 

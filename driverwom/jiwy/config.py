@@ -5,103 +5,135 @@ a syntax error. Angles are degrees (what one measures on the mount), controller 
 (duty cycle per radian, per rad/s, ...). Every key is optional except the mount's position;
 unknown keys are errors (a typo must not silently fall back to a default). Each problem is one
 ``ConfigError`` line naming the file and the dotted key.
+
+Each section is a frozen msgspec Struct, so its types, bounds and defaults are declared once
+and checked by msgspec; what a Struct cannot say (one value against another, a controller
+reference that must import) is checked after. Values that would defeat the safety layer are
+refused: negative margins, ``fault_pwm`` above an axis' ``pwm_max`` (the stuck-encoder watch
+could never fire), times and rates that are not positive, non-finite numbers anywhere.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+import re
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal, TypeVar
+
+import msgspec
+from msgspec import Meta, Struct
 
 from ..errors import ConfigError
+from .controller import resolve_controller
 
-_REQUIRED = object()
+Positive = Annotated[float, Meta(gt=0.0)]
+NonNegative = Annotated[float, Meta(ge=0.0)]
+Duty = Annotated[float, Meta(gt=0.0, le=1.0)]
+Fraction = Annotated[float, Meta(ge=0.0, le=1.0)]
 
 
-@dataclass(frozen=True, slots=True)
-class AxisConfig:
+class Mount(Struct, frozen=True, forbid_unknown_fields=True):
+    x_m: float
+    y_m: float
+    height_m: float = 2.5
+    heading_deg: float = 0.0
+    tilt_zero_deg: float = 0.0
+
+
+class Targets(Struct, frozen=True, forbid_unknown_fields=True):
+    stale_after_s: Positive = 2.0
+    on_stale: Literal["hold", "home"] = "hold"
+    aim_height_m: float = 1.2
+    use_target_z: bool = False
+    min_range_m: NonNegative = 0.3
+    require_alive: bool = True
+
+
+class Loop(Struct, frozen=True, forbid_unknown_fields=True):
+    rate_hz: Annotated[float, Meta(ge=1.0, le=10_000.0)] = 1000.0
+    spin_us: NonNegative = 120.0  # below the period, checked after
+    priority: Annotated[int, Meta(ge=1, le=99)] = 80  # SCHED_FIFO's range
+    cpu: Annotated[int, Meta(ge=-1, le=65_535)] = -1  # -1: not pinned
+    lock_memory: bool = True
+    dma_latency: bool = True
+    freeze_gc: bool = True
+    switch_interval_us: Positive = 5.0
+    helper_priority: Annotated[int, Meta(ge=0, le=98)] = 1  # 0 = off; below priority
+
+
+class Status(Struct, frozen=True, forbid_unknown_fields=True):
+    rate_hz: Positive = 5.0
+    watchdog_max_missed_fraction: Fraction = 0.05
+
+
+class SanityConfig(Struct, frozen=True, forbid_unknown_fields=True):
+    fault_pwm: Duty = 0.25
+    fault_time_s: Positive = 0.2
+    fault_min_move_deg: Positive = 0.05  # zero: a stuck encoder would never count as stuck
+
+
+class Hardware(Struct, frozen=True, forbid_unknown_fields=True):
+    backend: str = "sim"
+    options: dict[str, Any] = {}
+
+
+class PidGains(Struct, frozen=True, forbid_unknown_fields=True):
+    kp: float = 15.0
+    ki: float = 40.0
+    kd: float = 0.2
+    d_filter_s: NonNegative = 0.002  # zero is a valid choice: no derivative filter
+    kv_ff: float = 0.0625
+    ka_ff: float = 0.0018
+    kc_ff: float = 0.011
+
+
+class AxisConfig(Struct, frozen=True, forbid_unknown_fields=True):
     min_deg: float
     max_deg: float
-    margin_deg: float  # setpoints stay this far from the end stops; the sanity guard is half
-    home_deg: float
-    max_vel_deg_s: float
-    max_acc_deg_s2: float
-    pwm_max: float
-    velocity_limit_deg_s: float
-    brake_acc_deg_s2: float
-    controller: str
-    gains: dict[str, float]
+    margin_deg: NonNegative = 5.0  # setpoints stay this far from the end stops; sanity: half
+    home_deg: float = 0.0
+    max_vel_deg_s: Positive = 120.0
+    max_acc_deg_s2: Positive = 600.0
+    pwm_max: Duty = 1.0
+    velocity_limit_deg_s: Positive = 180.0
+    brake_acc_deg_s2: Positive = 12000.0
+    controller: str = "pid"
+    gains: dict[str, Any] = {}  # PidGains' fields for "pid"; a dropped-in class takes its own
 
 
-@dataclass(frozen=True, slots=True)
-class JiwyConfig:
+class JiwyConfig(Struct, frozen=True, forbid_unknown_fields=True):
     path: str
     robot: str
-    mount: dict[str, float]  # x_m, y_m, height_m, heading_deg, tilt_zero_deg
-    targets: dict[str, Any]  # stale_after_s, on_stale, aim_height_m, use_target_z, min_range_m,
-    #                          require_alive
-    loop: dict[str, Any]  # rate_hz, spin_us, priority, cpu, lock_memory, dma_latency, ...
-    status: dict[str, float]  # rate_hz, watchdog_max_missed_fraction
-    sanity: dict[str, float]  # fault_pwm, fault_time_s, fault_min_move_deg
-    hardware: dict[str, Any]  # backend, options
+    mount: Mount
+    targets: Targets
+    loop: Loop
+    status: Status
+    sanity: SanityConfig
+    hardware: Hardware
     pan: AxisConfig
     tilt: AxisConfig
 
 
-_MOUNT = {
-    "x_m": _REQUIRED,
-    "y_m": _REQUIRED,
-    "height_m": 2.5,
-    "heading_deg": 0.0,
-    "tilt_zero_deg": 0.0,
-}
-_TARGETS = {
-    "stale_after_s": 2.0,
-    "on_stale": "hold",
-    "aim_height_m": 1.2,
-    "use_target_z": False,
-    "min_range_m": 0.3,
-    "require_alive": True,
-}
-_LOOP = {
-    "rate_hz": 1000.0,
-    "spin_us": 120.0,
-    "priority": 80,
-    "cpu": -1,
-    "lock_memory": True,
-    "dma_latency": True,
-    "freeze_gc": True,
-    "switch_interval_us": 5.0,
-    "helper_priority": 1,
-}
-_STATUS = {"rate_hz": 5.0, "watchdog_max_missed_fraction": 0.05}
-_SANITY = {"fault_pwm": 0.25, "fault_time_s": 0.2, "fault_min_move_deg": 0.05}
-_HARDWARE = {"backend": "sim", "options": {}}
-_GAINS = {
-    "kp": 15.0,
-    "ki": 40.0,
-    "kd": 0.2,
-    "d_filter_s": 0.002,
-    "kv_ff": 0.0625,
-    "ka_ff": 0.0018,
-    "kc_ff": 0.011,
-}
-_AXIS = {
-    "min_deg": _REQUIRED,
-    "max_deg": _REQUIRED,
-    "margin_deg": 5.0,
-    "home_deg": 0.0,
-    "max_vel_deg_s": 120.0,
-    "max_acc_deg_s2": 600.0,
-    "pwm_max": 1.0,
-    "velocity_limit_deg_s": 180.0,
-    "brake_acc_deg_s2": 12000.0,
-    "controller": "pid",
-    "gains": _GAINS,
-}
-_AXIS_DEFAULTS = {
+class _Axes(Struct, frozen=True, forbid_unknown_fields=True):
+    pan: dict[str, Any] = {}
+    tilt: dict[str, Any] = {}
+
+
+class _Document(Struct, frozen=True, forbid_unknown_fields=True):
+    """The file's top level; each section is converted on its own, so an error names it."""
+
+    robot: str = "robot1"
+    mount: dict[str, Any] | None = None
+    targets: dict[str, Any] = {}
+    loop: dict[str, Any] = {}
+    status: dict[str, Any] = {}
+    sanity: dict[str, Any] = {}
+    hardware: dict[str, Any] = {}
+    axes: dict[str, Any] = {}
+
+
+_AXIS_DEFAULTS: dict[str, dict[str, Any]] = {
     "pan": {"min_deg": -150.0, "max_deg": 150.0},
     "tilt": {
         "min_deg": -75.0,
@@ -110,144 +142,134 @@ _AXIS_DEFAULTS = {
         "velocity_limit_deg_s": 140.0,
     },
 }
-_TOP = ("robot", "mount", "targets", "loop", "status", "sanity", "hardware", "axes")
 
 
 def load_jiwy_config(path: str | Path) -> JiwyConfig:
     path = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(path, None, "file", exc.strerror or str(exc)) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        problem = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ConfigError(path, None, "file", problem) from None
     try:
-        doc = json.loads(text)
+        doc = json.loads(text, parse_constant=_no_constant)
     except json.JSONDecodeError as exc:
-        raise ConfigError(path, exc.lineno, "JSON", exc.msg) from exc
+        raise ConfigError(path, exc.lineno, "JSON", exc.msg) from None
+    except (ValueError, RecursionError) as exc:  # NaN/Infinity, >4300 digits, deep nesting
+        raise ConfigError(path, None, "JSON", str(exc) or type(exc).__name__) from None
     return parse_jiwy_config(doc, path)
 
 
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a finite number")
+
+
 def parse_jiwy_config(doc: Any, path: str = "<config>") -> JiwyConfig:
-    r = _Reader(path)
-    top = r.table(doc, "", {k: None for k in _TOP})
-    robot = top.get("robot") or "robot1"
-    if not isinstance(robot, str) or "/" in robot or not robot.strip():
-        r.fail("robot", f"must be a name without '/', got {robot!r}")
-    axes = r.table(top.get("axes") or {}, "axes", {"pan": None, "tilt": None})
-    pan = _axis(r, axes.get("pan") or {}, "pan")
-    tilt = _axis(r, axes.get("tilt") or {}, "tilt")
-    targets = r.section(top, "targets", _TARGETS)
-    if targets["on_stale"] not in ("hold", "home"):
-        r.fail("targets.on_stale", f"must be 'hold' or 'home', got {targets['on_stale']!r}")
-    loop = r.section(top, "loop", _LOOP)
-    if not 1.0 <= loop["rate_hz"] <= 10_000.0:
-        r.fail("loop.rate_hz", "must be between 1 and 10000")
-    if not 0.0 <= loop["spin_us"] < 1e6 / loop["rate_hz"]:
-        r.fail("loop.spin_us", "must be at least 0 and shorter than the period")
-    if not 1 <= loop["priority"] <= 99:
-        r.fail("loop.priority", "SCHED_FIFO priorities are 1..99")
-    if not 0 <= loop["helper_priority"] < loop["priority"]:
-        r.fail("loop.helper_priority", "must be 0 (off) or below loop.priority")
-    hardware = r.section(top, "hardware", _HARDWARE)
-    if not isinstance(hardware["options"], dict):
-        r.fail("hardware.options", "must be a table")
+    _check_finite(doc, path)
+    top = _convert(doc, _Document, "", path)
+    robot = top.robot
+    if "/" in robot or not robot.strip():
+        raise ConfigError(path, None, "robot", f"must be a name without '/', got {robot!r}")
+    if top.mount is None:
+        raise ConfigError(path, None, "mount", "missing")
+    axes = _convert(top.axes, _Axes, "axes", path)
+    pan = _axis(axes.pan, "pan", path)
+    tilt = _axis(axes.tilt, "tilt", path)
+    loop = _convert(top.loop, Loop, "loop", path)
+    if loop.spin_us >= 1e6 / loop.rate_hz:
+        raise ConfigError(path, None, "loop.spin_us", "must be shorter than the period")
+    if loop.helper_priority >= loop.priority:
+        raise ConfigError(path, None, "loop.helper_priority", "must be 0 (off) or below priority")
+    sanity = _convert(top.sanity, SanityConfig, "sanity", path)
+    for name, axis in (("pan", pan), ("tilt", tilt)):
+        if sanity.fault_pwm > axis.pwm_max:
+            raise ConfigError(
+                path,
+                None,
+                "sanity.fault_pwm",
+                f"above axes.{name}.pwm_max ({axis.pwm_max:g}): the stuck-encoder watch "
+                "could never fire",
+            )
     return JiwyConfig(
         path=path,
         robot=robot,
-        mount=r.section(top, "mount", _MOUNT),
-        targets=targets,
+        mount=_convert(top.mount, Mount, "mount", path),
+        targets=_convert(top.targets, Targets, "targets", path),
         loop=loop,
-        status=r.section(top, "status", _STATUS),
-        sanity=r.section(top, "sanity", _SANITY),
-        hardware=hardware,
+        status=_convert(top.status, Status, "status", path),
+        sanity=sanity,
+        hardware=_convert(top.hardware, Hardware, "hardware", path),
         pan=pan,
         tilt=tilt,
     )
 
 
-def _axis(r: _Reader, doc: Any, name: str) -> AxisConfig:
+def _axis(doc: dict[str, Any], name: str, path: str) -> AxisConfig:
     where = f"axes.{name}"
-    spec = {**_AXIS, **_AXIS_DEFAULTS[name]}
-    doc = r.table(doc, where, spec)
-    custom = doc.get("controller", "pid") != "pid"
-    if custom:  # a dropped-in controller defines its own parameters: take them as they are
-        gains = r.table(doc.get("gains", {}), f"{where}.gains", None)
-        doc = {k: v for k, v in doc.items() if k != "gains"}
-    values = r.section({name: doc}, name, spec, prefix="axes.")
-    if custom:
-        values["gains"] = gains
-    if values["max_deg"] - values["min_deg"] <= 2 * values["margin_deg"]:
-        r.fail(where, "end stops closer than twice the margin")
-    for key in ("max_vel_deg_s", "max_acc_deg_s2", "velocity_limit_deg_s", "brake_acc_deg_s2"):
-        if values[key] <= 0:
-            r.fail(f"{where}.{key}", "must be positive")
-    if not 0.0 < values["pwm_max"] <= 1.0:
-        r.fail(f"{where}.pwm_max", "must be in (0, 1]")
-    return AxisConfig(**values)
+    axis = _convert({**_AXIS_DEFAULTS[name], **doc}, AxisConfig, where, path)
+    if axis.max_deg - axis.min_deg <= 2 * axis.margin_deg:
+        raise ConfigError(path, None, where, "end stops closer than twice the margin")
+    if axis.controller == "pid":
+        gains = _convert(axis.gains, PidGains, f"{where}.gains", path)
+        return msgspec.structs.replace(axis, gains=msgspec.structs.asdict(gains))
+    try:
+        resolve_controller(axis.controller)
+    except ValueError as exc:
+        raise ConfigError(path, None, f"{where}.controller", str(exc)) from None
+    return axis
 
 
-class _Reader:
-    """Walks the parsed JSON, checking types against the defaults' types."""
+def _check_finite(doc: Any, path: str) -> None:
+    """NaN and infinities anywhere, free tables (hardware options, custom gains) included."""
+    stack: list[tuple[str, Any]] = [("", doc)]
+    while stack:
+        where, value = stack.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(path, None, where or "config", f"{value} is not a finite number")
+        if isinstance(value, dict):
+            stack.extend((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((f"{where}[{i}]", v) for i, v in enumerate(value))
 
-    def __init__(self, path: str) -> None:
-        self.path = path
 
-    def fail(self, key: str, problem: str) -> None:
-        raise ConfigError(self.path, None, key or "config", problem)
+_AT = re.compile(r"^(?P<problem>.*?)(?: - at `\$(?P<at>[^`]*)`)?$")
+_FIELD = re.compile(r"^Object (?P<what>missing required|contains unknown) field `(?P<name>[^`]*)`")
+_TYPES = {
+    "float": "a number",
+    "int": "an integer",
+    "bool": "true or false",
+    "str": "a string",
+    "object": "a table ({...})",
+    "array": "a list",
+    "null": "null",
+}
 
-    def table(self, doc: Any, where: str, allowed: dict | None) -> dict:
-        if not isinstance(doc, dict):
-            self.fail(where, f"must be a table ({{...}}), got {type(doc).__name__}")
-        if allowed is not None:
-            unknown = sorted(set(doc) - set(allowed))
-            if unknown:
-                self.fail(
-                    f"{where + '.' if where else ''}{unknown[0]}",
-                    f"unknown key; expected one of {', '.join(sorted(allowed))}",
-                )
-        return doc
 
-    def section(self, parent: dict, name: str, spec: dict, prefix: str = "") -> dict:
-        """``spec`` maps each key to its default, whose type is the type the value must have
-        (a dict default is a nested table of numbers; an empty one a free table)."""
-        where = prefix + name
-        doc = self.table(parent.get(name) if parent.get(name) is not None else {}, where, spec)
-        out = {}
-        for key, default in spec.items():
-            dotted = f"{where}.{key}"
-            if key not in doc:
-                if default is _REQUIRED:
-                    self.fail(dotted, "missing")
-                out[key] = dict(default) if isinstance(default, dict) else default
-            elif isinstance(default, dict):
-                table = self.table(doc[key], dotted, default or None)
-                out[key] = {
-                    **default,
-                    **{
-                        k: self._number(f"{dotted}.{k}", v) if default else v
-                        for k, v in table.items()
-                    },
-                }
-            else:
-                out[key] = self._value(dotted, doc[key], default)
-        return out
+S = TypeVar("S", bound=Struct)
 
-    def _value(self, dotted: str, value: Any, default: Any) -> Any:
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                self.fail(dotted, f"must be true or false, got {value!r}")
-        elif isinstance(default, int):
-            if isinstance(value, bool) or not isinstance(value, int):
-                self.fail(dotted, f"must be an integer, got {value!r}")
-        elif isinstance(default, str):
-            if not isinstance(value, str):
-                self.fail(dotted, f"must be a string, got {value!r}")
-        else:
-            return self._number(dotted, value)
-        return value
 
-    def _number(self, dotted: str, value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            self.fail(dotted, f"must be a finite number, got {value!r}")
-        if not math.isfinite(value):
-            self.fail(dotted, f"must be a finite number, got {value!r}")
-        return float(value)
+def _convert(doc: Any, cls: type[S], where: str, path: str) -> S:
+    try:
+        return msgspec.convert(doc, cls)
+    except msgspec.ValidationError as exc:
+        raise _config_error(str(exc), cls, where, path) from None
+
+
+def _config_error(message: str, cls: type[Struct], where: str, path: str) -> ConfigError:
+    """msgspec's ``Expected `float`, got `str` - at `$.x``` as ours: ``where.x: must be ...``."""
+    found = _AT.match(message)
+    problem, at = (found["problem"], found["at"] or "") if found else (message, "")
+    key = where + at if where or not at else at.lstrip(".")
+    field = _FIELD.match(problem)
+    if field:
+        key = f"{key}.{field['name']}" if key else field["name"]
+        if field["what"] == "missing required":
+            return ConfigError(path, None, key, "missing")
+        known = ", ".join(cls.__struct_fields__)
+        return ConfigError(path, None, key, f"unknown key; expected one of {known}")
+    for name, words in _TYPES.items():
+        problem = problem.replace(f"`{name}`", words)
+    problem = problem.replace("Expected ", "must be ", 1).replace(
+        "Invalid enum value", "not a known value:"
+    )
+    return ConfigError(path, None, key or "config", problem)

@@ -12,8 +12,9 @@ its output.
 
 from __future__ import annotations
 
-import importlib
-from typing import Protocol
+import pkgutil
+from collections.abc import Callable
+from typing import Any, Protocol
 
 
 class AxisController(Protocol):
@@ -90,21 +91,30 @@ class PidController:
         return limited
 
 
-CONTROLLERS = {"pid": PidController}
+CONTROLLERS: dict[str, Callable[..., AxisController]] = {"pid": PidController}
 
 
-def make_controller(kind: str, dt: float, params: dict) -> AxisController:
-    """``kind`` is a registered name or ``"module:Class"``; ``params`` go in as keywords."""
+def resolve_controller(kind: str) -> Callable[..., AxisController]:
+    """``kind`` is a registered name or ``"module:Class"``: a class with ``reset`` and
+    ``update``, so a reference to anything else is refused when the config is read."""
     if kind in CONTROLLERS:
-        cls = CONTROLLERS[kind]
-    else:
-        module, _, attr = kind.partition(":")
-        if not attr:
-            raise ValueError(f"unknown controller {kind!r}: use 'pid' or 'module:Class'")
-        try:
-            cls = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as exc:
-            raise ValueError(f"cannot load controller {kind!r}: {exc}") from exc
+        return CONTROLLERS[kind]
+    if ":" not in kind:
+        raise ValueError(f"unknown controller {kind!r}: use 'pid' or 'module:Class'")
+    try:
+        cls = pkgutil.resolve_name(kind)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ValueError(f"cannot load controller {kind!r}: {exc}") from None
+    if not isinstance(cls, type) or not all(
+        callable(getattr(cls, method, None)) for method in ("reset", "update")
+    ):
+        raise ValueError(f"{kind!r} is not a controller class (one with reset and update)")
+    return cls
+
+
+def make_controller(kind: str, dt: float, params: dict[str, Any]) -> AxisController:
+    """``params`` go in as keywords, with ``dt``."""
+    cls = resolve_controller(kind)
     try:
         return cls(dt=dt, **params)
     except TypeError as exc:

@@ -15,7 +15,6 @@ faults, peak RSS) printed on stdout.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import logging
 import math
@@ -25,6 +24,7 @@ import time
 from typing import Any
 
 import click
+import msgspec
 import zenoh
 
 from .. import bus, payloads
@@ -216,7 +216,7 @@ def run_daemon(
         bus.position_key(robot), zenoh.handlers.FifoChannel(QUEUE_DEPTH)
     )
     alive_sub = None
-    if cfg.targets["require_alive"]:
+    if cfg.targets.require_alive:
         alive_sub = session.liveliness().declare_subscriber(
             bus.alive_key(robot), zenoh.handlers.FifoChannel(QUEUE_DEPTH), history=True
         )
@@ -232,21 +232,21 @@ def run_daemon(
         rt_summary,
         notifier,
         status_rate,
-        cfg.status["watchdog_max_missed_fraction"],
+        cfg.status.watchdog_max_missed_fraction,
         stop,
-        cfg.loop["helper_priority"] if realtime_on else None,
+        cfg.loop.helper_priority if realtime_on else None,
     )
     status.start()  # before entering real time, so it cannot inherit the loop's FIFO priority
     try:
         jiwy.cycle.start()
         loop_cfg = cfg.loop
         rt = enter_realtime(
-            priority=loop_cfg["priority"] if realtime_on else None,
-            cpu=loop_cfg["cpu"] if realtime_on else None,
-            lock_memory=loop_cfg["lock_memory"] and realtime_on,
-            dma_latency=loop_cfg["dma_latency"] and realtime_on,
-            freeze_gc=loop_cfg["freeze_gc"] and realtime_on,
-            switch_interval_s=loop_cfg["switch_interval_us"] * 1e-6 if realtime_on else None,
+            priority=loop_cfg.priority if realtime_on else None,
+            cpu=loop_cfg.cpu if realtime_on else None,
+            lock_memory=loop_cfg.lock_memory and realtime_on,
+            dma_latency=loop_cfg.dma_latency and realtime_on,
+            freeze_gc=loop_cfg.freeze_gc and realtime_on,
+            switch_interval_s=loop_cfg.switch_interval_us * 1e-6 if realtime_on else None,
         )
         if rt.fifo_priority is None and jiwy.loop.spin > 0:
             # Spinning at normal priority burns the time slice and gets the loop descheduled
@@ -258,7 +258,7 @@ def run_daemon(
         rt_summary["spin_us"] = round(jiwy.loop.spin * 1e6, 1)
         for warning in rt.warnings:
             log.warning("%s", warning)
-        notifier.ready(f"following driverwom/{robot}/position at {loop_cfg['rate_hz']:g} Hz")
+        notifier.ready(f"following driverwom/{robot}/position at {loop_cfg.rate_hz:g} Hz")
         try:
             jiwy.loop.run(duration_s, stop)
         finally:
@@ -367,9 +367,10 @@ def jiwyd(
     )
     cfg = load_jiwy_config(config_path)
     if robot:
-        cfg = dataclasses.replace(cfg, robot=bus.check_robot(robot))
+        cfg = msgspec.structs.replace(cfg, robot=bus.check_robot(robot))
     if backend:
-        cfg = dataclasses.replace(cfg, hardware={**cfg.hardware, "backend": backend})
+        hardware = msgspec.structs.replace(cfg.hardware, backend=backend)
+        cfg = msgspec.structs.replace(cfg, hardware=hardware)
     zconfig = bus.load_zenoh_config(zenoh_config, zenoh_overrides(zenoh_config, listen, connect))
     jiwy = assemble(cfg)
     notifier = Notifier()
@@ -381,7 +382,7 @@ def jiwyd(
                 session,
                 duration_s=duration,
                 realtime_on=not no_realtime,
-                status_rate=status_rate or cfg.status["rate_hz"],
+                status_rate=status_rate or cfg.status.rate_hz,
                 notifier=notifier,
                 stop=stop,
             )

@@ -209,16 +209,12 @@ def demo(seconds: float, out_dir: str) -> None:
     cfg = load_jiwy_config(JIWY)
     m = cfg.mount
     pose = MountPose(
-        m["x_m"],
-        m["y_m"],
-        m["height_m"],
-        math.radians(m["heading_deg"]),
-        math.radians(m["tilt_zero_deg"]),
+        m.x_m, m.y_m, m.height_m, math.radians(m.heading_deg), math.radians(m.tilt_zero_deg)
     )
     pos_port, jiwy_port = free_port(), free_port()
     pos_cfg = _zenoh_file(out / "zenoh-driverwom.json5", pos_port, [])
     jiwy_cfg = _zenoh_file(out / "zenoh-jiwyd.json5", jiwy_port, [pos_port])
-    recorder = Recorder(pose, cfg.targets["aim_height_m"])
+    recorder = Recorder(pose, cfg.targets.aim_height_m)
     overrides = bus.client_overrides([f"tcp/127.0.0.1:{pos_port}", f"tcp/127.0.0.1:{jiwy_port}"])
     overrides["scouting/gossip/enabled"] = False
     procs: list[subprocess.Popen] = []

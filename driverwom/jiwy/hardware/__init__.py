@@ -3,9 +3,10 @@
 
 from __future__ import annotations
 
-import importlib
+import pkgutil
 import time
 from collections.abc import Callable
+from typing import Any
 
 from .base import HardwareError, JiwyHardware
 
@@ -18,19 +19,20 @@ __all__ = ["BACKENDS", "HardwareError", "JiwyHardware", "open_hardware"]
 
 
 def open_hardware(
-    backend: str, options: dict | None = None, clock: Callable[[], float] = time.perf_counter
+    backend: str,
+    options: dict[str, Any] | None = None,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> JiwyHardware:
     """Instantiate ``backend`` with ``options`` as keywords (plus ``clock`` for the simulators)."""
     target = BACKENDS.get(backend, backend)
-    module, _, attr = target.partition(":")
-    if not attr:
+    if ":" not in target:
         raise HardwareError(
             f"unknown JIWY backend {backend!r}: use {', '.join(BACKENDS)} or 'module:Class'"
         )
     try:
-        cls = getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError) as exc:
-        raise HardwareError(f"cannot load JIWY backend {backend!r}: {exc}") from exc
+        cls = pkgutil.resolve_name(target)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise HardwareError(f"cannot load JIWY backend {backend!r}: {exc}") from None
     kwargs = dict(options or {})
     if backend in BACKENDS:
         kwargs["clock"] = clock
