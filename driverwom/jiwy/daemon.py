@@ -15,7 +15,6 @@ faults, peak RSS) printed on stdout.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
 import sys
@@ -389,7 +388,7 @@ def jiwyd(
     finally:
         jiwy.hardware.close()
         notifier.close()
-    click.echo(json.dumps(summary, separators=(",", ":")))
+    click.echo(msgspec.json.encode(summary).decode())  # valid JSON: a NaN would be null
     if summary["fault_bits"]:
         log.error("stopped with faults: %s", "; ".join(summary["faults"]))
     if summary["service_error"]:
