@@ -173,6 +173,7 @@ class JiwyStatus(Struct, kw_only=True):
     positions_received: Count = 0
     targets_received: Count = 0
     bad_payloads: Count = 0
+    positions_dropped: Count = 0
     last_bad_payload: str | None = None
     sanity_interventions: Count = 0
     sim_end_stop_hits: Count | None = None

@@ -17,9 +17,12 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus
+from driverwom.jiwy.setpoints import MountPose, aim
 
 MOUNT = {"x_m": 27.3, "y_m": 11.9, "height_m": 2.5, "heading_deg": -90.0}
 JIWYD = [sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()"]
@@ -409,7 +412,6 @@ def _hostile(robot: str) -> list[bytes]:
         _position(robot, 40.0, fix="yes"),
         _position(robot, 40.0, cov=[[1, 2]]),
         _position(robot, 40.0, t=None),
-        _position(robot, 1e308, 1e308).replace(b"1e+308", b"-1e308", 1),  # finite, but no aim
     ]
 
 
@@ -424,14 +426,15 @@ def test_hostile_positions_are_counted_and_ignored_and_good_ones_still_followed(
     publisher = bus.declare_json_publisher(session, bus.position_key(robot), drop=False)
     target = {"x": 40.0}
     stop = threading.Event()
-    rounds = [0]
 
     def publish() -> None:
-        while not stop.wait(0.1):
+        # spaced out, so each one is decoded rather than dropped unread as a flood would be
+        while not stop.is_set():
             for payload in _hostile(robot):
                 publisher.put(payload)
+                stop.wait(0.01)
             publisher.put(_position(robot, target["x"]))
-            rounds[0] += 1
+            stop.wait(0.01)
 
     def pan_near(x: float) -> bool:
         expected = math.degrees(math.atan2(10.0 - 11.9, x - 27.3)) + 90.0
@@ -456,8 +459,8 @@ def test_hostile_positions_are_counted_and_ignored_and_good_ones_still_followed(
         assert wait_for(lambda: len(statuses) >= seen + 10, timeout=10)  # status keeps coming
         last = statuses[-1]
         assert proc.poll() is None and last["faults"] == []
-        # samples beyond what Zenoh's queue holds may be lost before jiwyd sees them (a flood
-        # is another test's matter); most of the 12 bad ones per good one must be counted
+        # 11 bad ones per good one: counted as bad, or (a few, on a busy machine) dropped unread
+        assert last["bad_payloads"] + last["positions_dropped"] >= 10 * last["targets_received"]
         assert last["bad_payloads"] >= 5 * last["targets_received"] > 0
     finally:
         stop.set()
@@ -467,6 +470,15 @@ def test_hostile_positions_are_counted_and_ignored_and_good_ones_still_followed(
         status_sub.undeclare()
     assert s["service_error"] is None and s["faults"] == [] and s["sim_end_stop_hits"] == 0
     assert s["loop"]["missed_fraction"] < 0.1
-    # every sample is either a target or a counted bad one (one may be in flight at exit)
-    assert 0 <= s["positions_received"] - s["targets_received"] - s["bad_payloads"] <= 1
+    # every sample is a target, a counted bad one or dropped unread (one may be in flight)
+    accounted = s["targets_received"] + s["bad_payloads"] + s["positions_dropped"]
+    assert 0 <= s["positions_received"] - accounted <= 1
     assert len(s["last_bad_payload"]) <= 200
+
+
+@given(*[st.floats(allow_nan=False, allow_infinity=False)] * 6)
+def test_any_finite_position_gives_a_finite_aim(x, y, z, mount_x, mount_y, height):
+    """What lets jiwyd trust a decoded position: finite in, finite angles out."""
+    pose = MountPose(mount_x, mount_y, height, -1.5, 0.1)
+    pan, tilt, _ = aim(pose, x, y, z)
+    assert math.isfinite(pan) and math.isfinite(tilt)

@@ -215,7 +215,7 @@ def _axis(doc: dict[str, Any], name: str, path: str) -> AxisConfig:
     try:
         resolve_controller(axis.controller)
     except ValueError as exc:
-        raise ConfigError(path, None, f"{where}.controller", str(exc)) from None
+        raise ConfigError(path, None, f"{where}.controller", _one_line(str(exc))) from None
     return axis
 
 
@@ -225,7 +225,9 @@ def _check_finite(doc: Any, path: str) -> None:
     while stack:
         where, value = stack.pop()
         if isinstance(value, float) and not math.isfinite(value):
-            raise ConfigError(path, None, where or "config", f"{value} is not a finite number")
+            raise ConfigError(
+                path, None, _one_line(where) or "config", f"{value} is not a finite number"
+            )
         if isinstance(value, dict):
             stack.extend((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
         elif isinstance(value, list):
@@ -255,9 +257,14 @@ def _convert(doc: Any, cls: type[S], where: str, path: str) -> S:
         raise _config_error(str(exc), cls, where, path) from None
 
 
+def _one_line(text: str) -> str:
+    """Keys and values come from the file: a newline in one must not break the one line."""
+    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
+
+
 def _config_error(message: str, cls: type[Struct], where: str, path: str) -> ConfigError:
     """msgspec's ``Expected `float`, got `str` - at `$.x``` as ours: ``where.x: must be ...``."""
-    found = _AT.match(message)
+    found = _AT.match(_one_line(message))
     problem, at = (found["problem"], found["at"] or "") if found else (message, "")
     key = where + at if where or not at else at.lstrip(".")
     field = _FIELD.match(problem)
