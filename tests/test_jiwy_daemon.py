@@ -170,8 +170,9 @@ def test_jiwyd_follows_positions_over_zenoh_and_holds_when_the_source_goes(tmp_p
         status_sub.undeclare()
     assert s["faults"] == [] and s["loop"]["ticks"] > 0
     assert s["bad_payloads"] >= 1 and "payload version 2" in s["last_bad_payload"]
-    # every sample is either a target or a counted bad one (one may be in flight at exit)
-    assert 0 <= s["positions_received"] - s["targets_received"] - s["bad_payloads"] <= 1
+    # every sample is a target, a counted bad one or dropped unread (one may be in flight)
+    accounted = s["targets_received"] + s["bad_payloads"] + s["positions_dropped"]
+    assert 0 <= s["positions_received"] - accounted <= 1
 
 
 def test_sigterm_stops_cleanly_and_systemd_hears_ready_watchdog_stopping(tmp_path):
