@@ -39,7 +39,6 @@ _BIG = 1.7976931348623157e308  # the largest finite double: the bounds reject in
 _INT_MAX = 2**63 - 1
 
 Finite = Annotated[float, Meta(ge=-_BIG, le=_BIG)]
-Int = Annotated[int, Meta(ge=-_INT_MAX, le=_INT_MAX)]
 Count = Annotated[int, Meta(ge=0, le=_INT_MAX)]
 
 
