@@ -36,7 +36,7 @@ import click
 import numpy as np
 import zenoh
 
-from driverwom import bus
+from driverwom import bus, payloads
 from driverwom.config import load_config
 from driverwom.jiwy.config import load_jiwy_config
 from driverwom.jiwy.setpoints import MountPose, aim
@@ -104,7 +104,7 @@ class Recorder:
 
     def on_position(self, sample: zenoh.Sample) -> None:
         if self.first_scan is None:
-            self.first_scan = bus.decode_position(sample.payload.to_bytes())["t"]
+            self.first_scan = payloads.decode_position(sample.payload.to_bytes()).t
 
     def on_status(self, sample: zenoh.Sample) -> None:
         s = json.loads(sample.payload.to_bytes())
@@ -214,16 +214,12 @@ def demo(seconds: float, out_dir: str) -> None:
     cfg = load_jiwy_config(JIWY)
     m = cfg.mount
     pose = MountPose(
-        m["x_m"],
-        m["y_m"],
-        m["height_m"],
-        math.radians(m["heading_deg"]),
-        math.radians(m["tilt_zero_deg"]),
+        m.x_m, m.y_m, m.height_m, math.radians(m.heading_deg), math.radians(m.tilt_zero_deg)
     )
     pos_port, jiwy_port = free_port(), free_port()
     pos_cfg = _zenoh_file(out / "zenoh-driverwom.json5", pos_port, [])
     jiwy_cfg = _zenoh_file(out / "zenoh-jiwyd.json5", jiwy_port, [pos_port])
-    recorder = Recorder(pose, cfg.targets["aim_height_m"])
+    recorder = Recorder(pose, cfg.targets.aim_height_m)
     overrides = bus.client_overrides([f"tcp/127.0.0.1:{pos_port}", f"tcp/127.0.0.1:{jiwy_port}"])
     overrides["scouting/gossip/enabled"] = False
     procs: list[subprocess.Popen[str]] = []
