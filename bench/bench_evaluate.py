@@ -72,7 +72,7 @@ def main() -> None:
             if c.model not in distances:
                 distances[c.model] = pathloss.distances(site, c.model, rec.rssi, rec.freq)
             d, sigma = distances[c.model]
-            fixes.append(trilateration.solve_batch(c.method, anchors, d, 2, sigma))
+            fixes.append(trilateration.solve_batch(c.method, anchors, d, sigma=sigma))
     _, t_rows = timed(
         lambda: [kalman.filter_batch("kalman", rec.timestamps, f.positions, f.cov) for f in fixes]
     )

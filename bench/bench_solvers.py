@@ -113,7 +113,7 @@ def main() -> None:
     print(f"{'solver':18s} {'fixes':>6s} {'mean err':>9s} {'pos/s':>11s}")
     results = {}
     for method in METHODS:
-        res, dt = timed(lambda m=method: tri.solve(m, d, sigma))
+        res, dt = timed(lambda m=method: tri.solve(m, d, sigma=sigma))
         err = np.linalg.norm(res.positions - truth, axis=1)[res.ok]
         results[method] = (res, dt)
         print(f"{method:18s} {res.ok.sum():6d} {err.mean():8.2f}m {SCANS / dt:11.0f}")

@@ -119,7 +119,7 @@ def test_engine_matches_the_batch_path(site):
     d, sigma = LinkBudget(site, "itu").distances(rssi, freq)
     anchors = np.array([ap.position for ap in site.aps])
     for method in TRILATERATION:
-        batch = solve_batch(method, anchors, d, 2, sigma)
+        batch = solve_batch(method, anchors, d, sigma=sigma)
         engine = Engine(site, "itu", method, "raw")
         for i, scan in enumerate(scans):
             est = engine.update(scan)

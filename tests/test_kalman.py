@@ -134,7 +134,7 @@ def test_ekf_uses_scans_with_two_aps():
     for i in range(1, len(t)):
         d[i, [j for j in range(4) if j not in pairs[i % 4]]] = np.nan
     sigma = 0.05 * d
-    assert not solve_batch("linear", APS, d[1:], 2).ok.any()
+    assert not solve_batch("linear", APS, d[1:]).ok.any()
     pos, cov = filter_batch("ekf-rssi", t, anchors=APS, d=d, sigma=sigma, q_accel=0.05)
     err = np.linalg.norm(pos - truth, axis=1)
     assert err[-50:].max() < 0.2

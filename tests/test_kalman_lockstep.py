@@ -83,7 +83,7 @@ def test_matches_the_per_scan_filter_on_the_recordings_all_methods_both_models()
         for model in ("itu", "log-distance"):
             d, sigma = pathloss.LinkBudget(config, model).distances(rec.rssi, rec.freq)
             for method in trilateration.METHODS:
-                batch = trilateration.solve_batch(method, anchors, d, 2, sigma)
+                batch = trilateration.solve_batch(method, anchors, d, sigma=sigma)
                 rows.append(batch.positions[:, :2])
                 covs.append(batch.cov[:, :2, :2])
         fixes, cov = np.stack(rows), np.stack(covs)

@@ -196,7 +196,7 @@ def test_wild_fixes_are_rejected_not_returned():
 def test_batch_never_raises_and_never_returns_wild_numbers(d, method):
     anchors = np.vstack([TRIANGLE, [[10.0, 10.0, 0.0]]])
     with np.errstate(all="ignore"):
-        res = solve_batch(method, anchors, d, 2, np.abs(d) * 0.2)
+        res = solve_batch(method, anchors, d, sigma=np.abs(d) * 0.2)
     assert res.positions.shape == (6, 2) and res.cov.shape == (6, 2, 2)
     for i in range(6):
         if res.ok[i]:
@@ -214,11 +214,11 @@ def test_batch_equals_one_scan_at_a_time(name):
     d = ranges_rows(anchors, truth) * np.exp(rng.normal(0, 0.2, (40, 6)))
     d[rng.random(d.shape) < 0.3] = np.nan
     sigma = 0.2 * d
-    res = solve_batch(name, anchors, d, 2, sigma)
+    res = solve_batch(name, anchors, d, sigma=sigma)
     assert 0 < res.ok.sum() < 40  # both outcomes exercised
     tri = Trilaterator(anchors, 2)
     for i in range(40):
-        one = tri.solve(name, d[i], sigma[i])
+        one = tri.solve(name, d[i], sigma=sigma[i])
         assert one.ok[0] == res.ok[i] and one.reasons[0] == res.reasons[i]
         np.testing.assert_allclose(one.positions[0], res.positions[i], atol=1e-6)
 
@@ -237,7 +237,9 @@ def test_covariance_matches_the_scatter(solver):
     d0 = ranges(anchors, truth)
     s = 0.05
     d = d0 * np.exp(rng.normal(0, s, (3000, len(d0))))
-    res = solve_batch("gauss-newton" if solver is gauss_newton else "ml-rssi", anchors, d, 2, d * s)
+    res = solve_batch(
+        "gauss-newton" if solver is gauss_newton else "ml-rssi", anchors, d, sigma=d * s
+    )
     scatter = np.cov(res.positions[res.ok].T)
     predicted = solver(anchors, d0, sigma=d0 * s).cov
     np.testing.assert_allclose(np.diag(scatter), np.diag(predicted), rtol=0.15)
@@ -314,10 +316,20 @@ def test_batches_mixing_heard_subsets_solve_each_scan_as_alone(name):
     d = ranges_rows(anchors, truth) * np.exp(rng.normal(0, 0.2, (60, 6)))
     d[rng.random(d.shape) < 0.35] = np.nan
     sigma = 0.2 * d
-    batch = solve_batch(name, anchors, d, 2, sigma)
+    batch = solve_batch(name, anchors, d, sigma=sigma)
     assert batch.ok.sum() > 20 and len({tuple(np.isnan(row)) for row in d[batch.ok]}) > 5
     for i in np.flatnonzero(batch.ok):
         heard = ~np.isnan(d[i])
         alone = METHODS[name](anchors[heard], d[i, heard], sigma=sigma[i, heard])
         np.testing.assert_allclose(batch.positions[i], alone.position, atol=1e-6)
         np.testing.assert_allclose(batch.cov[i], alone.cov, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_single_scan_solvers_take_sigma_and_dim_by_keyword_only(name) -> None:
+    """A bare third number was sigma to some solvers and the dimension to others."""
+    d = ranges(TRIANGLE, [3.0, 4.0])
+    with pytest.raises(TypeError):
+        METHODS[name](TRIANGLE, d, 3)
+    fix = METHODS[name](TRIANGLE, d, sigma=0.1 * d, dim=2)
+    assert fix.ok and fix.position.shape == (2,)

@@ -130,7 +130,7 @@ class Engine:
         if self.filter_name == "ekf-rssi":
             pos, cov = self.filter.update(t, d[0], sigma[0])
             return self._estimate(t, pos, np.nan, cov, heard, self.filter.status)
-        res = self.trilaterator.solve(self.method, d, sigma)
+        res = self.trilaterator.solve(self.method, d, sigma=sigma)
         ok, why = bool(res.ok[0]), res.reasons[0]
         if self.filter is None:
             z = res.positions[0, 2] if self.dim == 3 else np.nan

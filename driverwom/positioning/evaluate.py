@@ -301,7 +301,7 @@ def evaluate_recording(
         fixes: dict[str, trilateration.BatchResult] = {}
         for c in combos:
             if c.method not in fixes:
-                fixes[c.method] = solver.solve(c.method, d, sigma)
+                fixes[c.method] = solver.solve(c.method, d, sigma=sigma)
             batch = fixes[c.method]
             if c.filter in FIX_FILTERS:
                 track = Track(

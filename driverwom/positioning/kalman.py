@@ -242,7 +242,7 @@ class RssiEKF(_CVBase):
         return np.log(np.maximum(np.sqrt(dd), 1e-3)), H
 
     def _fix(self, d, sigma):
-        res = self.trilaterator.solve(self.init_method, d[None], sigma[None])
+        res = self.trilaterator.solve(self.init_method, d[None], sigma=sigma[None])
         return (res.positions[0], res.cov[0]) if res.ok[0] else (None, None)
 
     def update(self, t: float, d, sigma) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,9 @@
 """Trilateration: distances to known APs -> a position (report section 3.6, appendix C).
 
 Five solvers, all vectorised across scans by ``solve_batch`` (or a ``Trilaterator``, which keeps
-the per-AP-subset geometry between calls, as the per-scan engine needs):
+the per-AP-subset geometry between calls, as the per-scan engine needs). The closed forms are
+here, solved per heard-AP subset; the iterative ones (Gauss-Newton, plain Gauss-Newton,
+ML-RSSI) are in ``robust``, solved over a whole batch at once:
 
 * ``linear`` - appendix C exactly: the first heard AP is the linearising tool (j = 1), the
   sphere equations become ``A x = b`` (eq. 3.5-3.7, C.5-C.7), solved by least squares when
@@ -36,14 +38,15 @@ one-scan functions read it as bad input.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .pathloss import ln_sigma_from
+from .robust import PLAIN_GAUSS_NEWTON, inv_small, range_model, residual_cov
+from .robust import SOLVERS as ROBUST_SOLVERS
 
 TOO_FEW = "too few APs"
 OUT_OF_REACH = "out of reach"
@@ -74,13 +77,6 @@ _REASONS = (
 
 GEOMETRY_RTOL = 1e-3  # thinnest/longest spread of the heard APs below this = collinear/coplanar
 MIN_MARGIN_M = 10.0  # a fix may lie this far (or one AP-box diagonal) outside the APs' box
-HUBER_K = 1.5  # residuals beyond 1.5 sigma count linearly (95 % efficiency for Gaussian data)
-MAX_ITER = 30
-# Converged when a step moves less than STEP_TOL_M or changes the cost (chi^2 / 2 of the
-# normalised residuals) by less than COST_TOL: Newton's steps shrink quadratically, so the
-# strict values cost one iteration more than loose ones and leave exact data exact.
-STEP_TOL_M = 1e-5
-COST_TOL = 1e-9
 
 
 @dataclass
@@ -104,6 +100,9 @@ class BatchResult:
 
 
 # --- geometry of one set of heard APs ---------------------------------------------------------
+
+
+_Solved = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # positions, covs, out-of-reach rows
 
 
 @dataclass(frozen=True)
@@ -140,38 +139,10 @@ def _degenerate(points: np.ndarray, dim: int) -> bool:
     return len(s) < dim or s[dim - 1] <= GEOMETRY_RTOL * max(s[0], 1e-12)
 
 
-def _inv_small(H: np.ndarray) -> np.ndarray:
-    """Inverses of a stack of symmetric 2x2 / 3x3 matrices by the adjugate: no exception on a
-    singular one (NaN instead), and far cheaper than LAPACK for matrices this small."""
-    adj = np.empty_like(H)
-    if H.shape[-1] == 2:
-        a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 1, 1]
-        det = a * c - b * b
-        adj[:, 0, 0], adj[:, 1, 1] = c, a
-        adj[:, 0, 1] = adj[:, 1, 0] = -b
-        scale = (a + c) ** 2
-    else:
-        r0, r1, r2 = H[:, 0], H[:, 1], H[:, 2]
-        adj[:, 0], adj[:, 1], adj[:, 2] = np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)
-        det = (r0 * adj[:, 0]).sum(axis=1)
-        scale = (H[:, 0, 0] + H[:, 1, 1] + H[:, 2, 2]) ** 3
-    good = np.abs(det) > 1e-12 * scale
-    with np.errstate(divide="ignore", invalid="ignore"):
-        adj /= det[:, None, None]
-    adj[~good] = np.nan
-    return adj
-
-
-def _residual_cov(resid: np.ndarray, dof: int, unit_cov: np.ndarray) -> np.ndarray:
-    """sigma unknown: scale the unit-weight covariance by the residual variance. ``dof`` =
-    k - dim >= 1 always, as every solver needs k >= dim + 1 APs."""
-    return unit_cov * (np.sum(resid**2, axis=1) / dof)[:, None, None]
-
-
 # --- linear least squares (appendix C) --------------------------------------------------------
 
 
-def _linear(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=None):
+def _linear(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None) -> _Solved:
     """Positions and covariances for rows of distances d (r, k)."""
     a, pinv = geo.a, geo.pinv
     rhs = 0.5 * (d[:, :1] ** 2 - d[:, 1:] ** 2 + geo.base2)  # b_i1, C.5
@@ -183,7 +154,7 @@ def _linear(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=None):
     if sig is None:
         unit = np.einsum("mik,mjk->mij", grad, grad)
         resid = np.linalg.norm(x[:, None, :] - a[None], axis=2) - d
-        return x, _residual_cov(resid, a.shape[0] - a.shape[1], unit), None
+        return x, residual_cov(resid, a.shape[0] - a.shape[1], unit), None
     return x, np.einsum("mik,mk,mjk->mij", grad, sig**2, grad), None
 
 
@@ -221,7 +192,7 @@ def _with_tip(base_sq: np.ndarray, tip_sq: np.ndarray) -> np.ndarray:
     return sq
 
 
-def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=None):
+def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None) -> _Solved:
     a = geo.a
     dim = a.shape[1]
     rest = np.setdiff1d(np.arange(len(a)), geo.base)
@@ -256,207 +227,14 @@ def _coordinate_free(geo: _Geometry, d: np.ndarray, sig: np.ndarray | None, x0=N
     if sig is None:
         cov = np.full((len(d), dim, dim), np.nan)
     else:
-        _, jac, _ = _model(x, base, d[:, geo.base], sig[:, geo.base], 1.0, log_domain=False)
-        cov = _inv_small(np.einsum("mki,mkj->mij", jac, jac))
+        _, jac, _ = range_model(x, base, d[:, geo.base], sig[:, geo.base], 1.0, log_domain=False)
+        cov = inv_small(np.einsum("mki,mkj->mij", jac, jac))
     return x, cov, ~reach
 
 
-# --- Gauss-Newton / Newton in a trust region, and ML in the RSSI domain ----------------------
-#
-# These solve every scan of a batch in one pass, whatever APs it heard: arrays span all the
-# anchors, and an unheard AP's residual and Jacobian row are zero (``heard``), so it adds
-# nothing to a cost, gradient or Hessian. One pass over (scans, anchors) instead of one per
-# heard-AP subset: a walk meets ~15 subsets, and numpy's per-call cost was most of the time.
-
-
-def _model(x, a, target, scale, heard, log_domain: bool):
-    """Normalised residuals r (r, n), their Jacobian (r, n, dim) and curvature terms; zero
-    where ``heard`` (r, n) is 0.
-
-    Each residual's Hessian is ``k2 (I - b u u^T)`` with u the unit vector from the AP; as
-    u u^T is proportional to J J^T, Newton's Hessian of 0.5 sum r^2 is
-    ``sum (1 - r k1) J J^T + r k2 I``, returned as (c_jj, c_eye) = (1 - r k1, r k2).
-    Range residual (rho - d) / sigma: k1 = sigma / rho, k2 = 1 / (rho sigma); log residual
-    (ln rho - ln d) / s: k1 = 2 s, k2 = 1 / (rho^2 s)."""
-    diff = x[:, None, :] - a[None]
-    rng = np.maximum(np.sqrt(np.einsum("mkd,mkd->mk", diff, diff)), 1e-9)
-    if log_domain:
-        r = (np.log(rng) - target) / scale * heard
-        inv = heard / (rng * rng * scale)
-        return r, diff * inv[..., None], (1.0 - 2.0 * r * scale, r * inv)
-    r = (rng - target) / scale * heard
-    inv = heard / (rng * scale)
-    return r, diff * inv[..., None], (1.0 - r * scale / rng, r * inv)
-
-
-def _huber_cost(r: np.ndarray, k: float) -> np.ndarray:
-    """Half the squared residuals up to ``k``, linear beyond; ``k`` = inf: plain least
-    squares (the other branch would be inf - inf)."""
-    if math.isinf(k):
-        return 0.5 * np.sum(r * r, axis=1)
-    ar = np.abs(r)
-    return np.sum(np.where(ar <= k, 0.5 * r * r, k * ar - 0.5 * k * k), axis=1)
-
-
-def _huber_weight(r: np.ndarray, k: float) -> np.ndarray:
-    return np.minimum(1.0, k / np.maximum(np.abs(r), 1e-12))
-
-
-def _newton_step(r, jac, curv, k: float):
-    """The step ``-H^-1 g`` on the Huber cost (IRLS weights), H Newton's Hessian where it is
-    positive definite - its curvature terms converge in a few steps where Gauss-Newton crawls
-    along the flat valley of three APs with large residuals - else Gauss-Newton's, which
-    always is, so every step points downhill."""
-    w = _huber_weight(r, k)
-    wj = jac * w[..., None]
-    g = np.einsum("mki,mk->mi", wj, r)
-    c_jj, c_eye = curv
-    gauss = np.einsum("mki,mkj->mij", wj, jac)
-    newton = np.einsum("mki,mkj->mij", wj * c_jj[..., None], jac)
-    diag = np.arange(jac.shape[-1])
-    newton[:, diag, diag] += (w * c_eye).sum(axis=1)[:, None]
-    H = np.where(_positive_definite(newton)[:, None, None], newton, gauss)
-    return -np.einsum("mij,mj->mi", _inv_small(H), g)
-
-
-def _positive_definite(H: np.ndarray) -> np.ndarray:
-    """Sylvester's criterion for a stack of 2x2 / 3x3 symmetric matrices."""
-    pd = (H[:, 0, 0] > 0) & (H[:, 0, 0] * H[:, 1, 1] > H[:, 0, 1] ** 2)
-    if H.shape[-1] == 3:
-        pd &= np.linalg.det(H) > 0
-    return pd
-
-
-def _information(r, jac, k: float):
-    """Fisher information of the (Huber-weighted) fit: the inverse position covariance."""
-    return np.einsum("mk,mki,mkj->mij", _huber_weight(r, k), jac, jac)
-
-
-def _trust_newton(x0, radius, a, target, scale, heard, log_domain: bool, k: float):
-    """Trust-region Newton with Huber IRLS weights, all rows at once; rows leave the loop as
-    they converge. Each row's step is the Newton step cut to its trust ``radius`` (metres),
-    which doubles after a step that lowered the cost and shrinks to a quarter of a step that
-    did not: one rejection, not Levenberg-Marquardt's several rounds of damping, tames an
-    overshoot."""
-    x = x0.copy()
-    m = len(x)
-    radius = radius.copy()
-    r, jac, curv = _model(x, a, target, scale, heard, log_domain)
-    step = _newton_step(r, jac, curv, k)
-    cost = _huber_cost(r, k)
-    active = np.ones(m, bool)
-    for _ in range(MAX_ITER):
-        sel = slice(None) if active.all() else np.flatnonzero(active)
-        before, room = cost[sel], radius[sel]
-        length = np.sqrt((step[sel] ** 2).sum(axis=1))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cut = np.minimum(1.0, room / length)
-        length *= cut
-        x_try = x[sel] + step[sel] * cut[:, None]
-        r_try, jac_try, curv_try = _model(x_try, a, target[sel], scale[sel], heard[sel], log_domain)
-        cost_try = _huber_cost(r_try, k)
-        better = cost_try < before
-        # Converged: the step (taken or not) is negligible, or a taken one gained next to
-        # nothing; a NaN step (singular Hessian) ends the row too.
-        done = ~(length >= STEP_TOL_M) | (better & (before - cost_try < COST_TOL))
-        radius[sel] = np.where(better, np.maximum(room, 2.0 * length), 0.25 * length)
-        if better.all():
-            x[sel], r[sel], jac[sel], cost[sel] = x_try, r_try, jac_try, cost_try
-            step[sel] = _newton_step(r_try, jac_try, curv_try, k)
-        elif better.any():
-            rows = np.arange(m)[sel][better]
-            x[rows], r[rows], jac[rows], cost[rows] = (
-                x_try[better],
-                r_try[better],
-                jac_try[better],
-                cost_try[better],
-            )
-            step[rows] = _newton_step(
-                r_try[better], jac_try[better], (curv_try[0][better], curv_try[1][better]), k
-            )
-        active[sel] = ~done
-        if not active.any():
-            break
-    return x, r, jac
-
-
-def _start(a, d, heard, target, scale, log_domain: bool, k: float) -> np.ndarray:
-    """Where the iterative solvers begin: the heard APs' centroid weighted by 1/d, unless the
-    linearised least-squares fix explains the ranges ten times better. From the centroid,
-    under heavy shadowing, the iterations land in the right one of the cost's minima more
-    often than from a linear fix (bench_solvers.py's data: 8.4 m vs 8.9 m mean error); with
-    (nearly) exact ranges the linear fix is (nearly) the answer, and the centroid may lie in
-    another minimum's basin. The linear fix here subtracts the mean sphere equation instead
-    of appendix C's first one, so neither start depends on the order of the APs."""
-    w = heard / d
-    centroid = (w @ a) / w.sum(axis=1, keepdims=True)
-    # |x|^2 - 2 a_i.x + |a_i|^2 = d_i^2, minus its mean over the heard i:
-    # 2 (a_i - mean a).x = rhs_i, solved by its normal equations row by row
-    count = heard.sum(axis=1, keepdims=True)
-    a2 = np.sum(a * a, axis=1)
-    d2 = d * d * heard
-    mean_a = (heard @ a) / count
-    A = 2.0 * (a[None] - mean_a[:, None]) * heard[..., None]  # (r, n, dim)
-    rhs = (a2 - (heard @ a2)[:, None] / count) - (d2 - d2.sum(axis=1, keepdims=True) / count)
-    lin = np.einsum(
-        "mij,mj->mi", _inv_small(np.einsum("mki,mkj->mij", A, A)), np.einsum("mki,mk->mi", A, rhs)
-    )
-    lin_cost = _huber_cost(_model(lin, a, target, scale, heard, log_domain)[0], k)
-    centroid_cost = _huber_cost(_model(centroid, a, target, scale, heard, log_domain)[0], k)
-    return np.where((lin_cost < 0.1 * centroid_cost)[:, None], lin, centroid)
-
-
-@dataclass(frozen=True)
-class _Robust:
-    """An iterative solver over whole batches: ``log_domain`` picks the ranges' or the RSSI's
-    residuals, ``weighted`` the log-normal sigmas (else equal weights, covariance from the
-    residuals) and ``huber_k`` the outlier handling (inf: plain least squares)."""
-
-    log_domain: bool
-    weighted: bool = True
-    huber_k: float = HUBER_K
-
-    def __call__(self, a, d, sig, heard, x0=None):
-        """Rows of distances ``d`` and sigmas ``sig`` (r, n) to all anchors ``a`` (n, dim),
-        ``heard`` (r, n) 1.0/0.0 (the unheard ones' values are never read)."""
-        d = np.where(heard > 0, d, 1.0)
-        sig = None if sig is None or not self.weighted else np.where(heard > 0, sig, 1.0)
-        if self.log_domain:
-            target = np.log(d)
-            scale = np.ones_like(d) if sig is None else ln_sigma_from(d, sig)
-        else:
-            target, scale = d, np.ones_like(d) if sig is None else sig
-        if x0 is None:
-            start = _start(a, d, heard, target, scale, self.log_domain, self.huber_k)
-        else:
-            start = np.broadcast_to(x0, (len(d), a.shape[1]))
-        # the ranges' own scale: curvature changes within it
-        radius = 0.5 * np.where(heard > 0, d, np.inf).min(axis=1)
-        x, r, jac = _trust_newton(
-            np.array(start, dtype=float),
-            radius,
-            a,
-            target,
-            scale,
-            heard,
-            self.log_domain,
-            self.huber_k,
-        )
-        unit = _inv_small(_information(r, jac, self.huber_k))
-        if sig is None:
-            return x, _residual_cov(r, heard.sum(axis=1) - a.shape[1], unit)
-        return x, unit
-
-
-PLAIN_GAUSS_NEWTON = "plain-gauss-newton"
-_SOLVERS = {  # closed forms, solved per heard-AP subset
+CLOSED_FORMS = {  # solved per heard-AP subset
     "linear": _linear,
     "coordinate-free": _coordinate_free,
-}
-_ROBUST = {  # iterative, solved over whole batches
-    "gauss-newton": _Robust(log_domain=False),
-    "ml-rssi": _Robust(log_domain=True),
-    PLAIN_GAUSS_NEWTON: _Robust(log_domain=False, weighted=False, huber_k=math.inf),
 }
 
 
@@ -497,14 +275,21 @@ class Trilaterator:
             self._geometry[key] = geo
         return self._geometry[key]
 
-    def solve(self, method: str, d, sigma=None, x0=None) -> BatchResult:
+    def solve(
+        self,
+        method: str,
+        d: ArrayLike,
+        *,
+        sigma: ArrayLike | None = None,
+        x0: ArrayLike | None = None,
+    ) -> BatchResult:
         """Positions for m scans: ``d`` (m, n) metres, NaN = unheard; ``sigma`` (m, n) each
         distance's standard deviation, or None for equal weights (covariance then from the
         residuals); ``x0`` (dim,) a start for the iterative solvers."""
-        solver, robust = _SOLVERS.get(method), _ROBUST.get(method)
+        solver, robust = CLOSED_FORMS.get(method), ROBUST_SOLVERS.get(method)
         if solver is None and robust is None:
             raise ValueError(
-                f"unknown trilateration method {method!r}, expected one of {(*_SOLVERS, *_ROBUST)}"
+                f"unknown trilateration method {method!r}, expected one of {tuple(METHODS)}"
             )
         d = np.asarray(d, dtype=float)
         if d.ndim == 1:
@@ -540,7 +325,7 @@ class Trilaterator:
             if robust:
                 continue  # solved below, with every other subset's scans
             sub = (slice(None), geo.idx) if len(rows) == m else np.ix_(rows, geo.idx)
-            x, c, failed = solver(geo, d[sub], None if sigma is None else sigma[sub], x0)
+            x, c, failed = solver(geo, d[sub], None if sigma is None else sigma[sub])
             positions[rows], cov[rows] = x, c
             if failed is not None:
                 code[rows[failed]] = _OUT_OF_REACH
@@ -583,45 +368,83 @@ def _groups(keys: np.ndarray):
             yield int(key), order[bounds[g] : bounds[g + 1]]
 
 
-def solve_batch(method: str, anchors, d, dim: int = 2, sigma=None) -> BatchResult:
+def solve_batch(
+    method: str, anchors: ArrayLike, d: ArrayLike, *, sigma: ArrayLike | None = None, dim: int = 2
+) -> BatchResult:
     """Positions for m scans at once: ``d`` (m, n) metres with NaN = unheard, ``sigma`` (m, n)
     metres (each distance's standard deviation) or None for equal weights."""
-    return Trilaterator(anchors, dim).solve(method, d, sigma)
+    return Trilaterator(anchors, dim).solve(method, d, sigma=sigma)
 
 
-def _single(method: str, anchors, d, sigma, dim: int, x0=None) -> Fix:
+def _single(
+    method: str,
+    anchors: ArrayLike,
+    d: ArrayLike,
+    sigma: ArrayLike | None,
+    dim: int,
+    x0: ArrayLike | None = None,
+) -> Fix:
     """One scan; unlike in a batch, NaN here is bad input, not an unheard AP."""
     d = np.asarray(d, dtype=float)
     finite = np.all(np.isfinite(d)) and (sigma is None or np.all(np.isfinite(sigma)))
     if not finite or (x0 is not None and not np.all(np.isfinite(x0))):
         return Fix(False, np.full(dim, np.nan), None, NON_FINITE)
     start = None if x0 is None else np.asarray(x0, dtype=float)[:dim]
-    return Trilaterator(anchors, dim).solve(method, d[None], sigma, start).fix(0)
+    return Trilaterator(anchors, dim).solve(method, d[None], sigma=sigma, x0=start).fix(0)
 
 
-def linear(anchors, d, dim: int = 2, *, sigma=None) -> Fix:
+# One keyword-only signature for every single-scan solver, so that no positional number can
+# be read as a sigma by one and as a dimension by another; the closed forms need no start.
+
+
+def linear(
+    anchors: ArrayLike, d: ArrayLike, *, sigma: ArrayLike | None = None, dim: int = 2
+) -> Fix:
     """Appendix C linearisation; the first AP is the reference, least squares when n > dim+1."""
     return _single("linear", anchors, d, sigma, dim)
 
 
-def coordinate_free(anchors, d, dim: int = 2, *, sigma=None) -> Fix:
+def coordinate_free(
+    anchors: ArrayLike, d: ArrayLike, *, sigma: ArrayLike | None = None, dim: int = 2
+) -> Fix:
     """Thomas & Ros (2005) closed form, eq. 3.8; "out of reach" when the lengths don't close."""
     return _single("coordinate-free", anchors, d, sigma, dim)
 
 
-def gauss_newton(anchors, d, sigma=None, dim: int = 2, x0=None) -> Fix:
+def gauss_newton(
+    anchors: ArrayLike,
+    d: ArrayLike,
+    *,
+    sigma: ArrayLike | None = None,
+    dim: int = 2,
+    x0: ArrayLike | None = None,
+) -> Fix:
     """Weighted, Huber-robust non-linear least squares on the ranges, with covariance.
-    ``x0`` replaces the linear fix as the starting point."""
+    ``x0`` replaces the solver's own starting point."""
     return _single("gauss-newton", anchors, d, sigma, dim, x0)
 
 
-def plain_gauss_newton(anchors, d, sigma=None, dim: int = 2, x0=None) -> Fix:
+def plain_gauss_newton(
+    anchors: ArrayLike,
+    d: ArrayLike,
+    *,
+    sigma: ArrayLike | None = None,
+    dim: int = 2,
+    x0: ArrayLike | None = None,
+) -> Fix:
     """Textbook Gauss-Newton: unweighted least squares on the ranges, no outlier handling
     (``sigma`` is ignored). The plain baseline ``evaluate`` measures the others against."""
     return _single(PLAIN_GAUSS_NEWTON, anchors, d, sigma, dim, x0)
 
 
-def ml_rssi(anchors, d, sigma=None, dim: int = 2, x0=None) -> Fix:
+def ml_rssi(
+    anchors: ArrayLike,
+    d: ArrayLike,
+    *,
+    sigma: ArrayLike | None = None,
+    dim: int = 2,
+    x0: ArrayLike | None = None,
+) -> Fix:
     """Maximum likelihood in the RSSI domain (log-normal shadowing), Huber-robust."""
     return _single("ml-rssi", anchors, d, sigma, dim, x0)
 
