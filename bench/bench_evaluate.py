@@ -14,9 +14,10 @@ import numpy as np
 
 from driverwom.config import load_config
 from driverwom.positioning import evaluate as ev
-from driverwom.positioning import kalman, pathloss, trilateration
+from driverwom.positioning import kalman, pathloss, report, trilateration
 from driverwom.positioning.calibrate import calibrate
 from driverwom.positioning.dataset import load_recordings
+from driverwom.positioning.filters import run_each
 
 SITE = Path(sys.argv[1] if len(sys.argv) > 1 else "/work/shared/datasets/conference-room")
 
@@ -68,13 +69,16 @@ def main() -> None:
     distances = {}
     fixes = []
     for c in ev.combinations():
-        if c.filter in ev.FIX_FILTERS:
+        if c.filter == "kalman":
             if c.model not in distances:
                 distances[c.model] = pathloss.distances(site, c.model, rec.rssi, rec.freq)
             d, sigma = distances[c.model]
             fixes.append(trilateration.solve_batch(c.method, anchors, d, sigma=sigma))
     _, t_rows = timed(
-        lambda: [kalman.filter_batch("kalman", rec.timestamps, f.positions, f.cov) for f in fixes]
+        lambda: [
+            run_each(kalman.ConstantVelocityKF, rec.timestamps, f.positions[None], f.cov[None])
+            for f in fixes
+        ]
     )
     _, t_lock = timed(
         lambda: kalman.kalman_lockstep(
@@ -102,7 +106,7 @@ def main() -> None:
         f"the default row alone, in this one process: {t_default:.2f} s; all "
         f"{len(rows)} rows with {jobs} worker process(es): {t_all:.2f} s"
     )
-    print(ev.summary(list(rows.values())))
+    print(report.summary(list(rows.values())))
 
 
 if __name__ == "__main__":

@@ -14,17 +14,16 @@ from hypothesis import strategies as st
 from driverwom import positioning
 from driverwom.config import load_config, parse_config
 from driverwom.positioning import Engine, LinkBudget, model_for, solve_batch, trilateration
+from driverwom.positioning.filters import Consumes, consuming
 from driverwom.scan import Reading, Scan
 
 FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
 LAB = np.array([25.0, 5.0])
 TRILATERATION = sorted(trilateration.METHODS)
+RSSI_FED = consuming(Consumes.RSSI)
 PAIRS = [
-    (m, f)
-    for m in TRILATERATION
-    for f in sorted(positioning.FILTERS)
-    if f not in positioning.RSSI_FILTERS
-] + [(positioning.GRID_METHOD, f) for f in positioning.RSSI_FILTERS]
+    (m, f) for m in TRILATERATION for f in sorted(positioning.FILTERS) if f not in RSSI_FED
+] + [(positioning.GRID_METHOD, f) for f in RSSI_FED]
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from click.testing import CliRunner
 from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
 from driverwom.errors import DriverWomError
-from driverwom.positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL
+from driverwom.positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, report
 from driverwom.positioning import evaluate as ev
 from driverwom.positioning.dataset import load_recordings
 
@@ -57,7 +57,7 @@ def test_row_counts_failures_apart_from_errors():
     assert row.mean_m == pytest.approx(2.0) and row.median_m == pytest.approx(2.0)
     assert row.p90_m == pytest.approx(np.percentile([1, 2, 3], 90))
     empty = ev.Row.of(ev.Combination("itu", "linear", "raw"), np.full(3, np.nan))
-    assert empty.failed == 3 and empty.to_json()["mean_m"] is None
+    assert empty.failed == 3 and report.row_json(empty)["mean_m"] is None
 
 
 def test_every_combination_is_scored_and_filtered_rows_coast(sim_evaluation):
@@ -267,7 +267,7 @@ def test_worker_processes_give_the_same_results(sim_dir):
         config, recs, cv="leave-one-out", wanted=wanted, progress=ticks.append, jobs=2
     )
     assert ticks == [len(wanted)] * len(recs)
-    assert serial.to_json() == parallel.to_json()
+    assert report.evaluation_json(serial) == report.evaluation_json(parallel)
     for a, b in zip(serial.results, parallel.results, strict=True):
         for ta, tb in zip(a.tracks, b.tracks, strict=True):
             np.testing.assert_array_equal(ta.positions, tb.positions)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from driverwom.config import parse_config
-from driverwom.positioning.grid import MAX_CELLS, Grid, GridFilter, grid_batch, normal_cdf
+from driverwom.positioning.filters import run_each
+from driverwom.positioning.grid import MAX_CELLS, Grid, GridFilter, normal_cdf
 from driverwom.positioning.pathloss import LinkBudget
 
 APS_5 = [(0.0, 0.0), (20.0, 0.0), (20.0, 12.0), (0.0, 12.0), (10.0, 6.0)]
@@ -114,11 +115,13 @@ def test_permuting_the_aps_changes_nothing():
     rows[4][1] = np.nan  # an AP missed now and then
     rows[9][3] = np.nan
     times = 100.0 + 0.25 * np.arange(30)
-    pos, cov = grid_batch(link, anchors, times, np.array(rows))
+    pos, cov = run_each(lambda: GridFilter(link, anchors), times, np.array(rows)[None], None)
     order = [3, 0, 4, 1, 2]
     aps = [APS_5[j] for j in order]
     link_p, anchors_p, _ = make(aps)
-    pos_p, cov_p = grid_batch(link_p, anchors_p, times, np.array(rows)[:, order])
+    pos_p, cov_p = run_each(
+        lambda: GridFilter(link_p, anchors_p), times, np.array(rows)[None, :, order], None
+    )
     np.testing.assert_allclose(pos_p, pos, atol=1e-3)
     np.testing.assert_allclose(cov_p, cov, atol=1e-3)
 

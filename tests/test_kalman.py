@@ -7,12 +7,18 @@ from filterpy.common import Q_discrete_white_noise
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from driverwom.positioning.filters import FILTERS
+from driverwom.positioning.filters import (
+    FILTERS,
+    Consumes,
+    Filter,
+    FilterContext,
+    Passthrough,
+    filter_class,
+    run_each,
+)
 from driverwom.positioning.kalman import (
-    KINDS,
     ConstantVelocityKF,
     RssiEKF,
-    filter_batch,
     inverse_2x2,
     process_noise,
     transition,
@@ -53,9 +59,8 @@ def test_filter_beats_raw_fixes_under_noise():
     truth = np.column_stack([5 + 0.5 * (t - t[0]) % 30, np.full(len(t), 10.0)])
     truth[:, 0] = 5 + 0.3 * (t - t[0])
     noisy = truth + rng.normal(0, 2.0, truth.shape)
-    pos, _ = filter_batch(
-        "kalman", t, noisy, np.tile(np.eye(2) * 4.0, (len(t), 1, 1)), r_floor_m=0.0
-    )
+    cov = np.tile(np.eye(2) * 4.0, (len(t), 1, 1))
+    pos = run_each(lambda: ConstantVelocityKF(r_floor_m=0.0), t, noisy[None], cov[None])[0][0]
     raw_err = np.linalg.norm(noisy - truth, axis=1)[100:].mean()
     kf_err = np.linalg.norm(pos - truth, axis=1)[100:].mean()
     assert kf_err < 0.5 * raw_err
@@ -135,7 +140,8 @@ def test_ekf_uses_scans_with_two_aps():
         d[i, [j for j in range(4) if j not in pairs[i % 4]]] = np.nan
     sigma = 0.05 * d
     assert not solve_batch("linear", APS, d[1:]).ok.any()
-    pos, cov = filter_batch("ekf-rssi", t, anchors=APS, d=d, sigma=sigma, q_accel=0.05)
+    out = run_each(lambda: RssiEKF(APS, q_accel=0.05), t, d[None], sigma[None])
+    pos, cov = out[0][0], out[1][0]
     err = np.linalg.norm(pos - truth, axis=1)
     assert err[-50:].max() < 0.2
     assert np.all(np.isfinite(cov[-1]))
@@ -160,22 +166,32 @@ def test_ekf_waits_for_a_start():
     assert np.all(np.isnan(pos)) and ekf.status == "no fix to start from"
 
 
-def test_filter_batch_kinds():
+def test_batches_match_the_per_scan_filters():
     t = uneven_times(30)
     fixes = np.column_stack([np.linspace(0, 3, 30), np.ones(30)])
     fixes[5] = np.nan
-    raw, raw_cov = filter_batch("raw", t, fixes)
-    np.testing.assert_array_equal(raw, fixes)
+    ctx = FilterContext(None, "itu", "linear")  # type: ignore[arg-type]  # fix filters: unused
+    raw, raw_cov = Passthrough.batch(ctx, t, fixes[None], None)
+    np.testing.assert_array_equal(raw[0], fixes)
     assert np.all(np.isnan(raw_cov))
-    pos, _ = filter_batch("kalman", t, fixes)
+    pos, _ = ConstantVelocityKF.batch(ctx, t, fixes[None], None)
     kf = ConstantVelocityKF()
     for i in range(30):
         expected, _ = kf.update(float(t[i]), None if i == 5 else fixes[i])
-        np.testing.assert_allclose(pos[i], expected)
-    assert KINDS == ("raw", "kalman", "ekf-rssi")
-    assert set(KINDS) | {"bayes-grid"} == set(FILTERS)  # the grid has its own grid_batch
+        np.testing.assert_allclose(pos[0, i], expected)
+
+
+def test_the_registry_names_filters_that_declare_their_input():
+    fed = {name: filter_class(name).consumes for name in FILTERS}
+    assert fed == {
+        "raw": Consumes.FIXES,
+        "kalman": Consumes.FIXES,
+        "ekf-rssi": Consumes.RANGES,
+        "bayes-grid": Consumes.RSSI,
+    }
+    assert all(issubclass(filter_class(name), Filter) for name in FILTERS)
     with pytest.raises(ValueError, match="unknown filter"):
-        filter_batch("particle", t, fixes)
+        filter_class("particle")
 
 
 def test_the_closed_form_2x2_inverse_is_the_inverse():

@@ -12,19 +12,24 @@ from hypothesis import strategies as st
 from driverwom.config import load_config
 from driverwom.positioning import pathloss, trilateration
 from driverwom.positioning.dataset import load_recording
-from driverwom.positioning.kalman import ConstantVelocityKF, filter_batch, kalman_lockstep
+from driverwom.positioning.filters import run_each
+from driverwom.positioning.kalman import ConstantVelocityKF, kalman_lockstep
 
 DATASETS = Path("/work/shared/datasets")
 
 
 def assert_rows_match(times, fixes, cov=None, **params):
-    """kalman_lockstep equals filter_batch("kalman") on every row, NaN where it has NaN."""
+    """kalman_lockstep equals the per-scan filter on every row, NaN where it has NaN."""
     pos, pos_cov = kalman_lockstep(times, fixes, cov, **params)
     assert pos.shape == (*fixes.shape[:2], 2) and pos_cov.shape == (*fixes.shape[:2], 2, 2)
     for k in range(len(fixes)):
-        ref_pos, ref_cov = filter_batch(
-            "kalman", times, fixes[k], None if cov is None else cov[k], **params
+        ref = run_each(
+            lambda: ConstantVelocityKF(**params),
+            times,
+            fixes[k][None],
+            None if cov is None else cov[k][None],
         )
+        ref_pos, ref_cov = ref[0][0], ref[1][0]
         np.testing.assert_allclose(pos[k], ref_pos, rtol=0, atol=1e-9)
         np.testing.assert_allclose(pos_cov[k], ref_cov, rtol=0, atol=1e-9)
 

@@ -7,31 +7,15 @@ import json
 import sys
 
 import click
-import numpy as np
 
 from ..cli import UserError
 from ..config import load_config
 from ..errors import DriverWomError
 from ..positioning import evaluate as ev
-from ..positioning.dataset import Recording, load_recordings
+from ..positioning import report
+from ..positioning.dataset import load_recordings
 
 LONG_SCANS = 20000  # a bar is worth showing even in a log beyond this many scans
-
-
-def _heard(rec: Recording, names: list[str]) -> str:
-    heard = ~np.all(np.isnan(rec.rssi), axis=0)
-    return " ".join(n for n, h in zip(names, heard, strict=True) if h) or "none"
-
-
-def _describe(result: ev.RecordingResult, names: list[str]) -> str:
-    rec = result.recording
-    kind = "static point" if rec.static else "moving"
-    calibration = (
-        f"calibrated on {len(result.calibrated_on)} other recording(s)"
-        if result.calibrated_on
-        else "config's own path-loss parameters"
-    )
-    return f"{rec.path}: {len(rec)} scans, {kind}, APs heard: {_heard(rec, names)}; {calibration}"
 
 
 @click.command("evaluate")
@@ -133,22 +117,24 @@ def evaluate(
     if per_recording:
         for result in evaluation.results:
             click.echo(
-                ev.format_table(ev.with_default_first(result.rows()), _describe(result, names))
+                report.format_table(
+                    report.with_default_first(result.rows()), report.describe(result, names)
+                )
             )
             click.echo()
     aggregate = evaluation.aggregate()
     click.echo(
-        ev.format_table(
-            ev.with_default_first(aggregate),
+        report.format_table(
+            report.with_default_first(aggregate),
             f"aggregate over {len(evaluation.results)} recording(s), "
             f"{sum(len(r.recording) for r in evaluation.results)} scans",
         )
     )
-    click.echo(ev.summary(aggregate))
+    click.echo(report.summary(aggregate))
     if json_path:
         try:
             with open(json_path, "w", encoding="utf-8") as out:
-                json.dump(evaluation.to_json(), out, indent=1)
+                json.dump(report.evaluation_json(evaluation), out, indent=1)
         except OSError as err:
             raise UserError(DriverWomError(f"cannot write {json_path}: {err.strerror}")) from None
         click.echo(f"wrote {json_path}")

@@ -2,15 +2,16 @@
 
 Report sections 3.5-3.7 as a library used alike by the daemon (``Engine.update`` per scan) and
 by ``driverwom evaluate``/``calibrate`` (the vectorised ``distances``, ``solve_batch`` and
-``filter_batch``). ``DEFAULT_*`` name the recommended combination (what ``evaluate`` measured
+each filter's ``batch``). ``DEFAULT_*`` name the recommended combination (what ``evaluate`` measured
 best on real recordings); ``Engine`` uses them when not told otherwise.
 
 Importing the package stays light (numpy only): the filterpy/scipy-based Kalman filters are
-imported when one is chosen or named here (``ConstantVelocityKF``, ``RssiEKF``,
-``filter_batch`` are resolved on first access).
+imported when one is chosen or named here (the registry's classes, ``ConstantVelocityKF``,
+``RssiEKF``, ``GridFilter``, are resolved on first access).
 """
 
-from importlib import import_module
+import pkgutil
+from typing import Any
 
 DEFAULT_MODEL = "log-distance-global"
 DEFAULT_METHOD = "grid"
@@ -18,7 +19,14 @@ DEFAULT_FILTER = "bayes-grid"
 FIX_DEFAULT_METHOD = "gauss-newton"  # what a filter fed with fixes uses when told no method
 
 from .engine import METHODS, Engine, Estimate  # noqa: E402  (Engine reads the defaults above lazily)
-from .filters import FILTERS, GRID_METHOD, RSSI_FILTERS  # noqa: E402
+from .filters import (  # noqa: E402
+    FILTERS,
+    GRID_METHOD,
+    Consumes,
+    Filter,
+    FilterContext,
+    filter_class,
+)
 from .pathloss import (  # noqa: E402
     MODELS,
     ITUIndoor,
@@ -40,18 +48,12 @@ from .trilateration import (  # noqa: E402
 )
 from .zones import nearest_place, zone_of  # noqa: E402
 
-_LAZY = {
-    "ConstantVelocityKF": "kalman",
-    "RssiEKF": "kalman",
-    "filter_batch": "kalman",
-    "GridFilter": "grid",
-    "grid_batch": "grid",
-}
+_LAZY = {target.rpartition(":")[2]: target for target in FILTERS.values()}
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _LAZY:
-        return getattr(import_module(f"{__name__}.{_LAZY[name]}"), name)
+        return pkgutil.resolve_name(_LAZY[name])
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -64,11 +66,13 @@ __all__ = [
     "GRID_METHOD",
     "METHODS",
     "MODELS",
-    "RSSI_FILTERS",
     "BatchResult",
     "ConstantVelocityKF",
+    "Consumes",
     "Engine",
     "Estimate",
+    "Filter",
+    "FilterContext",
     "Fix",
     "GridFilter",
     "ITUIndoor",
@@ -78,9 +82,8 @@ __all__ = [
     "Trilaterator",
     "coordinate_free",
     "distances",
-    "filter_batch",
+    "filter_class",
     "gauss_newton",
-    "grid_batch",
     "linear",
     "link_loss_db",
     "ml_rssi",

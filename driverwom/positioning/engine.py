@@ -9,13 +9,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..config import SiteConfig
 from ..scan import Scan
-from .filters import GRID_METHOD, RSSI_FILTERS, check_pair, filter_class
-from .grid import offset_prior_sd
+from .filters import (
+    GRID_METHOD,
+    Consumes,
+    Estimates,
+    Filter,
+    FilterContext,
+    check_pair,
+    filter_class,
+)
 from .pathloss import LinkBudget
 from .radiomap import site_map
 from .trilateration import METHODS as TRILATERATION_METHODS
@@ -60,53 +68,46 @@ class Engine:
         method: str | None = None,
         filter: str | None = None,
         dim: int = 2,
-        **filter_params,
+        **filter_params: Any,
     ) -> None:
         from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FIX_DEFAULT_METHOD
 
         self.site = site
         self.model = model or DEFAULT_MODEL
         method, filter = method or DEFAULT_METHOD, filter or DEFAULT_FILTER
-        grid_filter = filter in RSSI_FILTERS
-        if (method == GRID_METHOD) != grid_filter:  # one half is the default: it gives way
-            if method == DEFAULT_METHOD and not grid_filter:
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}, expected one of {METHODS}")
+        cls = filter_class(filter)  # imports filterpy only for the Kalman filters
+        rssi_fed = cls.consumes is Consumes.RSSI
+        if (method == GRID_METHOD) != rssi_fed:  # one half is the default: it gives way
+            if method == DEFAULT_METHOD and not rssi_fed:
                 method = FIX_DEFAULT_METHOD
-            elif filter == DEFAULT_FILTER and grid_filter:
+            elif filter == DEFAULT_FILTER and rssi_fed:
                 filter = "kalman"
+                cls = filter_class(filter)
         self.method, self.filter_name = method, filter
-        if self.method not in METHODS:
-            raise ValueError(f"unknown method {self.method!r}, expected one of {METHODS}")
         check_pair(self.method, self.filter_name)
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
-        if self.filter_name != "raw" and dim != 2:
+        if dim not in cls.dims:
             raise ValueError("the filters track x, y: use dim=2 or filter='raw'")
         self.dim = dim
         self.link = LinkBudget(site, self.model)
         self.anchors = self.link.anchors
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
         self.trilaterator = Trilaterator(self.anchors, dim)
-        self.filter = self._make_filter(filter_params)
+        radio_map = None
+        if cls.consumes is Consumes.RSSI and "radio_map" not in filter_params:
+            radio_map = site_map(site, self.model)  # what calibration learnt, if the site has it
+        context = FilterContext(self.link, self.model, self.method, site.rx_offset_sd_db, radio_map)
+        self.filter: Filter = cls.create(context, **filter_params)
         self.label = (
             self.method
-            if self.filter_name == "raw"
+            if cls.unfiltered
             else self.filter_name
             if self.method == GRID_METHOD
             else f"{self.method}+{self.filter_name}"
         )
-
-    def _make_filter(self, params: dict):
-        cls = filter_class(self.filter_name)  # imports filterpy only for the Kalman filters
-        if self.filter_name == "ekf-rssi":
-            return cls(self.anchors, init_method=self.method, **params)
-        if self.filter_name in RSSI_FILTERS:  # with what calibration learnt, if the site has it
-            params.setdefault(
-                "offset_sd_db", offset_prior_sd(self.site.rx_offset_sd_db, self.model)
-            )
-            if "radio_map" not in params:
-                params["radio_map"] = site_map(self.site, self.model)
-            return cls(self.link, self.anchors, **params)
-        return None if cls is None else cls(**params)
 
     def _row(self, scan: Scan) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
         n = len(self.site.aps)
@@ -123,18 +124,14 @@ class Engine:
     def update(self, scan: Scan) -> Estimate:
         rssi, freq, heard = self._row(scan)
         t = scan.timestamp
-        if self.method == GRID_METHOD:
-            pos, cov = self.filter.update(t, rssi[0], freq[0])
-            return self._estimate(t, pos, np.nan, cov, heard, self.filter.status)
+        consumes = self.filter.consumes
+        if consumes is Consumes.RSSI:
+            return self._filtered(t, self.filter.update(t, rssi[0], freq[0]), heard)
         d, sigma = self.link.distances(rssi, freq)
-        if self.filter_name == "ekf-rssi":
-            pos, cov = self.filter.update(t, d[0], sigma[0])
-            return self._estimate(t, pos, np.nan, cov, heard, self.filter.status)
+        if consumes is Consumes.RANGES:
+            return self._filtered(t, self.filter.update(t, d[0], sigma[0]), heard)
         res = self.trilaterator.solve(self.method, d, sigma=sigma)
         ok, why = bool(res.ok[0]), res.reasons[0]
-        if self.filter is None:
-            z = res.positions[0, 2] if self.dim == 3 else np.nan
-            return self._estimate(t, res.positions[0, :2], z, res.cov[0, :2, :2], heard, why)
         pos, cov = self.filter.update(
             t, res.positions[0] if ok else None, res.cov[0] if ok else None
         )
@@ -142,9 +139,21 @@ class Engine:
             reason = self.filter.status
         else:
             reason = f"predicted: {why}" if self.filter.initialised else why
-        return self._estimate(t, pos, np.nan, cov, heard, reason)
+        z = res.positions[0, 2] if self.dim == 3 else np.nan
+        return self._estimate(t, pos, z, cov, heard, reason)
 
-    def _estimate(self, t, pos, z, cov, heard, reason) -> Estimate:
+    def _filtered(self, t: float, out: Estimates, heard: tuple[str, ...]) -> Estimate:
+        return self._estimate(t, out[0], np.nan, out[1], heard, self.filter.status)
+
+    def _estimate(
+        self,
+        t: float,
+        pos: np.ndarray,
+        z: float,
+        cov: np.ndarray,
+        heard: tuple[str, ...],
+        reason: str,
+    ) -> Estimate:
         x, y = float(pos[0]), float(pos[1])
         fix = math.isfinite(x) and math.isfinite(y)
         zone = zone_of(self.site, x, y) if fix else None

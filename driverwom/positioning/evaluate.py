@@ -45,21 +45,17 @@ from . import (
     DEFAULT_METHOD,
     DEFAULT_MODEL,
     FIX_DEFAULT_METHOD,
-    grid,
-    kalman,
     pathloss,
     trilateration,
 )
 from .blas import one_blas_thread
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
-from .filters import FILTERS, GRID_METHOD
-from .radiomap import learn, site_map
+from .filters import FILTERS, Consumes, Filter, FilterContext, filter_class
+from .radiomap import RadioMap, learn, site_map
 
 BASELINE_MODEL = pathloss.GLOBAL_MODEL
 BASELINE_METHOD = trilateration.PLAIN_GAUSS_NEWTON
-FIX_FILTERS = ("kalman",)  # filters fed with a method's fixes (run by kalman_lockstep)
-DISTANCE_FILTERS = ("ekf-rssi",)  # filters fed with the distances (a method only starts them)
 CV_CHOICES = ("auto", "none", "leave-one-out")
 
 
@@ -124,25 +120,6 @@ class Row:
             out_of_reach,
         )
 
-    def to_json(self) -> dict:
-        c = self.combination
-        row: dict = {
-            "model": c.model,
-            "method": c.method,
-            "filter": c.filter,
-            "n": self.n,
-            "failed": self.failed,
-            "out_of_reach": self.out_of_reach,
-        }
-        for key in ("mean_m", "median_m", "p90_m"):
-            value = getattr(self, key)
-            row[key] = round(value, 4) if np.isfinite(value) else None
-        if c == DEFAULT:
-            row["default"] = True
-        if c == BASELINE:
-            row["baseline"] = True
-        return row
-
 
 @dataclass
 class RecordingResult:
@@ -171,41 +148,32 @@ class Evaluation:
             for c, ts in pooled.items()
         ]
 
-    def to_json(self) -> dict:
-        return {
-            "aggregate": [row.to_json() for row in self.aggregate()],
-            "recordings": [
-                {
-                    "path": r.recording.path,
-                    "scans": len(r.recording),
-                    "static": r.recording.static,
-                    "calibrated_on": list(r.calibrated_on),
-                    "rows": [row.to_json() for row in r.rows()],
-                }
-                for r in self.results
-            ],
-        }
-
 
 def combinations() -> list[Combination]:
     """The baseline, the default and the baseline solved by the robust Gauss-Newton first,
     then appendix D's table for the report's two models (ITU and per-AP log-distance) x every
-    method x (raw, kalman).
+    method x every fix-fed filter (raw, kalman).
 
     A filter that takes the distances rather than the fixes (``ekf-rssi``) uses a method only
     to start; its results barely depend on which, and it is among the costliest stages, so it
-    is run once, on per-AP log-distance, started by ``FIX_DEFAULT_METHOD``. The grid filter
-    (``bayes-grid``, method ``grid``) is the costliest row of all, so it runs on the default
-    model only (``evaluate(wanted=...)`` scores it on the others). The global model appears
-    only in these first three rows: repeating the table for it would double the cost."""
+    is run once, on per-AP log-distance, started by ``FIX_DEFAULT_METHOD``. The RSSI-fed grid
+    filter (``bayes-grid``, method ``grid``) is the costliest row of all, so it runs on the
+    default model only (``evaluate(wanted=...)`` scores it on the others). The global model
+    appears only in these first three rows: repeating the table for it would double the
+    cost."""
+    fed = {name: filter_class(name).consumes for name in FILTERS}
     table = [
         Combination(model, method, filt)
         for model in ("itu", "log-distance")
         for method in trilateration.METHODS
         if method != BASELINE_METHOD
         for filt in FILTERS
-        if filt in ("raw", *FIX_FILTERS)
-        or (filt in DISTANCE_FILTERS and method == FIX_DEFAULT_METHOD and model == "log-distance")
+        if fed[filt] is Consumes.FIXES
+        or (
+            fed[filt] is Consumes.RANGES
+            and method == FIX_DEFAULT_METHOD
+            and model == "log-distance"
+        )
     ]
     return [BASELINE, DEFAULT, ROBUST_BASELINE, *table]
 
@@ -214,34 +182,17 @@ def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.linalg.norm(positions[:, :2] - truth[:, :2], axis=1)
 
 
-def _filtered(
-    filt: str,
-    rec: Recording,
-    fixes: trilateration.BatchResult,
-    anchors: np.ndarray,
-    d: np.ndarray,
-    sigma: np.ndarray,
-    method: str,
-) -> np.ndarray:
-    """A raw or distance-fed row; the fix-fed rows go through ``_fix_filtered``."""
-    if filt == "raw":
-        return fixes.positions[:, :2]
-    positions, _ = kalman.filter_batch(
-        filt, rec.timestamps, anchors=anchors, d=d, sigma=sigma, init_method=method
-    )
-    return positions
-
-
-def _fix_filtered(rec: Recording, fixes: Sequence[trilateration.BatchResult]) -> np.ndarray:
-    """Every fix-fed row of the recording (every model x method, FIX_FILTERS being the
-    Kalman filter alone) stepped through the scans together: one numpy step for all rows
-    instead of one filterpy step each, which was half of the evaluation."""
-    positions, _ = kalman.kalman_lockstep(
-        rec.timestamps,
-        np.stack([f.positions[:, :2] for f in fixes]),
-        np.stack([f.cov[:, :2, :2] for f in fixes]),
-    )
-    return positions
+def _radio_map(
+    link: pathloss.LinkBudget,
+    config: SiteConfig,
+    model: str,
+    map_recordings: Sequence[Recording],
+) -> RadioMap | None:
+    """The default model's grid learns its map from the calibration recordings; without
+    any, every model takes the config's own."""
+    if not map_recordings:
+        return site_map(config, model)
+    return learn(link, map_recordings) if model == DEFAULT_MODEL else None
 
 
 def evaluate_recording(
@@ -256,11 +207,16 @@ def evaluate_recording(
     spread calibration measured (for the grid on the models it fitted), ``map_recordings`` the
     calibration recordings the default model's grid learns its radio map from (none: the
     config's ``<RadioMap>``, which ``calibrate`` learnt against ``DEFAULT_MODEL``). The map is
-    part of the default, as ``calibrate`` writes it; the other models' grid rows go without."""
+    part of the default, as ``calibrate`` writes it; the other models' grid rows go without.
+
+    Each row's filter is fed what it declares it consumes: the RSSI, the distances, or a
+    method's fixes. Fix-fed rows of one filter are run together, across models and methods
+    (the Kalman filter's vectorised ``batch`` steps them all through the scans at once)."""
     anchors = np.array([ap.position for ap in config.aps])
     solver = trilateration.Trilaterator(anchors, 2)  # keeps each heard-AP subset's geometry
     tracks: list[Track] = []
-    fix_fed: list[tuple[Track, trilateration.BatchResult]] = []  # positions after the loop
+    fix_fed: dict[type[Filter], list[tuple[Track, trilateration.BatchResult]]] = {}
+    fix_context: dict[type[Filter], FilterContext] = {}
     by_model: dict[str, list[Combination]] = {}
     for c in wanted:
         if c in (BASELINE, ROBUST_BASELINE) and config.pathloss is None:
@@ -268,68 +224,56 @@ def evaluate_recording(
         by_model.setdefault(c.model, []).append(c)
     for model, combos in by_model.items():
         link = pathloss.LinkBudget(config, model)
+        classes = {c: filter_class(c.filter) for c in combos}
         radio_map = None
-        if any(c.method == GRID_METHOD for c in combos):
-            if not map_recordings:
-                radio_map = site_map(config, model)
-            elif model == DEFAULT_MODEL:
-                radio_map = learn(link, map_recordings)
-        for c in combos:
-            if c.method != GRID_METHOD:
-                continue
-            positions, _ = grid.grid_batch(
-                link,
-                anchors,
-                rec.timestamps,
-                rec.rssi,
-                rec.freq,
-                radio_map=radio_map,
-                offset_sd_db=grid.offset_prior_sd(offset_sd_db, model),
-            )
-            tracks.append(
-                Track(
-                    combination=c,
-                    positions=positions,
-                    errors=horizontal_errors(positions, rec.truth),
-                    raw_positions=np.full_like(positions, np.nan),
-                )
-            )
-        combos = [c for c in combos if c.method != GRID_METHOD]
-        if not combos:
-            continue
-        d, sigma = link.distances(rec.rssi, rec.freq)
+        if any(cls.consumes is Consumes.RSSI for cls in classes.values()):
+            radio_map = _radio_map(link, config, model, map_recordings)
+        distances: tuple[np.ndarray, np.ndarray] | None = None
         fixes: dict[str, trilateration.BatchResult] = {}
-        for c in combos:
+        # the RSSI-fed rows first, as they always came: the rows' order is the JSON's
+        for c, cls in sorted(classes.items(), key=lambda kv: kv[1].consumes is not Consumes.RSSI):
+            ctx = FilterContext(link, model, c.method, offset_sd_db, radio_map)
+            if cls.consumes is Consumes.RSSI:
+                positions = _one(cls.batch(ctx, rec.timestamps, rec.rssi[None], rec.freq[None]))
+                tracks.append(_track(c, rec, positions, np.full_like(positions, np.nan)))
+                continue
+            if distances is None:
+                distances = link.distances(rec.rssi, rec.freq)
+            d, sigma = distances
             if c.method not in fixes:
                 fixes[c.method] = solver.solve(c.method, d, sigma=sigma)
             batch = fixes[c.method]
-            if c.filter in FIX_FILTERS:
-                track = Track(
-                    combination=c,
-                    positions=np.empty((0, 2)),
-                    errors=np.empty(0),
-                    raw_positions=batch.positions[:, :2],
-                )
-                fix_fed.append((track, batch))
-                tracks.append(track)
+            raw = batch.positions[:, :2]
+            if cls.consumes is Consumes.RANGES:
+                positions = _one(cls.batch(ctx, rec.timestamps, d[None], sigma[None]))
+                tracks.append(_track(c, rec, positions, raw))
                 continue
-            positions = _filtered(c.filter, rec, batch, anchors, d, sigma, c.method)
-            reach = sum(r == trilateration.OUT_OF_REACH for r in batch.reasons)
-            tracks.append(
-                Track(
-                    combination=c,
-                    positions=positions,
-                    errors=horizontal_errors(positions, rec.truth),
-                    raw_positions=batch.positions[:, :2],
-                    out_of_reach=reach if c.filter == "raw" else 0,
-                )
-            )
-    if fix_fed:
-        filtered = _fix_filtered(rec, [batch for _, batch in fix_fed])
-        for (track, _), positions in zip(fix_fed, filtered, strict=True):
+            track = Track(c, np.empty((0, 2)), np.empty(0), raw)
+            if cls.unfiltered:
+                track.out_of_reach = sum(r == trilateration.OUT_OF_REACH for r in batch.reasons)
+            fix_fed.setdefault(cls, []).append((track, batch))
+            fix_context.setdefault(cls, ctx)
+            tracks.append(track)
+    for cls, rows in fix_fed.items():
+        filtered, _ = cls.batch(
+            fix_context[cls],
+            rec.timestamps,
+            np.stack([batch.positions[:, :2] for _, batch in rows]),
+            np.stack([batch.cov[:, :2, :2] for _, batch in rows]),
+        )
+        for (track, _), positions in zip(rows, filtered, strict=True):
             track.positions = positions
             track.errors = horizontal_errors(positions, rec.truth)
     return tracks
+
+
+def _one(out: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The positions of a batch of one sequence."""
+    return out[0][0]
+
+
+def _track(c: Combination, rec: Recording, positions: np.ndarray, raw: np.ndarray) -> Track:
+    return Track(c, positions, horizontal_errors(positions, rec.truth), raw)
 
 
 def calibration_plan(
@@ -459,53 +403,6 @@ def _score(
     return evaluate_recording(rec, config, wanted, measured, train)
 
 
-def _cell(value: float) -> str:
-    return f"{value:8.2f}" if np.isfinite(value) else f"{'-':>8}"
-
-
-def format_table(rows: Sequence[Row], title: str) -> str:
-    """Appendix D's numbers as one table: fixes computed / out of reach out of N, then the
-    errors. ``*`` marks the default combination, ``b`` the baseline."""
-    header = (
-        f"  {'model':<22} {'method':<18} {'filter':<10} {'fixes':>11} {'reach':>6} "
-        f"{'mean m':>8} {'median m':>8} {'p90 m':>8}"
-    )
-    lines = [title, header]
-    for row in rows:
-        c = row.combination
-        mark = "*" if c == DEFAULT else "b" if c == BASELINE else " "
-        fixes = f"{row.n - row.failed}/{row.n}"
-        reach = str(row.out_of_reach) if c.filter == "raw" else ""
-        lines.append(
-            f"{mark} {c.model:<22} {c.method:<18} {c.filter:<10} {fixes:>11} {reach:>6} "
-            f"{_cell(row.mean_m)} {_cell(row.median_m)} {_cell(row.p90_m)}"
-        )
-    return "\n".join(lines)
-
-
-def summary(rows: Sequence[Row]) -> str:
-    """The one line that answers "is the default better than the plain baseline?"."""
-    by = {r.combination: r for r in rows}
-    default, base = by.get(DEFAULT), by.get(BASELINE)
-    if default is None:
-        return f"default {DEFAULT.label}: not evaluated"
-    text = (
-        f"default {DEFAULT.label}: mean {default.mean_m:.2f} m, median "
-        f"{default.median_m:.2f} m, p90 {default.p90_m:.2f} m"
-    )
-    if base is None:
-        return text + " (no baseline: it needs calibration data, --calibrate-on or --cv)"
-    return (
-        text + f" | baseline: mean {base.mean_m:.2f} m, median {base.median_m:.2f} m, "
-        f"p90 {base.p90_m:.2f} m"
-    )
-
-
-def with_default_first(rows: Sequence[Row]) -> list[Row]:
-    """Rows in a stable reading order: baseline, default, then the rest as evaluated."""
-    return sorted(rows, key=lambda r: (r.combination != BASELINE, r.combination != DEFAULT))
-
-
 __all__ = [
     "BASELINE",
     "DEFAULT",
@@ -519,6 +416,4 @@ __all__ = [
     "combinations",
     "evaluate",
     "evaluate_recording",
-    "format_table",
-    "summary",
 ]

@@ -1,23 +1,151 @@
-"""The filters the engine offers, by name, importing each one only when it is chosen.
+"""The filter protocol and the one registry of filters, each imported only when chosen.
 
-The filterpy-based Kalman filters pull in scipy (tens of MB and a second of start-up); the
-default grid filter needs only numpy. Naming a filter costs nothing; ``filter_class`` imports
-its module. ``RSSI_FILTERS`` work on the scan's RSSI directly and need no trilateration method:
-they go with the pseudo-method ``GRID_METHOD`` only.
+A filter declares what it consumes (``Filter.consumes``): a trilateration method's fixes, the
+per-AP distances, or the scan's RSSI itself. The engine and ``evaluate`` compute that input and
+nothing else, and never ask a filter's name what it is. Every input is a pair of per-scan
+arrays, so one ``update(t, values, spread)`` serves all:
+
+* ``Consumes.FIXES``: the fix (dim,) and its covariance (dim, dim), both None when the scan gave
+  no fix (the filter predicts);
+* ``Consumes.RANGES``: every AP's distance (n,) in metres and its sigma (n,), NaN = unheard;
+* ``Consumes.RSSI``: every AP's RSSI (n,) in dBm and its frequency (n,) in Hz, NaN = unheard.
+
+The registry maps a name to ``module:attr`` (resolved by ``pkgutil.resolve_name``): the
+filterpy-based Kalman filters pull in scipy (tens of MB and a second of start-up), the default
+grid filter needs only numpy, and naming a filter costs nothing. RSSI filters need no
+trilateration: they go with the pseudo-method ``GRID_METHOD`` only.
 """
 
 from __future__ import annotations
 
-from importlib import import_module
+import enum
+import pkgutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from typing import Self
+
+    from .pathloss import LinkBudget
+    from .radiomap import RadioMap
 
 GRID_METHOD = "grid"
-FILTERS: dict[str, tuple[str, str] | None] = {
-    "raw": None,
-    "kalman": ("kalman", "ConstantVelocityKF"),
-    "ekf-rssi": ("kalman", "RssiEKF"),
-    "bayes-grid": ("grid", "GridFilter"),
+FILTERS: dict[str, str] = {
+    "raw": f"{__name__}:Passthrough",
+    "kalman": f"{__package__}.kalman:ConstantVelocityKF",
+    "ekf-rssi": f"{__package__}.kalman:RssiEKF",
+    "bayes-grid": f"{__package__}.grid:GridFilter",
 }
-RSSI_FILTERS = ("bayes-grid",)
+
+Estimates = tuple[np.ndarray, np.ndarray]  # positions (..., 2) and covariances (..., 2, 2)
+
+
+class Consumes(enum.Enum):
+    """What a filter is fed with, scan by scan (see the module docstring)."""
+
+    FIXES = "fixes"
+    RANGES = "ranges"
+    RSSI = "rssi"
+
+
+@dataclass(frozen=True)
+class FilterContext:
+    """What a filter may be built from: the site's path-loss models, the path-loss model's
+    name, the trilateration method (the fixes' source, or a range filter's start), the
+    receiver offset spread calibration measured, and the radio map learnt for the model."""
+
+    link: LinkBudget
+    model: str
+    method: str
+    offset_sd_db: float | None = None
+    radio_map: RadioMap | None = None
+
+
+class Filter:
+    """The filter protocol: subclasses declare ``consumes`` and implement ``update``.
+
+    ``status`` says what the last update did ("" = used the measurement, else why not),
+    ``initialised`` whether the filter holds an estimate it can predict from. ``dims`` are the
+    fix dimensions a fix-fed filter accepts (the filters track x, y)."""
+
+    consumes: ClassVar[Consumes]
+    dims: ClassVar[tuple[int, ...]] = (2,)
+    unfiltered: ClassVar[bool] = False  # True: the output is the input fix itself
+    status: str = ""
+    initialised: bool = False
+
+    @classmethod
+    def create(cls, ctx: FilterContext, **params: Any) -> Self:
+        """A filter for ``ctx``; ``params`` are the filter's own tuning parameters."""
+        return cls(**params)
+
+    def update(self, t: float, values: np.ndarray | None, spread: np.ndarray | None) -> Estimates:
+        """One scan at time ``t`` (s): the position (2,) and covariance (2, 2), NaN where
+        there is no estimate."""
+        raise NotImplementedError
+
+    @classmethod
+    def batch(
+        cls,
+        ctx: FilterContext,
+        times: np.ndarray,
+        values: np.ndarray,
+        spread: np.ndarray | None,
+        **params: Any,
+    ) -> Estimates:
+        """B input sequences (B, m, ...) of one recording with ``times`` (m,), one filter
+        each, scan by scan; positions (B, m, 2) and covariances (B, m, 2, 2). A filter with a
+        vectorised form overrides this. Fix-fed filters see nothing but fixes, so ``evaluate``
+        hands them the sequences of every model and method at once, with the first one's
+        context: their ``create`` must not depend on it."""
+        return run_each(lambda: cls.create(ctx, **params), times, values, spread)
+
+
+def run_each(
+    make: Callable[[], Filter], times: np.ndarray, values: np.ndarray, spread: np.ndarray | None
+) -> Estimates:
+    """``Filter.batch``'s scan-by-scan form: a new filter from ``make`` per sequence."""
+    times = np.asarray(times, dtype=float)
+    B, m = len(values), len(times)
+    out_pos, out_cov = np.full((B, m, 2), np.nan), np.full((B, m, 2, 2), np.nan)
+    for k in range(B):
+        f = make()
+        for i in range(m):
+            out_pos[k, i], out_cov[k, i] = f.update(
+                float(times[i]), values[k, i], None if spread is None else spread[k, i]
+            )
+    return out_pos, out_cov
+
+
+class Passthrough(Filter):
+    """ "raw": the fixes as they are, for comparing what a filter adds."""
+
+    consumes = Consumes.FIXES
+    dims = (2, 3)
+    unfiltered = True
+
+    def update(self, t: float, values: np.ndarray | None, spread: np.ndarray | None) -> Estimates:
+        if values is None:
+            return np.full(2, np.nan), np.full((2, 2), np.nan)
+        cov = np.full((2, 2), np.nan) if spread is None else np.asarray(spread, float)[:2, :2]
+        return np.asarray(values, dtype=float)[:2].copy(), cov.copy()
+
+    @classmethod
+    def batch(
+        cls,
+        ctx: FilterContext,
+        times: np.ndarray,
+        values: np.ndarray,
+        spread: np.ndarray | None,
+        **params: Any,
+    ) -> Estimates:
+        pos = np.asarray(values, dtype=float)[..., :2]
+        if spread is None:
+            return pos.copy(), np.full((*pos.shape, 2), np.nan)
+        return pos.copy(), np.asarray(spread, dtype=float)[..., :2, :2].copy()
 
 
 def _check_known(name: str) -> None:
@@ -25,22 +153,26 @@ def _check_known(name: str) -> None:
         raise ValueError(f"unknown filter {name!r}, expected one of {tuple(FILTERS)}")
 
 
-def filter_class(name: str) -> type | None:
-    """The class of filter ``name`` (None for "raw"), importing its module now."""
+def filter_class(name: str) -> type[Filter]:
+    """The class of filter ``name``, importing its module now."""
     _check_known(name)
-    where = FILTERS[name]
-    if where is None:
-        return None
-    module, cls = where
-    return getattr(import_module(f"{__package__}.{module}"), cls)
+    cls = pkgutil.resolve_name(FILTERS[name])
+    if not (isinstance(cls, type) and issubclass(cls, Filter)):
+        raise TypeError(f"filter {name!r}: {FILTERS[name]} is not a Filter")
+    return cls
+
+
+def consuming(kind: Consumes) -> tuple[str, ...]:
+    """The names of the filters fed with ``kind`` (imports every filter's module)."""
+    return tuple(name for name in FILTERS if filter_class(name).consumes is kind)
 
 
 def check_pair(method: str, filter_name: str) -> None:
-    """A trilateration method with a fix/distance filter, or the grid with its own filter."""
-    _check_known(filter_name)
-    if (method == GRID_METHOD) != (filter_name in RSSI_FILTERS):
+    """A trilateration method with a fix/range filter, or the grid with an RSSI filter."""
+    if (method == GRID_METHOD) != (filter_class(filter_name).consumes is Consumes.RSSI):
         raise ValueError(
             f"method {method!r} and filter {filter_name!r} do not go together: the "
-            f"{GRID_METHOD!r} method is the {'/'.join(RSSI_FILTERS)} filter's own and needs "
-            "no trilateration; the other filters need a trilateration method"
+            f"{GRID_METHOD!r} method is the RSSI filters' own "
+            f"({'/'.join(consuming(Consumes.RSSI))}) and needs no trilateration; the other "
+            "filters need a trilateration method"
         )

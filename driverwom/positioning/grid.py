@@ -72,9 +72,11 @@ would be the fix. It pays where the model's tail is right (tests: a simulated si
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
+from .filters import Consumes, Filter, FilterContext
 from .pathloss import CALIBRATED_MODELS, NEAR_FIELD_M, LinkBudget
 from .radiomap import RadioMap
 
@@ -178,10 +180,21 @@ def _blur_matrix(coords: np.ndarray, sd: float) -> np.ndarray:
     return k / k.sum(axis=1, keepdims=True)
 
 
-class GridFilter:
+class GridFilter(Filter):
     """The recursive grid filter; ``update(t, rssi, freq_hz)`` per scan, in config AP order
     (NaN = unheard), returns the posterior mean (2,) and covariance (2, 2), NaN while the
-    posterior is not concentrated enough to call it a fix."""
+    posterior is not concentrated enough to call it a fix. A uniform prior is an estimate to
+    predict from, so it is initialised from the start."""
+
+    consumes = Consumes.RSSI
+    initialised = True
+
+    @classmethod
+    def create(cls, ctx: FilterContext, **params: Any) -> GridFilter:
+        """With the offset spread and radio map the context learnt, unless told otherwise."""
+        params.setdefault("offset_sd_db", offset_prior_sd(ctx.offset_sd_db, ctx.model))
+        params.setdefault("radio_map", ctx.radio_map)
+        return cls(ctx.link, ctx.link.anchors, **params)
 
     def __init__(
         self,
@@ -448,19 +461,3 @@ class GridFilter:
                 self.status = "posterior not concentrated"
             return np.full(2, np.nan), cov
         return mean, cov
-
-
-def grid_batch(
-    link: LinkBudget, anchors, times, rssi, freq_hz=None, **params
-) -> tuple[np.ndarray, np.ndarray]:
-    """Run a ``GridFilter`` over one recording: times (m,), rssi (m, n) dBm (NaN = unheard),
-    freq_hz (m, n) or None -> positions (m, 2) and covariances (m, 2, 2), NaN where no fix."""
-    f = GridFilter(link, anchors, **params)
-    rssi = np.asarray(rssi, dtype=float)
-    m = len(rssi)
-    out_pos, out_cov = np.full((m, 2), np.nan), np.full((m, 2, 2), np.nan)
-    for i in range(m):
-        out_pos[i], out_cov[i] = f.update(
-            float(times[i]), rssi[i], None if freq_hz is None else freq_hz[i]
-        )
-    return out_pos, out_cov

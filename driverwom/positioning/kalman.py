@@ -21,10 +21,12 @@ from __future__ import annotations
 
 from functools import lru_cache
 from itertools import pairwise
+from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
+from .filters import Consumes, Estimates, Filter, FilterContext, run_each
 from .pathloss import ln_sigma_from
 from .trilateration import Trilaterator
 
@@ -56,7 +58,7 @@ def process_noise(dt: float, q_accel: float) -> np.ndarray:
     return out
 
 
-class _CVBase:
+class _CVBase(Filter):
     """Time keeping, prediction, re-initialisation and counters shared by both filters."""
 
     def __init__(
@@ -134,6 +136,8 @@ class ConstantVelocityKF(_CVBase):
     """Eq. 3.11 on trilaterated fixes; ``update`` returns the filtered position and its
     covariance (NaN until the first fix)."""
 
+    consumes = Consumes.FIXES
+
     def __init__(
         self,
         q_accel: float = 0.5,
@@ -162,7 +166,9 @@ class ConstantVelocityKF(_CVBase):
             return self._r_default
         return R[:2, :2] + self._r_floor
 
-    def update(self, t: float, z=None, R=None) -> tuple[np.ndarray, np.ndarray]:
+    def update(
+        self, t: float, z: np.ndarray | None = None, R: np.ndarray | None = None
+    ) -> Estimates:
         """One scan at time t (s): a fix z (2,) with covariance R (2, 2), or None for
         predict-only."""
         fresh = z is not None and bool(np.all(np.isfinite(np.asarray(z, float)[:2])))
@@ -183,6 +189,18 @@ class ConstantVelocityKF(_CVBase):
         elif accepted:
             self.kf.update(z.reshape(2, 1), R=R)
         return self.output()
+
+    @classmethod
+    def batch(
+        cls,
+        ctx: FilterContext,
+        times: np.ndarray,
+        values: np.ndarray,
+        spread: np.ndarray | None,
+        **params: Any,
+    ) -> Estimates:
+        """All fix sequences of a recording in one vectorised pass (``kalman_lockstep``)."""
+        return kalman_lockstep(times, values, spread, **params)
 
 
 _ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
@@ -208,6 +226,8 @@ class RssiEKF(_CVBase):
     """Extended Kalman filter on the constant-velocity state whose measurements are the heard
     APs' log-distances; each AP is gated on its own normalised innovation."""
 
+    consumes = Consumes.RANGES
+
     def __init__(
         self,
         anchors,
@@ -232,6 +252,11 @@ class RssiEKF(_CVBase):
         self.r_scale = r_scale
         self.trilaterator = Trilaterator(self.anchors, 2)
         self.ap_rejected = 0
+
+    @classmethod
+    def create(cls, ctx: FilterContext, **params: Any) -> RssiEKF:
+        """Started by the context's trilateration method."""
+        return cls(ctx.link.anchors, init_method=ctx.method, **params)
 
     def _measurement(self, x, idx) -> tuple[np.ndarray, np.ndarray]:
         """``h(x)`` (the heard APs' log-distances) and its Jacobian, from one difference."""
@@ -284,7 +309,7 @@ class RssiEKF(_CVBase):
 
 
 def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, np.ndarray]:
-    """``filter_batch("kalman", ...)`` for B fix sequences of one recording at once:
+    """``ConstantVelocityKF`` for B fix sequences of one recording at once, in step:
     ``positions`` (B, m, 2) with NaN where no fix, ``cov`` (B, m, 2, 2) or None, the same
     ``ConstantVelocityKF`` parameters for all; returns positions (B, m, 2) and covariances
     (B, m, 2, 2), NaN before each filter's first fix.
@@ -323,11 +348,7 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
     out_pos = np.full((B, m, 2), np.nan)
     out_cov = np.full((B, m, 2, 2), np.nan)
     if not np.all(np.diff(times) > 0):
-        for k in range(B):
-            out_pos[k], out_cov[k] = filter_batch(
-                "kalman", times, z[k], None if c is None else c[k], **params
-            )
-        return out_pos, out_cov
+        return run_each(lambda: ConstantVelocityKF(**params), times, z, c)
     fresh = np.all(np.isfinite(z), axis=2)
     if c is None:
         R = np.broadcast_to(ref._r_default, (B, m, 2, 2))
@@ -387,43 +408,4 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
             out_cov[:, i] = P[:, POS, POS]
     out_pos[~started] = np.nan
     out_cov[~started] = np.nan
-    return out_pos, out_cov
-
-
-KINDS = ("raw", "kalman", "ekf-rssi")  # what filter_batch runs (the registry: filters.py)
-
-
-def filter_batch(
-    kind: str, times, positions=None, cov=None, *, anchors=None, d=None, sigma=None, **params
-) -> tuple[np.ndarray, np.ndarray]:
-    """Filter one recording: ``times`` (m,), and for "raw"/"kalman" the fixes ``positions``
-    (m, 2) with NaN where none and optional ``cov`` (m, 2, 2); for "ekf-rssi" ``anchors``
-    (n, 3), distances ``d`` (m, n) and ``sigma`` (m, n). Returns positions (m, 2) and
-    covariances (m, 2, 2), NaN before the first fix."""
-    if kind not in KINDS:
-        raise ValueError(f"unknown filter {kind!r}, expected one of {KINDS}")
-    times = np.asarray(times, dtype=float)
-    m = len(times)
-    if kind == "raw":
-        pos = np.asarray(positions, dtype=float)[:, :2]
-        c = np.full((m, 2, 2), np.nan) if cov is None else np.asarray(cov, dtype=float)
-        return pos.copy(), c[:, :2, :2].copy()
-    out_pos = np.full((m, 2), np.nan)
-    out_cov = np.full((m, 2, 2), np.nan)
-    if kind == "kalman":
-        f = ConstantVelocityKF(**params)
-        pos = np.asarray(positions, dtype=float)[:, :2]
-        fix_cov = None if cov is None else np.asarray(cov, dtype=float)
-        fresh = np.all(np.isfinite(pos), axis=1)  # once for the recording, not per scan
-        for i, t in enumerate(times.tolist()):
-            if not fresh[i]:
-                out_pos[i], out_cov[i] = f.update(t)
-                continue
-            out_pos[i], out_cov[i] = f.update(t, pos[i], None if fix_cov is None else fix_cov[i])
-        return out_pos, out_cov
-    ekf = RssiEKF(anchors, **params)
-    d = np.asarray(d, dtype=float)
-    sigma = np.asarray(sigma, dtype=float)
-    for i in range(m):
-        out_pos[i], out_cov[i] = ekf.update(float(times[i]), d[i], sigma[i])
     return out_pos, out_cov

@@ -1,0 +1,119 @@
+"""``evaluate``'s results for people and for programs: the text tables, the one-line
+summary and the JSON document (its schema is in docs/evaluate.md).
+
+Kept apart from the scoring so that what is measured and how it is shown change separately.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .dataset import Recording
+from .evaluate import BASELINE, DEFAULT, Evaluation, RecordingResult, Row
+from .filters import filter_class
+
+
+def row_json(row: Row) -> dict[str, Any]:
+    """One row; NaN statistics (no scan scored) become null."""
+    c = row.combination
+    out: dict[str, Any] = {
+        "model": c.model,
+        "method": c.method,
+        "filter": c.filter,
+        "n": row.n,
+        "failed": row.failed,
+        "out_of_reach": row.out_of_reach,
+    }
+    for key in ("mean_m", "median_m", "p90_m"):
+        value = getattr(row, key)
+        out[key] = round(value, 4) if np.isfinite(value) else None
+    if c == DEFAULT:
+        out["default"] = True
+    if c == BASELINE:
+        out["baseline"] = True
+    return out
+
+
+def evaluation_json(evaluation: Evaluation) -> dict[str, Any]:
+    """The whole evaluation: the aggregate rows, then each recording's."""
+    return {
+        "aggregate": [row_json(row) for row in evaluation.aggregate()],
+        "recordings": [
+            {
+                "path": r.recording.path,
+                "scans": len(r.recording),
+                "static": r.recording.static,
+                "calibrated_on": list(r.calibrated_on),
+                "rows": [row_json(row) for row in r.rows()],
+            }
+            for r in evaluation.results
+        ],
+    }
+
+
+def _cell(value: float) -> str:
+    return f"{value:8.2f}" if np.isfinite(value) else f"{'-':>8}"
+
+
+def format_table(rows: Sequence[Row], title: str) -> str:
+    """Appendix D's numbers as one table: fixes computed / out of reach out of N, then the
+    errors. ``*`` marks the default combination, ``b`` the baseline; the out-of-reach count
+    belongs to the unfiltered rows only (a filter coasts through those scans)."""
+    header = (
+        f"  {'model':<22} {'method':<18} {'filter':<10} {'fixes':>11} {'reach':>6} "
+        f"{'mean m':>8} {'median m':>8} {'p90 m':>8}"
+    )
+    lines = [title, header]
+    for row in rows:
+        c = row.combination
+        mark = "*" if c == DEFAULT else "b" if c == BASELINE else " "
+        fixes = f"{row.n - row.failed}/{row.n}"
+        reach = str(row.out_of_reach) if filter_class(c.filter).unfiltered else ""
+        lines.append(
+            f"{mark} {c.model:<22} {c.method:<18} {c.filter:<10} {fixes:>11} {reach:>6} "
+            f"{_cell(row.mean_m)} {_cell(row.median_m)} {_cell(row.p90_m)}"
+        )
+    return "\n".join(lines)
+
+
+def summary(rows: Sequence[Row]) -> str:
+    """The one line that answers "is the default better than the plain baseline?"."""
+    by = {r.combination: r for r in rows}
+    default, base = by.get(DEFAULT), by.get(BASELINE)
+    if default is None:
+        return f"default {DEFAULT.label}: not evaluated"
+    text = (
+        f"default {DEFAULT.label}: mean {default.mean_m:.2f} m, median "
+        f"{default.median_m:.2f} m, p90 {default.p90_m:.2f} m"
+    )
+    if base is None:
+        return text + " (no baseline: it needs calibration data, --calibrate-on or --cv)"
+    return (
+        text + f" | baseline: mean {base.mean_m:.2f} m, median {base.median_m:.2f} m, "
+        f"p90 {base.p90_m:.2f} m"
+    )
+
+
+def with_default_first(rows: Sequence[Row]) -> list[Row]:
+    """Rows in a stable reading order: baseline, default, then the rest as evaluated."""
+    return sorted(rows, key=lambda r: (r.combination != BASELINE, r.combination != DEFAULT))
+
+
+def _heard(rec: Recording, names: Sequence[str]) -> str:
+    heard = ~np.all(np.isnan(rec.rssi), axis=0)
+    return " ".join(n for n, h in zip(names, heard, strict=True) if h) or "none"
+
+
+def describe(result: RecordingResult, names: Sequence[str]) -> str:
+    """A recording's table title: what it is, which APs it heard, what it was calibrated on."""
+    rec = result.recording
+    kind = "static point" if rec.static else "moving"
+    calibration = (
+        f"calibrated on {len(result.calibrated_on)} other recording(s)"
+        if result.calibrated_on
+        else "config's own path-loss parameters"
+    )
+    return f"{rec.path}: {len(rec)} scans, {kind}, APs heard: {_heard(rec, names)}; {calibration}"
