@@ -242,6 +242,7 @@ def test_sd_notify_ready_watchdog_keepalives_then_stopping(tmp_path, port) -> No
         (["--listen", "tcp/127.0.0.1:99999"], "cannot open zenoh session: invalid port"),
         (["--robot", "a/b"], "robot name"),
         (["-c", "/nonexistent.xml"], "nonexistent.xml"),
+        (["--positions", "/nonexistent/positions.jsonl"], "cannot write positions to"),
     ],
 )
 def test_bad_start_is_a_one_line_error_and_non_zero_exit(tmp_path, args, expected) -> None:
@@ -277,3 +278,48 @@ def test_status_reply_is_plain_json_for_any_zenoh_client(tmp_path, port, subscri
         assert strict["v"] == 1
     finally:
         assert daemon.stop(signal.SIGTERM) == 0
+
+
+def read_position_lines(path: Path) -> list[bytes]:
+    data = path.read_bytes()
+    assert data.endswith(b"\n")  # whole lines only, each flushed as it was written
+    return data.splitlines()
+
+
+def test_positions_file_without_any_zenoh_consumer(tmp_path, port) -> None:
+    """Every scan's estimate is one JSON line, even with nobody subscribed on the bus."""
+    path = tmp_path / "positions.jsonl"
+    daemon = Daemon(tmp_path, port, "--positions", str(path), "-l", "30").start()
+    assert daemon.proc is not None
+    assert daemon.proc.wait(timeout=60) == 0, daemon.output()
+    lines = read_position_lines(path)
+    assert len(lines) == 30
+    positions = [bus.decode_position(line) for line in lines]
+    assert all(p["robot"] == ROBOT for p in positions)
+    assert all(b["t"] > a["t"] for a, b in itertools.pairwise(positions))
+    assert positions[-1]["fix"] is True
+
+
+def test_positions_file_holds_exactly_the_bytes_published(tmp_path, port) -> None:
+    """The environment form of --positions; what a subscriber receives is in the file, byte
+    for byte, and the file has one line per position the daemon counted as published."""
+    path = tmp_path / "positions.jsonl"
+    overrides = bus.client_overrides([endpoint(port)])
+    overrides["scouting/gossip/enabled"] = False
+    session = bus.open_session(None, overrides)
+    received: list[bytes] = []
+    session.declare_subscriber(
+        bus.position_key(ROBOT), lambda sample: received.append(sample.payload.to_bytes())
+    )
+    daemon = Daemon(tmp_path, port).start({"DRIVERWOM_POSITIONS": str(path)})
+    try:
+        assert wait_for(lambda: len(received) >= 20, 30), daemon.output()
+    finally:
+        code = daemon.stop(signal.SIGTERM)
+        session.close()
+    assert code == 0, daemon.output()
+    lines = read_position_lines(path)
+    assert set(received) <= set(lines)
+    assert len(lines) >= len(received) >= 20
+    published = re.findall(r"stopped: (\d+) scans", daemon.output())
+    assert published and len(lines) == int(published[-1])

@@ -31,7 +31,8 @@ def _env(name: str) -> str:
     "\b\n"
     "  driverwom daemon -c etc/driverwom/floor8.xml -w sim --robot r1\n"
     "  driverwom daemon -c /etc/driverwom/site.xml -w wlan0 --zenoh /etc/driverwom/zenoh.json5\n"
-    "  driverwom daemon -c site.xml -w wlan0 --connect tcp/10.0.0.2:7447 -C 8 -o /var/log/r1\n",
+    "  driverwom daemon -c site.xml -w wlan0 --connect tcp/10.0.0.2:7447 -C 8 -o /var/log/r1\n"
+    "  driverwom daemon -c site.xml -w wlan0 --positions /var/log/r1-positions.jsonl\n",
 )
 @click.option(
     "-c",
@@ -130,6 +131,14 @@ def _env(name: str) -> str:
     help="Output file (base name when both XML and CSV are on).",
 )
 @click.option(
+    "--positions",
+    envvar=_env("POSITIONS"),
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="Also append every position payload to FILE, one JSON line each, exactly as "
+    "published on the bus (flushed per line).",
+)
+@click.option(
     "-p",
     "--port",
     type=click.IntRange(1, 65535),
@@ -166,6 +175,7 @@ def daemon(
     filter_: str,
     mask: int,
     output: str | None,
+    positions: str | None,
     port: int | None,
     address: str | None,
     comment: str,
@@ -188,6 +198,7 @@ def daemon(
         period=period,
         mask=mask,
         output=output,
+        positions=positions,
         address=address,
         port=port,
         comment=comment,

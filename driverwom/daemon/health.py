@@ -7,14 +7,18 @@ a few attribute updates under one lock, cheap enough for every scan.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections import deque
 from typing import Any
 
+from ..io.base import Listener
 from ..scan import Scan
 from ..scanner import ScanStats
 
+log = logging.getLogger("driverwom.daemon")
+LOGGED_ERRORS = 10  # then every 100th, so a broken writer cannot flood the journal
 RECENT_SCANS = 50  # the "recent" rate is over this many scans (5 s at 10 Hz)
 
 
@@ -100,3 +104,21 @@ class Health:
             f"{len(self._aps_seen)} APs seen, {self.errors} errors"
             + (f" (last: {self.last_error})" if self.last_error else "")
         )
+
+
+def report_error(health: Health, where: str, exc: BaseException) -> None:
+    """Count an error in ``health`` and log the first few (then every 100th)."""
+    count = health.error(where, exc)
+    if count <= LOGGED_ERRORS or count % 100 == 0:
+        log.warning("error %d: %s", count, health.last_error)
+
+
+class ScanSeen(Listener):
+    """First in the scan loop's listeners: every scan reaches ``Health`` (the APs heard, the
+    recent rate, the watchdog's beat) whatever the outputs after it do."""
+
+    def __init__(self, health: Health) -> None:
+        self.health = health
+
+    def on_scan(self, scan: Scan) -> None:
+        self.health.scan_seen(scan)

@@ -2,9 +2,11 @@
 
 Threads and who owns what:
 
-* the **scan thread** runs the ordinary scan loop (``run_scan_loop``) with the bus publisher
-  and the chosen writers as listeners; a radio failure is counted, the radio reopened after a
-  back-off, and the loop resumed, so a flaky interface is never fatal;
+* the **scan thread** runs the ordinary scan loop (``run_scan_loop``) with the chosen writers,
+  the raw-scan publisher and the engine stage as listeners; the engine stage hands each
+  estimate to the estimate listeners (the position publisher, the ``--positions`` file). A
+  radio failure is counted, the radio reopened after a back-off, and the loop resumed, so a
+  flaky interface is never fatal;
 * the **main thread** only supervises: it sends READY/STATUS/WATCHDOG to systemd, and on
   SIGTERM (which only sets ``stop``) it closes everything in order -- STOPPING=1, scan thread
   joined, files closed, liveliness token withdrawn, session closed -- well within a second;
@@ -35,8 +37,9 @@ from ..positioning.engine import Engine
 from ..radios import open_radio, parse_device
 from ..radios.base import DEFAULT_PERIOD_S, Radio
 from ..scanner import run_scan_loop
-from .health import Health
-from .publisher import BusPublisher, Guarded, report_error
+from .estimates import EngineStage, EstimateListener, PositionFile
+from .health import Health, ScanSeen, report_error
+from .publisher import Guarded, PositionPublisher, ScanPublisher
 from .sdnotify import Notifier
 
 log = logging.getLogger("driverwom.daemon")
@@ -59,6 +62,7 @@ class DaemonOptions:
     period: float = DEFAULT_PERIOD_S
     mask: int = 0
     output: str | None = None
+    positions: str | None = None  # JSON-lines file of the position payloads
     address: str | None = None
     port: int | None = None
     comment: str = ""
@@ -154,7 +158,7 @@ class Daemon:
                 "listen": list(o.listen),
                 "connect": list(o.connect),
             },
-            "outputs": {"channels": o.mask, "output": o.output},
+            "outputs": {"channels": o.mask, "output": o.output, "positions": o.positions},
             "keys": {
                 "position": bus.position_key(self.robot),
                 "scan": bus.scan_key(self.robot),
@@ -233,24 +237,37 @@ class Daemon:
                 else []
             )
             guarded: list[Listener] = [Guarded(w, self.health, "writer") for w in writers]
+            files: list[EstimateListener] = []
             try:
+                if o.positions:
+                    files.append(PositionFile(o.positions, self.robot))
                 with bus.open_session_from(self.zenoh_config, o.zenoh_config) as session:
-                    self._serve(session, guarded)
+                    self._serve(session, guarded, files)
             finally:
-                for writer in guarded:
-                    writer.close()  # files complete: the last row was flushed whole
+                for output in [*guarded, *files]:
+                    output.close()  # files complete: the last row was flushed whole
         finally:
             self._close_radio()
             self.notifier.close()
         log.info("stopped: %s", self.health.summary())
         return 0
 
-    def _serve(self, session: zenoh.Session, writers: list[Listener]) -> None:
-        publisher = BusPublisher(session, self.robot, self.engine, self.health)
+    def _serve(
+        self, session: zenoh.Session, writers: list[Listener], files: list[EstimateListener]
+    ) -> None:
+        scans = ScanPublisher(session, self.robot)
+        positions = PositionPublisher(session, self.robot, self.health)
+        stage = EngineStage(self.engine, [positions, *files], self.health)
+        listeners: list[Listener] = [
+            ScanSeen(self.health),
+            *writers,
+            Guarded(scans, self.health, "scan publish"),
+            stage,
+        ]
         token = session.liveliness().declare_token(bus.alive_key(self.robot))
         queryable = session.declare_queryable(bus.status_key(self.robot), self._on_query)
         thread = threading.Thread(
-            target=self._scan_thread, args=([*writers, publisher],), name="scan", daemon=True
+            target=self._scan_thread, args=(listeners,), name="scan", daemon=True
         )
         try:
             thread.start()
@@ -264,7 +281,8 @@ class Daemon:
             if thread.is_alive():  # wedged in a driver call: closing the radio unblocks it
                 self._close_radio()
                 thread.join(JOIN_TIMEOUT_S)
-            publisher.close()
+            scans.close()
+            positions.close()
             token.undeclare()
             queryable.undeclare()
 
