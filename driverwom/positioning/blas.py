@@ -1,10 +1,10 @@
 """One BLAS thread for the positioning work.
 
-Every array the engine multiplies is small (the grid filter's blur: ~33 x 33 by 33 x 225; the
-Kalman filters' 4 x 4), and OpenBLAS spreading such products over the cores only adds its
-threads' hand-offs: the grid filter on a walk costs 465 us of CPU a scan with one thread and
-646 us with two, in the same wall time. On a robot those spare cycles belong to jiwyd; in
-``evaluate`` to the other worker processes (10 walks on 2 cores: 11.4 s instead of 13.6 s).
+Every array the engine multiplies is small (the grid filter's blur: tens of cells by a few
+hundred; the Kalman filters' 4 x 4), and OpenBLAS spreading such products over the cores only
+adds its threads' hand-offs: more CPU for the same wall time (docs/evaluate.md has the
+numbers). On a robot those spare cycles belong to jiwyd; in ``evaluate`` to the other worker
+processes.
 threadpoolctl sets the limit at run time, whatever BLAS numpy was built with, where an
 environment variable would have to be set before numpy is first imported.
 """

@@ -46,7 +46,7 @@ Constants, and where they come from (none was fitted to a dataset):
   against a 102.4 ms beacon interval). It is the prior (worth ``MISS_PRIOR_SCANS`` scans) of
   each AP's miss rate, which is then estimated online as the fraction of scans without that
   AP: an upper bound (silence for being far counts too), so silence is trusted less, never
-  more, than the data warrant. Real APs differ a lot here (40-98 % heard at one spot).
+  more, than the data warrant. Real APs differ a lot here, which is why it is per AP.
 * ``offset_sd_db``: ``OFFSET_PRIOR_SD_DB = 6`` where calibration measured nothing, the spread
   of RSSI offsets between receivers / carrying positions, the order of indoor shadowing; what
   calibration measured between its recordings (``Calibration.offset_sd_db``) replaces it, but
@@ -57,12 +57,12 @@ Constants, and where they come from (none was fitted to a dataset):
   its best estimate (it only decreases as weaker readings arrive).
 * grid: ``CELL_M = 0.25`` m (below the metre-scale errors RSSI allows, so it costs no
   accuracy), coarser when the site would need more than ``MAX_CELLS`` (2500 cells: 0.6 m on
-  a 40 x 15 m site plus margin, ~0.6-0.75 ms a scan with 8 APs on a loaded 2-core box); margin
+  a 40 x 15 m site plus margin; the cap bounds a scan's cost, see docs/evaluate.md); margin
   ``max(MARGIN_M, MARGIN_FRACTION x the box's diagonal)`` around the APs' box, since a receiver
   is often outside the APs' hull (APs along the walls of a wider floor).
 
 Silence (``use_silence``) is implemented and tested but off by default: on the real walks it
-made things worse (mean 5.2 instead of 5.0 m; no change on the static site). It leans on the
+made things worse (docs/evaluate.md), and changed nothing on the static site. It leans on the
 path-loss model far from the APs, which calibration fits only from the readings that were
 heard (a far AP is heard when its signal happens to be strong, so its fitted loss is likely
 too low, and silence then reads as "farther than it is"); a censored (Tobit) calibration
@@ -101,7 +101,7 @@ MAX_CACHED_BLURS = 64
 MAX_CACHED_CHANNEL_SETS = 64  # heard-channel patterns a GridFilter keeps constants for
 # cells below this fraction of the most probable one are dropped (set to exactly 0): they
 # cannot move the mean at the precision reported, and skipping them makes a scan cost in
-# proportion to the posterior's extent (~10 % of a walk site's cells) instead of the site's
+# proportion to the posterior's extent (a small part of the grid on a walk) instead of the site's
 PRUNE = 1e-12
 MIN_OFFSET_VAR = 1e-3  # dB^2: keeps 1 / var finite where the offset is pinned down
 
@@ -117,11 +117,11 @@ def offset_prior_sd(measured_db: float | None, model: str) -> float:
     was measured, or for a model calibration does not fit (the spread was measured against
     the fitted models: ITU's own level error is not in it).
 
-    Trusting the measurement pays where calibration and use share a receiver (office points:
-    1.80 -> 1.63 m mean), and costs nothing measurable where they do not: on the
-    conference-room walks, calibrated on one route and scored on the other (~8 dB apart),
-    1 dB did as well as 6 (6.2 vs 6.1 m mean; the heavy-tailed likelihood and the per-cell
-    beliefs absorb what the prior does not allow for)."""
+    Trusting the measurement pays where calibration and use share a receiver (the office
+    points), and costs nothing measurable where they do not (the conference-room walks
+    calibrated on one route and scored on the other: docs/evaluate.md has both): the
+    heavy-tailed likelihood and the per-cell beliefs absorb what the prior does not allow
+    for."""
     if measured_db is None or model not in CALIBRATED_MODELS:
         return OFFSET_PRIOR_SD_DB
     return max(float(measured_db), MIN_OFFSET_SD_DB)
@@ -268,8 +268,8 @@ class GridFilter(Filter):
         # posterior never spread again. Its time goes to the next scan, which then blurs for
         # the whole stretch, as the model does for a gap that long: sd = speed x the time since
         # the last blur. (Adding the waiting blurs' variances instead makes many fast scans a
-        # random walk, sd growing with the square root of time: on a site with 3.7 m cells it
-        # could not keep up with a walker at 10 Hz, 32 m mean error against 12.6 m.)
+        # random walk, sd growing with the square root of time: on a coarse grid it cannot keep
+        # up with a walker at 10 Hz.)
         self._pending_dt += dt
         key = round(100.0 * self.speed_ms * self._pending_dt / g.cell_m)  # cached by 1/100 cell
         if key >= 100 * MIN_BLUR_CELLS:

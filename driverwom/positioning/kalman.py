@@ -316,8 +316,8 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
 
     Why a second implementation of ``ConstantVelocityKF``: ``evaluate`` runs eight fix-fed
     Kalman rows per recording, and filterpy has no batched filter, so each row paid the
-    per-scan Python and small-array overhead of a filterpy step (about 135 us a scan, half of
-    the whole evaluation). Here the B filters step through the scans together, each step one
+    per-scan Python and small-array overhead of a filterpy step, which was half of the whole
+    evaluation (docs/evaluate.md). Here the B filters step through the scans together, each step one
     set of numpy operations on x (B, 4) and P (B, 4, 4); each decision ConstantVelocityKF takes
     per scan (start at the first fix, restart after a long gap or a run of gated fixes,
     predict-only scans, the fix noise rule) is a mask over the batch. The per-scan filter stays

@@ -17,9 +17,9 @@ ML-RSSI) are in ``robust``, solved over a whole batch at once:
   determinant is negative) the fix is "out of reach", which is how the report counts failures.
 * ``gauss-newton`` - what the report lacked: weighted non-linear least squares on the range
   residuals ``(|x - a_i| - d_i) / sigma_i`` (Gauss-Newton's normal equations, with Newton's
-  curvature where it helps, in a trust region; answers agree with scipy's least_squares to
-  a millimetre), weights from each distance's log-normal variance, Huber down-weighting of
-  outliers, and the position covariance ``(J^T W J)^-1``.
+  curvature where it helps, in a trust region; ``bench/bench_solvers.py`` checks the answers
+  against scipy's least_squares), weights from each distance's log-normal variance, Huber
+  down-weighting of outliers, and the position covariance ``(J^T W J)^-1``.
 * ``ml-rssi`` - maximum likelihood in the RSSI domain. Under log-normal shadowing the RSSI is
   ``const - slope log10(r)`` plus Gaussian noise, so its residual is, exactly,
   ``(ln|x - a_i| - ln d_i) / s_i`` with ``s_i`` the ln-distance sigma (recovered from the
