@@ -92,10 +92,15 @@ def open_daemon_radio(options: DaemonOptions, site: SiteConfig) -> Radio:
 
 def build_engine(site: SiteConfig, options: DaemonOptions) -> Engine:
     """An engine choice the engine refuses is a one-line user error, not a traceback."""
-    chosen = {name: value for name, value in options.engine.items() if value is not None}
+    chosen = options.engine
     one_blas_thread()  # for the daemon's lifetime
     try:
-        return Engine(site, **chosen)
+        return Engine(
+            site,
+            model=chosen.get("model"),
+            method=chosen.get("method"),
+            filter=chosen.get("filter"),
+        )
     except ValueError as exc:
         raise DriverWomError(f"positioning engine: {exc}") from None
 
@@ -124,8 +129,8 @@ class Daemon:
 
     def radio_stats(self) -> dict[str, Any] | None:
         """The radio's own counters (nl80211: triggers, aborts, outages), if it keeps any."""
-        stats = getattr(self.radio, "stats", None)
-        return stats.as_dict() if hasattr(stats, "as_dict") else None
+        as_dict = getattr(getattr(self.radio, "stats", None), "as_dict", None)
+        return as_dict() if callable(as_dict) else None
 
     def status(self) -> dict[str, Any]:
         o = self.options
@@ -244,7 +249,8 @@ class Daemon:
                 with bus.open_session_from(self.zenoh_config, o.zenoh_config) as session:
                     self._serve(session, guarded, files)
             finally:
-                for output in [*guarded, *files]:
+                outputs: list[Listener | EstimateListener] = [*guarded, *files]
+                for output in outputs:
                     output.close()  # files complete: the last row was flushed whole
         finally:
             self._close_radio()

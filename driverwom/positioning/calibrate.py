@@ -292,7 +292,8 @@ def _serialize(tree: etree._ElementTree) -> bytes:
     """The document with its top-level comments on their own lines (lxml's ``write`` glues
     them to the root tag)."""
     root = tree.getroot()
-    before, after = [], []
+    before: list[etree._Element] = []
+    after: list[etree._Element] = []
     node = root.getprevious()
     while node is not None:
         before.insert(0, node)

@@ -29,6 +29,7 @@ and what the filter adds on top.
 
 from __future__ import annotations
 
+import math
 import os
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -107,16 +108,17 @@ class Row:
     @classmethod
     def of(cls, combination: Combination, errors: np.ndarray, out_of_reach: int = 0) -> Row:
         scored = errors[np.isfinite(errors)]
-        stats = (
-            (np.mean(scored), np.median(scored), np.percentile(scored, 90))
-            if len(scored)
-            else (np.nan, np.nan, np.nan)
-        )
+        mean = median = p90 = math.nan
+        if len(scored):
+            mean, median = float(np.mean(scored)), float(np.median(scored))
+            p90 = float(np.percentile(scored, 90))
         return cls(
             combination,
             len(errors),
             int(len(errors) - len(scored)),
-            *(float(s) for s in stats),
+            mean,
+            median,
+            p90,
             out_of_reach,
         )
 

@@ -75,8 +75,9 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .filters import Consumes, Filter, FilterContext
+from .filters import Consumes, Estimates, Filter, FilterContext
 from .pathloss import CALIBRATED_MODELS, NEAR_FIELD_M, LinkBudget
 from .radiomap import RadioMap
 
@@ -199,7 +200,7 @@ class GridFilter(Filter):
     def __init__(
         self,
         link: LinkBudget,
-        anchors,
+        anchors: ArrayLike,
         speed_ms: float = SPEED_MS,
         cell_m: float = CELL_M,
         max_cells: int = MAX_CELLS,
@@ -213,7 +214,7 @@ class GridFilter(Filter):
         if speed_ms <= 0 or nu <= 0 or not 0 <= p_miss < 1 or offset_sd_db < 0:
             raise ValueError("speed_ms and nu must be > 0, p_miss in [0, 1), offset_sd_db >= 0")
         self.link = link
-        self.grid = Grid(anchors, cell_m, max_cells)
+        self.grid = Grid(np.asarray(anchors, dtype=float), cell_m, max_cells)
         self.speed_ms, self.nu, self.p_miss = speed_ms, nu, p_miss
         self.use_silence = use_silence
         self.offset_var0 = float(offset_sd_db) ** 2
@@ -339,7 +340,7 @@ class GridFilter(Filter):
         return (int(rows[0]), int(rows[-1])), (int(cols[0]), int(cols[-1]))
 
     # -- correction --------------------------------------------------------------------
-    def _constants(self, freq_hz) -> tuple[np.ndarray, np.ndarray]:
+    def _constants(self, freq_hz: ArrayLike | None) -> tuple[np.ndarray, np.ndarray]:
         """``Ptx + Gtx + Grx - intercept`` per AP at this scan's channels, and the slopes times
         the log-distances (minus the radio map) per AP and cell, by channel set: the set changes
         whenever an AP comes or goes (unheard = NaN), but a walk visits only a few."""
@@ -366,7 +367,10 @@ class GridFilter(Filter):
         return cached
 
     def log_likelihood(
-        self, rssi: np.ndarray, freq_hz=None, cells: np.ndarray | None = None
+        self,
+        rssi: np.ndarray,
+        freq_hz: ArrayLike | None = None,
+        cells: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Log-likelihood of one scan at ``cells`` (indices; None = all), and the offset's
         posterior mean and variance given each of them (profiled against its prior)."""
@@ -409,7 +413,13 @@ class GridFilter(Filter):
         ``MISS_PRIOR_SCANS`` scans."""
         return (self.missed + self.p_miss * MISS_PRIOR_SCANS) / (self.scans + MISS_PRIOR_SCANS)
 
-    def update(self, t: float, rssi, freq_hz=None) -> tuple[np.ndarray, np.ndarray]:
+    def update(
+        self, t: float, rssi: ArrayLike | None, freq_hz: ArrayLike | None = None
+    ) -> Estimates:
+        """One scan's RSSI (n,) dBm in config AP order, NaN (or None for all) = unheard, and
+        its frequencies (n,) Hz or None."""
+        if rssi is None:
+            rssi = np.full(len(self.sigma), np.nan)
         rssi = np.asarray(rssi, dtype=float)
         rssi = np.where(np.isfinite(rssi), rssi, np.nan)
         heard = np.isfinite(rssi)

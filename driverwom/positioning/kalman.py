@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+from numpy.typing import ArrayLike
 
 from .filters import Consumes, Estimates, Filter, FilterContext, run_each
 from .pathloss import ln_sigma_from
@@ -63,7 +64,7 @@ class _CVBase(Filter):
 
     def __init__(
         self,
-        kf,
+        kf: KalmanFilter | ExtendedKalmanFilter,
         q_accel: float,
         gate_sigma: float,
         max_gap_s: float,
@@ -92,6 +93,8 @@ class _CVBase(Filter):
         self.status = ""
 
     def _predict(self, t: float) -> None:
+        """Called only once started, so ``t_last`` is set."""
+        assert self.t_last is not None
         dt = t - self.t_last
         if dt > 0:
             step = round(dt, 6)  # the recordings' clock resolution: repeats hit the cache
@@ -157,7 +160,7 @@ class ConstantVelocityKF(_CVBase):
         self._r_default = np.eye(2) * r_m**2  # built once: _R runs on every fix
         self._r_floor = np.eye(2) * r_floor_m**2
 
-    def _R(self, R) -> np.ndarray:
+    def _R(self, R: np.ndarray | None) -> np.ndarray:
         """A fix's own covariance plus a floor (model bias the solver cannot see), else r_m."""
         if R is None:
             return self._r_default
@@ -181,7 +184,7 @@ class ConstantVelocityKF(_CVBase):
             self._start(t, z, R)
             return self.output()
         self._predict(t)
-        accepted = (
+        accepted = bool(
             gate_distance2(self.kf.P[POS, POS] + R, z - self.kf.x[POS, 0]) <= self.gate_sigma**2
         )
         if self._gated(accepted):
@@ -230,7 +233,7 @@ class RssiEKF(_CVBase):
 
     def __init__(
         self,
-        anchors,
+        anchors: ArrayLike,
         q_accel: float = 0.5,
         gate_sigma: float = 3.0,
         max_gap_s: float = 10.0,
@@ -258,7 +261,7 @@ class RssiEKF(_CVBase):
         """Started by the context's trilateration method."""
         return cls(ctx.link.anchors, init_method=ctx.method, **params)
 
-    def _measurement(self, x, idx) -> tuple[np.ndarray, np.ndarray]:
+    def _measurement(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``h(x)`` (the heard APs' log-distances) and its Jacobian, from one difference."""
         diff = x[POS, 0] - self.anchors[idx]
         dd = np.einsum("kd,kd->k", diff, diff)
@@ -266,19 +269,23 @@ class RssiEKF(_CVBase):
         H[:, POS] = diff / np.maximum(dd, 1e-6)[:, None]
         return np.log(np.maximum(np.sqrt(dd), 1e-3)), H
 
-    def _fix(self, d, sigma):
+    def _fix(self, d: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The init method's fix and covariance, None when it gives none."""
         res = self.trilaterator.solve(self.init_method, d[None], sigma=sigma[None])
-        return (res.positions[0], res.cov[0]) if res.ok[0] else (None, None)
+        return (res.positions[0], res.cov[0]) if res.ok[0] else None
 
-    def update(self, t: float, d, sigma) -> tuple[np.ndarray, np.ndarray]:
-        """One scan: distances d (n,) metres (NaN = unheard) and their sigmas (n,)."""
+    def update(self, t: float, d: ArrayLike | None, sigma: ArrayLike | None) -> Estimates:
+        """One scan: distances d (n,) metres (NaN = unheard) and their sigmas (n,); None for
+        either: nothing heard."""
+        if d is None or sigma is None:
+            d = sigma = np.full(len(self.anchors), np.nan)
         d = np.asarray(d, dtype=float)
         sigma = np.asarray(sigma, dtype=float)
         heard = np.isfinite(d) & np.isfinite(sigma) & (d > 0) & (sigma > 0)
         if not self.initialised or self._long_gap(t):
-            pos, cov = self._fix(np.where(heard, d, np.nan), sigma)
-            if pos is not None:
-                self._start(t, pos, cov)
+            fix = self._fix(np.where(heard, d, np.nan), sigma)
+            if fix is not None:
+                self._start(t, *fix)
             else:
                 self._predict_only(t, "no fix to start from")
             return self.output()
@@ -295,9 +302,9 @@ class RssiEKF(_CVBase):
         keep = innovation**2 <= self.gate_sigma**2 * s
         self.ap_rejected += int((~keep).sum())
         if self._gated(bool(keep.any())):
-            pos, cov = self._fix(np.where(heard, d, np.nan), sigma)
-            if pos is not None:
-                self._start(t, pos, cov)
+            fix = self._fix(np.where(heard, d, np.nan), sigma)
+            if fix is not None:
+                self._start(t, *fix)
             return self.output()
         if keep.any():
             # filterpy evaluates h and its Jacobian at the predicted state, which is where
@@ -308,7 +315,9 @@ class RssiEKF(_CVBase):
         return self.output()
 
 
-def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, np.ndarray]:
+def kalman_lockstep(
+    times: ArrayLike, positions: ArrayLike, cov: ArrayLike | None = None, **params: Any
+) -> Estimates:
     """``ConstantVelocityKF`` for B fix sequences of one recording at once, in step:
     ``positions`` (B, m, 2) with NaN where no fix, ``cov`` (B, m, 2, 2) or None, the same
     ``ConstantVelocityKF`` parameters for all; returns positions (B, m, 2) and covariances

@@ -24,10 +24,13 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from functools import lru_cache
+from typing import TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..config import AccessPoint, PathLossParams, SiteConfig
 
@@ -39,6 +42,7 @@ MIN_DISTANCE_M = 0.1  # the models are far-field: a loss below this distance's i
 # and the grid filter predicts with it (a clamp, not a drop: the AP is right there)
 NEAR_FIELD_M = 0.5
 MAX_DISTANCE_M = 1000.0  # beyond any building: a loss above it is not a distance but noise
+_T = TypeVar("_T")
 MAX_CACHED_CHANNELS = 4096  # (AP, frequency) pairs a LinkBudget remembers
 
 # Table 3.3, power loss coefficient N, ITU (2005). Rows: band centre in MHz; None = "N/A".
@@ -59,7 +63,7 @@ def _pf_900_office(n: int) -> float:
 
 # Table 3.4, floor penetration loss Pf(n) for n >= 1 floors. Rows: band centre in MHz (the
 # "1.8 - 2 GHz" row is centred on 1900 MHz); None = "N/A".
-ITU_PF_TABLE: dict[float, dict[str, object]] = {
+ITU_PF_TABLE: dict[float, dict[str, Callable[[int], float] | None]] = {
     900.0: {"residential": None, "office": _pf_900_office, "commercial": None},
     1900.0: {
         "residential": lambda n: 4.0 * n,
@@ -79,14 +83,17 @@ def _nearest_band(table: dict[float, dict], freq_mhz: float) -> float:
     return min(table, key=lambda band: abs(math.log(band) - log_f))
 
 
-def _cell(table: dict[float, dict], band: float, environment: str):
+def _cell(table: Mapping[float, Mapping[str, _T | None]], band: float, environment: str) -> _T:
     """An N/A cell falls back to the office column of the same band: the office column is the
     only one the tables fill for every band, and the nearest building type for a robot lab."""
     row = table[band]
     if environment not in row:
         raise ValueError(f"unknown environment {environment!r}, expected one of {tuple(row)}")
     value = row[environment]
-    return row["office"] if value is None else value
+    if value is None:
+        value = row["office"]
+    assert value is not None  # the office column has every band
+    return value
 
 
 @lru_cache(maxsize=256)
@@ -114,23 +121,23 @@ class LogLinearModel(ABC):
     sigma_db = DEFAULT_SIGMA_DB
 
     @abstractmethod
-    def intercept_db(self, freq_mhz) -> np.ndarray: ...
+    def intercept_db(self, freq_mhz: ArrayLike) -> np.ndarray: ...
 
     @abstractmethod
-    def slope_db(self, freq_mhz) -> np.ndarray: ...
+    def slope_db(self, freq_mhz: ArrayLike) -> np.ndarray: ...
 
-    def loss_db(self, d_m, freq_mhz):
+    def loss_db(self, d_m: ArrayLike, freq_mhz: ArrayLike) -> np.ndarray:
         """Forward: distance (m) -> path loss (dB)."""
         d = np.asarray(d_m, dtype=float)
         with np.errstate(divide="ignore", invalid="ignore"):
             return self.intercept_db(freq_mhz) + self.slope_db(freq_mhz) * np.log10(d)
 
-    def distance_m(self, loss_db, freq_mhz):
+    def distance_m(self, loss_db: ArrayLike, freq_mhz: ArrayLike) -> np.ndarray:
         """Inverse: path loss (dB) -> distance (m), the median distance under shadowing."""
         loss = np.asarray(loss_db, dtype=float)
         return np.power(10.0, (loss - self.intercept_db(freq_mhz)) / self.slope_db(freq_mhz))
 
-    def ln_sigma(self, freq_mhz) -> np.ndarray:
+    def ln_sigma(self, freq_mhz: ArrayLike) -> np.ndarray:
         """Standard deviation of ln(distance) implied by ``sigma_db`` of loss."""
         return self.sigma_db * LN10 / self.slope_db(freq_mhz)
 
@@ -153,7 +160,7 @@ class ITUIndoor(LogLinearModel):
         if self.floors < 0:
             raise ValueError(f"floors must be >= 0, got {self.floors}")
 
-    def _per_freq(self, freq_mhz, fn) -> np.ndarray:
+    def _per_freq(self, freq_mhz: ArrayLike, fn: Callable[[float], float]) -> np.ndarray:
         """Table look-up per frequency: a handful of channels at most, each looked up once."""
         f = np.asarray(freq_mhz, dtype=float)
         if f.size <= 8:  # one scan: a loop is cheaper than np.unique
@@ -161,18 +168,18 @@ class ITUIndoor(LogLinearModel):
         uniq, inverse = np.unique(f, return_inverse=True)
         return np.asarray([fn(float(u)) for u in uniq])[inverse].reshape(f.shape)
 
-    def slope_db(self, freq_mhz):
+    def slope_db(self, freq_mhz: ArrayLike) -> np.ndarray:
         if self.n_coeff is not None:
             return np.broadcast_to(np.float64(self.n_coeff), np.shape(freq_mhz))
         return self._per_freq(freq_mhz, lambda f: itu_n(f, self.environment))
 
-    def intercept_db(self, freq_mhz):
+    def intercept_db(self, freq_mhz: ArrayLike) -> np.ndarray:
         f = np.asarray(freq_mhz, dtype=float)
         pf = self._per_freq(f, lambda fm: itu_pf(fm, self.floors, self.environment))
         return 20.0 * np.log10(f) + pf - 28.0 + self.pl_offset_db
 
 
-def free_space_pl0(freq_mhz, d0: float = 1.0):
+def free_space_pl0(freq_mhz: ArrayLike, d0: float = 1.0) -> np.ndarray:
     """Eq. 3.3a, ``PL(d0) = 20 log10(f) + N log10(d0) - 27.54``, with N = 20: the free-space
     exponent, which is what makes 3.3a the free-space (Friis) loss the report says it is."""
     return 20.0 * np.log10(np.asarray(freq_mhz, dtype=float)) + 20.0 * math.log10(d0) - 27.54
@@ -194,10 +201,10 @@ class LogDistance(LogLinearModel):
         if not self.d0 > 0:
             raise ValueError(f"d0 must be > 0, got {self.d0}")
 
-    def slope_db(self, freq_mhz):
+    def slope_db(self, freq_mhz: ArrayLike) -> np.ndarray:
         return np.broadcast_to(np.float64(10.0 * self.exponent), np.shape(freq_mhz))
 
-    def intercept_db(self, freq_mhz):
+    def intercept_db(self, freq_mhz: ArrayLike) -> np.ndarray:
         pl0 = (
             free_space_pl0(freq_mhz, self.d0)
             if self.pl0 is None
@@ -215,7 +222,7 @@ MODELS: dict[str, type] = {
 }
 
 
-def link_loss_db(ap: AccessPoint, rx_gain_dbi: float, rssi_dbm):
+def link_loss_db(ap: AccessPoint, rx_gain_dbi: float, rssi_dbm: ArrayLike) -> np.ndarray:
     """Eq. 3.1 solved for the loss: ``L = Ptx + Gtx + Grx - Prx`` (arrays welcome)."""
     return ap.power_dbm + ap.gain_dbi + rx_gain_dbi - np.asarray(rssi_dbm, dtype=float)
 
@@ -267,13 +274,13 @@ def model_for(ap: AccessPoint, site: SiteConfig, name: str | None = None) -> Log
     )
 
 
-def lognormal_sigma_m(d_median, ln_sigma):
+def lognormal_sigma_m(d_median: ArrayLike, ln_sigma: ArrayLike) -> np.ndarray:
     """Standard deviation of a log-normal distance with this median and ln-sigma."""
     s2 = np.square(ln_sigma)
     return np.asarray(d_median) * np.exp(s2 / 2.0) * np.sqrt(np.expm1(s2))
 
 
-def ln_sigma_from(d, sigma_m):
+def ln_sigma_from(d: ArrayLike, sigma_m: ArrayLike) -> np.ndarray:
     """Inverse of ``lognormal_sigma_m``: recovers the ln-distance sigma the solvers in the
     RSSI domain need from the (distance, sigma) pair every solver receives."""
     ratio2 = np.square(np.asarray(sigma_m, dtype=float) / np.asarray(d, dtype=float))
@@ -321,7 +328,7 @@ class LinkBudget:
             intercept[:, j], slope[:, j] = coef[inverse, 0], coef[inverse, 1]
         return intercept, slope
 
-    def frequencies_mhz(self, freq_hz, shape: tuple[int, int]) -> np.ndarray:
+    def frequencies_mhz(self, freq_hz: ArrayLike | None, shape: tuple[int, int]) -> np.ndarray:
         """Per reading frequency in MHz: the scan's where given (finite, > 0), else the AP's
         ``<Freq>``, else channel 6."""
         if freq_hz is None:
@@ -335,7 +342,9 @@ class LinkBudget:
         intercept, slope = self.coefficients(freq_mhz)
         return self.budget_db - (intercept + slope * np.log10(np.maximum(d_m, NEAR_FIELD_M)))
 
-    def distances(self, rssi, freq_hz=None) -> tuple[np.ndarray, np.ndarray]:
+    def distances(
+        self, rssi: ArrayLike, freq_hz: ArrayLike | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """See ``distances``."""
         rssi = np.asarray(rssi, dtype=float)
         if rssi.ndim == 1:
@@ -351,7 +360,7 @@ class LinkBudget:
 
 
 def distances(
-    site: SiteConfig, model_name: str | None, rssi, freq_hz=None
+    site: SiteConfig, model_name: str | None, rssi: ArrayLike, freq_hz: ArrayLike | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """RSSI (m, n) dBm, NaN = unheard, columns in ``site.aps`` order, and frequencies (m, n) or
     (n,) in Hz (None or NaN: the AP's <Freq>) -> distances (m, n) in metres and their standard

@@ -27,12 +27,16 @@ import csv
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..config import SiteConfig
 from ..errors import DriverWomError
 from .pathloss import LinkBudget
+
+if TYPE_CHECKING:
+    from .dataset import Recording
 
 LENGTH_M = 2.0
 PRIOR_WEIGHT = 1.0
@@ -152,7 +156,7 @@ def site_map(site: SiteConfig, model: str) -> RadioMap | None:
     return RadioMap.load_csv(site.radio_map, site.macs())
 
 
-def _residual_bins(link: LinkBudget, rec) -> tuple[np.ndarray, np.ndarray]:
+def _residual_bins(link: LinkBudget, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     """The ``BIN_M`` bin of the truth each scan falls in (m,), encoded as one integer, and one
     recording's residuals (m, n) with its own receiver offset removed; empty if nothing was
     heard."""

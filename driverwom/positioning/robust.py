@@ -16,6 +16,8 @@ import numpy as np
 
 from .pathloss import ln_sigma_from
 
+Curvature = tuple[np.ndarray, np.ndarray]  # (c_jj, c_eye), see range_model
+
 HUBER_K = 1.5  # residuals beyond 1.5 sigma count linearly (95 % efficiency for Gaussian data)
 MAX_ITER = 30
 # Converged when a step moves less than STEP_TOL_M or changes the cost (chi^2 / 2 of the
@@ -58,10 +60,17 @@ def residual_cov(resid: np.ndarray, dof: int, unit_cov: np.ndarray) -> np.ndarra
 # These solve every scan of a batch in one pass, whatever APs it heard: arrays span all the
 # anchors, and an unheard AP's residual and Jacobian row are zero (``heard``), so it adds
 # nothing to a cost, gradient or Hessian. One pass over (scans, anchors) instead of one per
-# heard-AP subset: a walk meets ~15 subsets, and numpy's per-call cost was most of the time.
+# heard-AP subset: a walk meets many subsets, and numpy's per-call cost was most of the time.
 
 
-def range_model(x, a, target, scale, heard, log_domain: bool):
+def range_model(
+    x: np.ndarray,
+    a: np.ndarray,
+    target: np.ndarray,
+    scale: np.ndarray,
+    heard: np.ndarray | float,
+    log_domain: bool,
+) -> tuple[np.ndarray, np.ndarray, Curvature]:
     """Normalised residuals r (r, n), their Jacobian (r, n, dim) and curvature terms; zero
     where ``heard`` (r, n) is 0.
 
@@ -94,7 +103,7 @@ def _huber_weight(r: np.ndarray, k: float) -> np.ndarray:
     return np.minimum(1.0, k / np.maximum(np.abs(r), 1e-12))
 
 
-def _newton_step(r, jac, curv, k: float):
+def _newton_step(r: np.ndarray, jac: np.ndarray, curv: Curvature, k: float) -> np.ndarray:
     """The step ``-H^-1 g`` on the Huber cost (IRLS weights), H Newton's Hessian where it is
     positive definite - its curvature terms converge in a few steps where Gauss-Newton crawls
     along the flat valley of three APs with large residuals - else Gauss-Newton's, which
@@ -119,12 +128,21 @@ def _positive_definite(H: np.ndarray) -> np.ndarray:
     return pd
 
 
-def _information(r, jac, k: float):
+def _information(r: np.ndarray, jac: np.ndarray, k: float) -> np.ndarray:
     """Fisher information of the (Huber-weighted) fit: the inverse position covariance."""
     return np.einsum("mk,mki,mkj->mij", _huber_weight(r, k), jac, jac)
 
 
-def _trust_newton(x0, radius, a, target, scale, heard, log_domain: bool, k: float):
+def _trust_newton(
+    x0: np.ndarray,
+    radius: np.ndarray,
+    a: np.ndarray,
+    target: np.ndarray,
+    scale: np.ndarray,
+    heard: np.ndarray,
+    log_domain: bool,
+    k: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Trust-region Newton with Huber IRLS weights, all rows at once; rows leave the loop as
     they converge. Each row's step is the Newton step cut to its trust ``radius`` (metres),
     which doubles after a step that lowered the cost and shrinks to a quarter of a step that
@@ -174,7 +192,15 @@ def _trust_newton(x0, radius, a, target, scale, heard, log_domain: bool, k: floa
     return x, r, jac
 
 
-def _start(a, d, heard, target, scale, log_domain: bool, k: float) -> np.ndarray:
+def _start(
+    a: np.ndarray,
+    d: np.ndarray,
+    heard: np.ndarray,
+    target: np.ndarray,
+    scale: np.ndarray,
+    log_domain: bool,
+    k: float,
+) -> np.ndarray:
     """Where the iterative solvers begin: the heard APs' centroid weighted by 1/d, unless the
     linearised least-squares fix explains the ranges ten times better. From the centroid,
     under heavy shadowing, the iterations land in the right one of the cost's minima more
@@ -210,7 +236,14 @@ class RobustSolver:
     weighted: bool = True
     huber_k: float = HUBER_K
 
-    def __call__(self, a, d, sig, heard, x0=None):
+    def __call__(
+        self,
+        a: np.ndarray,
+        d: np.ndarray,
+        sig: np.ndarray | None,
+        heard: np.ndarray,
+        x0: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Rows of distances ``d`` and sigmas ``sig`` (r, n) to all anchors ``a`` (n, dim),
         ``heard`` (r, n) 1.0/0.0 (the unheard ones' values are never read)."""
         d = np.where(heard > 0, d, 1.0)

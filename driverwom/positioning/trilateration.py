@@ -38,7 +38,7 @@ one-scan functions read it as bad input.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -245,15 +245,15 @@ class Trilaterator:
     """Solvers bound to one set of anchors (n, 3): validates once and caches the geometry of
     every heard-AP subset it meets, so a single scan costs only its own arithmetic."""
 
-    def __init__(self, anchors, dim: int = 2) -> None:
+    def __init__(self, anchors: ArrayLike, dim: int = 2) -> None:
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
-        anchors = np.asarray(anchors, dtype=float)
-        if anchors.ndim != 2 or anchors.shape[1] < dim:
-            raise ValueError(f"anchors must be (n, {dim}) or (n, 3), got {anchors.shape}")
+        a = np.asarray(anchors, dtype=float)
+        if a.ndim != 2 or a.shape[1] < dim:
+            raise ValueError(f"anchors must be (n, {dim}) or (n, 3), got {a.shape}")
         self.dim = dim
-        self.anchors = anchors[:, :dim]
-        self.n = len(anchors)
+        self.anchors = a[:, :dim]
+        self.n = len(a)
         self.finite = bool(np.all(np.isfinite(self.anchors)))
         self.lo, self.hi = np.full(dim, -np.inf), np.full(dim, np.inf)  # nothing is solved
         if self.finite and self.n:
@@ -291,26 +291,23 @@ class Trilaterator:
             raise ValueError(
                 f"unknown trilateration method {method!r}, expected one of {tuple(METHODS)}"
             )
-        d = np.asarray(d, dtype=float)
-        if d.ndim == 1:
-            d = d[None]
+        d = np.atleast_2d(np.asarray(d, dtype=float))
         if d.ndim != 2 or d.shape[1] != self.n:
             raise ValueError(f"distances {d.shape} do not match {self.n} anchors")
         m, dim = len(d), self.dim
         heard = ~np.isnan(d)
         values = d
+        sig = None
         if sigma is not None:
-            sigma = np.asarray(sigma, dtype=float)
-            if sigma.shape != d.shape:
-                sigma = np.broadcast_to(sigma, d.shape)
-            heard &= ~np.isnan(sigma)
-            values = np.concatenate([d, sigma], axis=1)  # one pass of checks over both
+            sig = np.broadcast_to(np.asarray(sigma, dtype=float), d.shape)
+            heard &= ~np.isnan(sig)
+            values = np.concatenate([d, sig], axis=1)  # one pass of checks over both
         filled = np.where(
-            np.concatenate([heard, heard], axis=1) if sigma is not None else heard, values, 1.0
+            np.concatenate([heard, heard], axis=1) if sig is not None else heard, values, 1.0
         )
         # Reason codes (index into _REASONS, 0 = fine); later checks take precedence.
         code = np.where(heard.sum(axis=1) < dim + 1, _TOO_FEW, 0)
-        if sigma is not None:
+        if sig is not None:
             code[(filled[:, self.n :] <= 0).any(axis=1)] = _NON_FINITE
         code[(filled[:, : self.n] <= 0).any(axis=1)] = _NON_POSITIVE
         code[~np.isfinite(filled).all(axis=1) | (not self.finite)] = _NON_FINITE
@@ -321,28 +318,26 @@ class Trilaterator:
             geo = self.geometry(key)
             if geo is None:
                 code[rows] = _DEGENERATE
-                continue
-            if robust:
-                continue  # solved below, with every other subset's scans
-            sub = (slice(None), geo.idx) if len(rows) == m else np.ix_(rows, geo.idx)
-            x, c, failed = solver(geo, d[sub], None if sigma is None else sigma[sub])
-            positions[rows], cov[rows] = x, c
-            if failed is not None:
-                code[rows[failed]] = _OUT_OF_REACH
-        if robust:
+            elif solver is not None:  # a closed form, per subset; the robust ones: below
+                cols = (slice(None), geo.idx) if len(rows) == m else np.ix_(rows, geo.idx)
+                x, c, failed = solver(geo, d[cols], None if sig is None else sig[cols])
+                positions[rows], cov[rows] = x, c
+                if failed is not None:
+                    code[rows[failed]] = _OUT_OF_REACH
+        if robust is not None:  # every subset's scans at once
             rows = np.flatnonzero(code == 0)
             if len(rows):
-                sub = slice(None) if len(rows) == m else rows
+                sel = slice(None) if len(rows) == m else rows
                 positions[rows], cov[rows] = robust(
                     self.anchors,
-                    d[sub],
-                    None if sigma is None else sigma[sub],
-                    heard[sub].astype(float),
-                    x0,
+                    d[sel],
+                    None if sig is None else sig[sel],
+                    heard[sel].astype(float),
+                    None if x0 is None else np.asarray(x0, dtype=float),
                 )
         return self._finish(positions, cov, code)
 
-    def _finish(self, positions, cov, code) -> BatchResult:
+    def _finish(self, positions: np.ndarray, cov: np.ndarray, code: np.ndarray) -> BatchResult:
         with np.errstate(invalid="ignore"):
             far = ((positions < self.lo) | (positions > self.hi)).any(axis=1)
         wild = np.where(np.isfinite(positions).all(axis=1), _FAR_OUTSIDE * far, _NO_CONVERGENCE)
@@ -354,7 +349,7 @@ class Trilaterator:
         return BatchResult(positions, ok, [_REASONS[c] for c in code.tolist()], cov)
 
 
-def _groups(keys: np.ndarray):
+def _groups(keys: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
     """(key, rows) for every valid heard-AP mask; one scan skips np.unique's sort."""
     if len(keys) == 1:
         if keys[0] >= 0:
