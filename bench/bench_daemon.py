@@ -14,10 +14,10 @@ cost. RSS is VmRSS from /proc/<pid>/status at the end, plus VmHWM (peak).
 
 A second, shorter run uses ``--method linear --filter raw`` (the cheapest solver, no filter)
 to show what the daemon costs with the engine's share made small; an in-process breakdown
-splits one scan's time. (A daemon running a filterpy filter, ``kalman`` or ``ekf-rssi``, has
-~120 MB RSS: filterpy imports scipy.stats. The default grid filter imports neither.)
+splits one scan's time. (A daemon running a filterpy filter, ``kalman`` or ``ekf-rssi``, needs
+far more memory: filterpy imports scipy.stats. The default grid filter imports neither.)
 
-Targets (issue 4): p99 < 5 ms; < 3 % of one core; < 100 MB RSS.
+Targets (the daemon's requirements): p99 < 5 ms; < 3 % of one core; < 100 MB RSS.
 """
 
 from __future__ import annotations
