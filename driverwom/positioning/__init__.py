@@ -17,6 +17,7 @@ DEFAULT_MODEL = "log-distance-global"
 DEFAULT_METHOD = "grid"
 DEFAULT_FILTER = "bayes-grid"
 FIX_DEFAULT_METHOD = "gauss-newton"  # what a filter fed with fixes uses when told no method
+FIX_DEFAULT_FILTER = "kalman"  # what a trilateration method is filtered by when told no filter
 
 from .engine import METHODS, Engine, Estimate  # noqa: E402  (Engine reads the defaults above lazily)
 from .filters import (  # noqa: E402
@@ -62,6 +63,7 @@ __all__ = [
     "DEFAULT_METHOD",
     "DEFAULT_MODEL",
     "FILTERS",
+    "FIX_DEFAULT_FILTER",
     "FIX_DEFAULT_METHOD",
     "GRID_METHOD",
     "METHODS",

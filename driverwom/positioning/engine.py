@@ -54,11 +54,13 @@ class Estimate:
 class Engine:
     """``Engine(site, model, method, filter, dim)``; None picks the package's ``DEFAULT_*``.
 
-    The "grid" method goes with the "bayes-grid" filter only (it is that filter's own, no
-    trilateration), every trilateration method with the other filters. A default that does
-    not go with the other, chosen half gives way to it (so a CLI passing its defaults along
-    works): ``method="linear"`` alone runs linear + "kalman", ``filter="kalman"`` alone
-    ``FIX_DEFAULT_METHOD`` + "kalman". ``label`` (and each ``Estimate.method``) says what runs.
+    The "grid" method goes with the filters that consume the RSSI only (it stands for no
+    trilateration), every trilateration method with the filters fed with fixes or ranges. A
+    default that does not go with the other, chosen half gives way to it (so a CLI passing
+    its defaults along works): ``method="linear"`` alone runs linear + ``FIX_DEFAULT_FILTER``,
+    ``filter="kalman"`` alone ``FIX_DEFAULT_METHOD`` + "kalman". ``label`` (and each
+    ``Estimate.method``) says what runs. Each scan computes what the filter consumes and
+    nothing more: the grid filter never costs a distance or a trilateration.
     """
 
     def __init__(
@@ -70,7 +72,13 @@ class Engine:
         dim: int = 2,
         **filter_params: Any,
     ) -> None:
-        from . import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FIX_DEFAULT_METHOD
+        from . import (
+            DEFAULT_FILTER,
+            DEFAULT_METHOD,
+            DEFAULT_MODEL,
+            FIX_DEFAULT_FILTER,
+            FIX_DEFAULT_METHOD,
+        )
 
         self.site = site
         self.model = model or DEFAULT_MODEL
@@ -83,7 +91,7 @@ class Engine:
             if method == DEFAULT_METHOD and not rssi_fed:
                 method = FIX_DEFAULT_METHOD
             elif filter == DEFAULT_FILTER and rssi_fed:
-                filter = "kalman"
+                filter = FIX_DEFAULT_FILTER
                 cls = filter_class(filter)
         self.method, self.filter_name = method, filter
         check_pair(self.method, self.filter_name)

@@ -217,8 +217,7 @@ def evaluate_recording(
     anchors = np.array([ap.position for ap in config.aps])
     solver = trilateration.Trilaterator(anchors, 2)  # keeps each heard-AP subset's geometry
     tracks: list[Track] = []
-    fix_fed: dict[type[Filter], list[tuple[Track, trilateration.BatchResult]]] = {}
-    fix_context: dict[type[Filter], FilterContext] = {}
+    fix_fed: dict[type[Filter], _FixRows] = {}
     by_model: dict[str, list[Combination]] = {}
     for c in wanted:
         if c in (BASELINE, ROBUST_BASELINE) and config.pathloss is None:
@@ -253,20 +252,36 @@ def evaluate_recording(
             track = Track(c, np.empty((0, 2)), np.empty(0), raw)
             if cls.unfiltered:
                 track.out_of_reach = sum(r == trilateration.OUT_OF_REACH for r in batch.reasons)
-            fix_fed.setdefault(cls, []).append((track, batch))
-            fix_context.setdefault(cls, ctx)
+            fix_fed.setdefault(cls, _FixRows(ctx)).add(track, batch)
             tracks.append(track)
     for cls, rows in fix_fed.items():
+        rows.filter(cls, rec)
+    return tracks
+
+
+@dataclass
+class _FixRows:
+    """The fix-fed rows of one filter class, filtered in one ``batch`` call once every
+    method has solved (with the first row's context: see ``Filter.batch``)."""
+
+    context: FilterContext
+    tracks: list[Track] = field(default_factory=list)
+    fixes: list[trilateration.BatchResult] = field(default_factory=list)
+
+    def add(self, track: Track, fixes: trilateration.BatchResult) -> None:
+        self.tracks.append(track)
+        self.fixes.append(fixes)
+
+    def filter(self, cls: type[Filter], rec: Recording) -> None:
         filtered, _ = cls.batch(
-            fix_context[cls],
+            self.context,
             rec.timestamps,
-            np.stack([batch.positions[:, :2] for _, batch in rows]),
-            np.stack([batch.cov[:, :2, :2] for _, batch in rows]),
+            np.stack([f.positions[:, :2] for f in self.fixes]),
+            np.stack([f.cov[:, :2, :2] for f in self.fixes]),
         )
-        for (track, _), positions in zip(rows, filtered, strict=True):
+        for track, positions in zip(self.tracks, filtered, strict=True):
             track.positions = positions
             track.errors = horizontal_errors(positions, rec.truth)
-    return tracks
 
 
 def _one(out: tuple[np.ndarray, np.ndarray]) -> np.ndarray:

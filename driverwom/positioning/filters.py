@@ -148,14 +148,10 @@ class Passthrough(Filter):
         return pos.copy(), np.asarray(spread, dtype=float)[..., :2, :2].copy()
 
 
-def _check_known(name: str) -> None:
-    if name not in FILTERS:
-        raise ValueError(f"unknown filter {name!r}, expected one of {tuple(FILTERS)}")
-
-
 def filter_class(name: str) -> type[Filter]:
     """The class of filter ``name``, importing its module now."""
-    _check_known(name)
+    if name not in FILTERS:
+        raise ValueError(f"unknown filter {name!r}, expected one of {tuple(FILTERS)}")
     cls = pkgutil.resolve_name(FILTERS[name])
     if not (isinstance(cls, type) and issubclass(cls, Filter)):
         raise TypeError(f"filter {name!r}: {FILTERS[name]} is not a Filter")
