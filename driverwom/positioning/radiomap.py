@@ -59,7 +59,7 @@ class RadioMap:
     length_m: float = LENGTH_M
 
     @classmethod
-    def from_recordings(cls, link: LinkBudget, recordings: Sequence) -> RadioMap:
+    def from_recordings(cls, link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap:
         """From ``dataset.Recording``s (rssi (m, n), freq, truth (m, 3)), residuals against
         ``link``'s model at its site's APs."""
         return cls._from_bins([_residual_bins(link, rec) for rec in recordings], len(link.site.aps))
@@ -169,7 +169,7 @@ def _residual_bins(link: LinkBudget, rec: Recording) -> tuple[np.ndarray, np.nda
     return (k[:, 0] << _KEY_BITS) | k[:, 1], residual  # one int per bin: a fast np.unique
 
 
-def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
+def learn(link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap | None:
     """The map of ``recordings``, if it is worth having: None when, leaving each recording out
     in turn, positions computed with the map of the others come out worse than without it.
 
