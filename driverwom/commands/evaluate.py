@@ -8,12 +8,12 @@ import sys
 
 import click
 
-from ..cli import UserError
 from ..config import load_config
 from ..errors import DriverWomError
 from ..positioning import evaluate as ev
 from ..positioning import report
 from ..positioning.dataset import load_recordings
+from ..runtime import UserError
 
 LONG_SCANS = 20000  # a bar is worth showing even in a log beyond this many scans
 
