@@ -293,17 +293,26 @@ def to_scan(message: Datagram | ScanMessage) -> Scan:
 
 
 class PositionLike(Protocol):
-    """What ``encode_position`` reads: the engine's Estimate fits."""
+    """What ``encode_position`` reads (the engine's frozen Estimate fits): read-only members."""
 
-    timestamp: float
-    fix: bool
-    x: float | None
-    y: float | None
-    z: float | None
-    cov: Any  # 2x2 (or larger, the xy block is used) nested sequence / array, or None
-    method: str
-    aps: Sequence[str]
-    zone: str | None
+    @property
+    def timestamp(self) -> float: ...
+    @property
+    def fix(self) -> bool: ...
+    @property
+    def x(self) -> float | None: ...
+    @property
+    def y(self) -> float | None: ...
+    @property
+    def z(self) -> float | None: ...
+    @property
+    def cov(self) -> Any: ...  # 2x2 (or larger: the xy block is used) sequence/array, or None
+    @property
+    def method(self) -> str: ...
+    @property
+    def aps(self) -> Sequence[str]: ...
+    @property
+    def zone(self) -> str | None: ...
 
 
 def _finite(value: Any, what: str) -> float:

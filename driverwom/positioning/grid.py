@@ -46,7 +46,7 @@ Constants, and where they come from (none was fitted to a dataset):
   against a 102.4 ms beacon interval). It is the prior (worth ``MISS_PRIOR_SCANS`` scans) of
   each AP's miss rate, which is then estimated online as the fraction of scans without that
   AP: an upper bound (silence for being far counts too), so silence is trusted less, never
-  more, than the data warrant. Real APs differ a lot here (40-98 % heard at one spot).
+  more, than the data warrant. Real APs differ a lot here, which is why it is per AP.
 * ``offset_sd_db``: ``OFFSET_PRIOR_SD_DB = 6`` where calibration measured nothing, the spread
   of RSSI offsets between receivers / carrying positions, the order of indoor shadowing; what
   calibration measured between its recordings (``Calibration.offset_sd_db``) replaces it, but
@@ -57,12 +57,12 @@ Constants, and where they come from (none was fitted to a dataset):
   its best estimate (it only decreases as weaker readings arrive).
 * grid: ``CELL_M = 0.25`` m (below the metre-scale errors RSSI allows, so it costs no
   accuracy), coarser when the site would need more than ``MAX_CELLS`` (2500 cells: 0.6 m on
-  a 40 x 15 m site plus margin, ~0.6-0.75 ms a scan with 8 APs on a loaded 2-core box); margin
+  a 40 x 15 m site plus margin; the cap bounds a scan's cost, see docs/evaluate.md); margin
   ``max(MARGIN_M, MARGIN_FRACTION x the box's diagonal)`` around the APs' box, since a receiver
   is often outside the APs' hull (APs along the walls of a wider floor).
 
 Silence (``use_silence``) is implemented and tested but off by default: on the real walks it
-made things worse (mean 5.2 instead of 5.0 m; no change on the static site). It leans on the
+made things worse (docs/evaluate.md), and changed nothing on the static site. It leans on the
 path-loss model far from the APs, which calibration fits only from the readings that were
 heard (a far AP is heard when its signal happens to be strong, so its fitted loss is likely
 too low, and silence then reads as "farther than it is"); a censored (Tobit) calibration
@@ -72,9 +72,12 @@ would be the fix. It pays where the model's tail is right (tests: a simulated si
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from .filters import Consumes, Estimates, Filter, FilterContext
 from .pathloss import CALIBRATED_MODELS, NEAR_FIELD_M, LinkBudget
 from .radiomap import RadioMap
 
@@ -99,7 +102,7 @@ MAX_CACHED_BLURS = 64
 MAX_CACHED_CHANNEL_SETS = 64  # heard-channel patterns a GridFilter keeps constants for
 # cells below this fraction of the most probable one are dropped (set to exactly 0): they
 # cannot move the mean at the precision reported, and skipping them makes a scan cost in
-# proportion to the posterior's extent (~10 % of a walk site's cells) instead of the site's
+# proportion to the posterior's extent (a small part of the grid on a walk) instead of the site's
 PRUNE = 1e-12
 MIN_OFFSET_VAR = 1e-3  # dB^2: keeps 1 / var finite where the offset is pinned down
 
@@ -115,11 +118,11 @@ def offset_prior_sd(measured_db: float | None, model: str) -> float:
     was measured, or for a model calibration does not fit (the spread was measured against
     the fitted models: ITU's own level error is not in it).
 
-    Trusting the measurement pays where calibration and use share a receiver (office points:
-    1.80 -> 1.63 m mean), and costs nothing measurable where they do not: on the
-    conference-room walks, calibrated on one route and scored on the other (~8 dB apart),
-    1 dB did as well as 6 (6.2 vs 6.1 m mean; the heavy-tailed likelihood and the per-cell
-    beliefs absorb what the prior does not allow for)."""
+    Trusting the measurement pays where calibration and use share a receiver (the office
+    points), and costs nothing measurable where they do not (the conference-room walks
+    calibrated on one route and scored on the other: docs/evaluate.md has both): the
+    heavy-tailed likelihood and the per-cell beliefs absorb what the prior does not allow
+    for."""
     if measured_db is None or model not in CALIBRATED_MODELS:
         return OFFSET_PRIOR_SD_DB
     return max(float(measured_db), MIN_OFFSET_SD_DB)
@@ -178,15 +181,26 @@ def _blur_matrix(coords: np.ndarray, sd: float) -> np.ndarray:
     return k / k.sum(axis=1, keepdims=True)
 
 
-class GridFilter:
+class GridFilter(Filter):
     """The recursive grid filter; ``update(t, rssi, freq_hz)`` per scan, in config AP order
     (NaN = unheard), returns the posterior mean (2,) and covariance (2, 2), NaN while the
-    posterior is not concentrated enough to call it a fix."""
+    posterior is not concentrated enough to call it a fix. A uniform prior is an estimate to
+    predict from, so it is initialised from the start."""
+
+    consumes = Consumes.RSSI
+    initialised = True
+
+    @classmethod
+    def create(cls, ctx: FilterContext, **params: Any) -> GridFilter:
+        """With the offset spread and radio map the context learnt, unless told otherwise."""
+        params.setdefault("offset_sd_db", offset_prior_sd(ctx.offset_sd_db, ctx.model))
+        params.setdefault("radio_map", ctx.radio_map)
+        return cls(ctx.link, ctx.link.anchors, **params)
 
     def __init__(
         self,
         link: LinkBudget,
-        anchors,
+        anchors: ArrayLike,
         speed_ms: float = SPEED_MS,
         cell_m: float = CELL_M,
         max_cells: int = MAX_CELLS,
@@ -200,7 +214,7 @@ class GridFilter:
         if speed_ms <= 0 or nu <= 0 or not 0 <= p_miss < 1 or offset_sd_db < 0:
             raise ValueError("speed_ms and nu must be > 0, p_miss in [0, 1), offset_sd_db >= 0")
         self.link = link
-        self.grid = Grid(anchors, cell_m, max_cells)
+        self.grid = Grid(np.asarray(anchors, dtype=float), cell_m, max_cells)
         self.speed_ms, self.nu, self.p_miss = speed_ms, nu, p_miss
         self.use_silence = use_silence
         self.offset_var0 = float(offset_sd_db) ** 2
@@ -255,8 +269,8 @@ class GridFilter:
         # posterior never spread again. Its time goes to the next scan, which then blurs for
         # the whole stretch, as the model does for a gap that long: sd = speed x the time since
         # the last blur. (Adding the waiting blurs' variances instead makes many fast scans a
-        # random walk, sd growing with the square root of time: on a site with 3.7 m cells it
-        # could not keep up with a walker at 10 Hz, 32 m mean error against 12.6 m.)
+        # random walk, sd growing with the square root of time: on a coarse grid it cannot keep
+        # up with a walker at 10 Hz.)
         self._pending_dt += dt
         key = round(100.0 * self.speed_ms * self._pending_dt / g.cell_m)  # cached by 1/100 cell
         if key >= 100 * MIN_BLUR_CELLS:
@@ -326,7 +340,7 @@ class GridFilter:
         return (int(rows[0]), int(rows[-1])), (int(cols[0]), int(cols[-1]))
 
     # -- correction --------------------------------------------------------------------
-    def _constants(self, freq_hz) -> tuple[np.ndarray, np.ndarray]:
+    def _constants(self, freq_hz: ArrayLike | None) -> tuple[np.ndarray, np.ndarray]:
         """``Ptx + Gtx + Grx - intercept`` per AP at this scan's channels, and the slopes times
         the log-distances (minus the radio map) per AP and cell, by channel set: the set changes
         whenever an AP comes or goes (unheard = NaN), but a walk visits only a few."""
@@ -353,7 +367,10 @@ class GridFilter:
         return cached
 
     def log_likelihood(
-        self, rssi: np.ndarray, freq_hz=None, cells: np.ndarray | None = None
+        self,
+        rssi: np.ndarray,
+        freq_hz: ArrayLike | None = None,
+        cells: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Log-likelihood of one scan at ``cells`` (indices; None = all), and the offset's
         posterior mean and variance given each of them (profiled against its prior)."""
@@ -396,7 +413,13 @@ class GridFilter:
         ``MISS_PRIOR_SCANS`` scans."""
         return (self.missed + self.p_miss * MISS_PRIOR_SCANS) / (self.scans + MISS_PRIOR_SCANS)
 
-    def update(self, t: float, rssi, freq_hz=None) -> tuple[np.ndarray, np.ndarray]:
+    def update(
+        self, t: float, rssi: ArrayLike | None, freq_hz: ArrayLike | None = None
+    ) -> Estimates:
+        """One scan's RSSI (n,) dBm in config AP order, NaN (or None for all) = unheard, and
+        its frequencies (n,) Hz or None."""
+        if rssi is None:
+            rssi = np.full(len(self.sigma), np.nan)
         rssi = np.asarray(rssi, dtype=float)
         rssi = np.where(np.isfinite(rssi), rssi, np.nan)
         heard = np.isfinite(rssi)
@@ -448,19 +471,3 @@ class GridFilter:
                 self.status = "posterior not concentrated"
             return np.full(2, np.nan), cov
         return mean, cov
-
-
-def grid_batch(
-    link: LinkBudget, anchors, times, rssi, freq_hz=None, **params
-) -> tuple[np.ndarray, np.ndarray]:
-    """Run a ``GridFilter`` over one recording: times (m,), rssi (m, n) dBm (NaN = unheard),
-    freq_hz (m, n) or None -> positions (m, 2) and covariances (m, 2, 2), NaN where no fix."""
-    f = GridFilter(link, anchors, **params)
-    rssi = np.asarray(rssi, dtype=float)
-    m = len(rssi)
-    out_pos, out_cov = np.full((m, 2), np.nan), np.full((m, 2, 2), np.nan)
-    for i in range(m):
-        out_pos[i], out_cov[i] = f.update(
-            float(times[i]), rssi[i], None if freq_hz is None else freq_hz[i]
-        )
-    return out_pos, out_cov

@@ -27,12 +27,16 @@ import csv
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..config import SiteConfig
 from ..errors import DriverWomError
 from .pathloss import LinkBudget
+
+if TYPE_CHECKING:
+    from .dataset import Recording
 
 LENGTH_M = 2.0
 PRIOR_WEIGHT = 1.0
@@ -55,7 +59,7 @@ class RadioMap:
     length_m: float = LENGTH_M
 
     @classmethod
-    def from_recordings(cls, link: LinkBudget, recordings: Sequence) -> RadioMap:
+    def from_recordings(cls, link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap:
         """From ``dataset.Recording``s (rssi (m, n), freq, truth (m, 3)), residuals against
         ``link``'s model at its site's APs."""
         return cls._from_bins([_residual_bins(link, rec) for rec in recordings], len(link.site.aps))
@@ -152,7 +156,7 @@ def site_map(site: SiteConfig, model: str) -> RadioMap | None:
     return RadioMap.load_csv(site.radio_map, site.macs())
 
 
-def _residual_bins(link: LinkBudget, rec) -> tuple[np.ndarray, np.ndarray]:
+def _residual_bins(link: LinkBudget, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     """The ``BIN_M`` bin of the truth each scan falls in (m,), encoded as one integer, and one
     recording's residuals (m, n) with its own receiver offset removed; empty if nothing was
     heard."""
@@ -165,7 +169,7 @@ def _residual_bins(link: LinkBudget, rec) -> tuple[np.ndarray, np.ndarray]:
     return (k[:, 0] << _KEY_BITS) | k[:, 1], residual  # one int per bin: a fast np.unique
 
 
-def learn(link: LinkBudget, recordings: Sequence) -> RadioMap | None:
+def learn(link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap | None:
     """The map of ``recordings``, if it is worth having: None when, leaving each recording out
     in turn, positions computed with the map of the others come out worse than without it.
 
