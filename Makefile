@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 CONFIG ?= etc/driverwom/floor8.xml
 LOOPS  ?= 100
 
-.PHONY: run test lint typecheck bench golden demo install clean
+.PHONY: run test test-kernel lint typecheck bench golden demo install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,10 @@ run: $(STAMP)
 ## test: what CI runs: ruff check, ruff format --check, mypy, then the suite on every CPU
 test: lint typecheck
 	$(BIN)/pytest -q -n auto
+
+## test-kernel: the nl80211 radio against a real Debian kernel under QEMU (root; docs/kernel.md)
+test-kernel: $(STAMP)
+	timeout -k 10 900 $(BIN)/pytest -q -p no:cacheprovider tests/kernel
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -41,7 +45,7 @@ bench: $(STAMP)
 
 ## demo: sim radio -> driverwom daemon -> Zenoh -> jiwyd; demo-out/demo.png + summary
 demo: $(STAMP)
-	$(BIN)/python -m driverwom.jiwy.demo --seconds 30 --out demo-out
+	$(BIN)/python tools/jiwy_demo.py --seconds 30 --out demo-out
 
 ## install: venv in $(APPDIR), both units, example configs (existing configs are kept)
 PREFIX     ?= /usr/local

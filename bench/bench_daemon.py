@@ -14,10 +14,10 @@ cost. RSS is VmRSS from /proc/<pid>/status at the end, plus VmHWM (peak).
 
 A second, shorter run uses ``--method linear --filter raw`` (the cheapest solver, no filter)
 to show what the daemon costs with the engine's share made small; an in-process breakdown
-splits one scan's time. (A daemon running a filterpy filter, ``kalman`` or ``ekf-rssi``, has
-~120 MB RSS: filterpy imports scipy.stats. The default grid filter imports neither.)
+splits one scan's time. (A daemon running a filterpy filter, ``kalman`` or ``ekf-rssi``, needs
+far more memory: filterpy imports scipy.stats. The default grid filter imports neither.)
 
-Targets (issue 4): p99 < 5 ms; < 3 % of one core; < 100 MB RSS.
+Targets (the daemon's requirements): p99 < 5 ms; < 3 % of one core; < 100 MB RSS.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from driverwom import bus
+from driverwom import bus, payloads
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "etc" / "driverwom" / "floor8.xml"
@@ -96,8 +96,8 @@ def in_process_breakdown(n: int = 200) -> dict[str, list[float]]:
             t0 = time.perf_counter()
             estimate = engine.update(scan)
             t1 = time.perf_counter()
-            bus.encode_scan(ROBOT, scan)
-            bus.encode_position(ROBOT, estimate)
+            payloads.encode_scan(ROBOT, scan)
+            payloads.encode_position(ROBOT, estimate)
             t2 = time.perf_counter()
             parts["engine.update"].append((t1 - t0) * 1000)
             parts["encode scan+position"].append((t2 - t1) * 1000)

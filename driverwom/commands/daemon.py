@@ -12,10 +12,10 @@ import threading
 import click
 
 from ..bus import default_robot_name
-from ..daemon.service import Daemon, DaemonOptions, configure_logging
+from ..daemon.service import Daemon, DaemonOptions
 from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
 from ..radios.base import DEFAULT_PERIOD_S
-from ..scanner import stop_on_signals
+from ..runtime import configure_logging, stop_on_signals
 
 CHANNEL_HELP = "Extra outputs, as the scanner's -C: 1 screen, 2 UDP, 4 XML, 8 CSV [default: 0]."
 
@@ -31,7 +31,8 @@ def _env(name: str) -> str:
     "\b\n"
     "  driverwom daemon -c etc/driverwom/floor8.xml -w sim --robot r1\n"
     "  driverwom daemon -c /etc/driverwom/site.xml -w wlan0 --zenoh /etc/driverwom/zenoh.json5\n"
-    "  driverwom daemon -c site.xml -w wlan0 --connect tcp/10.0.0.2:7447 -C 8 -o /var/log/r1\n",
+    "  driverwom daemon -c site.xml -w wlan0 --connect tcp/10.0.0.2:7447 -C 8 -o /var/log/r1\n"
+    "  driverwom daemon -c site.xml -w wlan0 --positions /var/log/r1-positions.jsonl\n",
 )
 @click.option(
     "-c",
@@ -130,6 +131,14 @@ def _env(name: str) -> str:
     help="Output file (base name when both XML and CSV are on).",
 )
 @click.option(
+    "--positions",
+    envvar=_env("POSITIONS"),
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="Also append every position payload to FILE, one JSON line each, exactly as "
+    "published on the bus (flushed per line).",
+)
+@click.option(
     "-p",
     "--port",
     type=click.IntRange(1, 65535),
@@ -166,6 +175,7 @@ def daemon(
     filter_: str,
     mask: int,
     output: str | None,
+    positions: str | None,
     port: int | None,
     address: str | None,
     comment: str,
@@ -177,7 +187,7 @@ def daemon(
     driverwom/<robot>/status and holds the liveliness token driverwom/<robot>/alive.
     Under systemd (Type=notify) it reports READY, STATUS and WATCHDOG.
     """
-    configure_logging()
+    configure_logging("driverwom daemon")
     options = DaemonOptions(
         config_path=config_path,
         device=device,
@@ -188,6 +198,7 @@ def daemon(
         period=period,
         mask=mask,
         output=output,
+        positions=positions,
         address=address,
         port=port,
         comment=comment,

@@ -15,22 +15,19 @@ faults, peak RSS) printed on stdout.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import json
 import logging
 import math
-import sys
 import threading
 import time
 from typing import Any
 
 import click
+import msgspec
 import zenoh
 
-from .. import bus
-from ..daemon.sdnotify import Notifier
+from .. import bus, payloads
 from ..errors import DriverWomError
-from ..scanner import stop_on_signals
+from ..runtime import Notifier, configure_logging, run_command, stop_on_signals
 from .build import Jiwy, assemble
 from .config import load_jiwy_config
 from .realtime import boost_helper, enter_realtime, leave_realtime
@@ -47,6 +44,7 @@ POLL_S = 0.005  # how often the service thread looks for queued samples: a posit
 # this long: a late status costs the loop one wake-up, a starved one the watchdog
 MAX_DEFER_S = 0.05
 QUEUE_DEPTH = 64  # samples Zenoh keeps for the service thread (positions come at ~10 Hz)
+MAX_DECODED = 4  # positions decoded per round; older queued ones are dropped (a flood)
 
 
 def zenoh_overrides(
@@ -109,15 +107,18 @@ class ServiceThread(threading.Thread):
         return d_ticks > 0 and d_missed <= self.max_missed_fraction * (d_ticks + d_missed)
 
     def on_position(self, sample: zenoh.Sample) -> None:
+        """Anyone on the bus can send anything here: whatever is not a valid finite position
+        is counted and ignored, so no sample can stop the daemon."""
         counters = self.counters
         counters.positions += 1
         try:
-            message = bus.decode_position(sample.payload.to_bytes())
-        except bus.PayloadError as exc:
+            message = payloads.decode_position(sample.payload.to_bytes())
+        except payloads.PayloadError as exc:
             counters.bad_payloads += 1
-            counters.last_error = str(exc)
+            counters.last_error = str(exc)[:200]  # status stays small whatever was sent
             log.debug("position ignored: %s", exc)
             return
+        # finite coordinates (the decoder's promise) always give finite angles
         target = self.jiwy.aimer(message, self.jiwy.loop.clock())
         if target is not None:
             self.jiwy.targets.put(target)
@@ -129,7 +130,7 @@ class ServiceThread(threading.Thread):
     def publish(self) -> None:
         fields = status_fields(self.jiwy, self.counters, self.realtime)
         try:
-            self.publisher.put(bus.encode_status(self.jiwy.config.robot, fields))
+            self.publisher.put(payloads.encode_status(self.jiwy.config.robot, fields))
             self.published += 1
         except zenoh.ZError as exc:
             log.warning("status not published: %s", bus.zenoh_message(exc))
@@ -175,17 +176,37 @@ class ServiceThread(threading.Thread):
             self.stop.wait(POLL_S)
 
     def take_queued(self, end: float) -> None:
-        """Handle what Zenoh queued, one sample at a time while the window lasts."""
+        """Handle what Zenoh queued. Only the latest liveliness event and the newest
+        ``MAX_DECODED`` positions count (the loop wants the latest target anyway): older
+        positions are dropped and counted, so a flood costs a bounded drain per round and
+        status and the watchdog keep their rates."""
         clock = self.jiwy.loop.clock
-        for subscriber, handle in (
-            (self.tokens, self.on_token),
-            (self.positions, self.on_position),
-        ):
-            while subscriber is not None and clock() < end:
-                sample = subscriber.try_recv()
-                if sample is None:
-                    break
-                handle(sample)
+        events = _drain(self.tokens)
+        if events:
+            self.on_token(events[-1])
+        queued = _drain(self.positions)
+        decoded = 0
+        for sample in queued[-MAX_DECODED:]:
+            if clock() >= end:
+                break
+            self.on_position(sample)
+            decoded += 1
+        dropped = len(queued) - decoded
+        if dropped:
+            self.counters.positions += dropped
+            self.counters.dropped += dropped
+
+
+def _drain(subscriber: zenoh.Subscriber | None) -> list[zenoh.Sample]:
+    """What the channel holds now, at most its depth: a sender faster than us cannot keep
+    this loop going."""
+    samples: list[zenoh.Sample] = []
+    while subscriber is not None and len(samples) < QUEUE_DEPTH:
+        sample = subscriber.try_recv()
+        if sample is None:
+            break
+        samples.append(sample)
+    return samples
 
 
 def run_daemon(
@@ -207,7 +228,7 @@ def run_daemon(
         bus.position_key(robot), zenoh.handlers.FifoChannel(QUEUE_DEPTH)
     )
     alive_sub = None
-    if cfg.targets["require_alive"]:
+    if cfg.targets.require_alive:
         alive_sub = session.liveliness().declare_subscriber(
             bus.alive_key(robot), zenoh.handlers.FifoChannel(QUEUE_DEPTH), history=True
         )
@@ -223,21 +244,21 @@ def run_daemon(
         rt_summary,
         notifier,
         status_rate,
-        cfg.status["watchdog_max_missed_fraction"],
+        cfg.status.watchdog_max_missed_fraction,
         stop,
-        cfg.loop["helper_priority"] if realtime_on else None,
+        cfg.loop.helper_priority if realtime_on else None,
     )
     status.start()  # before entering real time, so it cannot inherit the loop's FIFO priority
     try:
         jiwy.cycle.start()
         loop_cfg = cfg.loop
         rt = enter_realtime(
-            priority=loop_cfg["priority"] if realtime_on else None,
-            cpu=loop_cfg["cpu"] if realtime_on else None,
-            lock_memory=loop_cfg["lock_memory"] and realtime_on,
-            dma_latency=loop_cfg["dma_latency"] and realtime_on,
-            freeze_gc=loop_cfg["freeze_gc"] and realtime_on,
-            switch_interval_s=loop_cfg["switch_interval_us"] * 1e-6 if realtime_on else None,
+            priority=loop_cfg.priority if realtime_on else None,
+            cpu=loop_cfg.cpu if realtime_on else None,
+            lock_memory=loop_cfg.lock_memory and realtime_on,
+            dma_latency=loop_cfg.dma_latency and realtime_on,
+            freeze_gc=loop_cfg.freeze_gc and realtime_on,
+            switch_interval_s=loop_cfg.switch_interval_us * 1e-6 if realtime_on else None,
         )
         if rt.fifo_priority is None and jiwy.loop.spin > 0:
             # Spinning at normal priority burns the time slice and gets the loop descheduled
@@ -249,7 +270,7 @@ def run_daemon(
         rt_summary["spin_us"] = round(jiwy.loop.spin * 1e6, 1)
         for warning in rt.warnings:
             log.warning("%s", warning)
-        notifier.ready(f"following driverwom/{robot}/position at {loop_cfg['rate_hz']:g} Hz")
+        notifier.ready(f"following driverwom/{robot}/position at {loop_cfg.rate_hz:g} Hz")
         try:
             jiwy.loop.run(duration_s, stop)
         finally:
@@ -267,7 +288,7 @@ def run_daemon(
         summary["service_error"] = status.failed
         # Shutdown steps may fail once the session is going away; none may mask the others.
         with contextlib.suppress(zenoh.ZError):
-            publisher.put(bus.encode_status(robot, summary))
+            publisher.put(payloads.encode_status(robot, summary))
         for entity in (publisher, token, subscriber, alive_sub):
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):
@@ -351,16 +372,13 @@ def jiwyd(
     verbose: bool,
 ) -> None:
     """Drive the JIWY pan/tilt camera at 1 kHz towards the position published on Zenoh."""
-    logging.basicConfig(
-        level=logging.DEBUG if verbose else logging.INFO,
-        format="jiwyd: %(levelname)s: %(message)s",
-        stream=sys.stderr,
-    )
+    configure_logging("jiwyd", verbose=verbose)
     cfg = load_jiwy_config(config_path)
     if robot:
-        cfg = dataclasses.replace(cfg, robot=bus.check_robot(robot))
+        cfg = msgspec.structs.replace(cfg, robot=bus.check_robot(robot))
     if backend:
-        cfg = dataclasses.replace(cfg, hardware={**cfg.hardware, "backend": backend})
+        hardware = msgspec.structs.replace(cfg.hardware, backend=backend)
+        cfg = msgspec.structs.replace(cfg, hardware=hardware)
     zconfig = bus.load_zenoh_config(zenoh_config, zenoh_overrides(zenoh_config, listen, connect))
     jiwy = assemble(cfg)
     notifier = Notifier()
@@ -372,14 +390,14 @@ def jiwyd(
                 session,
                 duration_s=duration,
                 realtime_on=not no_realtime,
-                status_rate=status_rate or cfg.status["rate_hz"],
+                status_rate=status_rate or cfg.status.rate_hz,
                 notifier=notifier,
                 stop=stop,
             )
     finally:
         jiwy.hardware.close()
         notifier.close()
-    click.echo(json.dumps(summary, separators=(",", ":")))
+    click.echo(msgspec.json.encode(summary).decode())  # valid JSON: a NaN would be null
     if summary["fault_bits"]:
         log.error("stopped with faults: %s", "; ".join(summary["faults"]))
     if summary["service_error"]:
@@ -388,18 +406,4 @@ def jiwyd(
 
 def main() -> None:
     """Console entry: one-line errors, no tracebacks, the error's exit code."""
-    try:
-        jiwyd.main(standalone_mode=False)
-    except click.exceptions.Abort:
-        sys.exit(130)
-    except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
-    except DriverWomError as exc:
-        click.echo(f"jiwyd: {exc}", err=True)
-        sys.exit(exc.exit_code)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
-    except OSError as exc:
-        click.echo(f"jiwyd: {exc}", err=True)
-        sys.exit(1)
+    run_command(jiwyd, "jiwyd")

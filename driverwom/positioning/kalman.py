@@ -21,10 +21,13 @@ from __future__ import annotations
 
 from functools import lru_cache
 from itertools import pairwise
+from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+from numpy.typing import ArrayLike
 
+from .filters import Consumes, Estimates, Filter, FilterContext, run_each
 from .pathloss import ln_sigma_from
 from .trilateration import Trilaterator
 
@@ -56,12 +59,12 @@ def process_noise(dt: float, q_accel: float) -> np.ndarray:
     return out
 
 
-class _CVBase:
+class _CVBase(Filter):
     """Time keeping, prediction, re-initialisation and counters shared by both filters."""
 
     def __init__(
         self,
-        kf,
+        kf: KalmanFilter | ExtendedKalmanFilter,
         q_accel: float,
         gate_sigma: float,
         max_gap_s: float,
@@ -90,6 +93,8 @@ class _CVBase:
         self.status = ""
 
     def _predict(self, t: float) -> None:
+        """Called only once started, so ``t_last`` is set."""
+        assert self.t_last is not None
         dt = t - self.t_last
         if dt > 0:
             step = round(dt, 6)  # the recordings' clock resolution: repeats hit the cache
@@ -134,6 +139,8 @@ class ConstantVelocityKF(_CVBase):
     """Eq. 3.11 on trilaterated fixes; ``update`` returns the filtered position and its
     covariance (NaN until the first fix)."""
 
+    consumes = Consumes.FIXES
+
     def __init__(
         self,
         q_accel: float = 0.5,
@@ -153,7 +160,7 @@ class ConstantVelocityKF(_CVBase):
         self._r_default = np.eye(2) * r_m**2  # built once: _R runs on every fix
         self._r_floor = np.eye(2) * r_floor_m**2
 
-    def _R(self, R) -> np.ndarray:
+    def _R(self, R: np.ndarray | None) -> np.ndarray:
         """A fix's own covariance plus a floor (model bias the solver cannot see), else r_m."""
         if R is None:
             return self._r_default
@@ -162,7 +169,9 @@ class ConstantVelocityKF(_CVBase):
             return self._r_default
         return R[:2, :2] + self._r_floor
 
-    def update(self, t: float, z=None, R=None) -> tuple[np.ndarray, np.ndarray]:
+    def update(
+        self, t: float, z: np.ndarray | None = None, R: np.ndarray | None = None
+    ) -> Estimates:
         """One scan at time t (s): a fix z (2,) with covariance R (2, 2), or None for
         predict-only."""
         fresh = z is not None and bool(np.all(np.isfinite(np.asarray(z, float)[:2])))
@@ -175,7 +184,7 @@ class ConstantVelocityKF(_CVBase):
             self._start(t, z, R)
             return self.output()
         self._predict(t)
-        accepted = (
+        accepted = bool(
             gate_distance2(self.kf.P[POS, POS] + R, z - self.kf.x[POS, 0]) <= self.gate_sigma**2
         )
         if self._gated(accepted):
@@ -183,6 +192,18 @@ class ConstantVelocityKF(_CVBase):
         elif accepted:
             self.kf.update(z.reshape(2, 1), R=R)
         return self.output()
+
+    @classmethod
+    def batch(
+        cls,
+        ctx: FilterContext,
+        times: np.ndarray,
+        values: np.ndarray,
+        spread: np.ndarray | None,
+        **params: Any,
+    ) -> Estimates:
+        """All fix sequences of a recording in one vectorised pass (``kalman_lockstep``)."""
+        return kalman_lockstep(times, values, spread, **params)
 
 
 _ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
@@ -208,9 +229,11 @@ class RssiEKF(_CVBase):
     """Extended Kalman filter on the constant-velocity state whose measurements are the heard
     APs' log-distances; each AP is gated on its own normalised innovation."""
 
+    consumes = Consumes.RANGES
+
     def __init__(
         self,
-        anchors,
+        anchors: ArrayLike,
         q_accel: float = 0.5,
         gate_sigma: float = 3.0,
         max_gap_s: float = 10.0,
@@ -233,7 +256,12 @@ class RssiEKF(_CVBase):
         self.trilaterator = Trilaterator(self.anchors, 2)
         self.ap_rejected = 0
 
-    def _measurement(self, x, idx) -> tuple[np.ndarray, np.ndarray]:
+    @classmethod
+    def create(cls, ctx: FilterContext, **params: Any) -> RssiEKF:
+        """Started by the context's trilateration method."""
+        return cls(ctx.link.anchors, init_method=ctx.method, **params)
+
+    def _measurement(self, x: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``h(x)`` (the heard APs' log-distances) and its Jacobian, from one difference."""
         diff = x[POS, 0] - self.anchors[idx]
         dd = np.einsum("kd,kd->k", diff, diff)
@@ -241,19 +269,23 @@ class RssiEKF(_CVBase):
         H[:, POS] = diff / np.maximum(dd, 1e-6)[:, None]
         return np.log(np.maximum(np.sqrt(dd), 1e-3)), H
 
-    def _fix(self, d, sigma):
-        res = self.trilaterator.solve(self.init_method, d[None], sigma[None])
-        return (res.positions[0], res.cov[0]) if res.ok[0] else (None, None)
+    def _fix(self, d: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The init method's fix and covariance, None when it gives none."""
+        res = self.trilaterator.solve(self.init_method, d[None], sigma=sigma[None])
+        return (res.positions[0], res.cov[0]) if res.ok[0] else None
 
-    def update(self, t: float, d, sigma) -> tuple[np.ndarray, np.ndarray]:
-        """One scan: distances d (n,) metres (NaN = unheard) and their sigmas (n,)."""
+    def update(self, t: float, d: ArrayLike | None, sigma: ArrayLike | None) -> Estimates:
+        """One scan: distances d (n,) metres (NaN = unheard) and their sigmas (n,); None for
+        either: nothing heard."""
+        if d is None or sigma is None:
+            d = sigma = np.full(len(self.anchors), np.nan)
         d = np.asarray(d, dtype=float)
         sigma = np.asarray(sigma, dtype=float)
         heard = np.isfinite(d) & np.isfinite(sigma) & (d > 0) & (sigma > 0)
         if not self.initialised or self._long_gap(t):
-            pos, cov = self._fix(np.where(heard, d, np.nan), sigma)
-            if pos is not None:
-                self._start(t, pos, cov)
+            fix = self._fix(np.where(heard, d, np.nan), sigma)
+            if fix is not None:
+                self._start(t, *fix)
             else:
                 self._predict_only(t, "no fix to start from")
             return self.output()
@@ -270,9 +302,9 @@ class RssiEKF(_CVBase):
         keep = innovation**2 <= self.gate_sigma**2 * s
         self.ap_rejected += int((~keep).sum())
         if self._gated(bool(keep.any())):
-            pos, cov = self._fix(np.where(heard, d, np.nan), sigma)
-            if pos is not None:
-                self._start(t, pos, cov)
+            fix = self._fix(np.where(heard, d, np.nan), sigma)
+            if fix is not None:
+                self._start(t, *fix)
             return self.output()
         if keep.any():
             # filterpy evaluates h and its Jacobian at the predicted state, which is where
@@ -283,16 +315,18 @@ class RssiEKF(_CVBase):
         return self.output()
 
 
-def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, np.ndarray]:
-    """``filter_batch("kalman", ...)`` for B fix sequences of one recording at once:
+def kalman_lockstep(
+    times: ArrayLike, positions: ArrayLike, cov: ArrayLike | None = None, **params: Any
+) -> Estimates:
+    """``ConstantVelocityKF`` for B fix sequences of one recording at once, in step:
     ``positions`` (B, m, 2) with NaN where no fix, ``cov`` (B, m, 2, 2) or None, the same
     ``ConstantVelocityKF`` parameters for all; returns positions (B, m, 2) and covariances
     (B, m, 2, 2), NaN before each filter's first fix.
 
     Why a second implementation of ``ConstantVelocityKF``: ``evaluate`` runs eight fix-fed
     Kalman rows per recording, and filterpy has no batched filter, so each row paid the
-    per-scan Python and small-array overhead of a filterpy step (about 135 us a scan, half of
-    the whole evaluation). Here the B filters step through the scans together, each step one
+    per-scan Python and small-array overhead of a filterpy step, which was half of the whole
+    evaluation (docs/evaluate.md). Here the B filters step through the scans together, each step one
     set of numpy operations on x (B, 4) and P (B, 4, 4); each decision ConstantVelocityKF takes
     per scan (start at the first fix, restart after a long gap or a run of gated fixes,
     predict-only scans, the fix noise rule) is a mask over the batch. The per-scan filter stays
@@ -323,11 +357,7 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
     out_pos = np.full((B, m, 2), np.nan)
     out_cov = np.full((B, m, 2, 2), np.nan)
     if not np.all(np.diff(times) > 0):
-        for k in range(B):
-            out_pos[k], out_cov[k] = filter_batch(
-                "kalman", times, z[k], None if c is None else c[k], **params
-            )
-        return out_pos, out_cov
+        return run_each(lambda: ConstantVelocityKF(**params), times, z, c)
     fresh = np.all(np.isfinite(z), axis=2)
     if c is None:
         R = np.broadcast_to(ref._r_default, (B, m, 2, 2))
@@ -387,43 +417,4 @@ def kalman_lockstep(times, positions, cov=None, **params) -> tuple[np.ndarray, n
             out_cov[:, i] = P[:, POS, POS]
     out_pos[~started] = np.nan
     out_cov[~started] = np.nan
-    return out_pos, out_cov
-
-
-KINDS = ("raw", "kalman", "ekf-rssi")  # what filter_batch runs (the registry: filters.py)
-
-
-def filter_batch(
-    kind: str, times, positions=None, cov=None, *, anchors=None, d=None, sigma=None, **params
-) -> tuple[np.ndarray, np.ndarray]:
-    """Filter one recording: ``times`` (m,), and for "raw"/"kalman" the fixes ``positions``
-    (m, 2) with NaN where none and optional ``cov`` (m, 2, 2); for "ekf-rssi" ``anchors``
-    (n, 3), distances ``d`` (m, n) and ``sigma`` (m, n). Returns positions (m, 2) and
-    covariances (m, 2, 2), NaN before the first fix."""
-    if kind not in KINDS:
-        raise ValueError(f"unknown filter {kind!r}, expected one of {KINDS}")
-    times = np.asarray(times, dtype=float)
-    m = len(times)
-    if kind == "raw":
-        pos = np.asarray(positions, dtype=float)[:, :2]
-        c = np.full((m, 2, 2), np.nan) if cov is None else np.asarray(cov, dtype=float)
-        return pos.copy(), c[:, :2, :2].copy()
-    out_pos = np.full((m, 2), np.nan)
-    out_cov = np.full((m, 2, 2), np.nan)
-    if kind == "kalman":
-        f = ConstantVelocityKF(**params)
-        pos = np.asarray(positions, dtype=float)[:, :2]
-        fix_cov = None if cov is None else np.asarray(cov, dtype=float)
-        fresh = np.all(np.isfinite(pos), axis=1)  # once for the recording, not per scan
-        for i, t in enumerate(times.tolist()):
-            if not fresh[i]:
-                out_pos[i], out_cov[i] = f.update(t)
-                continue
-            out_pos[i], out_cov[i] = f.update(t, pos[i], None if fix_cov is None else fix_cov[i])
-        return out_pos, out_cov
-    ekf = RssiEKF(anchors, **params)
-    d = np.asarray(d, dtype=float)
-    sigma = np.asarray(sigma, dtype=float)
-    for i in range(m):
-        out_pos[i], out_cov[i] = ekf.update(float(times[i]), d[i], sigma[i])
     return out_pos, out_cov

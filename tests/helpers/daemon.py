@@ -10,9 +10,10 @@ import threading
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import zenoh
 
-from driverwom import bus
+from driverwom import bus, payloads
 
 from .paths import FLOOR8
 from .zenoh_peers import driverwom_cmd, endpoint, wait_for
@@ -81,7 +82,7 @@ class Subscriber:
         )
 
     def _on_position(self, sample: zenoh.Sample) -> None:
-        message = bus.decode_position(sample.payload.to_bytes())
+        message = msgspec.to_builtins(payloads.decode_position(sample.payload.to_bytes()))
         with self._lock:
             self.positions.append(message)
 
@@ -107,7 +108,7 @@ class Subscriber:
     def status(self) -> dict[str, Any]:
         reply = self.query(bus.status_key(ROBOT))[0]
         assert reply.encoding == zenoh.Encoding.APPLICATION_JSON
-        return bus.decode_status(reply.payload.to_bytes())
+        return msgspec.to_builtins(payloads.decode_status(reply.payload.to_bytes()))
 
     def close(self) -> None:
         self.session.close()
