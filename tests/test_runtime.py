@@ -15,7 +15,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from driverwom.bus import BusError, PayloadError
+from driverwom.bus import BusError
+from driverwom.payloads import PayloadError
 from driverwom.errors import (
     ConfigError,
     DriverWomError,
