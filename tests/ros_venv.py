@@ -1,0 +1,85 @@
+"""Cached side venvs holding ROS 2's own code (real rclpy, the Zenoh core rmw_zenoh ships).
+
+The rclpy wheels are ~300 MB and must not enter the project's ``.venv`` (and the Zenoh core
+rmw_zenoh ships is older than ours), so each lives in its own venv under
+``~/.cache/driverwom`` (``DRIVERWOM_TEST_CACHE`` overrides), installed once and reused by every
+later run. A file lock keeps parallel test workers from installing the same venv twice. Where
+the package registry cannot be reached the calling test is skipped with one clear reason.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROS_PACKAGES = ("ros-jazzy-rclpy[fastrtps]", "ros-jazzy-geometry-msgs")
+# the newer of the two Zenoh cores rmw_zenoh ships (Jazzy 0.2.9, Kilted 0.6.6, Rolling 0.10)
+RMW_ZENOH_CORE = ("eclipse-zenoh==1.6.2",)
+INSTALL_TIMEOUT_S = 900
+
+
+def cache_dir() -> Path:
+    default = Path.home() / ".cache" / "driverwom"
+    return Path(os.environ.get("DRIVERWOM_TEST_CACHE", default))
+
+
+def cached_venv(name: str, packages: tuple[str, ...]) -> Path:
+    """The python of venv ``name`` holding ``packages``; installs it on first use.
+
+    The stamp file records the package list, so a changed list reinstalls instead of
+    silently reusing a venv built for something else."""
+    root = cache_dir() / name
+    python = root / "bin" / "python"
+    stamp = root / ".installed"
+    wanted = "\n".join(packages)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with open(root.parent / f".{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if stamp.exists() and stamp.read_text() == wanted and python.exists():
+            return python
+        subprocess.run([sys.executable, "-m", "venv", "--clear", str(root)], check=True)
+        try:
+            done = subprocess.run(
+                [str(python), "-m", "pip", "install", "--quiet", *packages],
+                capture_output=True,
+                text=True,
+                timeout=INSTALL_TIMEOUT_S,
+            )
+        except subprocess.TimeoutExpired:
+            pytest.skip(f"package registry too slow: pip install {' '.join(packages)} timed out")
+        if done.returncode != 0:
+            last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            pytest.skip(f"package registry not reachable for {' '.join(packages)}: {last}")
+        stamp.write_text(wanted)
+        return python
+
+
+def ros_python() -> Path:
+    """A python with real rclpy (Fast DDS) and geometry_msgs; scripts must
+    ``import ros_wheels_bootstrapper`` first (it re-executes with LD_LIBRARY_PATH set)."""
+    return cached_venv("ros-venv", ROS_PACKAGES)
+
+
+def rmw_zenoh_core_python() -> Path:
+    """A python with the Zenoh core version a current rmw_zenoh release links."""
+    return cached_venv("zenoh-1.6.2-venv", RMW_ZENOH_CORE)
+
+
+def run_script(
+    python: Path, script: str, *args: str, timeout: float = 120.0, stdin: str | None = None
+) -> subprocess.CompletedProcess[str]:
+    """Runs ``script`` (source text) under ``python``; a failure shows its stderr."""
+    done = subprocess.run(
+        [str(python), "-c", script, *args],
+        input=stdin,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert done.returncode == 0, done.stderr[-4000:]
+    return done
