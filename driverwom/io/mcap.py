@@ -1,0 +1,205 @@
+"""MCAP recordings: scans and positions in one file Foxglove, ``ros2 bag`` and ``mcap`` read.
+
+Two channels, following rosbag2's MCAP storage conventions (profile ``ros2``, ROS channels
+with ``ros2msg`` schema + ``cdr`` messages and the ``offered_qos_profiles`` / ``topic_type_hash``
+channel metadata rosbag2 writes):
+
+- ``/<robot>/driverwom/scan``: each scan as the JSON v1 scan object of the network channel
+  (``io/udp.py``), with its JSON schema, so any MCAP tool shows the readings;
+- ``/<robot>/driverwom/pose``: each position as ``geometry_msgs/msg/PoseWithCovarianceStamped``,
+  byte for byte what the ROS 2 routes publish.
+
+``log_time`` is when the recorder got the message, ``publish_time`` the scan time. Chunks are
+closed and flushed to the OS every ``flush_s`` seconds (and whenever the library's size limit
+fills one), so a killed recorder loses at most the chunk in progress: every complete chunk
+before it is readable (``McapScanReader`` stops cleanly at the cut).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO
+
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader
+from mcap.writer import CompressionType, Writer
+
+from ..config import SiteConfig
+from ..errors import DriverWomError, RecordingError
+from ..ros2 import cdr
+from ..ros2.message import EstimateLike, pose_message
+from ..ros2.names import Ros2Options
+from ..scan import Scan
+from .base import Listener
+from .udp import DatagramError, decode_datagram, encode_scan
+
+MAGIC = b"\x89MCAP0\r\n"
+SCAN_SCHEMA_NAME = "driverwom.Scan"
+DEFAULT_FLUSH_S = 1.0
+
+# The JSON v1 scan object of io/udp.py, as a JSON schema for Foxglove's panels.
+SCAN_SCHEMA = {
+    "title": SCAN_SCHEMA_NAME,
+    "description": "One WLAN scan: the configured access points heard at one instant",
+    "type": "object",
+    "properties": {
+        "v": {"type": "integer", "const": 1, "description": "format version"},
+        "type": {"type": "string", "const": "scan"},
+        "seq": {"type": "integer", "description": "scan counter from 0"},
+        "t": {"type": "number", "description": "scan time, Unix seconds"},
+        "aps": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "mac": {"type": "string"},
+                    "name": {"type": "string"},
+                    "rssi": {"type": "number", "description": "dBm"},
+                    "freq": {"type": "integer", "description": "Hz, 0 if unknown"},
+                    "ssid": {"type": "string"},
+                    "age": {"type": "number", "description": "age of the reading, s"},
+                },
+                "required": ["mac", "rssi", "freq", "age"],
+            },
+        },
+    },
+    "required": ["v", "type", "seq", "t", "aps"],
+}
+
+_INFINITE = "    sec: 9223372036\n    nsec: 854775807\n"
+
+
+def offered_qos_profiles(depth: int) -> str:
+    """rosbag2's YAML for the publisher's QoS: RELIABLE, VOLATILE, KEEP_LAST(depth)."""
+    return (
+        f"- history: 1\n  depth: {depth}\n  reliability: 1\n  durability: 2\n"
+        f"  deadline:\n{_INFINITE}  lifespan:\n{_INFINITE}  liveliness: 1\n"
+        f"  liveliness_lease_duration:\n{_INFINITE}  avoid_ros_namespace_conventions: false\n"
+    )
+
+
+def scan_topic(options: Ros2Options) -> str:
+    return f"{options.namespace}/driverwom/scan"
+
+
+class McapRecorder(Listener):
+    """``on_scan`` per scan (a ``Listener``, so the classic scanner can record too),
+    ``on_estimate`` per engine output; ``close()`` writes the summary."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        config: SiteConfig,
+        options: Ros2Options,
+        flush_s: float = DEFAULT_FLUSH_S,
+    ) -> None:
+        self.path = str(path)
+        self.config = config
+        self.options = options
+        self.flush_s = flush_s
+        try:
+            self._file: IO[bytes] = open(path, "wb")  # noqa: SIM115 (closed in close())
+        except OSError as err:
+            raise DriverWomError(f"{path}: cannot write MCAP: {err.strerror}") from None
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="ros2", library="driverwom")
+        scan_schema = self._writer.register_schema(
+            SCAN_SCHEMA_NAME, "jsonschema", json.dumps(SCAN_SCHEMA).encode()
+        )
+        self._scans = self._writer.register_channel(scan_topic(options), "json", scan_schema)
+        pose_schema = self._writer.register_schema(
+            cdr.ROS_TYPE, "ros2msg", cdr.MSG_DEFINITION.encode()
+        )
+        self._poses = self._writer.register_channel(
+            options.topic,
+            "cdr",
+            pose_schema,
+            {
+                "offered_qos_profiles": offered_qos_profiles(options.depth),
+                "topic_type_hash": cdr.TYPE_HASH,
+            },
+        )
+        self._scan_seq = 0
+        self._pose_seq = 0
+        self._last_flush = time.monotonic()
+        self._closed = False
+
+    def on_scan(self, scan: Scan) -> None:
+        if self._closed:
+            return
+        data = encode_scan(self.config, scan, self._scan_seq)
+        self._add(self._scans, data, scan.timestamp, self._scan_seq)
+        self._scan_seq += 1
+
+    def on_estimate(self, est: EstimateLike) -> bool:
+        """Record ``est``'s message; False when it holds no position (nothing recorded)."""
+        msg = pose_message(est, self.options.frame_id, self.options.unmeasured_variance)
+        if msg is None or self._closed:
+            return False
+        self._pose_seq += 1
+        self._add(self._poses, cdr.encode(msg), est.timestamp, self._pose_seq)
+        return True
+
+    def _add(self, channel: int, data: bytes, t: float, seq: int) -> None:
+        self._writer.add_message(
+            channel, log_time=time.time_ns(), data=data, publish_time=round(t * 1e9), sequence=seq
+        )
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_s:
+            self._writer.flush()  # closes the chunk and hands it to the OS
+            self._last_flush = now
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()
+        self._file.close()
+
+
+class McapScanReader:
+    """The scans of an MCAP recording, in file order, for ``-w replay:FILE.mcap``.
+
+    Reads the file as a stream (no summary needed), so a recording whose writer was killed
+    gives every scan of its complete chunks; ``truncated`` is then True, as with the CSV and
+    XML readers."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = str(path)
+        self.truncated = False
+        try:
+            with open(path, "rb") as f:
+                head = f.read(len(MAGIC))
+        except OSError as err:
+            raise RecordingError(f"{path}: {err.strerror}") from None
+        if head != MAGIC:
+            raise RecordingError(f"{path}: not an MCAP file")
+
+    def __iter__(self) -> Iterator[Scan]:
+        self.truncated = False
+        with open(self.path, "rb") as f:
+            reader = NonSeekingReader(f, validate_crcs=True)
+            messages = reader.iter_messages(log_time_order=False)
+            n = 0
+            while True:
+                try:
+                    schema, _channel, message = next(messages)
+                except StopIteration:
+                    return
+                except (McapError, EOFError, ValueError, OSError):
+                    self.truncated = True  # killed mid-chunk: what came before is complete
+                    return
+                if schema is None or schema.name != SCAN_SCHEMA_NAME:
+                    continue
+                n += 1
+                try:
+                    yield decode_datagram(message.data)
+                except DatagramError as err:
+                    raise RecordingError(f"{self.path}: scan message {n}: {err}") from None
+
+
+def read_mcap_scans(path: str | Path) -> Iterator[Scan]:
+    return iter(McapScanReader(path))
