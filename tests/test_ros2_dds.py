@@ -1,0 +1,107 @@
+"""A real rclpy subscriber (Fast DDS, ROS 2's default middleware) in another process receives
+every position our cyclonedds publisher writes, fed by a real Engine on the simulated radio.
+Both run inside ``unshare -n`` (a network namespace with only loopback), so DDS discovery
+cannot reach any other host whatever its configuration.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ros_venv import ros_python
+
+FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
+DOMAIN = 17
+SCANS = 40
+
+RCLPY_SUBSCRIBER = r"""
+import ros_wheels_bootstrapper  # noqa: F401  (must come first)
+import json, sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
+from geometry_msgs.msg import PoseWithCovarianceStamped
+out, until = open(sys.argv[1], "w"), time.monotonic() + float(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node("listener")
+def on_msg(m):
+    now = time.time_ns()
+    p, o = m.pose.pose.position, m.pose.pose.orientation
+    out.write(json.dumps([now, m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id,
+                          [p.x, p.y, p.z], [o.x, o.y, o.z, o.w], list(m.pose.covariance)]) + "\n")
+    out.flush()
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+node.create_subscription(PoseWithCovarianceStamped, "/robot1/driverwom/pose", on_msg, qos)
+while time.monotonic() < until and rclpy.ok():
+    rclpy.spin_once(node, timeout_sec=0.1)
+"""
+
+DDS_PUBLISHER = r"""
+import json, sys, threading, time
+from driverwom.config import load_config
+from driverwom.positioning.engine import Engine
+from driverwom.radios import open_radio
+from driverwom.ros2.dds import DdsPublisher
+from driverwom.ros2.message import pose_message
+from driverwom.ros2.names import Ros2Options
+site = load_config(sys.argv[1])
+publisher = DdsPublisher(Ros2Options.for_robot("robot1", domain=int(sys.argv[2])))
+deadline = time.monotonic() + 60
+while publisher.matched == 0 and time.monotonic() < deadline:
+    time.sleep(0.05)
+time.sleep(0.5)  # the reader's side of the match settles
+engine, sent = Engine(site), []
+with open_radio("sim:hallway,seed=3", site, period=0.05) as radio:
+    for n, scan in enumerate(radio.scans(threading.Event())):
+        est = engine.update(scan)
+        engine_ns = time.time_ns()
+        if publisher.publish(est):
+            m = pose_message(est)
+            sent.append([engine_ns, m.sec, m.nanosec, m.frame_id, list(m.position),
+                         list(m.orientation), list(m.covariance)])
+        if n + 1 == int(sys.argv[3]):
+            break
+time.sleep(1.0)  # reliable delivery of the last samples
+publisher.close()
+print(json.dumps({"sent": sent}))
+"""
+
+
+def test_rclpy_fast_dds_subscriber_receives_every_position(tmp_path: Path) -> None:
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("needs root and unshare for a private network namespace")
+    rclpy_python = ros_python()
+    received = tmp_path / "received.jsonl"
+    sub = tmp_path / "sub.py"
+    pub = tmp_path / "pub.py"
+    sub.write_text(RCLPY_SUBSCRIBER)
+    pub.write_text(DDS_PUBLISHER)
+    script = (
+        "ip link set lo up || exit 90\n"
+        f"ROS_DOMAIN_ID={DOMAIN} {rclpy_python} {sub} {received} 40 &\n"
+        f"{sys.executable} {pub} {FLOOR8} {DOMAIN} {SCANS}\n"
+        "status=$?\nkill $! 2>/dev/null\nwait\nexit $status\n"
+    )
+    done = subprocess.run(
+        ["unshare", "-n", "sh", "-c", script], capture_output=True, text=True, timeout=180
+    )
+    if done.returncode == 90:
+        pytest.skip("cannot bring up loopback in a new network namespace")
+    assert done.returncode == 0, done.stderr[-3000:]
+    sent = json.loads(done.stdout.strip().splitlines()[-1])["sent"]
+    got = [json.loads(line) for line in received.read_text().splitlines()]
+    assert len(sent) >= SCANS // 2
+    assert [g[1:] for g in got] == [s[1:] for s in sent]
+    assert all(g[3] == "map" for g in got)
+    latency_ms = np.array([g[0] - s[0] for g, s in zip(got, sent, strict=True)]) / 1e6
+    print(
+        f"\nEngine -> rclpy (Fast DDS) subscriber latency over {len(sent)} positions: "
+        f"p50 {np.percentile(latency_ms, 50):.2f} ms, p99 {np.percentile(latency_ms, 99):.2f} ms"
+    )
