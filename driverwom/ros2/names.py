@@ -121,3 +121,16 @@ class Ros2Options:
             unmeasured_variance,
             depth,
         )
+
+
+def option_defaults(robot: str) -> dict[str, object]:
+    """The ROS 2 options' defaults for a CLI (``--ros2-domain`` ...) and the unit's
+    environment file, so help texts show what will be used."""
+    opts = Ros2Options.for_robot(robot)
+    return {
+        "ros2_domain": opts.domain,
+        "ros2_topic": opts.topic,
+        "ros2_frame_id": opts.frame_id,
+        "ros2_depth": opts.depth,
+        "ros2_unmeasured_variance": opts.unmeasured_variance,
+    }
