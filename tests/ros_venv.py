@@ -21,6 +21,7 @@ ROS_PACKAGES = ("ros-jazzy-rclpy[fastrtps]", "ros-jazzy-geometry-msgs")
 # the newer of the two Zenoh cores rmw_zenoh ships (Jazzy 0.2.9, Kilted 0.6.6, Rolling 0.10)
 RMW_ZENOH_CORE = ("eclipse-zenoh==1.6.2",)
 INSTALL_TIMEOUT_S = 900
+_failed: dict[str, str] = {}  # venv name -> why it could not be installed, once per run
 
 
 def cache_dir() -> Path:
@@ -37,6 +38,8 @@ def cached_venv(name: str, packages: tuple[str, ...]) -> Path:
     python = root / "bin" / "python"
     stamp = root / ".installed"
     wanted = "\n".join(packages)
+    if name in _failed:
+        pytest.skip(_failed[name])
     root.parent.mkdir(parents=True, exist_ok=True)
     with open(root.parent / f".{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -51,10 +54,12 @@ def cached_venv(name: str, packages: tuple[str, ...]) -> Path:
                 timeout=INSTALL_TIMEOUT_S,
             )
         except subprocess.TimeoutExpired:
-            pytest.skip(f"package registry too slow: pip install {' '.join(packages)} timed out")
+            _failed[name] = f"package registry too slow: pip install {' '.join(packages)} timed out"
+            pytest.skip(_failed[name])
         if done.returncode != 0:
             last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-            pytest.skip(f"package registry not reachable for {' '.join(packages)}: {last}")
+            _failed[name] = f"package registry not reachable for {' '.join(packages)}: {last}"
+            pytest.skip(_failed[name])
         stamp.write_text(wanted)
         return python
 
