@@ -1,7 +1,8 @@
 """A real rclpy subscriber (Fast DDS, ROS 2's default middleware) in another process receives
 every position our cyclonedds publisher writes, fed by a real Engine on the simulated radio.
-Both run inside ``unshare -n`` (a network namespace with only loopback), so DDS discovery
-cannot reach any other host whatever its configuration.
+The subscriber starts after the publisher, as a ROS node would on a robot. Both run inside
+``unshare -n`` (a network namespace with only loopback), so DDS discovery cannot reach any
+other host whatever its configuration.
 """
 
 from __future__ import annotations
@@ -53,9 +54,10 @@ from driverwom.ros2.message import pose_message
 from driverwom.ros2.names import Ros2Options
 site = load_config(sys.argv[1])
 publisher = DdsPublisher(Ros2Options.for_robot("robot1", domain=int(sys.argv[2])))
-deadline = time.monotonic() + 60
-while publisher.matched == 0 and time.monotonic() < deadline:
+start = time.monotonic()
+while publisher.matched == 0 and time.monotonic() < start + 60:
     time.sleep(0.05)
+match_s = time.monotonic() - start
 time.sleep(0.5)  # the reader's side of the match settles
 engine, sent = Engine(site), []
 with open_radio("sim:hallway,seed=3", site, period=0.05) as radio:
@@ -70,7 +72,7 @@ with open_radio("sim:hallway,seed=3", site, period=0.05) as radio:
             break
 time.sleep(1.0)  # reliable delivery of the last samples
 publisher.close()
-print(json.dumps({"sent": sent}))
+print(json.dumps({"sent": sent, "match_s": match_s}))
 """
 
 
@@ -85,7 +87,8 @@ def test_rclpy_fast_dds_subscriber_receives_every_position(tmp_path: Path) -> No
     pub.write_text(DDS_PUBLISHER)
     script = (
         "ip link set lo up || exit 90\n"
-        f"ROS_DOMAIN_ID={DOMAIN} {rclpy_python} {sub} {received} 40 &\n"
+        # the ROS node starts after the publisher, as it will on a robot
+        f"(sleep 3; ROS_DOMAIN_ID={DOMAIN} exec {rclpy_python} {sub} {received} 120) &\n"
         f"{sys.executable} {pub} {FLOOR8} {DOMAIN} {SCANS}\n"
         "status=$?\nkill $! 2>/dev/null\nwait\nexit $status\n"
     )
@@ -95,7 +98,10 @@ def test_rclpy_fast_dds_subscriber_receives_every_position(tmp_path: Path) -> No
     if done.returncode == 90:
         pytest.skip("cannot bring up loopback in a new network namespace")
     assert done.returncode == 0, done.stderr[-3000:]
-    sent = json.loads(done.stdout.strip().splitlines()[-1])["sent"]
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    sent = report["sent"]
+    # started 3 s late, the subscriber is found within a few announce periods, not Cyclone's 30 s
+    assert report["match_s"] < 15
     got = [json.loads(line) for line in received.read_text().splitlines()]
     assert len(sent) >= SCANS // 2
     assert [g[1:] for g in got] == [s[1:] for s in sent]

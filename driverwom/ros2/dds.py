@@ -31,6 +31,9 @@ LOOPBACK = "127.0.0.1"
 # Discovery probes this many participant indices per peer (the DDS port of each): enough for
 # the ROS nodes of one host.
 MAX_PARTICIPANTS = 32
+# Without multicast a ROS node started after us is found only when we announce ourselves again
+# (Cyclone's default is every 30 s), so announce every second.
+SPDP_INTERVAL = "1s"
 
 
 @dataclass
@@ -98,6 +101,7 @@ def loopback_config(interface: str = LOOPBACK, peers: Sequence[str] = (LOOPBACK,
         "<AllowMulticast>false</AllowMulticast></General><Discovery>"
         "<ParticipantIndex>auto</ParticipantIndex>"
         f"<MaxAutoParticipantIndex>{MAX_PARTICIPANTS}</MaxAutoParticipantIndex>"
+        f"<SPDPInterval>{SPDP_INTERVAL}</SPDPInterval>"
         f"<Peers>{peer_xml}</Peers></Discovery></Domain></CycloneDDS>"
     )
 
