@@ -16,7 +16,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from driverwom.bus import BusError
-from driverwom.payloads import PayloadError
 from driverwom.errors import (
     ConfigError,
     DriverWomError,
@@ -25,6 +24,7 @@ from driverwom.errors import (
     RecordingError,
 )
 from driverwom.jiwy.hardware.base import HardwareError
+from driverwom.payloads import PayloadError
 from driverwom.runtime import configure_logging, exit_status, stop_on_signals
 
 ERRORS = [DriverWomError, ConfigError, RadioError, RecordingError, BusError, PayloadError]
