@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import zenoh
-from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
+from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom.ros2 import cdr
 from driverwom.ros2.initialpose import InitialPoseOnce, initialpose_options

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+from helpers.zenoh_peers import endpoint, free_port, wait_for
 from ros_venv import rmw_zenoh_core_python
-from zenoh_helpers import endpoint, free_port, wait_for
 
 from driverwom.config import load_config
 from driverwom.positioning.engine import Engine
