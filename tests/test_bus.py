@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 import zenoh
-from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
+from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus, payloads
 from driverwom.errors import ConfigError

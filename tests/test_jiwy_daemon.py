@@ -17,9 +17,9 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 from hypothesis import given
 from hypothesis import strategies as st
-from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus
 from driverwom.errors import ExitCode

@@ -20,7 +20,7 @@ import threading
 import time
 from pathlib import Path
 
-from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
+from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus
 
