@@ -18,7 +18,7 @@ from mcap_ros2.decoder import DecoderFactory
 from driverwom.config import load_config
 from driverwom.errors import RecordingError
 from driverwom.io.mcap import SCAN_SCHEMA_NAME, McapRecorder, McapScanReader, read_mcap_scans
-from driverwom.io.udp import decode_datagram, encode_scan
+from driverwom.payloads import decode_datagram, encode_datagram
 from driverwom.positioning.engine import Engine
 from driverwom.radios import open_radio
 from driverwom.ros2 import cdr
@@ -90,7 +90,7 @@ def test_recording_reads_back_with_mcap_and_mcap_ros2(tmp_path: Path) -> None:
             got_scans.append(json.loads(message.data))
     assert got_poses == messages
     assert [s["t"] for s in got_scans] == [round(s.timestamp, 6) for s in scans]
-    expected = [decode_datagram(encode_scan(site, s, i)) for i, s in enumerate(scans)]
+    expected = [decode_datagram(encode_datagram(site, s, i)) for i, s in enumerate(scans)]
     replay = McapScanReader(path)
     assert list(replay) == expected and not replay.truncated
     assert list(read_mcap_scans(path)) == expected

@@ -5,7 +5,7 @@ with ``ros2msg`` schema + ``cdr`` messages and the ``offered_qos_profiles`` / ``
 channel metadata rosbag2 writes):
 
 - ``/<robot>/driverwom/scan``: each scan as the JSON v1 scan object of the network channel
-  (``io/udp.py``), with its JSON schema, so any MCAP tool shows the readings;
+  (``payloads.encode_datagram``), with its JSON schema, so any MCAP tool shows the readings;
 - ``/<robot>/driverwom/pose``: each position as ``geometry_msgs/msg/PoseWithCovarianceStamped``,
   byte for byte what the ROS 2 routes publish.
 
@@ -29,18 +29,18 @@ from mcap.writer import CompressionType, Writer
 
 from ..config import SiteConfig
 from ..errors import DriverWomError, RecordingError
+from ..payloads import DatagramError, decode_datagram, encode_datagram
 from ..ros2 import cdr
 from ..ros2.message import EstimateLike, pose_message
 from ..ros2.names import Ros2Options
 from ..scan import Scan
 from .base import Listener
-from .udp import DatagramError, decode_datagram, encode_scan
 
 MAGIC = b"\x89MCAP0\r\n"
 SCAN_SCHEMA_NAME = "driverwom.Scan"
 DEFAULT_FLUSH_S = 1.0
 
-# The JSON v1 scan object of io/udp.py, as a JSON schema for Foxglove's panels.
+# The JSON v1 scan datagram (payloads.Datagram), as a JSON schema for Foxglove's panels.
 SCAN_SCHEMA = {
     "title": SCAN_SCHEMA_NAME,
     "description": "One WLAN scan: the configured access points heard at one instant",
@@ -130,7 +130,7 @@ class McapRecorder(Listener):
     def on_scan(self, scan: Scan) -> None:
         if self._closed:
             return
-        data = encode_scan(self.config, scan, self._scan_seq)
+        data = encode_datagram(self.config, scan, self._scan_seq)
         self._add(self._scans, data, scan.timestamp, self._scan_seq)
         self._scan_seq += 1
 
