@@ -485,3 +485,26 @@ def test_other_interfaces_events_and_garbled_events_change_nothing(
     scans = take(radio, 3)
     assert radio.stats.completed == 0 and radio.stats.errors == 0
     assert [len(s.readings) for s in scans] == [3, 0, 0]
+
+
+def test_a_radio_opened_on_one_thread_scans_on_another(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
+    """The daemon opens its radio on the main thread and scans on its scan thread; pyroute2
+    keeps a socket per thread, so the link must keep talking through the one it bound."""
+    radio = radio_on(stocked(kernel), site)
+    result: dict[str, object] = {}
+
+    def scan() -> None:
+        try:
+            result["scans"] = take(radio, 6)
+        except Exception as exc:  # reported below, on the test's thread
+            result["error"] = exc
+
+    thread = threading.Thread(target=scan)
+    thread.start()
+    thread.join(10)
+    radio.close()
+    assert "error" not in result, result.get("error")
+    assert len(result["scans"]) == 6  # type: ignore[arg-type]
+    assert radio.stats.completed >= 3 and radio.stats.timeouts == 0

@@ -8,6 +8,11 @@ class waits with ``select`` and a deadline, routes messages by sequence number, 
 replies to the raw decoder and keeps the multicast scan events (sequence 0) for the radio.
 
 Errors arrive as pyroute2's ``NetlinkError(code)``; a missing reply as ``LinkTimeout``.
+
+pyroute2 0.9 keeps its socket per thread: the same ``NL80211`` object used from another thread
+silently opens a fresh, unbound socket there, outside the ``scan`` group, so requests still
+work but no scan event ever arrives (the daemon opens its radio on the main thread and scans on
+another). The link therefore talks through the socket bound in the thread that created it.
 """
 
 from __future__ import annotations
@@ -79,6 +84,8 @@ class Nl80211Link:
 
     def __init__(self, sock: Any, reply_timeout: float = REPLY_TIMEOUT_S) -> None:
         self.sock = sock
+        self._raw = sock.asyncore.socket  # this thread's: bound, in the scan group
+        self._epid = sock.epid
         self.family = sock.prid
         self.reply_timeout = reply_timeout
         self.events: list[ScanEvent] = []
@@ -126,14 +133,14 @@ class Nl80211Link:
 
     def wait_readable(self, timeout: float) -> bool:
         """Block until the kernel sends something (a scan event) or ``timeout`` s pass."""
-        return bool(self.events) or bool(select.select([self.sock.fileno()], [], [], timeout)[0])
+        return bool(self.events) or bool(select.select([self._raw.fileno()], [], [], timeout)[0])
 
     def poll_events(self) -> list[ScanEvent]:
         """Scan events received so far, including any waiting in the socket; clears the list."""
         for _ in range(MAX_EVENT_DATAGRAMS):
-            if not select.select([self.sock.fileno()], [], [], 0)[0]:
+            if not select.select([self._raw.fileno()], [], [], 0)[0]:
                 break
-            self._route(self.sock.recv(RECV_BUFSIZE), expect_seq=None)
+            self._route(self._raw.recv(RECV_BUFSIZE), expect_seq=None)
         events, self.events = self.events, []
         return events
 
@@ -153,16 +160,16 @@ class Nl80211Link:
         msg["header"]["type"] = self.family
         msg["header"]["flags"] = NLM_F_REQUEST | flags
         msg["header"]["sequence_number"] = seq
-        msg["header"]["pid"] = self.sock.epid
+        msg["header"]["pid"] = self._epid
         msg.encode()
-        self.sock.send(msg.data)
+        self._raw.send(msg.data)
         replies: list[tuple[bytes, list[Message]]] = []
         deadline = time.monotonic() + self.reply_timeout
         while True:
             remaining = deadline - time.monotonic()
-            if remaining <= 0 or not select.select([self.sock.fileno()], [], [], remaining)[0]:
+            if remaining <= 0 or not select.select([self._raw.fileno()], [], [], remaining)[0]:
                 raise LinkTimeout(f"nl80211 command {msg['cmd']}: no reply in time")
-            buf = self.sock.recv(RECV_BUFSIZE)
+            buf = self._raw.recv(RECV_BUFSIZE)
             mine = self._route(buf, expect_seq=seq)
             payload = [m for m in mine if m.type not in (NLMSG_ERROR, NLMSG_DONE)]
             if payload:
