@@ -17,7 +17,7 @@ from driverwom.radios.nl80211.link import CMD_NEW_SCAN_RESULTS, CMD_SCAN_ABORTED
 
 
 def durations(link: Nl80211Link, ifindex: int, freqs: list[int], count: int) -> list[float]:
-    out = []
+    out: list[float] = []
     while len(out) < count:
         started = time.monotonic()
         link.trigger_scan(ifindex, freqs)

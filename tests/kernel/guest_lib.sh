@@ -43,11 +43,12 @@ set_power() { iw dev "$1" set txpower fixed "$(($2 * 100))"; }
 
 mac_of() { tr a-z A-Z <"/sys/class/net/$1/address"; }
 
-# wait_count FILE PATTERN N SECONDS: until FILE has N lines matching PATTERN (or time is up)
+# wait_count FILE PATTERN N SECONDS: until FILE has N lines matching PATTERN (or time is up);
+# polls 4 times a second: each grep is a fork and exec, dear on the emulated CPU
 wait_count() {
-    for _ in $(seq $(($4 * 10))); do
+    for _ in $(seq $(($4 * 4))); do
         [ "$(grep -c "$2" "$1" 2>/dev/null)" -ge "$3" ] && return 0
-        sleep 0.1
+        sleep 0.25
     done
     return 1
 }

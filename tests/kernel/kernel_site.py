@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import json
 import statistics
 from collections.abc import Sequence
@@ -9,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from driverwom.io.csv import CsvReader
+from driverwom.scan import Scan
 
 CHANNEL_MHZ = {1: 2412, 6: 2437, 11: 2462}
 
@@ -31,15 +33,17 @@ def hwsim_mac(ifname: str) -> str:
     return f"02:00:00:00:{int(ifname.removeprefix('wlan')):02X}:00"
 
 
-def write_config(path: Path, aps: Sequence[Ap], with_freq: bool = True) -> Path:
-    """A site config (metres) for ``aps``; tx power 20 dBm, as hostapd's default."""
+def write_config(
+    path: Path, aps: Sequence[Ap], with_freq: bool = True, power_dbm: float = 20
+) -> Path:
+    """A site config (metres) for ``aps``; tx power 20 dBm by default, as hostapd's."""
     parts = ['<?xml version="1.0" ?>', '<AP-config units="m" environment="office">']
     for ap in aps:
         freq = f"<Freq>{CHANNEL_MHZ[ap.channel] * 1_000_000}</Freq>" if with_freq else ""
         parts.append(
             f"  <AP><ID>{hwsim_mac(ap.ifname)}</ID><Name>{ap.name}</Name>"
             f"<X>{ap.x}</X><Y>{ap.y}</Y><Z>2</Z><AntenneGain>0</AntenneGain>"
-            f"<Power>20</Power>{freq}</AP>"
+            f"<Power>{power_dbm:g}</Power>{freq}</AP>"
         )
     parts.append("</AP-config>")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -87,10 +91,7 @@ def _fractions(
 
 
 def csv_freshness(path: Path, aps: Sequence[Ap]) -> Freshness:
-    names = {hwsim_mac(ap.ifname): ap.name for ap in aps}
-    scans = list(CsvReader(path))
-    rows = [{r.mac for r in s.readings} for s in scans]
-    return _fractions(rows, names, [s.timestamp for s in scans], [])
+    return scans_freshness(list(CsvReader(path)), aps)
 
 
 def listen_lines(path: Path) -> list[dict]:
@@ -111,3 +112,25 @@ def scan_freshness(lines: list[dict], aps: Sequence[Ap], skip: int = 0) -> Fresh
     rows = [{r["mac"] for r in s["readings"]} for s in scans]
     ages = [float(r["age_s"]) for s in scans for r in s["readings"]]
     return _fractions(rows, names, [float(s["t"]) for s in scans], ages)
+
+
+def while_listening(lines: list[dict], recorded: Path) -> tuple[list[Scan], float]:
+    """The scans the daemon wrote to its CSV while the listener was subscribed (between the
+    first and the last scan it received), and the fraction of those that reached it. Start-up
+    (the listener's imports compete for the guest's CPU) is left out of both. The CSV keeps
+    6 decimals, the bus the whole float: a scan matches within 2 µs."""
+    got = sorted(float(m["data"]["t"]) for m in lines if m.get("kind") == "scan")
+    if not got:
+        return [], 0.0
+    sent = [s for s in CsvReader(recorded) if got[0] - 2e-6 <= s.timestamp <= got[-1] + 2e-6]
+    matched = 0
+    for scan in sent:
+        i = bisect.bisect_left(got, scan.timestamp - 2e-6)
+        matched += i < len(got) and abs(got[i] - scan.timestamp) <= 2e-6
+    return sent, matched / max(len(sent), 1)
+
+
+def scans_freshness(scans: Sequence[Scan], aps: Sequence[Ap]) -> Freshness:
+    names = {hwsim_mac(ap.ifname): ap.name for ap in aps}
+    rows = [{r.mac for r in s.readings} for s in scans]
+    return _fractions(rows, names, [s.timestamp for s in scans], [])

@@ -8,13 +8,23 @@ than the period). The cycle is measured here, on this kernel, before the scanner
 
 from __future__ import annotations
 
+import itertools
 import json
 from collections.abc import Iterator
 from pathlib import Path
 
 import harness
 import pytest
-from kernel_site import Ap, Freshness, csv_freshness, listen_lines, scan_freshness, write_config
+from kernel_site import (
+    Ap,
+    Freshness,
+    csv_freshness,
+    listen_lines,
+    scan_freshness,
+    scans_freshness,
+    while_listening,
+    write_config,
+)
 
 SPREAD = [Ap("wlan0", 1, 0, 0), Ap("wlan1", 6, 10, 0), Ap("wlan2", 11, 5, 8)]
 SCANNER = "wlan3"
@@ -92,41 +102,75 @@ def test_all_channels_per_trigger_beats_rotating_one(
     assert _mean(together) >= _mean(rotating)
 
 
-@pytest.mark.xfail(
-    reason="under TCG the listener receives only a fraction of the daemon's scan samples "
-    "(22 of ~550 in one run); not yet understood, see docs/kernel.md",
-    strict=False,
-)
+# The daemon's own rate is its scan thread's CPU: each row costs the radio, the engine and the
+# bus in turn. Under TCG the default grid engine alone costs a few tens of ms per scan (measured
+# and reported below), which with the rest overruns the 100 ms period on a busy host; the
+# freshness test therefore positions with the cheap linear engine, so what it measures is the
+# radio and the bus at 10 Hz. The walk runs the default engine.
+CHEAP_ENGINE = "--method linear --filter raw"
+DAEMON_SCANS = 120  # received by the listener: ~12 s of rows once both have started
+RECEIVED_SHARE = 0.98  # loopback TCP at 10 Hz of ~300-byte samples never fills zenoh's queue
+# The scan thread runs the engine and the bus after each row, and a scan that ends meanwhile
+# waits for that work before the next is triggered: with tens of ms per row under TCG against
+# a ~225 ms cycle, the daemon's channel visits are 10-20 % fewer than the CLI's.
+DAEMON_SHARE_OF_LIMIT = 0.8
+
+
 def test_daemon_publishes_fresh_scans_with_their_age(
     guest: harness.Guest, spread: list[Ap], dwell: dict[str, float], summary: list[str]
 ) -> None:
     config = write_config(guest.job / "spread" / "site.xml", spread)
     listen = guest.job / "spread" / "daemon-listen.jsonl"
+    recorded = guest.job / "spread" / "daemon.csv"
+    cost = guest.run(f"$PY {harness.HERE / 'guest_engine_cost.py'} {guest.guest_path(config)}")
+    engine_ms = json.loads(cost.check().out)
+    # outputs go to the guest's tmpfs first: a flushed write per line over 9p costs the
+    # emulated CPU more than the line itself
     guest.run(
         f"""
-$DW daemon -c {guest.guest_path(config)} -w {SCANNER} --robot kern \\
-    --listen tcp/127.0.0.1:7451 >spread/daemon.log 2>&1 &
+$DW daemon -c {guest.guest_path(config)} -w {SCANNER} --robot kern {CHEAP_ENGINE} \\
+    -C 8 -o /tmp/daemon.csv --listen tcp/127.0.0.1:7451 >/tmp/daemon.log 2>&1 &
 daemon=$!
-timeout 70 $DW listen --robot kern --json --no-alive --connect tcp/127.0.0.1:7451 \\
-    >{guest.guest_path(listen)} 2>spread/listen.err &
-wait_count {guest.guest_path(listen)} '"kind":"scan"' 60 45
+timeout 170 $DW listen --robot kern --json --no-alive --connect tcp/127.0.0.1:7451 \\
+    >/tmp/listen.jsonl 2>/tmp/listen.err &
+listener=$!
+wait_count /tmp/listen.jsonl '"kind":"scan"' {DAEMON_SCANS} 150
 kill -TERM $daemon; wait $daemon; echo "daemon exit $?"
+sleep 1; kill -TERM $listener; wait $listener
+cp /tmp/daemon.csv {guest.guest_path(recorded)}; cp /tmp/listen.jsonl {guest.guest_path(listen)}
+cp /tmp/daemon.log /tmp/listen.err spread/
 """,
-        timeout=150,
+        timeout=200,
     ).check()
     lines = listen_lines(listen)
     fresh = scan_freshness(lines, spread, skip=10)
-    summary.append(fresh.line("channels 1/6/11, daemon at 10 Hz"))
-    assert fresh.rows >= 40, (guest.job / "spread" / "daemon.log").read_text()[-500:]
-    # the grid engine per scan plus a listener share two emulated (TCG) CPUs here, so the
-    # daemon's rate is the guest's CPU, not the radio's: held to a floor, reported in full
-    assert fresh.rate_hz >= 5.0
+    sent, got = while_listening(lines, recorded)
+    published = scans_freshness(sent, spread)
+    summary.append(fresh.line(f"channels 1/6/11, daemon ({CHEAP_ENGINE}) over Zenoh"))
+    summary.append(
+        f"daemon: {published.rows} rows at {published.rate_hz:.1f} Hz written while the listener "
+        f"listened, {got:.1%} of them received; default grid engine per scan in "
+        f"this guest: median {engine_ms['median_ms']:.0f} ms, p90 {engine_ms['p90_ms']:.0f} ms"
+    )
+    log = (guest.job / "spread" / "daemon.log").read_text()
+    assert fresh.rows >= DAEMON_SCANS - 10, log[-500:]
+    # 10 Hz less the periods the pacer skips when a row's work overran it: on an idle host
+    # 9.4-9.8 Hz, on this 2-core host shared with other jobs down to 8.4 Hz, with single gaps
+    # up to 0.7 s when the host stalls the guest; a row waiting out one of the radio's 1 s
+    # timeouts (a lost reply, a blocked put) would be a gap of a second or more
+    assert 8.0 <= published.rate_hz <= 11.0, "the daemon's rows must leave at ~10 Hz"
+    assert 8.0 <= fresh.rate_hz <= 11.0, "... and reach the listener so"
+    stamps = [scan.timestamp for scan in sent]
+    assert max(b - a for a, b in itertools.pairwise(stamps)) < 1.0
+    assert got >= RECEIVED_SHARE
     assert any(m.get("kind") == "position" for m in lines)
-    best = limit(dwell["three"]) * 10.0 / max(fresh.rate_hz, 1.0)  # slower rows, more each
+    best = limit(dwell["three"] * fresh.rate_hz / 10.0)  # rows 1/rate apart, not a period
     for name, share in fresh.per_ap.items():
-        assert share >= SHARE_OF_LIMIT * min(best, 1.0), f"{name}: {share:.0%}, limit {best:.0%}"
-    # a fresh reading is younger than the scan cycle that delivered it, plus a period
+        assert share >= DAEMON_SHARE_OF_LIMIT * best, f"{name}: {share:.0%}, limit {best:.0%}"
+    # a reading is new since the previous row, so it was taken during the scan cycle that
+    # ended since then: it is at most one cycle old, plus the period it waited for its row
     assert fresh.age_p90_s is not None and fresh.age_p90_s <= dwell["three"] + PERIOD_S
+    assert "0 errors" in log
 
 
 def test_an_access_points_own_interface_is_one_line_and_exit_3(
