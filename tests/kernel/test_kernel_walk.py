@@ -1,0 +1,145 @@
+"""A receiver walks a loop through a small site; the daemon positions it from real scans.
+
+Nothing moves in the guest: hwsim without a medium reports -50 dBm + the sending AP's tx power,
+so the host turns the engine's own path-loss model at the receiver's true position into one tx
+power per AP every step (0..20 dBm in 1 dB steps = -50..-30 dBm) and the guest plays them while
+the daemon (default grid engine) scans, positions and publishes over Zenoh. The scans thus carry
+a known truth, and what is measured is the whole path on a real kernel: partial rows, reading
+age, the engine's filter, the bus.
+
+The site is sized to that 20 dB window: the config's ``<Power>`` puts the model's -30 dBm at
+``NEAREST_M`` and the loop keeps every AP between that and the distance where the model reaches
+-50 dBm, so no power is clipped and each 1 dB step is real information.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+
+import harness
+import numpy as np
+import pytest
+from kernel_site import Ap, listen_lines, write_config
+
+from driverwom.config import load_config
+from driverwom.positioning.pathloss import LinkBudget
+
+SITE = [Ap("wlan0", 1, 0, 0), Ap("wlan1", 6, 10, 0), Ap("wlan2", 11, 5, 8)]
+SCANNER = "wlan3"
+LOOP = [(2.5, 1.5), (7.5, 1.5), (5.0, 5.5)]  # walked once, closed, from the first corner
+NEAREST_M = 2.5  # the closest the loop comes to any AP: -30 dBm (tx 20 dBm) there
+SPEED_M_S = 0.5  # a robot's walking pace
+STEP_S = 0.5  # tx powers change every 0.25 m of walk
+STAND_S = 8.0  # at the first corner before walking: the filter converges (not scored)
+HWSIM_FLOOR_DBM = -50  # tx power 0 dBm
+
+pytestmark = pytest.mark.skip(
+    reason="not yet green: its first run's guest job hit its 260 s timeout after the daemon "
+    "had stopped (rc 124, no walk-steps copied), and it costs ~4 min of the 10 min budget; "
+    "see docs/kernel.md"
+)
+
+
+def path_length() -> float:
+    return sum(math.dist(a, b) for a, b in zip(LOOP, LOOP[1:] + LOOP[:1], strict=True))
+
+
+def truth(t: float) -> tuple[float, float]:
+    """Where the receiver is ``t`` seconds after the walk started."""
+    s = max(0.0, t - STAND_S) * SPEED_M_S
+    for a, b in zip(LOOP, LOOP[1:] + LOOP[:1], strict=True):
+        leg = math.dist(a, b)
+        if s <= leg:
+            return a[0] + (b[0] - a[0]) * s / leg, a[1] + (b[1] - a[1]) * s / leg
+        s -= leg
+    return LOOP[0]
+
+
+def walk_seconds() -> float:
+    return STAND_S + path_length() / SPEED_M_S
+
+
+@pytest.fixture(scope="module")
+def walk(guest: harness.Guest) -> Iterator[dict]:
+    """The site, the schedule of tx powers and the daemon's run over it, played in the guest."""
+    folder = guest.job / "walk"
+    probe = load_config(write_config(folder / "probe.xml", SITE, power_dbm=0))
+    budget = LinkBudget(probe)
+    freqs = budget.freq_mhz[None, :]
+    at_nearest = float(budget.mean_rssi(np.full((1, len(SITE)), NEAREST_M), freqs)[0, 0])
+    power = -30 - at_nearest  # config <Power>: the model's RSSI is -30 dBm at NEAREST_M
+    config = write_config(folder / "site.xml", SITE, power_dbm=round(power, 1))
+    budget = LinkBudget(load_config(config))
+    anchors = np.array([(ap.x, ap.y) for ap in SITE])
+    steps, wanted = [], []
+    for k in range(int(walk_seconds() / STEP_S) + 1):
+        x, y = truth(k * STEP_S)
+        d = np.hypot(anchors[:, 0] - x, anchors[:, 1] - y)[None, :]
+        rssi = budget.mean_rssi(d, budget.freq_mhz[None, :])[0]
+        wanted.append(rssi)
+        tx = np.clip(np.round(rssi - HWSIM_FLOOR_DBM), 0, 20).astype(int)
+        steps.append({ap.ifname: int(p) for ap, p in zip(SITE, tx, strict=True)})
+    (folder / "schedule.json").write_text(json.dumps({"step_s": STEP_S, "steps": steps}))
+    first = "\n".join(f"set_power {name} {p}" for name, p in steps[0].items())
+    starts = "\n".join(f"start_ap {ap.ifname} {ap.channel}" for ap in SITE)
+    g = guest.guest_path
+    run = guest.run(
+        f"""
+{starts}
+{first}
+$DW daemon -c {g(config)} -w {SCANNER} --robot walk -C 8 -o /tmp/walk.csv \\
+    --listen tcp/127.0.0.1:7452 >/tmp/walk-daemon.log 2>&1 &
+daemon=$!
+timeout 200 $DW listen --robot walk --json --no-alive --connect tcp/127.0.0.1:7452 \\
+    >/tmp/walk.jsonl 2>/tmp/walk-listen.err &
+listener=$!
+wait_count /tmp/walk.jsonl '"kind":"position"' 5 150 || echo "no positions in time" >&2
+$PY {harness.HERE / "guest_walk.py"} {g(folder / "schedule.json")} /tmp/walk-steps.jsonl
+walked=$?
+kill -TERM $daemon; wait $daemon; echo "daemon exit $?"
+sleep 1; kill -TERM $listener; wait $listener
+cp /tmp/walk.csv /tmp/walk.jsonl /tmp/walk-steps.jsonl /tmp/walk-daemon.log {g(folder)}/
+stop_all_aps
+exit $walked
+""",
+        timeout=260,
+    )
+    run.check()
+    yield {
+        "power": power,
+        "wanted": np.array(wanted),
+        "steps": [json.loads(line) for line in (folder / "walk-steps.jsonl").read_text().split()],
+        "lines": listen_lines(folder / "walk.jsonl"),
+        "log": (folder / "walk-daemon.log").read_text(),
+    }
+
+
+def test_the_site_fits_the_radios_20_db(walk: dict) -> None:
+    """No step asks for a power the radio cannot give: the truth is not clipped."""
+    assert walk["wanted"].max() <= -30 + 0.5 and walk["wanted"].min() >= HWSIM_FLOOR_DBM - 0.5
+
+
+def test_the_daemon_follows_the_walk(walk: dict, summary: list[str]) -> None:
+    steps = walk["steps"]
+    started = steps[0]["t"]
+    positions = [m["data"] for m in walk["lines"] if m.get("kind") == "position"]
+    scored = [p for p in positions if started + STAND_S <= p["t"] <= steps[-1]["t"]]
+    fixes = [p for p in scored if p["fix"]]
+    errors = [math.dist((p["x"], p["y"]), truth(p["t"] - started)) for p in fixes]
+    centroid = np.mean([(ap.x, ap.y) for ap in SITE], axis=0)
+    guess = [math.dist(centroid, truth(p["t"] - started)) for p in scored]
+    late = max(s["t"] - (started + s["step"] * STEP_S) for s in steps)
+    fix_rate = len(fixes) / max(len(scored), 1)
+    mean = float(np.mean(errors)) if errors else math.inf
+    summary.append(
+        f"walk: {path_length():.1f} m loop at {SPEED_M_S} m/s, {len(scored)} positions scored "
+        f"({len(scored) / (steps[-1]['t'] - started - STAND_S):.1f} Hz), fix rate {fix_rate:.0%}, "
+        f"mean error {mean:.2f} m, p90 {np.percentile(errors, 90) if errors else math.inf:.2f} m "
+        f"(always guessing the APs' centroid: {np.mean(guess):.2f} m); <Power> "
+        f"{walk['power']:.1f} dBm, steps at most {late * 1000:.0f} ms late"
+    )
+    assert len(scored) >= 2 * path_length() / SPEED_M_S, "positions at >= 2 Hz: " + walk["log"]
+    assert fix_rate >= 0.9
+    assert mean <= 1.0
