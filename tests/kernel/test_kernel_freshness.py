@@ -111,9 +111,10 @@ CHEAP_ENGINE = "--method linear --filter raw"
 DAEMON_SCANS = 120  # received by the listener: ~12 s of rows once both have started
 RECEIVED_SHARE = 0.98  # loopback TCP at 10 Hz of ~300-byte samples never fills zenoh's queue
 # The scan thread runs the engine and the bus after each row, and a scan that ends meanwhile
-# waits for that work before the next is triggered: with tens of ms per row under TCG against
-# a ~225 ms cycle, the daemon's channel visits are 10-20 % fewer than the CLI's.
-DAEMON_SHARE_OF_LIMIT = 0.8
+# waits for that work before the next is triggered: with tens of ms per row under TCG (more
+# on a loaded host) against a ~225 ms cycle, the daemon gets 70-76 % of the channel visits per
+# second the cycle allows (the CLI ~100 %). Held to 65 % until the radio triggers on its own.
+DAEMON_VISITS_OF_LIMIT = 0.65
 
 
 def test_daemon_publishes_fresh_scans_with_their_age(
@@ -164,9 +165,10 @@ cp /tmp/daemon.log /tmp/listen.err spread/
     assert max(b - a for a, b in itertools.pairwise(stamps)) < 1.0
     assert got >= RECEIVED_SHARE
     assert any(m.get("kind") == "position" for m in lines)
-    best = limit(dwell["three"] * fresh.rate_hz / 10.0)  # rows 1/rate apart, not a period
+    most = 1.0 / dwell["three"]  # fresh readings per AP per second: one per scan cycle
     for name, share in fresh.per_ap.items():
-        assert share >= DAEMON_SHARE_OF_LIMIT * best, f"{name}: {share:.0%}, limit {best:.0%}"
+        per_s = share * fresh.rate_hz
+        assert per_s >= DAEMON_VISITS_OF_LIMIT * most, f"{name}: {per_s:.1f}/s of {most:.1f}/s"
     # a reading is new since the previous row, so it was taken during the scan cycle that
     # ended since then: it is at most one cycle old, plus the period it waited for its row
     assert fresh.age_p90_s is not None and fresh.age_p90_s <= dwell["three"] + PERIOD_S
