@@ -200,7 +200,10 @@ def test_sigterm_stops_cleanly_and_systemd_hears_ready_watchdog_stopping(tmp_pat
     while "STOPPING=1" not in messages[-1]:
         messages.append(sock.recv(4096).decode())
     sock.close()
-    assert messages[0].startswith("READY=1")
+    # STATUS= lines are informational and may come first (the service thread can report a stalled
+    # loop under load before the main thread says READY); nothing else may precede READY=1.
+    lifecycle = [m for m in messages if not m.startswith("STATUS=")]
+    assert lifecycle[0].startswith("READY=1"), messages
     assert s["watchdogs_sent"] >= 3 and s["loop"]["ticks"] > 0
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +109,24 @@ def test_live_scans_are_the_offline_simulation_at_the_served_deadlines(floor8):
     assert matched == len(live) == 120
     if radio.missed == 0:
         assert [s.readings for s in live] == [s.readings for s in offline]
+
+
+def test_scans_after_a_stall_are_still_the_offline_simulation(floor8):
+    """A consumer that stalls makes the radio skip deadlines; the scans it serves afterwards
+    (their ages included) must still be the ``simulate`` scans of their own deadlines."""
+    radio = SimRadio(floor8, "walk,seed=6", period=PERIOD)
+    stop = threading.Event()
+    live = []
+    for scan in radio.scans(stop):
+        live.append(scan)
+        if len(live) == 10:
+            time.sleep(8 * PERIOD)  # a stall of 8 deadlines
+        if len(live) == 40:
+            stop.set()
+    assert radio.missed >= 5
+    offline = simulate(floor8, "walk,seed=6", n_scans=40 + radio.missed, period=PERIOD).scans
+    expected = iter(s.readings for s in offline)
+    assert sum(any(s.readings == e for e in expected) for s in live) == 40
 
 
 def test_walk_truth_follows_the_deadlines(floor8, tmp_path):

@@ -72,6 +72,7 @@ class SimRadio(Radio):
             skipped, counted = pacer.missed - counted, pacer.missed
             self.missed += skipped
             self._tick += 1 + skipped  # skipped deadlines move the receiver on all the same
+            self.simulator.skip_scans(skipped)
             rx, rssi = self._row(self._tick)
             if self.truth is not None:
                 self.truth.write([(stamp, *rx.tolist())])

@@ -58,6 +58,15 @@ class Simulator:
         self._age_rng = np.random.default_rng(ages)
         self._freqs = [int(f) for f in self.env.freq_hz]
 
+    def _ages(self, rows: int) -> np.ndarray:
+        return self._age_rng.uniform(0, self.period / 2, (rows, len(self._freqs)))
+
+    def skip_scans(self, rows: int) -> None:
+        """Draw the ages of ``rows`` scans nobody was given (deadlines a live radio skipped), so
+        the scans served after a stall are still exactly those ``simulate`` gives."""
+        if rows > 0:
+            self._ages(rows)
+
     def run(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions (n, 3) and reported RSSI (n, m, NaN = not heard) at ``t`` seconds since
         the start; successive calls must not go back in time."""
@@ -67,7 +76,7 @@ class Simulator:
 
     def scans(self, timestamps: np.ndarray, rssi: np.ndarray) -> list[Scan]:
         """Wrap RSSI rows into ``Scan`` objects exactly like a real radio's."""
-        ages = np.round(self._age_rng.uniform(0, self.period / 2, rssi.shape), 3).tolist()
+        ages = np.round(self._ages(rssi.shape[0]), 3).tolist()
         macs, freqs, ssid = self.env.macs, self._freqs, self.spec.params.ssid
         out = []
         for stamp, row, row_ages in zip(
