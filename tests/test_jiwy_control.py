@@ -155,7 +155,9 @@ def test_trajectory_obeys_rate_and_acceleration_limits(targets, hold_ticks):
             traj.step(target, DT)
             assert abs(traj.vel) <= traj.vmax + 1e-9
             dv = abs(traj.vel - last_vel)
-            assert dv <= traj.amax * DT + 1e-9 or (traj.vel == 0.0 and dv <= 2 * traj.amax * DT + 1e-9)
+            assert dv <= traj.amax * DT + 1e-9 or (
+                traj.vel == 0.0 and dv <= 2 * traj.amax * DT + 1e-9
+            )
             assert traj.lo <= traj.pos <= traj.hi
             last_vel = traj.vel
 
