@@ -374,6 +374,59 @@ def test_rogues_cannot_pretend_to_be_a_daemon(secure: Deployment) -> None:
         assert len(tokens) == 3
 
 
+def test_a_status_query_flood_is_cut_at_the_router_and_positions_keep_flowing(
+    secure: Deployment,
+) -> None:
+    robot, limit_hz, positions = "flooded", 5.0, 40
+    key = bus.status_key(robot)
+    served = Counter[str]()
+    arrived: list[float] = []
+    with (
+        secure.client("daemon") as daemon,
+        secure.client("listen") as flooder,
+        secure.client("listen") as operator,
+        secure.client("jiwyd") as camera,
+    ):
+        camera.declare_subscriber(bus.position_key(robot), lambda s: arrived.append(time.time()))
+
+        def on_query(query: zenoh.Query) -> None:
+            served["all"] += 1
+            query.reply(key, b'{"v":1}')
+
+        daemon.declare_queryable(key, on_query)
+        assert wait_for(lambda: any(r.ok for r in operator.get(key, timeout=1.0)), 15)
+        served.clear()
+        stop_flood = threading.Event()
+        flood = Counter[str]()
+
+        def send_flood() -> None:
+            while not stop_flood.is_set():
+                flooder.get(key, lambda reply: None, timeout=0.5)  # returns at once
+                flood["sent"] += 1
+
+        thread = threading.Thread(target=send_flood)
+        started = time.monotonic()
+        thread.start()
+        answered = asked = 0
+        try:
+            for i in range(positions):
+                daemon.put(bus.position_key(robot), b"{}", encoding=bus.JSON)
+                if i % 10 == 5:
+                    asked += 1
+                    answered += sum(1 for r in operator.get(key, timeout=2.0) if r.ok)
+                time.sleep(0.05)
+        finally:
+            stop_flood.set()
+            thread.join()
+        elapsed = time.monotonic() - started
+        assert wait_for(lambda: len(arrived) >= positions, 10)
+        time.sleep(0.3)
+    assert len(arrived) == positions
+    assert answered == asked  # another client's queries are not the flooder's budget
+    assert flood["sent"] > 10 * limit_hz * elapsed, flood  # it was a flood ...
+    assert served["all"] <= limit_hz * elapsed + 1 + asked, (served, elapsed)  # ... cut
+
+
 def test_the_real_daemon_jiwyd_and_listen_work_through_the_secure_router(
     secure: Deployment, tmp_path: Path
 ) -> None:
