@@ -65,9 +65,10 @@ class Deployment:
         return bus.open_session(self.configs[role], values)
 
 
-def make_certs(directory: Path, *names: str) -> None:
+def make_certs(directory: Path, *names: str, hosts: tuple[str, ...] = ()) -> None:
+    options = [arg for host in hosts for arg in ("-H", host)]
     subprocess.run(
-        ["sh", str(MAKE_CERTS), str(directory), *names],
+        ["sh", str(MAKE_CERTS), *options, str(directory), *names],
         check=True,
         capture_output=True,
         timeout=60,
@@ -177,7 +178,7 @@ class Observer:
 
 
 def test_each_identity_gets_a_certificate_naming_it_signed_by_the_ca(tmp_path: Path) -> None:
-    make_certs(tmp_path, "driverwom-daemon", "jiwyd")
+    make_certs(tmp_path, "driverwom-daemon", "jiwyd", hosts=("robot1.lab", "10.1.2.3"))
     make_certs(tmp_path, "listen")  # a second run adds an identity under the same CA
     for name in ("router", "driverwom-daemon", "jiwyd", "listen"):
         pem = tmp_path / f"{name}.pem"
@@ -196,6 +197,22 @@ def test_each_identity_gets_a_certificate_naming_it_signed_by_the_ca(tmp_path: P
         ).stdout
         assert subject.strip().endswith(f"CN = {name}"), subject
         assert (tmp_path / f"{name}.key").stat().st_mode & 0o077 == 0  # owner only
+    san = subprocess.run(
+        [
+            "openssl",
+            "x509",
+            "-in",
+            str(tmp_path / "router.pem"),
+            "-noout",
+            "-ext",
+            "subjectAltName",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    ).stdout
+    for name in ("DNS:localhost", "IP Address:127.0.0.1", "DNS:robot1.lab", "IP Address:10.1.2.3"):
+        assert name in san, san
     bad = subprocess.run(
         ["sh", str(MAKE_CERTS), str(tmp_path), "router"], capture_output=True, text=True
     )
@@ -372,6 +389,10 @@ def test_rogues_cannot_pretend_to_be_a_daemon(secure: Deployment) -> None:
         time.sleep(0.5)
         assert alive() == {"real"} and answering() == {"real"}
         assert len(tokens) == 3
+        # a second daemon sees the first one's token: what its duplicate-robot check asks
+        with secure.client("daemon") as second:
+            replies = second.liveliness().get(bus.alive_key("real"), timeout=2.0)
+            assert [str(r.ok.key_expr) for r in replies if r.ok] == [bus.alive_key("real")]
 
 
 def test_a_status_query_flood_is_cut_at_the_router_and_positions_keep_flowing(

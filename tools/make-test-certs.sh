@@ -6,7 +6,8 @@
 # DIR/ca.pem, DIR/ca.key         the CA (created once; an existing one is reused, so more
 #                                identities can be added later with the same trust root)
 # DIR/router.pem, DIR/router.key the router's server certificate: subjectAltName covers
-#                                localhost, 127.0.0.1, ::1 and every -H host (name or address)
+#                                localhost, 127.0.0.1, ::1 and every -H host (name or address);
+#                                made when missing or when -H is given, else kept
 # DIR/NAME.pem, DIR/NAME.key     a client certificate with CN=NAME for each NAME: the subject
 #                                the router's access_control rules match (cert_common_names)
 #
@@ -58,14 +59,17 @@ sign() {
     rm -f "$dir/$1.csr" "$ext"
 }
 
+# the router's certificate: made when missing or when -H names hosts, else kept as it is
 san="DNS:localhost,IP:127.0.0.1,IP:::1"
+[ -f "$dir/router.pem" ] && [ -z "$hosts" ] && san=""
 for host in $hosts; do
     case $host in
-    *:* | *[0-9]) case $host in *[!0-9a-fA-F.:]*) san="$san,DNS:$host" ;; *) san="$san,IP:$host" ;; esac ;;
-    *) san="$san,DNS:$host" ;;
+    *:*) san="$san,IP:$host" ;;        # IPv6
+    *[!0-9.]*) san="$san,DNS:$host" ;; # a name
+    *) san="$san,IP:$host" ;;          # IPv4
     esac
 done
-sign router "subjectAltName=$san
+[ -z "$san" ] || sign router "subjectAltName=$san
 extendedKeyUsage=serverAuth"
 for name in "$@"; do
     case $name in
