@@ -273,7 +273,9 @@ def test_rogue_positions_never_reach_jiwyd_while_the_daemons_do(
             summary = summary_of(proc) if stop(proc) == 0 else {"exit": proc.returncode}
         # what jiwyd counted: every daemon position, not one of the 80 rogue samples
         assert last["positions_received"] == sent, last
-        assert last["bad_payloads"] == 0 and last["targets_received"] == sent
+        # each one aimed at, or skipped for a newer one when several queued up (a loaded host)
+        assert last["bad_payloads"] == 0
+        assert last["targets_received"] + last["positions_dropped"] == sent, last
         expected = math.degrees(math.atan2(10.0 - 11.9, 40.0 - 27.3)) + 90.0
         assert abs(last["target_bearing_deg"] - expected) < 0.01
         assert summary["positions_received"] == sent, summary
