@@ -33,7 +33,7 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 
 # Used when no --zenoh file is given: the same safe choice as etc/driverwom/zenoh.json5 (peer,
 # loopback only, no multicast), so a robot never exposes itself on the network by accident.
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+DEFAULT_LISTEN = "tcp/127.0.0.1:7449"
 SAFE_DEFAULTS: dict[str, Any] = {
     "mode": "peer",
     "listen/endpoints": [DEFAULT_LISTEN],

@@ -29,11 +29,11 @@ from typing import Any
 
 import pytest
 import zenoh
+from helpers.jiwyd import JIWYD, summary_of, write_config
+from helpers.paths import FLOOR8
+from helpers.zenoh_peers import driverwom_cmd, free_port, wait_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_daemon import FLOOR8
-from test_jiwy_daemon import JIWYD, summary_of, write_config
-from zenoh_helpers import driverwom_cmd, free_port, wait_for
 
 from driverwom import bus
 

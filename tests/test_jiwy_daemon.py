@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers.jiwyd import JIWYD, MOUNT, jiwyd, summary_of, write_config
 from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 from hypothesis import given
 from hypothesis import strategies as st
@@ -24,37 +25,6 @@ from hypothesis import strategies as st
 from driverwom import bus
 from driverwom.errors import ExitCode
 from driverwom.jiwy.setpoints import MountPose, aim
-
-MOUNT = {"x_m": 27.3, "y_m": 11.9, "height_m": 2.5, "heading_deg": -90.0}
-JIWYD = [sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()"]
-
-
-def write_config(tmp_path: Path, robot: str, **targets: object) -> Path:
-    path = tmp_path / "jiwy.json"
-    doc = {
-        "robot": robot,
-        "mount": MOUNT,
-        "targets": {"stale_after_s": 1.0, **targets},
-        "loop": {"cpu": os.cpu_count() - 1},
-    }
-    path.write_text(json.dumps(doc))
-    return path
-
-
-def jiwyd(config: Path, *args: str, env: dict | None = None) -> subprocess.Popen:
-    return subprocess.Popen(
-        [*JIWYD, "-c", str(config), *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-
-
-def summary_of(proc: subprocess.Popen, timeout: float = 60.0) -> dict:
-    out, err = proc.communicate(timeout=timeout)
-    assert proc.returncode == 0, err
-    return json.loads(out.strip().splitlines()[-1])
 
 
 def test_loop_keeps_1khz_in_a_subprocess_on_the_sim_backend(tmp_path):

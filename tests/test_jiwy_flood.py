@@ -15,17 +15,16 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
+from helpers.jiwyd import JIWYD
 from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus
 
 MOUNT = {"x_m": 27.3, "y_m": 11.9, "height_m": 2.5, "heading_deg": -90.0}
-JIWYD = [sys.executable, "-c", "from driverwom.jiwy.daemon import main; main()"]
 WATCHDOG_S = 2.0  # systemd/jiwyd.service's WatchdogSec
 STATUS_HZ = 5.0
 FLOOD_S = 3.0

@@ -21,8 +21,8 @@ from typing import Any
 
 import pytest
 import zenoh
-from test_daemon import FLOOR8
-from zenoh_helpers import driverwom_cmd, free_port, wait_for
+from helpers.paths import FLOOR8
+from helpers.zenoh_peers import driverwom_cmd, free_port, wait_for
 
 from driverwom import bus
 
@@ -30,9 +30,6 @@ REPO = Path(__file__).resolve().parents[1]
 ETC = REPO / "etc" / "driverwom"
 ROS2_CONFIG = ETC / "zenoh-ros2.json5"
 RMW_ZENOHD_PORT = 7447
-# Where the daemon's own default listener should move (bus.DEFAULT_LISTEN): off rmw_zenohd's
-# 7447 and off jiwyd's default status listener, tcp/127.0.0.1:7448.
-PROPOSED_DEFAULT_LISTEN = "tcp/127.0.0.1:7449"
 
 
 def rmw_zenohd(port: int) -> dict[str, Any]:
@@ -150,7 +147,7 @@ def test_without_gossip_the_router_does_not_broker_the_publisher() -> None:
 # the real port 7447, in a network namespace of its own
 
 
-def test_rmw_zenohd_binds_7447_next_to_a_daemon_on_the_proposed_default() -> None:
+def test_rmw_zenohd_binds_7447_next_to_a_daemon_on_its_default() -> None:
     unshare = shutil.which("unshare")
     if unshare is None or subprocess.run([unshare, "-n", "true"]).returncode != 0:
         pytest.skip("cannot create a network namespace (unshare -n) here")
@@ -162,11 +159,11 @@ def test_rmw_zenohd_binds_7447_next_to_a_daemon_on_the_proposed_default() -> Non
     )
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout.strip().splitlines()[-1])
-    # today's default 127.0.0.1:7447 keeps rmw_zenohd from binding [::]:7447 ...
+    # the old default 127.0.0.1:7447 kept rmw_zenohd from binding [::]:7447 ...
     assert "7447" in result["with_old_default"], result
-    # ... the proposed one does not, and a daemon using zenoh-ros2.json5 as shipped (port
-    # 7447, no override) is heard by a ROS-like node through the router
-    assert result["with_proposed_default"] == "bound", result
+    # ... the default (off 7447 and jiwyd's 7448) does not, and a daemon using zenoh-ros2.json5
+    # as shipped (port 7447, no override) is heard by a ROS-like node through the router
+    assert result["with_new_default"] == "bound", result
     assert result["daemons"] == [0, 0], result
     assert result["positions_from_ros2_daemon"] >= 10, result
 
@@ -189,7 +186,7 @@ def _in_namespace() -> dict[str, Any]:
             stderr=subprocess.DEVNULL,
         )
 
-    plain = daemon("plain", "--listen", PROPOSED_DEFAULT_LISTEN)
+    plain = daemon("plain")  # the shipped default listener, no override
     got: list[str] = []
     try:
         time.sleep(2)  # the plain daemon holds its port before the router tries
@@ -197,14 +194,14 @@ def _in_namespace() -> dict[str, Any]:
             bus.open_session(None, rmw_zenohd(RMW_ZENOHD_PORT)),
             bus.open_session(None, ros_node(RMW_ZENOHD_PORT)) as node,
         ):
-            result["with_proposed_default"] = "bound"
+            result["with_new_default"] = "bound"
             node.declare_subscriber(bus.position_key("ros2"), lambda s: got.append(str(s.key_expr)))
             ros2 = daemon("ros2", "--zenoh", str(ROS2_CONFIG))
             wait_for(lambda: len(got) >= 10, 60)
             ros2.terminate()
             result["daemons"] = [ros2.wait(timeout=20)]
     except bus.BusError as exc:
-        result["with_proposed_default"] = str(exc)
+        result["with_new_default"] = str(exc)
     finally:
         plain.terminate()
         result.setdefault("daemons", []).insert(0, plain.wait(timeout=20))

@@ -18,7 +18,7 @@ import threading
 
 from driverwom import bus
 from driverwom.errors import DriverWomError
-from driverwom.scanner import stop_on_signals
+from driverwom.runtime import stop_on_signals
 
 
 def main(argv: list[str]) -> int:
