@@ -215,7 +215,7 @@ def test_receiver_offset_between_recordings_is_measured(tmp_path):
 def test_scans_at_one_true_position_weigh_one_sample_per_ap():
     """Repeated scans at one spot share one shadowing realisation: each (spot, AP) pair
     weighs 1 in total, however many scans heard that AP there."""
-    from driverwom.positioning.calibrate import _samples
+    from driverwom.positioning.calibrate import samples
 
     config = load_config(DATASETS / "office-static" / "config.xml")
     n = len(config.aps)
@@ -231,7 +231,7 @@ def test_scans_at_one_true_position_weigh_one_sample_per_ap():
         truth=truth,
         static=False,
     )
-    s = _samples(config, [rec])
+    s = samples(config, [rec])
     np.testing.assert_allclose(s.weight[s.ap == 0], [0.25] * 4 + [1, 1])
     np.testing.assert_allclose(s.weight[s.ap == 1], [0.2] * 5 + [1])
     for ap in range(2, n):

@@ -4,18 +4,24 @@
 from __future__ import annotations
 
 import json
-import sys
 
 import click
 
 from ..config import load_config
 from ..errors import DriverWomError
+from ..plots.selection import DEFAULT_PLOTS_FOR, parse_plots_for
 from ..positioning import evaluate as ev
 from ..positioning import report
 from ..positioning.dataset import load_recordings
 from ..runtime import UserError
+from .progress import progress_bar
 
-LONG_SCANS = 20000  # a bar is worth showing even in a log beyond this many scans
+
+def _plots_for(ctx: click.Context, param: click.Parameter, value: str) -> list[ev.Combination]:
+    try:
+        return parse_plots_for(value)
+    except ValueError as err:
+        raise click.BadParameter(str(err), ctx, param) from None
 
 
 @click.command("evaluate")
@@ -41,7 +47,17 @@ LONG_SCANS = 20000  # a bar is worth showing even in a log beyond this many scan
     "plots_dir",
     metavar="DIR",
     type=click.Path(file_okay=False),
-    help="Write PNG figures (positions over the AP layout, error over time).",
+    help="Write summary figures, per-recording figures and an index.html to DIR.",
+)
+@click.option(
+    "--plots-for",
+    "plots_for",
+    default=DEFAULT_PLOTS_FOR,
+    show_default=True,
+    metavar="LIST",
+    callback=_plots_for,
+    help="Combinations that get one figure per recording: default, baseline, robust-baseline, "
+    "report (appendix D's four), all, none, or model/method/filter labels, comma-separated.",
 )
 @click.option(
     "--calibrate-on",
@@ -79,6 +95,7 @@ def evaluate(
     paths: tuple[str, ...],
     json_path: str | None,
     plots_dir: str | None,
+    plots_for: list[ev.Combination],
     calibrate_on: tuple[str, ...],
     cv: str,
     jobs: int | None,
@@ -92,16 +109,7 @@ def evaluate(
         training = load_recordings(config, calibrate_on) if calibrate_on else []
         wanted = ev.combinations()
         scored = len(ev.calibration_plan(recordings, training, cv))
-        from tqdm import tqdm
-
-        total_scans = sum(len(r) for r in recordings)
-        with tqdm(
-            total=scored * len(wanted),
-            unit="combination",
-            file=sys.stderr,
-            disable=not (sys.stderr.isatty() or total_scans > LONG_SCANS),
-            desc="evaluate",
-        ) as bar:
+        with progress_bar("evaluate", scored * len(wanted), "combination") as bar:
             evaluation = ev.evaluate(
                 config,
                 recordings,
@@ -139,11 +147,14 @@ def evaluate(
             raise UserError(DriverWomError(f"cannot write {json_path}: {err.strerror}")) from None
         click.echo(f"wrote {json_path}")
     if plots_dir:
-        from ..positioning.plots import write_plots
+        from ..plots.plotset import evaluation_plots
 
-        shown = list(dict.fromkeys((ev.DEFAULT, *ev.REPORT_COMBINATIONS)))
-        try:
-            written = write_plots(config, evaluation.results, shown, plots_dir)
-        except OSError as err:
-            raise UserError(DriverWomError(f"cannot write plots to {plots_dir}: {err}")) from None
-        click.echo(f"wrote {len(written)} figures to {plots_dir}")
+        plots = evaluation_plots(config, evaluation, plots_for)
+        with progress_bar("plots", len(plots.figures), "figure") as bar:
+            try:
+                index = plots.write(plots_dir, bar.update)
+            except OSError as err:
+                raise UserError(
+                    DriverWomError(f"cannot write plots to {plots_dir}: {err}")
+                ) from None
+        click.echo(f"wrote {len(plots.figures)} figures and {index}")

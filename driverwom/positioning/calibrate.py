@@ -85,7 +85,7 @@ class Calibration:
 
 
 @dataclass(frozen=True)
-class _Samples:
+class Samples:
     loss: np.ndarray  # dB
     x: np.ndarray  # 10 * log10(d / d0)
     ap: np.ndarray  # AP index
@@ -110,7 +110,7 @@ def _spots(truth: np.ndarray) -> np.ndarray:
     return spot
 
 
-def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
+def samples(config: SiteConfig, recordings: Sequence[Recording]) -> Samples:
     anchors = np.array([ap.position for ap in config.aps])
     parts = []
     for k, rec in enumerate(recordings):
@@ -132,7 +132,7 @@ def _samples(config: SiteConfig, recordings: Sequence[Recording]) -> _Samples:
         )
     if not parts or sum(len(p[0]) for p in parts) < 2:
         raise DriverWomError("calibration needs recordings in which APs were heard")
-    return _Samples(*(np.concatenate(column) for column in zip(*parts, strict=True)))
+    return Samples(*(np.concatenate(column) for column in zip(*parts, strict=True)))
 
 
 def _line(
@@ -156,7 +156,7 @@ def _line(
 def _fit(
     name: str,
     mac: str,
-    s: _Samples,
+    s: Samples,
     mask: np.ndarray,
     source: str,
     slope_prior: tuple[float, float] | None = None,
@@ -179,7 +179,7 @@ def _fit(
 
 def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibration:
     """Fit every AP of ``config`` from ``recordings`` (see the module docstring)."""
-    s = _samples(config, recordings)
+    s = samples(config, recordings)
     pooled = _fit("global", "*", s, np.ones(len(s.loss), dtype=bool), "global (all APs)")
     prior = (pooled.exponent, (pooled.sigma / EXPONENT_PRIOR_SD) ** 2)
     counts = np.bincount(s.ap, minlength=len(config.aps))
@@ -199,7 +199,7 @@ def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibratio
     )
 
 
-def _offset_spread(s: _Samples, fits: Sequence[ApFit], count: int) -> float | None:
+def _offset_spread(s: Samples, fits: Sequence[ApFit], count: int) -> float | None:
     """Standard deviation (dB) of the recordings' common RSSI offsets beyond what shadowing
     explains; None with fewer than two recordings that heard anything."""
     pl0, slope, sigma = (

@@ -1,0 +1,60 @@
+"""What every figure shares: the site's layout, how a number is written, how a figure is saved.
+
+Figures are built on ``matplotlib.figure.Figure`` directly, never through pyplot: no backend
+or display is needed (robots and CI have none), no global figure state is left behind, and the
+tests can inspect the returned figure's artists before it is written.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from ..config import SiteConfig
+
+DPI = 90
+AP_COLOR = "tab:red"
+
+
+def metres(value: float) -> str:
+    """An error for a label; a row without any position says so instead of printing nan."""
+    return f"{value:.2f} m" if math.isfinite(value) else "no position"
+
+
+def finite_mean(values: np.ndarray) -> float:
+    scored = values[np.isfinite(values)]
+    return float(scored.mean()) if len(scored) else math.nan
+
+
+def slug(text: str) -> str:
+    """A file-name part from a recording or combination name."""
+    return "".join(ch if ch.isalnum() else "-" for ch in text).strip("-")
+
+
+def draw_site(ax: Axes, config: SiteConfig, extra: np.ndarray | None = None) -> None:
+    """The APs with their names, equal axes in metres, the view framing the APs and ``extra``
+    points (the truth): estimates far off the site are clipped rather than shrinking it."""
+    aps = np.array([ap.position for ap in config.aps])[:, :2]
+    ax.plot(aps[:, 0], aps[:, 1], "s", color=AP_COLOR, ms=8, label="access points", zorder=6)
+    for ap in config.aps:
+        ax.annotate(
+            ap.name, (ap.x, ap.y), textcoords="offset points", xytext=(5, 4), fontsize=8, zorder=7
+        )
+    points = aps if extra is None or not len(extra) else np.vstack([aps, extra[:, :2]])
+    low, high = points.min(axis=0), points.max(axis=0)
+    margin = max(2.0, 0.1 * float((high - low).max()))
+    ax.set_xlim(low[0] - margin, high[0] + margin)
+    ax.set_ylim(low[1] - margin, high[1] + margin)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.25)
+
+
+def save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    return path

@@ -1,0 +1,111 @@
+"""One recording and one combination in the layout of figures D.7-D.10: (a) the estimates over
+the AP layout, (b) the error over time.
+
+What a row can fail at depends on what its filter consumes: a fix-fed filter (``raw``,
+``kalman``) and a range-fed one (``ekf-rssi``, started by a method) have a trilateration that
+fails on some scans; a filter that positions from the whole scan (the grid) has no
+trilateration at all, only scans before it has an estimate. The titles say which.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..config import SiteConfig
+from ..positioning.evaluate import Combination, RecordingResult, Track, horizontal_errors
+from ..positioning.filters import Consumes, filter_class
+from .common import draw_site, finite_mean, metres
+
+FIX_COLOR = "tab:blue"
+ESTIMATE_COLOR = "tab:orange"
+
+
+def _missing(positions: np.ndarray) -> int:
+    return int(np.sum(~np.isfinite(positions[:, 0])))
+
+
+def _map_title(track: Track, n: int) -> str:
+    c = track.combination
+    cls = filter_class(c.filter)
+    head = f'Path loss "{c.model}"'
+    if cls.consumes is Consumes.RSSI:
+        return f"{head}, {c.filter} on the whole scan (no trilateration):\n" + (
+            f"no position in {_missing(track.positions)} of {n} scans"
+        )
+    failed = f'"{c.method}" trilateration failed {_missing(track.raw_positions)} times out of {n}'
+    if track.out_of_reach:
+        failed += f" ({track.out_of_reach} out of reach)"
+    if cls.unfiltered:
+        return f"{head} with {failed}"
+    fed = "its fixes" if cls.consumes is Consumes.FIXES else "the distances"
+    return (
+        f"{head} with {failed};\n{c.filter} on {fed}: "
+        f"no position in {_missing(track.positions)} of {n} scans"
+    )
+
+
+def recording_figure(
+    config: SiteConfig, result: RecordingResult, combination: Combination
+) -> Figure:
+    """The figure of ``combination`` on ``result``'s recording (it must have been evaluated)."""
+    track = result.track(combination)
+    if track is None:
+        raise KeyError(f"{combination.label} was not evaluated on {result.recording.name}")
+    rec = result.recording
+    cls = filter_class(combination.filter)
+    has_fixes = cls.consumes is not Consumes.RSSI
+    fig = Figure(figsize=(12, 5.2), layout="constrained")
+    ax_xy, ax_err = fig.subplots(1, 2, width_ratios=(1, 1.15))
+    draw_site(ax_xy, config, rec.truth)
+    if has_fixes:
+        ax_xy.plot(
+            *track.raw_positions.T,
+            "+",
+            color=FIX_COLOR,
+            ms=5,
+            alpha=0.5,
+            label=f"{combination.method} fixes",
+        )
+    if not cls.unfiltered:
+        ax_xy.plot(
+            *track.positions.T,
+            "+",
+            color=ESTIMATE_COLOR,
+            ms=5,
+            label=f"{combination.filter} estimates",
+        )
+    if rec.static:
+        ax_xy.plot(*rec.truth[0, :2], "ks", ms=9, mfc="none", mew=2, label="real position")
+    else:
+        ax_xy.plot(rec.truth[:, 0], rec.truth[:, 1], "k-", lw=1.5, label="real path")
+    ax_xy.set_title(_map_title(track, len(rec)), fontsize=9)
+    ax_xy.legend(fontsize=7, loc="best")
+
+    t = rec.timestamps - rec.timestamps[0]
+    parts = []
+    if has_fixes:
+        raw_errors = horizontal_errors(track.raw_positions, rec.truth)
+        ax_err.plot(
+            t, raw_errors, "-", color=FIX_COLOR, lw=0.8, label=f"{combination.method} fixes"
+        )
+        parts.append(f"mean {combination.method} error {metres(finite_mean(raw_errors))}")
+    if not cls.unfiltered:
+        ax_err.plot(
+            t,
+            track.errors,
+            "-",
+            color=ESTIMATE_COLOR,
+            lw=1.3,
+            label=f"{combination.filter} estimates",
+        )
+        parts.append(f"mean {combination.filter} error {metres(finite_mean(track.errors))}")
+    ax_err.set_xlabel("time [s]")
+    ax_err.set_ylabel("horizontal error [m]")
+    ax_err.set_ylim(bottom=0)
+    title = ", ".join(parts)
+    ax_err.set_title(title[:1].upper() + title[1:], fontsize=9)
+    ax_err.legend(fontsize=7)
+    ax_err.grid(alpha=0.3)
+    fig.suptitle(f"{rec.name}: {combination.label}", fontsize=10)
+    return fig
