@@ -10,11 +10,12 @@ from ..config import load_config
 from ..errors import DriverWomError
 from ..positioning import DEFAULT_MODEL
 from ..positioning.calibrate import calibrate as fit_site
-from ..positioning.calibrate import format_fits, write_calibrated_config
-from ..positioning.dataset import load_recordings
+from ..positioning.calibrate import format_fits, samples, write_calibrated_config
+from ..positioning.dataset import expand_paths, load_recording
 from ..positioning.pathloss import LinkBudget
 from ..positioning.radiomap import learn
 from ..runtime import UserError
+from .progress import progress_bar
 
 
 @click.command("calibrate")
@@ -36,17 +37,34 @@ from ..runtime import UserError
     help="Where to write the calibrated config (a copy of -c with <PathLoss> per AP); "
     "its radio map goes beside it as FILE's stem + .radiomap.csv.",
 )
+@click.option(
+    "--plots",
+    "plots_dir",
+    metavar="DIR",
+    type=click.Path(file_okay=False),
+    help="Write path loss against true distance per AP and for the global fit, with the "
+    "fitted line and its sigma band, and an index.html, to DIR.",
+)
 @click.argument("recordings", nargs=-1, required=True, metavar="REC...")
-def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> None:
+def calibrate(
+    config_path: str, output: str, plots_dir: str | None, recordings: tuple[str, ...]
+) -> None:
     """Fit log-distance path loss per AP (pl0 at 1 m, exponent, sigma) from recordings with a
     <rec>.truth.csv beside them (folders: every such recording inside), print the fit quality
     and write a new config."""
     try:
         config = load_config(config_path)
-        loaded = load_recordings(config, recordings)
-        result = fit_site(config, loaded)
-        radio_map = Path(output).with_suffix(".radiomap.csv")
-        learnt = learn(LinkBudget(result.apply(config), DEFAULT_MODEL), loaded)
+        paths = expand_paths(recordings)
+        with progress_bar("calibrate", len(paths) + 2, "step") as bar:
+            loaded = []
+            for path in paths:
+                loaded.append(load_recording(config, path))
+                bar.update(1)
+            result = fit_site(config, loaded)
+            bar.update(1)
+            radio_map = Path(output).with_suffix(".radiomap.csv")
+            learnt = learn(LinkBudget(result.apply(config), DEFAULT_MODEL), loaded)
+            bar.update(1)
         if learnt is not None:
             learnt.save_csv(radio_map, config.macs())
         write_calibrated_config(
@@ -62,3 +80,15 @@ def calibrate(config_path: str, output: str, recordings: tuple[str, ...]) -> Non
             f"wrote {output}; no radio map: left out in turn, the recordings were "
             "positioned worse with the others' map than without it"
         )
+    if plots_dir:
+        from ..plots.plotset import calibration_plots
+
+        plots = calibration_plots(config, result, samples(config, loaded))
+        with progress_bar("plots", len(plots.figures), "figure") as bar:
+            try:
+                index = plots.write(plots_dir, bar.update)
+            except OSError as err:
+                raise UserError(
+                    DriverWomError(f"cannot write plots to {plots_dir}: {err}")
+                ) from None
+        click.echo(f"wrote {len(plots.figures)} figures and {index}")

@@ -10,6 +10,7 @@ from functools import partial
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 from ..config import SiteConfig
 from ..positioning.calibrate import D0_M, ApFit, Calibration, Samples
@@ -44,15 +45,19 @@ def _draw_fit(ax: Axes, fit: ApFit, distance: np.ndarray, loss: np.ndarray) -> N
         label=f"L = {fit.pl0:.1f} + 10·{fit.exponent:.2f}·log10(d)",
     )
     ax.set_xscale("log")
+    ticks = [t for t in (0.5, 1, 2, 3, 5, 10, 20, 30, 50, 100, 200, 500) if d[0] <= t <= d[-1]]
+    ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("true distance to the AP [m] (log scale)")
     ax.set_ylabel("path loss L = Ptx + Gtx + Grx − RSSI [dB]")
     ax.grid(alpha=0.3, which="both")
 
 
 def _title(fit: ApFit) -> str:
-    note = fit.source + (", exponent clamped" if fit.clamped else "")
+    note = "fit: " + fit.source + (", exponent clamped" if fit.clamped else "")
+    who = fit.name if fit.mac == "*" else f"{fit.name} ({fit.mac})"
     return (
-        f"{fit.name} ({fit.mac}): {fit.n} heard scans, exponent {fit.exponent:.2f}, "
+        f"{who}: {fit.n} heard scans, exponent {fit.exponent:.2f}, "
         f"pl0 {fit.pl0:.1f} dB, residual rms {fit.rms_db:.1f} dB\n{note}"
     )
 

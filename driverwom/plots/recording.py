@@ -21,8 +21,9 @@ FIX_COLOR = "tab:blue"
 ESTIMATE_COLOR = "tab:orange"
 
 
-def _missing(positions: np.ndarray) -> int:
-    return int(np.sum(~np.isfinite(positions[:, 0])))
+def _missing(positions: np.ndarray, n: int) -> str:
+    k = int(np.sum(~np.isfinite(positions[:, 0])))
+    return f"no position in {k} of {n} scans" if k else f"a position in all {n} scans"
 
 
 def _map_title(track: Track, n: int) -> str:
@@ -30,19 +31,17 @@ def _map_title(track: Track, n: int) -> str:
     cls = filter_class(c.filter)
     head = f'Path loss "{c.model}"'
     if cls.consumes is Consumes.RSSI:
-        return f"{head}, {c.filter} on the whole scan (no trilateration):\n" + (
-            f"no position in {_missing(track.positions)} of {n} scans"
+        return f"{head}, {c.filter} on the whole scan (no trilateration):\n" + _missing(
+            track.positions, n
         )
-    failed = f'"{c.method}" trilateration failed {_missing(track.raw_positions)} times out of {n}'
+    k = int(np.sum(~np.isfinite(track.raw_positions[:, 0])))
+    failed = f'"{c.method}" trilateration failed {k} times out of {n}'
     if track.out_of_reach:
         failed += f" ({track.out_of_reach} out of reach)"
     if cls.unfiltered:
-        return f"{head} with {failed}"
+        return f'{head} with "{c.method}":\n{failed.split(" ", 1)[1]}'
     fed = "its fixes" if cls.consumes is Consumes.FIXES else "the distances"
-    return (
-        f"{head} with {failed};\n{c.filter} on {fed}: "
-        f"no position in {_missing(track.positions)} of {n} scans"
-    )
+    return f"{head} with {failed};\n{c.filter} on {fed}: {_missing(track.positions, n)}"
 
 
 def recording_figure(

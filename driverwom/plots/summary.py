@@ -19,7 +19,7 @@ from .common import draw_site, metres
 
 HIGHLIGHT = {DEFAULT: ("tab:red", "-", "default"), BASELINE: ("black", "--", "baseline")}
 OTHER_COLOR = "0.65"
-ERROR_CMAP = "plasma"
+ERROR_CMAP = "turbo"
 
 
 def pooled_errors(results: Sequence[RecordingResult]) -> dict[Combination, np.ndarray]:
@@ -49,7 +49,9 @@ def cdf_figure(errors: Mapping[Combination, np.ndarray]) -> Figure:
     others = [c for c, e in scored.items() if c not in HIGHLIGHT and len(e)]
     best = min(others, key=lambda c: float(np.median(scored[c])), default=None)
     grey_labelled = False
-    for c, values in scored.items():
+    first = [c for c in (*HIGHLIGHT, best) if c is not None and c in scored]
+    for c in [*first, *(c for c in scored if c not in first)]:
+        values = scored[c]
         if not len(values):
             continue
         y = np.arange(1, len(values) + 1) / len(values)
@@ -145,7 +147,7 @@ def bars_figure(rows: Sequence[Row]) -> Figure:
     ax.set_ylim(-0.6, len(order) - 0.4)
     ax.set_xlabel("horizontal error [m] (over the scans with a position)")
     ax.set_title("Mean, median and 90th percentile per combination, best mean first", fontsize=10)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper right")
     ax.grid(axis="x", alpha=0.3)
     return fig
 
