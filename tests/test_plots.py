@@ -1,0 +1,280 @@
+"""``evaluate --plots`` and ``calibrate --plots``: the figures are written and named in the
+index, no label ever says nan, each filter's figure says what it can fail at, the CDF's data
+are the JSON's numbers, the fit figures draw the fitted line, ``--plots-for`` limits the
+per-recording figures, and the progress bar stays off the log."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import pty
+import re
+import struct
+import subprocess
+import sys
+import termios
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from matplotlib.figure import Figure
+from matplotlib.text import Text
+
+from driverwom.commands import progress
+from driverwom.commands.calibrate import calibrate as calibrate_command
+from driverwom.commands.evaluate import evaluate as evaluate_command
+from driverwom.config import load_config
+from driverwom.plots.calibration import ap_fit_figure
+from driverwom.plots.plotset import calibration_plots, evaluation_plots
+from driverwom.plots.recording import recording_figure
+from driverwom.plots.selection import parse_plots_for
+from driverwom.plots.summary import bars_figure, cdf_figure, pooled_errors
+from driverwom.positioning import evaluate as ev
+from driverwom.positioning import report
+from driverwom.positioning.calibrate import calibrate, samples
+from driverwom.positioning.dataset import load_recordings
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_calibrate import FLOOR8, ROOT, write_sim_recording
+
+# the rows a user reads first, one per kind of filter input (RSSI, ranges, fixes, none)
+WANTED = [
+    ev.BASELINE,
+    ev.DEFAULT,
+    ev.ROBUST_BASELINE,
+    ev.Combination("log-distance", "gauss-newton", "ekf-rssi"),
+    ev.Combination("log-distance", "linear", "kalman"),
+]
+
+
+@pytest.fixture(scope="module")
+def sim_dir(tmp_path_factory) -> Path:
+    """Two short simulated recordings of floor 8, so leave-one-out gives a baseline."""
+    directory = tmp_path_factory.mktemp("plots_sim")
+    write_sim_recording(directory, "point", scenario="static", n_scans=40, seed=3)
+    write_sim_recording(directory, "hall", scenario="hallway", n_scans=80, seed=3)
+    return directory
+
+
+@pytest.fixture(scope="module")
+def evaluation(sim_dir) -> ev.Evaluation:
+    config = load_config(FLOOR8)
+    return ev.evaluate(
+        config, load_recordings(config, [sim_dir]), cv="leave-one-out", wanted=WANTED
+    )
+
+
+def texts(fig: Figure) -> list[str]:
+    return [t.get_text() for t in fig.findobj(Text) if t.get_text()]
+
+
+def assert_no_nan(fig: Figure) -> None:
+    bad = [t for t in texts(fig) if re.search(r"nan", t, re.IGNORECASE)]
+    assert not bad, bad
+
+
+def test_every_figure_is_drawn_and_no_label_says_nan(evaluation):
+    plots = evaluation_plots(load_config(FLOOR8), evaluation, WANTED)
+    names = [name for name, _ in plots.figures]
+    assert names[:2] == ["summary_cdf.png", "summary_bars.png"]
+    assert sum(n.startswith("map_") for n in names) == 1  # one folder: one recording set
+    assert len(names) == 3 + 2 * len(WANTED)
+    for _, draw in plots.figures:
+        assert_no_nan(draw())
+
+
+def _no_position(result: ev.RecordingResult, combination: ev.Combination) -> ev.RecordingResult:
+    """``result`` with ``combination``'s track never positioned (every scan NaN)."""
+    tracks = []
+    for t in result.tracks:
+        if t.combination == combination:
+            nothing = np.full_like(t.positions, np.nan)
+            t = ev.Track(combination, nothing, np.full(len(nothing), np.nan), nothing.copy())
+        tracks.append(t)
+    return ev.RecordingResult(result.recording, result.calibrated_on, tracks)
+
+
+@pytest.mark.parametrize("combination", WANTED, ids=lambda c: c.label)
+def test_a_row_without_any_position_is_labelled_so_not_nan(evaluation, combination):
+    config = load_config(FLOOR8)
+    empty = _no_position(evaluation.results[0], combination)
+    fig = recording_figure(config, empty, combination)
+    assert_no_nan(fig)
+    n = len(empty.recording)
+    joined = "\n".join(texts(fig))
+    assert f"no position in {n} of {n} scans" in joined or f"failed {n} times out of {n}" in joined
+    assert "no position" in joined
+    bars = bars_figure(ev.Evaluation([empty]).aggregate())
+    assert_no_nan(bars)
+    assert "no position in any scan" in "\n".join(texts(bars))
+    assert_no_nan(cdf_figure(pooled_errors([empty])))
+
+
+def test_each_filter_says_what_it_can_fail_at(evaluation):
+    config = load_config(FLOOR8)
+    result = evaluation.results[0]
+    titles = {c: "\n".join(texts(recording_figure(config, result, c))) for c in WANTED}
+    grid = titles[ev.DEFAULT]
+    assert "trilateration" in grid and "no trilateration" in grid and "failed" not in grid
+    assert re.search(r"(no position in \d+|a position in all \d+) of|scans", grid)
+    for c in (ev.BASELINE, ev.ROBUST_BASELINE):
+        assert "trilateration failed" in titles[c] and c.filter not in titles[c].split("\n")[1]
+    for c in WANTED[3:]:
+        assert "trilateration failed" in titles[c] and f"{c.filter} on" in titles[c]
+
+
+def test_cdf_lines_are_the_json_numbers(evaluation):
+    fig = cdf_figure(pooled_errors(evaluation.results))
+    lines = {line.get_gid(): line for line in fig.axes[0].get_lines() if line.get_gid()}
+    rows = report.evaluation_json(evaluation)["aggregate"]
+    assert len(lines) == len(rows) == len(WANTED)
+    for row in rows:
+        label = f"{row['model']} / {row['method']} / {row['filter']}"
+        x = np.asarray(lines[label].get_xdata(), dtype=float)
+        y = np.asarray(lines[label].get_ydata(), dtype=float)
+        assert len(x) == row["n"] - row["failed"]
+        assert np.all(np.diff(x) >= 0) and y[-1] == pytest.approx(1.0)
+        assert float(np.mean(x)) == pytest.approx(row["mean_m"], abs=1e-4)
+        assert float(np.median(x)) == pytest.approx(row["median_m"], abs=1e-4)
+        assert float(np.percentile(x, 90)) == pytest.approx(row["p90_m"], abs=1e-4)
+
+
+def test_fit_figures_draw_the_fitted_line_and_its_band(sim_dir):
+    config = load_config(FLOOR8)
+    recordings = load_recordings(config, [sim_dir])
+    calibration = calibrate(config, recordings)
+    s = samples(config, recordings)
+    plots = calibration_plots(config, calibration, s)
+    assert [n for n, _ in plots.figures] == [
+        "fit-global.png",
+        *(f"fit-{j:02d}-{ap.name}.png" for j, ap in enumerate(config.aps)),
+    ]
+    for j, fit in enumerate(calibration.aps):
+        fig = ap_fit_figure(fit, s, j)
+        assert_no_nan(fig)
+        ax = fig.axes[0]
+        heard, line = ax.get_lines()[:2]
+        assert len(heard.get_xdata()) == int(np.sum(s.ap == j))
+        d = np.asarray(line.get_xdata(), dtype=float)
+        expected = fit.pl0 + 10 * fit.exponent * np.log10(d)
+        assert np.allclose(line.get_ydata(), expected)
+        assert ax.collections, "the sigma band"
+        assert f"{fit.sigma:.1f} dB" in "\n".join(texts(fig))
+
+
+def test_plots_for_parses_aliases_and_labels_and_names_a_bad_item():
+    assert parse_plots_for("default,baseline") == [ev.DEFAULT, ev.BASELINE]
+    assert parse_plots_for("report") == list(ev.REPORT_COMBINATIONS)
+    assert parse_plots_for("none") == []
+    assert parse_plots_for("all") == ev.combinations()
+    assert parse_plots_for(" log-distance / linear / kalman ,default,default") == [
+        ev.Combination("log-distance", "linear", "kalman"),
+        ev.DEFAULT,
+    ]
+    with pytest.raises(ValueError, match="'sideways'"):
+        parse_plots_for("default,sideways")
+
+
+def _pngs(directory: Path) -> list[str]:
+    return sorted(p.name for p in directory.glob("*.png"))
+
+
+def test_evaluate_cli_writes_summary_limited_per_recording_figures_and_index(sim_dir, tmp_path):
+    out = tmp_path / "plots"
+    result = CliRunner().invoke(
+        evaluate_command,
+        ["-c", str(FLOOR8), str(sim_dir), "--plots", str(out), "--no-recordings"],
+    )
+    assert result.exit_code == 0, result.output
+    names = _pngs(out)
+    per_recording = [n for n in names if not n.startswith(("summary_", "map_"))]
+    # by default only the default and the baseline get a figure per recording
+    assert len(per_recording) == 2 * 2, names
+    assert {"summary_cdf.png", "summary_bars.png"} <= set(names)
+    index = (out / "index.html").read_text()
+    assert set(re.findall(r'<img src="([^"]+)"', index)) == set(names)
+    assert "<table>" in index and "default" in index and "nan" not in index.lower()
+    assert f"wrote {len(names)} figures" in result.output
+    only = tmp_path / "only"
+    result = CliRunner().invoke(
+        evaluate_command,
+        [
+            "-c",
+            str(FLOOR8),
+            str(sim_dir / "point.csv"),
+            "--plots",
+            str(only),
+            "--no-recordings",
+            "--cv",
+            "none",
+            "--plots-for",
+            "none",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert [n for n in _pngs(only) if not n.startswith(("summary_", "map_"))] == []
+
+
+def test_bad_plots_for_is_one_line_and_exit_2(sim_dir, tmp_path):
+    proc = subprocess.run(
+        [
+            str(ROOT / ".venv" / "bin" / "driverwom"),
+            "evaluate",
+            "-c",
+            str(FLOOR8),
+            str(sim_dir / "point.csv"),
+            "--plots",
+            str(tmp_path),
+            "--plots-for",
+            "sideways",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "'sideways'" in proc.stderr
+
+
+def test_calibrate_cli_writes_fit_figures_and_index(sim_dir, tmp_path):
+    out = tmp_path / "fits"
+    result = CliRunner().invoke(
+        calibrate_command,
+        ["-c", str(FLOOR8), str(sim_dir), "-o", str(tmp_path / "cal.xml"), "--plots", str(out)],
+    )
+    assert result.exit_code == 0, result.output
+    names = _pngs(out)
+    assert len(names) == 1 + len(load_config(FLOOR8).aps)
+    index = (out / "index.html").read_text()
+    assert set(re.findall(r'<img src="([^"]+)"', index)) == set(names)
+    assert "global" in index
+
+
+def test_progress_bar_only_on_a_terminal_and_after_a_second(monkeypatch):
+    import io
+
+    quiet = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", quiet)
+    with progress.progress_bar("work", 2, "step") as bar:
+        bar.update(1)
+        time.sleep(1.1)
+        bar.update(1)
+    assert quiet.getvalue() == ""
+    master, slave = pty.openpty()
+    # a pty starts 0 columns wide, where tqdm would draw an empty bar
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    terminal = os.fdopen(slave, "w")
+    try:
+        monkeypatch.setattr(sys, "stderr", terminal)
+        with progress.progress_bar("work", 3, "step") as bar:
+            bar.update(1)
+            time.sleep(1.1)
+            bar.update(1)
+        terminal.flush()
+        shown = os.read(master, 4096).decode()
+    finally:
+        terminal.close()
+        os.close(master)
+    assert "work" in shown and "2/3" in shown, shown
