@@ -35,24 +35,43 @@ def slug(text: str) -> str:
     return "".join(ch if ch.isalnum() else "-" for ch in text).strip("-")
 
 
+def view(config: SiteConfig, extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The (low, high) x-y corners of a map framing the APs and ``extra`` points (the truth),
+    with a margin: estimates far off the site are clipped rather than shrinking it."""
+    aps = np.array([ap.position for ap in config.aps])[:, :2]
+    points = aps if extra is None or not len(extra) else np.vstack([aps, extra[:, :2]])
+    low, high = points.min(axis=0), points.max(axis=0)
+    margin = max(2.0, 0.1 * float((high - low).max()))
+    return low - margin, high + margin
+
+
+def map_size(config: SiteConfig, extra: np.ndarray | None, width: float) -> tuple[float, float]:
+    """A figure size whose map fills it: the height follows the site's shape."""
+    low, high = view(config, extra)
+    ratio = float((high[1] - low[1]) / (high[0] - low[0]))
+    return width, float(np.clip(width * ratio * 0.85 + 1.2, 3.5, 9.0))
+
+
 def draw_site(ax: Axes, config: SiteConfig, extra: np.ndarray | None = None) -> None:
-    """The APs with their names, equal axes in metres, the view framing the APs and ``extra``
-    points (the truth): estimates far off the site are clipped rather than shrinking it."""
+    """The APs with their names, equal axes in metres over ``view``."""
     aps = np.array([ap.position for ap in config.aps])[:, :2]
     ax.plot(aps[:, 0], aps[:, 1], "s", color=AP_COLOR, ms=8, label="access points", zorder=6)
     for ap in config.aps:
         ax.annotate(
             ap.name, (ap.x, ap.y), textcoords="offset points", xytext=(5, 4), fontsize=8, zorder=7
         )
-    points = aps if extra is None or not len(extra) else np.vstack([aps, extra[:, :2]])
-    low, high = points.min(axis=0), points.max(axis=0)
-    margin = max(2.0, 0.1 * float((high - low).max()))
-    ax.set_xlim(low[0] - margin, high[0] + margin)
-    ax.set_ylim(low[1] - margin, high[1] + margin)
+    low, high = view(config, extra)
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.grid(alpha=0.25)
+
+
+def standing(truth: np.ndarray) -> bool:
+    """A recording whose truth never moves: drawn as one point, not a path."""
+    return bool(np.all(truth == truth[0]))
 
 
 def save(fig: Figure, path: Path) -> Path:

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from ..config import SiteConfig
 from ..positioning.evaluate import Combination, RecordingResult, Track, horizontal_errors
 from ..positioning.filters import Consumes, filter_class
-from .common import draw_site, finite_mean, metres
+from .common import draw_site, finite_mean, metres, standing
 
 FIX_COLOR = "tab:blue"
 ESTIMATE_COLOR = "tab:orange"
@@ -74,7 +74,7 @@ def recording_figure(
             ms=5,
             label=f"{combination.filter} estimates",
         )
-    if rec.static:
+    if standing(rec.truth):
         ax_xy.plot(*rec.truth[0, :2], "ks", ms=9, mfc="none", mew=2, label="real position")
     else:
         ax_xy.plot(rec.truth[:, 0], rec.truth[:, 1], "k-", lw=1.5, label="real path")

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 
 from ..config import SiteConfig
 from ..positioning.evaluate import BASELINE, DEFAULT, Combination, RecordingResult, Row
-from .common import draw_site, metres
+from .common import draw_site, map_size, metres, standing
 
 HIGHLIGHT = {DEFAULT: ("tab:red", "-", "default"), BASELINE: ("black", "--", "baseline")}
 OTHER_COLOR = "0.65"
@@ -166,9 +166,10 @@ def site_map_figure(
     """Where on the site ``combination`` is bad: the true paths with its estimates coloured by
     their error, and for static points one arrow from the truth to the mean estimate,
     coloured by the point's mean error (a point without any position is an x)."""
-    fig = Figure(figsize=(10, 7), layout="constrained")
+    truth = np.vstack([r.recording.truth for r in results])
+    fig = Figure(figsize=map_size(config, truth, 10.0), layout="constrained")
     ax = fig.subplots()
-    draw_site(ax, config, np.vstack([r.recording.truth for r in results]))
+    draw_site(ax, config, truth)
     tracks = [(r.recording, r.track(combination)) for r in results]
     every = np.concatenate([t.errors for _, t in tracks if t is not None] or [np.empty(0)])
     scored = every[np.isfinite(every)]
@@ -179,7 +180,7 @@ def site_map_figure(
     for rec, track in tracks:
         if track is None:
             continue
-        if rec.static:
+        if standing(rec.truth):
             mean = np.nanmean(track.positions, axis=0) if np.isfinite(track.errors).any() else None
             if mean is None:
                 lost.append(rec.truth[0, :2])
@@ -204,8 +205,8 @@ def site_map_figure(
             c=track.errors[ok],
             cmap=ERROR_CMAP,
             norm=norm,
-            s=4,
-            alpha=0.6,
+            s=10,
+            alpha=0.7,
             linewidths=0,
             zorder=2,
         )
