@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from helpers.paths import FLOOR8, ROOT
+from helpers.plotting import WANTED, evaluate_sim_site, write_sim_site
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
@@ -36,34 +38,15 @@ from driverwom.positioning import report
 from driverwom.positioning.calibrate import calibrate, samples
 from driverwom.positioning.dataset import load_recordings
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_calibrate import FLOOR8, ROOT, write_sim_recording
-
-# the rows a user reads first, one per kind of filter input (RSSI, ranges, fixes, none)
-WANTED = [
-    ev.BASELINE,
-    ev.DEFAULT,
-    ev.ROBUST_BASELINE,
-    ev.Combination("log-distance", "gauss-newton", "ekf-rssi"),
-    ev.Combination("log-distance", "linear", "kalman"),
-]
-
 
 @pytest.fixture(scope="module")
 def sim_dir(tmp_path_factory) -> Path:
-    """Two short simulated recordings of floor 8, so leave-one-out gives a baseline."""
-    directory = tmp_path_factory.mktemp("plots_sim")
-    write_sim_recording(directory, "point", scenario="static", n_scans=40, seed=3)
-    write_sim_recording(directory, "hall", scenario="hallway", n_scans=80, seed=3)
-    return directory
+    return write_sim_site(tmp_path_factory.mktemp("plots_sim"))
 
 
 @pytest.fixture(scope="module")
 def evaluation(sim_dir) -> ev.Evaluation:
-    config = load_config(FLOOR8)
-    return ev.evaluate(
-        config, load_recordings(config, [sim_dir]), cv="leave-one-out", wanted=WANTED
-    )
+    return evaluate_sim_site(sim_dir)
 
 
 def texts(fig: Figure) -> list[str]:

@@ -7,17 +7,15 @@ import os
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from helpers.paths import FLOOR8
+from helpers.plotting import WANTED, evaluate_sim_site, write_sim_site
 
 from driverwom.config import load_config
 from driverwom.plots.plotset import evaluation_plots
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_calibrate import FLOOR8
-from test_plots import WANTED, evaluation, sim_dir  # noqa: F401  (fixtures)
+from driverwom.positioning.evaluate import Evaluation
 
 # the page itself has no script; this probe, appended to a copy, reports what loaded
 PROBE = """<script>
@@ -27,6 +25,11 @@ window.addEventListener("load", () => {
   document.body.setAttribute("data-images", loaded + "/" + images.length);
 });
 </script>"""
+
+
+@pytest.fixture(scope="module")
+def evaluation(tmp_path_factory) -> Evaluation:
+    return evaluate_sim_site(write_sim_site(tmp_path_factory.mktemp("plots_sim")))
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +73,7 @@ def run_chromium(chromium: str, profile: Path, *args: str) -> subprocess.Complet
     )
 
 
-def test_index_opens_from_the_file_system_with_every_image(chromium, evaluation, tmp_path):  # noqa: F811
+def test_index_opens_from_the_file_system_with_every_image(chromium, evaluation, tmp_path):
     plots = evaluation_plots(load_config(FLOOR8), evaluation, WANTED)
     index = plots.write(tmp_path / "plots")
     pngs = list((tmp_path / "plots").glob("*.png"))
