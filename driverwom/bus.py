@@ -18,8 +18,10 @@ Key space, one robot = one ``<robot>`` segment::
 from __future__ import annotations
 
 import json
+import os
 import re
 import socket
+import stat
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -46,7 +48,12 @@ FAST_RETRY: dict[str, Any] = {
     "period_increase_factor": 2,
 }
 
-_ROBOT_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+# One plain key segment: nothing zenoh reads as a wildcard ('*', '**', '$*'), no separator,
+# nothing reserved ('@' admin space, '#' and '?' selector syntax). The length cap keeps every
+# key, log line and status reply of a sane size whatever the environment says.
+_ROBOT_RE = re.compile(r"[A-Za-z0-9_.\-]+")
+ROBOT_MAX_LEN = 64
+ZENOH_CONFIG_MAX_BYTES = 1 << 20  # a zenoh config is a few kB; a bigger "file" is a mistake
 _RUST_LOCATION_RE = re.compile(r"\s*at /\S+\.rs:\d+\.?")
 _JSON5_LOCATION_RE = re.compile(r"-->\s*(\d+):(\d+)")
 
@@ -55,6 +62,12 @@ class BusError(DriverWomError):
     """The Zenoh session cannot be opened or used (port taken, bad endpoint, bad key)."""
 
     exit_code = ExitCode.BUS
+
+
+class RobotNameError(DriverWomError):
+    """A robot name that is not one plain key segment: a bad command-line or config value."""
+
+    exit_code = ExitCode.USAGE
 
 
 # ---------------------------------------------------------------------------------------------
@@ -81,10 +94,7 @@ def load_zenoh_config(
         _insert_all(config, SAFE_DEFAULTS, where)
     else:
         where = str(config_path)
-        try:
-            text = Path(config_path).read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(where, None, "zenoh config", f"cannot read: {exc}") from None
+        text = _read_bounded(Path(config_path), where)
         try:
             config = zenoh.Config.from_json5(text)
         except zenoh.ZError as exc:
@@ -96,6 +106,34 @@ def load_zenoh_config(
             raise ConfigError(where, line, "zenoh config", message) from None
     _insert_all(config, overrides or {}, where)
     return config
+
+
+def _read_bounded(path: Path, where: str) -> str:
+    """The file's text, refusing what is not a regular file or is over the cap: a FIFO would
+    block the start for ever and /dev/zero would eat the memory. Opened non-blocking, so even
+    a FIFO is refused at once (the check is on the descriptor, not on a name that may change)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise ConfigError(where, None, "zenoh config", "not a regular file")
+            data = b""
+            while len(data) <= ZENOH_CONFIG_MAX_BYTES:
+                chunk = os.read(fd, ZENOH_CONFIG_MAX_BYTES + 1 - len(data))
+                if not chunk:
+                    break
+                data += chunk
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        raise ConfigError(where, None, "zenoh config", f"cannot read: {exc}") from None
+    if len(data) > ZENOH_CONFIG_MAX_BYTES:
+        limit = f"{ZENOH_CONFIG_MAX_BYTES // 1024} KiB"
+        raise ConfigError(where, None, "zenoh config", f"larger than {limit}")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(where, None, "zenoh config", f"not UTF-8: {exc}") from None
 
 
 def _insert_all(config: zenoh.Config, values: Mapping[str, Any], where: str) -> None:
@@ -167,14 +205,18 @@ def declare_json_publisher(
 def default_robot_name() -> str:
     """The host name's first label, cleaned into a valid key segment."""
     host = socket.gethostname().split(".")[0]
-    return re.sub(r"[^A-Za-z0-9_\-]", "_", host) or "robot"
+    return re.sub(r"[^A-Za-z0-9_\-]", "_", host)[:ROBOT_MAX_LEN] or "robot"
 
 
 def check_robot(robot: str) -> str:
-    """A robot name must be one plain key segment (no '/', wildcards, '@', '#', '?', '$')."""
-    if robot == "*" or _ROBOT_RE.match(robot):
+    """The one check every program applies to a robot name before it builds a key with it, so
+    a name can never reach another robot's keys (a wildcard) or leave its own (a separator)."""
+    if len(robot) <= ROBOT_MAX_LEN and _ROBOT_RE.fullmatch(robot):
         return robot
-    raise BusError(f"robot name {robot!r}: use letters, digits, '_', '-', '.' only")
+    shown = robot if len(robot) <= ROBOT_MAX_LEN else robot[:ROBOT_MAX_LEN] + "..."
+    raise RobotNameError(
+        f"robot name {shown!r}: use 1 to {ROBOT_MAX_LEN} letters, digits, '_', '-', '.'"
+    )
 
 
 def robot_prefix(robot: str) -> str:
@@ -209,9 +251,23 @@ def jiwy_alive_key(robot: str) -> str:
     return f"{robot_prefix(robot)}/jiwy/alive"
 
 
-def all_keys(robot: str = "*") -> str:
-    """Everything published for ``robot`` ("*" = every robot): what ``listen`` subscribes to."""
-    return f"{robot_prefix(robot)}/**"
+# Selectors for consumers only. ``None`` means every robot; it is a separate value rather than
+# a "*" robot name, so no name that passes ``check_robot`` can ever widen a publisher's key.
+
+
+def robots_selector(robot: str | None) -> str:
+    """``driverwom/<robot>`` for one robot, ``driverwom/*`` for every robot (``None``)."""
+    return f"{ROOT}/*" if robot is None else robot_prefix(robot)
+
+
+def all_keys(robot: str | None = None) -> str:
+    """Everything published for ``robot`` (None = every robot): what ``listen`` subscribes to."""
+    return f"{robots_selector(robot)}/**"
+
+
+def status_selector(robot: str | None = None) -> str:
+    """The status queryable of ``robot``, or of every daemon (None)."""
+    return f"{robots_selector(robot)}/status"
 
 
 def robot_of(key: str) -> str | None:

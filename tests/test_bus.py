@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import json
+import os
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import pytest
 import zenoh
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus, payloads
@@ -46,7 +50,7 @@ def test_keys_follow_the_documented_space() -> None:
 
 @pytest.mark.parametrize("bad", ["", "a/b", "r*", "@r", "r#", "r?", "r$", "r 1"])
 def test_robot_names_that_would_break_the_key_space_are_refused(bad: str) -> None:
-    with pytest.raises(bus.BusError, match="robot name"):
+    with pytest.raises(bus.RobotNameError, match="robot name"):
         bus.position_key(bad)
 
 
@@ -75,6 +79,32 @@ def test_bad_zenoh_config_is_one_line_naming_the_file(tmp_path, text: str, expec
 def test_missing_zenoh_config_file_is_one_line() -> None:
     with pytest.raises(ConfigError, match="cannot read"):
         bus.load_zenoh_config("/nonexistent/zenoh.json5")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "directory", "huge", "not utf-8"])
+def test_a_zenoh_config_that_is_no_small_text_file_is_refused_at_once(tmp_path, kind) -> None:
+    path = tmp_path / "zenoh.json5"
+    if kind == "fifo":
+        os.mkfifo(path)  # nobody writes: a plain open() would block for ever
+    elif kind == "device":
+        path = Path("/dev/zero")  # endless: reading it whole would eat the memory
+    elif kind == "directory":
+        path.mkdir()
+    elif kind == "huge":
+        path.write_text("{" + " " * bus.ZENOH_CONFIG_MAX_BYTES + "}")
+    else:
+        path.write_bytes(b"{mode: '\xff'}")
+    expected = {
+        "fifo": "not a regular file",
+        "device": "not a regular file",
+        "directory": "not a regular file",
+        "huge": "larger than 1024 KiB",
+        "not utf-8": "not UTF-8",
+    }[kind]
+    with pytest.raises(ConfigError, match=expected) as caught:
+        bus.load_zenoh_config(path)
+    assert str(caught.value).startswith(f"{path}: zenoh config: ")
+    assert "\n" not in str(caught.value)
 
 
 def test_unopenable_session_is_a_bus_error() -> None:
@@ -127,3 +157,76 @@ def test_endpoint_overrides_set_only_what_was_given():
         "connect/endpoints": ["tcp/127.0.0.1:2"],
         "connect/retry": bus.FAST_RETRY,
     }
+
+
+# every character class that means something to zenoh or to a key, plus plain ones
+NAME_CHARS = st.sampled_from(list("ab09_-.") + list("*$/@#?: \n\x00é") + ["**", "$*"])
+names = st.lists(NAME_CHARS, max_size=8).map("".join) | st.text(max_size=80)
+# valid names, many of them near each other ("a", "a.", "a-"), to look for overlaps
+valid_names = st.from_regex(r"[A-Za-z0-9_.\-]{1,64}", fullmatch=True) | st.text(
+    alphabet="a.-_", min_size=1, max_size=4
+)
+KEY_BUILDERS = (
+    bus.position_key,
+    bus.scan_key,
+    bus.room_key,
+    bus.status_key,
+    bus.alive_key,
+    bus.jiwy_status_key,
+    bus.jiwy_alive_key,
+    bus.all_keys,
+    bus.status_selector,
+)
+
+
+def checked(name: str) -> bool:
+    try:
+        bus.check_robot(name)
+    except bus.RobotNameError:
+        return False
+    return True
+
+
+@settings(max_examples=400, deadline=None)
+@given(names)
+def test_the_name_check_and_every_key_builder_agree(name: str) -> None:
+    if not checked(name):
+        for build in KEY_BUILDERS:
+            with pytest.raises(bus.RobotNameError):
+                build(name)
+        return
+    for build in KEY_BUILDERS:
+        key = build(name)
+        assert str(zenoh.KeyExpr(key)) == key  # already canonical: zenoh reads it as we wrote it
+        assert bus.robot_of(key) == name
+    for build in KEY_BUILDERS[:-2]:  # a publisher's key names exactly one thing
+        key = zenoh.KeyExpr(build(name))
+        assert all(
+            key.includes(zenoh.KeyExpr(other(name))) is (other is build)
+            for other in KEY_BUILDERS[:-2]
+        )
+
+
+@settings(max_examples=200, deadline=None)
+@given(valid_names, valid_names)
+def test_a_valid_name_never_reaches_another_robots_keys(a: str, b: str) -> None:
+    assume(a != b)
+    assert checked(a) and checked(b)
+    mine = [zenoh.KeyExpr(build(a)) for build in KEY_BUILDERS]
+    theirs = [zenoh.KeyExpr(build(b)) for build in KEY_BUILDERS]
+    assert not any(m.intersects(t) for m in mine for t in theirs)
+
+
+def test_only_the_explicit_every_robot_selector_spans_robots() -> None:
+    every = zenoh.KeyExpr(bus.all_keys(None))
+    assert every.intersects(zenoh.KeyExpr(bus.position_key("r1")))
+    assert every.intersects(zenoh.KeyExpr(bus.position_key("r2")))
+    assert bus.status_selector(None) == "driverwom/*/status"
+    for wildcard in ("*", "**", "$*", "r$*", "r1/**"):
+        assert not checked(wildcard)
+
+
+@pytest.mark.parametrize("name", ["r1\n", "a" * (bus.ROBOT_MAX_LEN + 1), "r 1", "ро"])
+def test_names_a_loose_pattern_would_let_through_are_refused(name: str) -> None:
+    assert not checked(name)
+    assert checked("a" * bus.ROBOT_MAX_LEN)

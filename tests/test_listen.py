@@ -280,3 +280,19 @@ def test_status_prints_each_daemons_reply_and_fails_in_one_line_when_none_answer
     assert nobody.stderr.strip().splitlines() == [
         "driverwom: no daemon answered on driverwom/*/status within 3 s (running? reachable?)"
     ]
+
+
+@pytest.mark.parametrize("name", ["*", "**", "r$*", "r1/position", ""])
+def test_a_wildcard_robot_name_is_refused_every_robot_is_the_default(name: str) -> None:
+    for extra in ((), ("--status",)):
+        done = subprocess.run(
+            driverwom_cmd("listen", "--robot", name, "--connect", endpoint(free_port()), *extra),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert done.returncode == 2, done.stderr
+        assert done.stderr.strip().splitlines() == [
+            f"driverwom: robot name {name!r}: use 1 to {bus.ROBOT_MAX_LEN} letters, digits, "
+            "'_', '-', '.'; leave out --robot for every robot"
+        ]

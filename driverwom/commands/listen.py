@@ -141,12 +141,12 @@ class Printer:
             self.out.flush()
 
 
-def query_status(session: zenoh.Session, robot: str) -> list[dict[str, Any]]:
-    """Ask every daemon (or one robot's) for its status; retried briefly, because a get sent
-    before the session has learnt where the queryables are ends at once with no replies."""
+def query_status(session: zenoh.Session, robot: str | None) -> list[dict[str, Any]]:
+    """Ask every daemon (None) or one robot's for its status; retried briefly, because a get
+    sent before the session has learnt where the queryables are ends at once with no replies."""
     deadline = time.monotonic() + STATUS_WAIT_S
     while True:
-        replies = [r.ok for r in session.get(bus.status_key(robot), timeout=1.0) if r.ok]
+        replies = [r.ok for r in session.get(bus.status_selector(robot), timeout=1.0) if r.ok]
         if replies or time.monotonic() > deadline:
             return [
                 event(Arrival(str(r.key_expr), "sample", r.payload.to_bytes(), time.time()))
@@ -166,7 +166,9 @@ def query_status(session: zenoh.Session, robot: str) -> list[dict[str, Any]]:
     "  driverwom listen --status --robot r1 | jq .data.rate_hz\n",
 )
 @click.option(
-    "--robot", default="*", show_default=True, metavar="NAME", help="Only this robot's keys."
+    "--robot",
+    metavar="NAME",
+    help="Only this robot's keys [default: every robot's].",
 )
 @click.option(
     "--key",
@@ -208,7 +210,7 @@ def query_status(session: zenoh.Session, robot: str) -> list[dict[str, Any]]:
     help="Exit after N messages [default: until Ctrl-C / SIGTERM].",
 )
 def listen(
-    robot: str,
+    robot: str | None,
     keys: tuple[str, ...],
     zenoh_config: str | None,
     connect: tuple[str, ...],
@@ -219,6 +221,11 @@ def listen(
 ) -> None:
     """Print what driverwom daemons publish: positions, scans, room changes, who is alive;
     or, with --status, what each daemon says about itself."""
+    if robot is not None:
+        try:
+            bus.check_robot(robot)
+        except bus.RobotNameError as exc:
+            raise bus.RobotNameError(f"{exc}; leave out --robot for every robot") from None
     keys = keys or (bus.all_keys(robot),)
     overrides: dict[str, Any] = {}
     if zenoh_config is None:
@@ -251,7 +258,7 @@ def listen(
             replies = query_status(session, robot)
         if not replies:
             raise DriverWomError(
-                f"no daemon answered on {bus.status_key(robot)} within "
+                f"no daemon answered on {bus.status_selector(robot)} within "
                 f"{STATUS_WAIT_S:g} s (running? reachable?)"
             )
         for reply in replies:

@@ -26,7 +26,7 @@ import msgspec
 import zenoh
 
 from .. import bus, payloads
-from ..errors import DriverWomError
+from ..errors import ConfigError, DriverWomError
 from ..runtime import Notifier, configure_logging, run_command, stop_on_signals
 from .build import Jiwy, assemble
 from .config import load_jiwy_config
@@ -374,8 +374,13 @@ def jiwyd(
     """Drive the JIWY pan/tilt camera at 1 kHz towards the position published on Zenoh."""
     configure_logging("jiwyd", verbose=verbose)
     cfg = load_jiwy_config(config_path)
-    if robot:
+    if robot is not None:
         cfg = msgspec.structs.replace(cfg, robot=bus.check_robot(robot))
+    else:  # the file's name passes the same check as every other program's
+        try:
+            bus.check_robot(cfg.robot)
+        except bus.RobotNameError as exc:
+            raise ConfigError(config_path, None, "robot", str(exc)) from None
     if backend:
         hardware = msgspec.structs.replace(cfg.hardware, backend=backend)
         cfg = msgspec.structs.replace(cfg, hardware=hardware)
