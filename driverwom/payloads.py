@@ -143,6 +143,7 @@ class DaemonStatus(Struct, kw_only=True):
     config: dict[str, Any] | None = None
     zenoh: dict[str, Any] | None = None
     outputs: dict[str, Any] | None = None
+    queries: dict[str, Any] | None = None
     keys: dict[str, str] | None = None
 
 

@@ -7,12 +7,13 @@ Every option can also come from the environment (``DRIVERWOM_CONFIG``, ``DRIVERW
 
 from __future__ import annotations
 
+import math
 import threading
 
 import click
 
 from ..bus import default_robot_name
-from ..daemon.service import Daemon, DaemonOptions
+from ..daemon.service import DEFAULT_GIVE_UP_S, Daemon, DaemonOptions
 from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
 from ..radios.base import DEFAULT_PERIOD_S
 from ..runtime import configure_logging, stop_on_signals
@@ -22,6 +23,13 @@ CHANNEL_HELP = "Extra outputs, as the scanner's -C: 1 screen, 2 UDP, 4 XML, 8 CS
 
 def _env(name: str) -> str:
     return f"DRIVERWOM_{name}"
+
+
+def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
+    """click's FloatRange lets NaN through (every comparison with it is false)."""
+    if not math.isfinite(value):
+        raise click.BadParameter(f"{value} is not a finite number", ctx, param)
+    return value
 
 
 @click.command(
@@ -155,6 +163,24 @@ def _env(name: str) -> str:
 )
 @click.option("--comment", default="", metavar="TEXT", help="Comment for CSV/XML outputs.")
 @click.option(
+    "--take-over",
+    is_flag=True,
+    envvar=_env("TAKE_OVER"),
+    help="Start even when another daemon already publishes as this robot (it is not "
+    "stopped: stop it yourself, or both publish) [default: refuse, exit 5].",
+)
+@click.option(
+    "--give-up-after",
+    "give_up_after",
+    type=click.FloatRange(min=0.1, max=86400),
+    default=DEFAULT_GIVE_UP_S,
+    callback=_finite,
+    envvar=_env("GIVE_UP_AFTER"),
+    metavar="SECONDS",
+    help="Exit (with the input's exit code) when the radio or recording has failed for this "
+    "long without a working stretch; keep it below systemd's WatchdogSec.",
+)
+@click.option(
     "-l",
     "--loops",
     type=click.IntRange(min=1),
@@ -179,6 +205,8 @@ def daemon(
     port: int | None,
     address: str | None,
     comment: str,
+    take_over: bool,
+    give_up_after: float,
     loops: int | None,
 ) -> None:
     """Scan, estimate the position and publish it on Zenoh, until SIGTERM.
@@ -203,6 +231,8 @@ def daemon(
         port=port,
         comment=comment,
         loops=loops,
+        take_over=take_over,
+        give_up_after_s=give_up_after,
         engine={"model": model, "method": method, "filter": filter_},
     )
     stop = threading.Event()

@@ -36,22 +36,29 @@ class Health:
         self.last_published_t: float | None = None  # scan timestamp of the last of those
         self._aps_seen: dict[str, float] = {}  # mac -> last RSSI heard, dBm
         self._recent: deque[float] = deque(maxlen=RECENT_SCANS)
-        self._beat = time.monotonic()
+        self._beat: float | None = None  # monotonic time of the last scan
         self._lock = threading.Lock()
-
-    def beat(self) -> None:
-        """The scan thread is making progress (a scan arrived, or a radio retry is under way)."""
-        self._beat = time.monotonic()
+        self.input_failures = 0  # radio opens and scan streams that ended in an error
+        self.last_input_error: BaseException | None = None
 
     def seconds_since_beat(self) -> float:
-        return time.monotonic() - self._beat
+        """Since the last scan: the only progress the watchdog is told about (a retry is not)."""
+        beat = self._beat
+        return float("inf") if beat is None else time.monotonic() - beat
+
+    def input_failed(self, exc: BaseException) -> None:
+        """The radio failed to open or its scan stream ended in an error (already counted in
+        ``errors``): what decides whether the input is failing, and how the daemon exits."""
+        with self._lock:
+            self.input_failures += 1
+            self.last_input_error = exc
 
     def scan_seen(self, scan: Scan) -> None:
         with self._lock:
             for reading in scan.readings:
                 self._aps_seen[reading.mac] = reading.rssi_dbm
             self._recent.append(scan.timestamp)
-        self.beat()
+        self._beat = time.monotonic()
 
     def position_published(self, t: float) -> None:
         """Count and stamp together, so a status reply pairs a count with the scan it ends at
@@ -106,11 +113,38 @@ class Health:
         )
 
 
-def report_error(health: Health, where: str, exc: BaseException) -> None:
-    """Count an error in ``health`` and log the first few (then every 100th)."""
+def report_error(health: Health, where: str, exc: BaseException, then: str = "") -> None:
+    """Count an error in ``health`` and log the first few (then every 100th), with what the
+    daemon does next (``then``) on the same line."""
     count = health.error(where, exc)
     if count <= LOGGED_ERRORS or count % 100 == 0:
-        log.warning("error %d: %s", count, health.last_error)
+        log.warning("error %d: %s%s", count, health.last_error, f"; {then}" if then else "")
+
+
+class FailingInput:
+    """How long the input has been failing, judged once per supervisor tick.
+
+    A tick in which the input failed (a radio error, or the radio's own error counter moved)
+    starts the clock; a tick with scans and no failure stops it; a quiet tick (waiting out a
+    back-off) changes nothing. So a recording that plays a few rows before each error keeps
+    working, while a corrupt one, or a radio that refuses every trigger (its empty rows come
+    with an error each), is failing until it is given up.
+    """
+
+    def __init__(self) -> None:
+        self.since: float | None = None
+        self._scans = 0
+        self._failures = 0
+
+    def update(self, scans: int, failures: int, now: float) -> float:
+        """Seconds the input has been failing (0.0 while it works)."""
+        failed, scanned = failures > self._failures, scans > self._scans
+        self._scans, self._failures = scans, failures
+        if failed:
+            self.since = now if self.since is None else self.since
+        elif scanned:
+            self.since = None
+        return 0.0 if self.since is None else now - self.since
 
 
 class ScanSeen(Listener):

@@ -10,10 +10,18 @@ Threads and who owns what:
 * the **main thread** only supervises: it sends READY/STATUS/WATCHDOG to systemd, and on
   SIGTERM (which only sets ``stop``) it closes everything in order -- STOPPING=1, scan thread
   joined, files closed, liveliness token withdrawn, session closed -- well within a second;
-* zenoh's own threads answer the status queryable from a snapshot of ``Health``.
+* zenoh's own threads answer the status queryable from a snapshot of ``Health``, at most
+  ``QUERY_RATE`` times a second (a token bucket); the rest are dropped and counted, so a
+  query flood cannot starve the scan thread.
 
-The watchdog is fed only while the scan thread shows progress (a scan, or a retry), so a
-scan thread wedged in a driver call gets the service restarted by systemd.
+The watchdog is fed only while scans arrive and the input is not failing, so a scan thread
+wedged in a driver call gets the service restarted by systemd. An input that keeps failing
+(a corrupt recording, a radio that refuses every trigger) is retried with back-off and given
+up after ``--give-up-after`` seconds with its own exit code, so systemd's restart limit sees
+a daemon that cannot work rather than one that looks busy.
+
+Before its liveliness token is declared, the daemon asks the bus whether another daemon
+already holds it: two daemons with one robot name would interleave their positions.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from __future__ import annotations
 import logging
 import os
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +38,7 @@ import zenoh
 
 from .. import __version__, bus, payloads
 from ..config import SiteConfig, load_config
-from ..errors import DriverWomError
+from ..errors import DriverWomError, ExitCode
 from ..io.base import Listener
 from ..positioning.blas import one_blas_thread
 from ..positioning.engine import Engine
@@ -38,14 +47,36 @@ from ..radios.base import DEFAULT_PERIOD_S, Radio
 from ..runtime import Notifier
 from ..scanner import run_scan_loop
 from .estimates import EngineStage, EstimateListener, PositionFile
-from .health import Health, ScanSeen, report_error
+from .health import FailingInput, Health, ScanSeen, report_error
 from .publisher import Guarded, PositionPublisher, ScanPublisher
+from .ratelimit import TokenBucket
 
 log = logging.getLogger("driverwom.daemon")
 
 STATUS_EVERY_S = 5.0  # STATUS= line refresh
-RETRY_MIN_S, RETRY_MAX_S = 0.5, 10.0  # radio reopen back-off (below WatchdogSec, see module doc)
+TICK_S = 0.25  # supervisor tick: several per replay pass, so a working stretch is seen
+RETRY_MIN_S, RETRY_MAX_S = 0.5, 10.0  # radio reopen back-off
+# below systemd's WatchdogSec=30, so the daemon's own reason and exit code reach the journal
+# before the watchdog (not fed while failing) would kill it; see systemd/driverwom.service
+DEFAULT_GIVE_UP_S = 20.0
 JOIN_TIMEOUT_S = 0.5  # SIGTERM -> exit must stay under a second
+QUERY_RATE, QUERY_BURST = 20.0, 20.0  # status replies per second: plenty for people and tools
+CLAIM_WAIT_S = 1.0  # how long the start waits for an answer to "is this robot taken?"
+
+
+class RobotTaken(DriverWomError):
+    """Another daemon already publishes under this robot name."""
+
+    exit_code = ExitCode.BUS
+
+
+class GaveUp(DriverWomError):
+    """The input kept failing for the whole ``--give-up-after`` time; the exit code is that
+    of its last failure (a recording's 4, a radio's 3), as if it had failed at start."""
+
+    def __init__(self, message: str, cause: BaseException | None) -> None:
+        super().__init__(message)
+        self.exit_code = cause.exit_code if isinstance(cause, DriverWomError) else ExitCode.RADIO
 
 
 @dataclass(frozen=True)
@@ -67,6 +98,8 @@ class DaemonOptions:
     comment: str = ""
     engine: dict[str, str | None] = field(default_factory=dict)  # model/method/filter
     loops: int | None = None
+    take_over: bool = False  # start even though another daemon holds this robot's token
+    give_up_after_s: float = DEFAULT_GIVE_UP_S
 
     def zenoh_overrides(self) -> dict[str, Any]:
         return bus.endpoint_overrides(self.listen, self.connect)
@@ -113,6 +146,7 @@ class Daemon:
         self.zenoh_config = bus.load_zenoh_config(options.zenoh_config, options.zenoh_overrides())
         self.engine = build_engine(self.site, options)
         self.radio: Radio | None = None
+        self.queries = TokenBucket(QUERY_RATE, QUERY_BURST)
 
     # -- status ------------------------------------------------------------------------------
 
@@ -153,6 +187,7 @@ class Daemon:
                 "connect": list(o.connect),
             },
             "outputs": {"channels": o.mask, "output": o.output, "positions": o.positions},
+            "queries": self.queries.counts(),
             "keys": {
                 "position": bus.position_key(self.robot),
                 "scan": bus.scan_key(self.robot),
@@ -162,6 +197,8 @@ class Daemon:
         }
 
     def _on_query(self, query: zenoh.Query) -> None:
+        if not self.queries.admit():
+            return  # dropped: zenoh ends the query without a reply from us
         try:
             query.reply(
                 bus.status_key(self.robot),
@@ -190,11 +227,11 @@ class Daemon:
                     )
                     return  # stopped, loops done, or a replay ran out
                 except Exception as exc:
-                    report_error(self.health, "radio", exc)
                     if self.health.stats.scans > scans_before:
                         backoff = RETRY_MIN_S  # it worked for a while: retry soon
+                    report_error(self.health, "radio", exc, f"retrying in {backoff:g} s")
+                    self.health.input_failed(exc)
                     self._close_radio()
-                    self.health.beat()  # retrying is progress, not a hang
                     self.stop.wait(backoff)
                     backoff = min(backoff * 2, RETRY_MAX_S)
         finally:
@@ -212,40 +249,60 @@ class Daemon:
 
     def run(self) -> int:
         """Run until SIGTERM/SIGINT (which the caller turns into ``self.stop``) or the end of
-        a replay. Errors before READY propagate as one-line DriverWomErrors."""
-        from ..io.channels import open_writers
-
+        a replay. Errors before READY propagate as one-line DriverWomErrors; so does giving
+        up on an input that keeps failing."""
         o = self.options
-        self.radio = open_daemon_radio(o, self.site)
         try:
-            writers = (
-                open_writers(
-                    o.mask,
-                    self.site,
-                    output=o.output,
-                    address=o.address,
-                    port=o.port,
-                    comment=o.comment,
-                )
-                if o.mask
-                else []
-            )
-            guarded: list[Listener] = [Guarded(w, self.health, "writer") for w in writers]
-            files: list[EstimateListener] = []
-            try:
-                if o.positions:
-                    files.append(PositionFile(o.positions, self.robot))
-                with bus.open_session_from(self.zenoh_config, o.zenoh_config) as session:
-                    self._serve(session, guarded, files)
-            finally:
-                outputs: list[Listener | EstimateListener] = [*guarded, *files]
-                for output in outputs:
-                    output.close()  # files complete: the last row was flushed whole
+            with bus.open_session_from(self.zenoh_config, o.zenoh_config) as session:
+                self._claim_robot(session)  # before any radio or output file is touched
+                self.radio = open_daemon_radio(o, self.site)
+                self._run_outputs(session)
         finally:
             self._close_radio()
             self.notifier.close()
         log.info("stopped: %s", self.health.summary())
         return 0
+
+    def _claim_robot(self, session: zenoh.Session) -> None:
+        """Refuse (or, with ``take_over``, warn) when another daemon holds our token."""
+        key = bus.alive_key(self.robot)
+        replies = session.liveliness().get(key, timeout=CLAIM_WAIT_S)
+        if not any(reply.ok is not None for reply in replies):
+            return
+        if self.options.take_over:
+            log.warning("another daemon already publishes as %r; taking over", self.robot)
+            return
+        raise RobotTaken(
+            f"robot {self.robot!r} is taken: another daemon holds {key} (stop it, choose "
+            "another --robot, or start with --take-over)"
+        )
+
+    def _run_outputs(self, session: zenoh.Session) -> None:
+        from ..io.channels import open_writers
+
+        o = self.options
+        writers = (
+            open_writers(
+                o.mask,
+                self.site,
+                output=o.output,
+                address=o.address,
+                port=o.port,
+                comment=o.comment,
+            )
+            if o.mask
+            else []
+        )
+        guarded: list[Listener] = [Guarded(w, self.health, "writer") for w in writers]
+        files: list[EstimateListener] = []
+        try:
+            if o.positions:
+                files.append(PositionFile(o.positions, self.robot))
+            self._serve(session, guarded, files)
+        finally:
+            outputs: list[Listener | EstimateListener] = [*guarded, *files]
+            for output in outputs:
+                output.close()  # files complete: the last row was flushed whole
 
     def _serve(
         self, session: zenoh.Session, writers: list[Listener], files: list[EstimateListener]
@@ -282,19 +339,41 @@ class Daemon:
             queryable.undeclare()
 
     def _supervise(self) -> None:
+        """Watchdog, STATUS= and the give-up clock, until ``stop``; raises ``GaveUp``."""
         watchdog_s = self.notifier.watchdog_s
         interval = self.notifier.watchdog_interval
-        tick = min(interval, STATUS_EVERY_S) if interval else STATUS_EVERY_S
-        since_status = 0.0
-        radio_errors = 0
-        while not self.stop.wait(tick):
-            errors = (self.radio_stats() or {}).get("errors", 0)
-            if errors != radio_errors:  # a radio waiting out an outage retries: not a hang
-                radio_errors = errors
-                self.health.beat()
-            if watchdog_s and self.health.seconds_since_beat() < watchdog_s:
+        give_up = self.options.give_up_after_s
+        if watchdog_s and give_up >= watchdog_s:
+            log.warning(
+                "--give-up-after %g s is not below the watchdog's %g s: systemd's watchdog "
+                "will end a failing daemon first",
+                give_up,
+                watchdog_s,
+            )
+        failing = FailingInput()
+        last_ping = last_status = time.monotonic()
+        while not self.stop.wait(min(TICK_S, interval or TICK_S)):
+            now = time.monotonic()
+            failures = self.health.input_failures + (self.radio_stats() or {}).get("errors", 0)
+            failing_s = failing.update(self.health.stats.scans, failures, now)
+            if failing_s >= give_up:
+                raise self._gave_up(failing_s)
+            scanning = self.health.seconds_since_beat() < (watchdog_s or 0)
+            if interval and now - last_ping >= interval and scanning and failing.since is None:
                 self.notifier.watchdog()
-            since_status += tick
-            if since_status >= STATUS_EVERY_S:
-                since_status = 0.0
+                last_ping = now
+            if now - last_status >= STATUS_EVERY_S:
+                last_status = now
                 self.notifier.status(self.health.summary())
+
+    def _gave_up(self, failing_s: float) -> GaveUp:
+        health = self.health
+        cause = health.last_input_error
+        radio = self.radio_stats() or {}
+        last = f"{type(cause).__name__}: {cause}" if cause is not None else radio.get("last_error")
+        return GaveUp(
+            f"giving up: the input failed for {failing_s:.0f} s "
+            f"(--give-up-after {self.options.give_up_after_s:g}; "
+            f"{health.input_failures + radio.get('errors', 0)} failures, last: {last})",
+            cause,
+        )
