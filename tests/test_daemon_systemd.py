@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from driverwom.commands.daemon import daemon
+from driverwom.daemon.service import DEFAULT_GIVE_UP_S
 
 ROOT = Path(__file__).resolve().parent.parent
 UNIT = ROOT / "systemd" / "driverwom.service"
@@ -94,6 +95,12 @@ def test_unit_has_the_required_service_settings() -> None:
         assert settings.get(key) == [value], key
     watchdog_s = int(settings["WatchdogSec"][0])
     assert watchdog_s > 2 * 10  # the daemon's radio retry back-off tops out at 10 s
+    # a failing daemon gives up (and says why) before the unfed watchdog would kill it, and
+    # enough give-ups fall within the start limit's interval for systemd to stop restarting
+    assert watchdog_s > DEFAULT_GIVE_UP_S
+    burst = int(settings["StartLimitBurst"][0])
+    interval = int(settings["StartLimitIntervalSec"][0])
+    assert burst * (DEFAULT_GIVE_UP_S + 1 + int(settings["RestartSec"][0])) < interval
     assert all(
         v.startswith("DRIVERWOM_") or v.startswith("PYTHON") for v in settings["Environment"]
     )
@@ -102,7 +109,7 @@ def test_unit_has_the_required_service_settings() -> None:
 
 def test_every_variable_in_the_environment_file_is_a_daemon_option() -> None:
     known = {p.envvar for p in daemon.params if p.envvar} | {"DRIVERWOM_ARGS"}
-    named = set(re.findall(r"^#?(DRIVERWOM_[A-Z]+)=", DEFAULTS.read_text(), re.MULTILINE))
+    named = set(re.findall(r"^#?(DRIVERWOM_[A-Z_]+)=", DEFAULTS.read_text(), re.MULTILINE))
     named |= {
         v.split("=")[0]
         for v in unit_settings(UNIT.read_text())["Environment"]
