@@ -240,6 +240,8 @@ def test_sd_notify_ready_watchdog_keepalives_then_stopping(tmp_path, port) -> No
     [
         (["--zenoh", "{zenoh_bad}"], r"zenoh\.json5:2: zenoh config: expected"),
         (["--zenoh", "/nonexistent/zenoh.json5"], "cannot read"),
+        (["--zenoh", "/dev/zero"], "zenoh config: not a regular file"),
+        (["--robot", "*"], "robot name '\\*'"),
         (["--listen", "tcp/127.0.0.1:99999"], "cannot open zenoh session: invalid port"),
         (["--robot", "a/b"], "robot name"),
         (["-c", "/nonexistent.xml"], "nonexistent.xml"),
