@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 CONFIG ?= etc/driverwom/floor8.xml
 LOOPS  ?= 100
 
-.PHONY: run test test-kernel lint bench demo install clean
+.PHONY: run test test-kernel lint typecheck bench golden demo install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,9 +20,9 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(BIN)/driverwom -c $(CONFIG) -w sim -C 9 -o run.csv -l $(LOOPS)
 
-## test: lint, then the whole test suite
-test: lint
-	$(BIN)/pytest -q
+## test: what CI runs: ruff check, ruff format --check, mypy, then the suite on every CPU
+test: lint typecheck
+	$(BIN)/pytest -q -n auto
 
 ## test-kernel: the nl80211 radio against a real Debian kernel under QEMU (root; docs/kernel.md)
 test-kernel: $(STAMP)
@@ -30,6 +30,14 @@ test-kernel: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+typecheck: $(STAMP)
+	$(BIN)/mypy
+
+## golden: re-pin tests/golden/evaluate.json; only for a change meant to move the numbers
+golden: $(STAMP)
+	PYTHONPATH=tests $(BIN)/python -m helpers.golden
 
 ## bench: hot-path costs, printed as numbers and ratios
 bench: $(STAMP)
@@ -66,4 +74,4 @@ install:
 	@echo "next: systemctl daemon-reload && systemctl enable --now driverwom jiwyd"
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache demo-out
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache demo-out

@@ -11,9 +11,9 @@ from typing import Any
 
 import pytest
 import zenoh
+from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from zenoh_helpers import endpoint, free_port, listener_overrides, wait_for
 
 from driverwom import bus, payloads
 from driverwom.errors import ConfigError

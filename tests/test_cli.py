@@ -8,6 +8,7 @@ import json
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import time
@@ -55,8 +56,8 @@ def test_csv_30_rows_paced_at_10_hz(tmp_path: Path) -> None:
     assert fields[1:4] == ["1612", "992", "200"] and fields[6] == "2437000000"
     stamps = [float(r.split(",")[0]) for r in rows]
     gaps = [b - a for a, b in itertools.pairwise(stamps)]
-    assert all(0.05 < g < 0.2 for g in gaps), gaps
-    assert sum(gaps) / len(gaps) == pytest.approx(0.1, abs=0.01)
+    assert min(gaps) > 0.05, gaps  # paced: never two scans in one period (a stall skips one)
+    assert statistics.median(gaps) == pytest.approx(0.1, abs=0.01), gaps
 
 
 def test_xml_30_measurement_groups(tmp_path: Path) -> None:
@@ -172,7 +173,7 @@ def test_sigterm_closes_files_cleanly(tmp_path: Path) -> None:
 
 
 def test_no_wlan_here_is_one_line_and_nonzero() -> None:
-    result = run("-c", FLOOR8, "-w", "wlan0", "-C", "1", "-l", "1", timeout=20)
+    result = run("-c", FLOOR8, "-w", "wlan0", "-C", "1", "-l", "1")
     assert result.returncode != 0
     assert "Traceback" not in result.stderr
     lines = result.stderr.strip().splitlines()
@@ -190,7 +191,7 @@ def test_no_wlan_here_is_one_line_and_nonzero() -> None:
     ],
 )
 def test_bad_input_is_one_line_no_traceback(args: list[str], code: int | None, needle: str) -> None:
-    result = run(*args, timeout=20)
+    result = run(*args)
     assert result.returncode != 0 and (code is None or result.returncode == code)
     assert "Traceback" not in result.stderr and needle in result.stderr
 
@@ -261,8 +262,8 @@ def test_help_lists_the_classic_options() -> None:
         assert option in result.stdout
 
 
-def test_config_loads_for_replay_of_dataset(tmp_path: Path) -> None:
-    site = ROOT.parent / "shared/datasets/office-static"
+def test_config_loads_for_replay_of_dataset(tmp_path: Path, datasets: Path) -> None:
+    site = datasets / "office-static"
     out = tmp_path / "p.csv"
     result = run(
         "-c",

@@ -7,8 +7,8 @@ from __future__ import annotations
 import signal
 import subprocess
 
-from test_daemon import ROBOT, Daemon, Subscriber
-from zenoh_helpers import endpoint, free_port, wait_for
+from helpers.daemon import ROBOT, Daemon, Subscriber
+from helpers.zenoh_peers import endpoint, free_port, wait_for
 
 
 def second(tmp_path, first_port: int, *extra: str) -> Daemon:

@@ -14,12 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-from test_daemon import Daemon, Subscriber
-from zenoh_helpers import endpoint, free_port, wait_for
+from helpers.daemon import Daemon, Subscriber
+from helpers.zenoh_peers import endpoint, free_port, wait_for
 
 from driverwom import bus
 
-FLOODER = Path(__file__).with_name("status_flooder.py")
+FLOODER = Path(__file__).parent / "helpers" / "status_flooder.py"
 FLOOD_S = 3.0
 
 

@@ -12,9 +12,9 @@ import re
 import socket
 import time
 
-from test_daemon import Daemon
-from test_daemon_radio import recording
-from zenoh_helpers import free_port
+from helpers.daemon import Daemon
+from helpers.recordings import replay_recording
+from helpers.zenoh_peers import free_port
 
 from driverwom.daemon.health import FailingInput
 from driverwom.errors import ExitCode
@@ -25,7 +25,7 @@ GIVE_UP_S = 2.0
 def test_a_corrupt_recording_is_retried_then_given_up_without_feeding_the_watchdog(
     tmp_path,
 ) -> None:
-    bad = recording(tmp_path, 6, broken_at=0)
+    bad = replay_recording(tmp_path, 6, broken_at=0)
     notify_path = str(tmp_path / "notify")
     with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as systemd:
         systemd.bind(notify_path)

@@ -9,43 +9,19 @@ from __future__ import annotations
 
 import signal
 import socket
-import threading
-from pathlib import Path
+import subprocess
 
-from test_daemon import FLOOR8, Daemon, Subscriber
-from zenoh_helpers import free_port, wait_for
+from helpers.daemon import Daemon, Subscriber
+from helpers.recordings import replay_recording
+from helpers.zenoh_peers import free_port, wait_for
 
-from driverwom.config import load_config
-from driverwom.io.csv import CsvReader, CsvWriter
-from driverwom.radios import open_radio
+from driverwom.io.csv import CsvReader
 
 GOOD_ROWS = 8
 
 
-def recording(tmp_path: Path, rows: int, broken_at: int | None = None) -> Path:
-    """``rows`` simulated scans 0.1 s apart in listing B.1 CSV; row ``broken_at`` unreadable."""
-    site = load_config(FLOOR8)
-    path = tmp_path / "walk.csv"
-    with open_radio("sim", site, period=0.001) as radio:
-        scans = radio.scans(threading.Event())
-        first = next(scans)
-        writer = CsvWriter(site, path)
-        for k in range(rows):
-            scan = next(scans)
-            writer.on_scan(type(scan)(first.timestamp + 0.1 * k, scan.readings))
-        writer.close()
-    if broken_at is not None:
-        lines = path.read_text().splitlines(keepends=True)
-        data = [i for i, line in enumerate(lines) if line[:1].isdigit()]
-        row = lines[data[broken_at]].split(",")
-        row[0] = "not-a-time"
-        lines[data[broken_at]] = ",".join(row)
-        path.write_text("".join(lines))
-    return path
-
-
 def test_radio_errors_are_counted_and_retried_and_the_csv_output_stays_whole(tmp_path) -> None:
-    bad = recording(tmp_path, GOOD_ROWS + 4, broken_at=GOOD_ROWS)
+    bad = replay_recording(tmp_path, GOOD_ROWS + 4, broken_at=GOOD_ROWS)
     out = tmp_path / "out.csv"
     port = free_port()
     sub = Subscriber(port)
@@ -73,7 +49,7 @@ def test_radio_errors_are_counted_and_retried_and_the_csv_output_stays_whole(tmp
 def test_watchdog_is_fed_only_while_scans_arrive(tmp_path) -> None:
     """A replay with a 5 s hole between two scans stands in for a wedged radio: the watchdog
     keep-alives stop during the hole (so systemd would restart us) and resume after it."""
-    path = recording(tmp_path, 6)
+    path = replay_recording(tmp_path, 6)
     lines = path.read_text().splitlines(keepends=True)
     data = [i for i, line in enumerate(lines) if line[:1].isdigit()]
     for i in data[3:]:  # move the last three scans 5 s later
@@ -93,9 +69,11 @@ def test_watchdog_is_fed_only_while_scans_arrive(tmp_path) -> None:
             while not messages or not messages[-1].startswith("STOPPING=1"):
                 messages.append(systemd.recv(4096).decode())  # the replay ends by itself
         finally:
-            if daemon.proc.poll() is None:
+            try:  # STOPPING=1 comes before the exit: a SIGTERM now would race it
+                daemon.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
                 daemon.stop(signal.SIGTERM)
-        assert daemon.proc.wait(timeout=20) == 0, daemon.output()
+        assert daemon.proc.returncode == 0, daemon.output()
     kinds = [m.split("\n")[0] for m in messages]
     # pings every 0.5 s while scans come and up to 1 s (the timeout) after, then none until
     # the hole ends: about 3-5 in all, where pinging regardless would give 11 over the 5.6 s

@@ -18,7 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
-from zenoh_helpers import driverwom_cmd, endpoint, free_port, listener_overrides
+from helpers.daemon import ROBOT as DAEMON_ROBOT
+from helpers.daemon import Daemon
+from helpers.zenoh_peers import driverwom_cmd, endpoint, free_port, listener_overrides
 
 from driverwom import bus, payloads
 from driverwom.commands.listen import CLEAR, Printer, Table, event, summary
@@ -247,9 +249,6 @@ def test_on_a_terminal_the_default_is_the_live_table() -> None:
 def test_status_prints_each_daemons_reply_and_fails_in_one_line_when_none_answers(
     tmp_path,
 ) -> None:
-    from test_daemon import ROBOT as DAEMON_ROBOT
-    from test_daemon import Daemon
-
     port = free_port()
     daemon = Daemon(tmp_path, port).start()
     try:

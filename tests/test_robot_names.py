@@ -12,12 +12,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from zenoh_helpers import driverwom_cmd, endpoint, free_port
+from helpers.paths import FLOOR8, ROOT
+from helpers.zenoh_peers import driverwom_cmd, endpoint, free_port
 
 from driverwom import bus
 
-ROOT = Path(__file__).resolve().parent.parent
-FLOOR8 = ROOT / "etc" / "driverwom" / "floor8.xml"
 JIWY = ROOT / "etc" / "driverwom" / "jiwy.json"
 BAD = ["*", "**", "$*", "a/b", "@r#?", "x" * (bus.ROBOT_MAX_LEN + 1)]
 
