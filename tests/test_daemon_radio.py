@@ -10,44 +10,18 @@ from __future__ import annotations
 import signal
 import socket
 import subprocess
-import threading
-from pathlib import Path
 
 from helpers.daemon import Daemon, Subscriber
-from helpers.paths import FLOOR8
+from helpers.recordings import replay_recording
 from helpers.zenoh_peers import free_port, wait_for
 
-from driverwom.config import load_config
-from driverwom.io.csv import CsvReader, CsvWriter
-from driverwom.radios import open_radio
+from driverwom.io.csv import CsvReader
 
 GOOD_ROWS = 8
 
 
-def recording(tmp_path: Path, rows: int, broken_at: int | None = None) -> Path:
-    """``rows`` simulated scans 0.1 s apart in listing B.1 CSV; row ``broken_at`` unreadable."""
-    site = load_config(FLOOR8)
-    path = tmp_path / "walk.csv"
-    with open_radio("sim", site, period=0.001) as radio:
-        scans = radio.scans(threading.Event())
-        first = next(scans)
-        writer = CsvWriter(site, path)
-        for k in range(rows):
-            scan = next(scans)
-            writer.on_scan(type(scan)(first.timestamp + 0.1 * k, scan.readings))
-        writer.close()
-    if broken_at is not None:
-        lines = path.read_text().splitlines(keepends=True)
-        data = [i for i, line in enumerate(lines) if line[:1].isdigit()]
-        row = lines[data[broken_at]].split(",")
-        row[0] = "not-a-time"
-        lines[data[broken_at]] = ",".join(row)
-        path.write_text("".join(lines))
-    return path
-
-
 def test_radio_errors_are_counted_and_retried_and_the_csv_output_stays_whole(tmp_path) -> None:
-    bad = recording(tmp_path, GOOD_ROWS + 4, broken_at=GOOD_ROWS)
+    bad = replay_recording(tmp_path, GOOD_ROWS + 4, broken_at=GOOD_ROWS)
     out = tmp_path / "out.csv"
     port = free_port()
     sub = Subscriber(port)
@@ -75,7 +49,7 @@ def test_radio_errors_are_counted_and_retried_and_the_csv_output_stays_whole(tmp
 def test_watchdog_is_fed_only_while_scans_arrive(tmp_path) -> None:
     """A replay with a 5 s hole between two scans stands in for a wedged radio: the watchdog
     keep-alives stop during the hole (so systemd would restart us) and resume after it."""
-    path = recording(tmp_path, 6)
+    path = replay_recording(tmp_path, 6)
     lines = path.read_text().splitlines(keepends=True)
     data = [i for i, line in enumerate(lines) if line[:1].isdigit()]
     for i in data[3:]:  # move the last three scans 5 s later

@@ -1,12 +1,15 @@
-"""Simulated recordings with their ground truth, for the tests that calibrate and evaluate."""
+"""Simulated recordings: with their ground truth, for the tests that calibrate and evaluate;
+with a broken row, for the daemon tests that replay them."""
 
 from __future__ import annotations
 
 import dataclasses
+import threading
 from pathlib import Path
 
 from driverwom.config import load_config
 from driverwom.io.csv import CsvWriter
+from driverwom.radios import open_radio
 from driverwom.sim import SimParams, simulate, write_truth_csv
 
 from .paths import FLOOR8
@@ -33,4 +36,26 @@ def write_sim_recording(
         writer.on_scan(scan)
     writer.close()
     write_truth_csv(directory / f"{name}.truth.csv", sim.truth)
+    return path
+
+
+def replay_recording(tmp_path: Path, rows: int, broken_at: int | None = None) -> Path:
+    """``rows`` simulated scans 0.1 s apart in listing B.1 CSV; row ``broken_at`` unreadable."""
+    site = load_config(FLOOR8)
+    path = tmp_path / "walk.csv"
+    with open_radio("sim", site, period=0.001) as radio:
+        scans = radio.scans(threading.Event())
+        first = next(scans)
+        writer = CsvWriter(site, path)
+        for k in range(rows):
+            scan = next(scans)
+            writer.on_scan(type(scan)(first.timestamp + 0.1 * k, scan.readings))
+        writer.close()
+    if broken_at is not None:
+        lines = path.read_text().splitlines(keepends=True)
+        data = [i for i, line in enumerate(lines) if line[:1].isdigit()]
+        row = lines[data[broken_at]].split(",")
+        row[0] = "not-a-time"
+        lines[data[broken_at]] = ",".join(row)
+        path.write_text("".join(lines))
     return path
