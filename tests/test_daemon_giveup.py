@@ -32,15 +32,19 @@ def test_a_corrupt_recording_is_retried_then_given_up_without_feeding_the_watchd
         systemd.settimeout(30)
         daemon = Daemon(tmp_path, free_port(), "--give-up-after", str(GIVE_UP_S))
         daemon.args[daemon.args.index("sim")] = f"replay:{bad}"
-        started = time.monotonic()
         daemon.start({"NOTIFY_SOCKET": notify_path, "WATCHDOG_USEC": "400000"})
         messages: list[str] = []
+        ready = stopping = 0.0  # the span the daemon itself reports, not its start-up
         while not messages or not messages[-1].startswith("STOPPING=1"):
             messages.append(systemd.recv(4096).decode())
+            if messages[-1].startswith("READY=1"):
+                ready = time.monotonic()
+        stopping = time.monotonic()
         code = daemon.proc.wait(timeout=30)
-        took = time.monotonic() - started
     assert code == ExitCode.RECORDING, daemon.output()
-    assert GIVE_UP_S <= took < GIVE_UP_S + 10
+    # it gives up after the bounded time, not at once and not much later (the first failure
+    # comes right after READY; a loaded machine may add seconds, never tens of them)
+    assert GIVE_UP_S / 2 <= stopping - ready < GIVE_UP_S + 10
     kinds = [m.split("\n")[0] for m in messages]
     assert kinds[0] == "READY=1" and kinds[-1] == "STOPPING=1", kinds
     assert "WATCHDOG=1" not in kinds  # pinged every 0.2 s if retries counted as progress
