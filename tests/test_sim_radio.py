@@ -48,7 +48,9 @@ def test_yields_n_scans_for_a_stop_after_n_with_increasing_stamps(floor8):
 
 
 def test_scans_look_like_a_real_radio(floor8):
-    with SimRadio(floor8, "static", period=PERIOD) as radio:
+    """The physics of every scan; the ideal sweep hears every AP in every one (the kernel
+    sweep's timing is in test_sim_sweep.py)."""
+    with SimRadio(floor8, "static,sweep=ideal", period=PERIOD) as radio:
         scans = take(radio, 40)
     freqs = {ap.mac: ap.freq_hz for ap in floor8.aps}
     readings = [r for s in scans for r in s.readings]

@@ -49,9 +49,11 @@ class SimRadio(Radio):
         self._first = 0  # tick of the first precomputed row
         self._rx = np.empty((0, 3))
         self._rssi = np.empty((0, len(config.aps)))
+        self._age: np.ndarray | None = None  # the sweep's reading ages, like _rssi
 
-    def _row(self, tick: int) -> tuple[np.ndarray, np.ndarray]:
-        """Position (3,) and RSSI (1, m) at deadline ``tick``, simulating ahead when needed."""
+    def _row(self, tick: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Position (3,), RSSI (1, m) and ages (1, m) (None: the simulator draws them) at
+        deadline ``tick``, simulating ahead when needed."""
         end = self._first + len(self._rx)
         if tick >= end:
             # deadlines skipped in a stall are simulated too, so the scans are exactly those
@@ -59,10 +61,11 @@ class SimRadio(Radio):
             # laptop) the world simply goes on from now
             start = end if tick - end < CATCH_UP_S / self.period else tick
             ticks = np.arange(start, tick + self._size)
-            self._rx, self._rssi = self.simulator.run(ticks * self.period)
+            self._rx, self._rssi, self._age = self.simulator.sample(ticks * self.period)
             self._first = start
         i = tick - self._first
-        return self._rx[i], self._rssi[i : i + 1]
+        age = None if self._age is None else self._age[i : i + 1]
+        return self._rx[i], self._rssi[i : i + 1], age
 
     def scans(self, stop: threading.Event) -> Iterator[Scan]:
         pacer = Pacer(self.period, stop)
@@ -72,10 +75,10 @@ class SimRadio(Radio):
             skipped, counted = pacer.missed - counted, pacer.missed
             self.missed += skipped
             self._tick += 1 + skipped  # skipped deadlines move the receiver on all the same
-            rx, rssi = self._row(self._tick)
+            rx, rssi, age = self._row(self._tick)
             if self.truth is not None:
                 self.truth.write([(stamp, *rx.tolist())])
-            yield self.simulator.scans(np.array([stamp]), rssi)[0]
+            yield self.simulator.scans(np.array([stamp]), rssi, age)[0]
 
     def close(self) -> None:
         if self.truth is not None:

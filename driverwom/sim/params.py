@@ -18,6 +18,9 @@ from ..errors import RadioError
 # 2.4 GHz channels 6, 1, 11 (the three that do not overlap, figure 3.3(a)), handed out in this
 # order to APs without <Freq>; channel 6 first so a lone AP gets the 2437 MHz the models assume.
 DEFAULT_CHANNELS_HZ = (2_437_000_000, 2_412_000_000, 2_462_000_000)
+# how the radio hears the APs (``driverwom.sim.sweep``): "kernel" as a real radio sweeping its
+# channels delivers them, "ideal" every AP in every scan
+SWEEPS = ("kernel", "ideal")
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +50,11 @@ class SimParams:
     weak_start_dbm: float = -80.0  # below this the extra misses ramp up linearly
     rx_height_m: float = 1.0  # a laptop on a table or a small robot
     ssid: str = "driverwom-sim"
+    # --- channel sweep (driverwom.sim.sweep; timing measured on the kernel harness) ---
+    sweep: str = "kernel"  # or "ideal": every AP in every scan, as the simulator once was
+    scan_fixed_s: float = 0.040  # per scan besides its channels: set-up, results
+    dwell_s: float = 0.062  # per channel in one active scan
+    sweep_jitter_s: float = 0.010  # each scan lasts its nominal time +- up to this
     # --- scenarios ---
     place: str = ""  # static: the <Place> to stand at (name); empty: the first place
     hallway_speed: float = 1.0  # m/s, walking pace of the report's hallway walk
@@ -66,9 +74,14 @@ class SimParams:
             "hallway_speed": self.hallway_speed > 0,
             "walk_speed_min": 0 < self.walk_speed_min <= self.walk_speed_max,
             "walk_min_extent_m": self.walk_min_extent_m > 0,
+            "scan_fixed_s": self.scan_fixed_s >= 0,
+            "dwell_s": self.dwell_s > 0,
+            "sweep_jitter_s": 0 <= self.sweep_jitter_s <= self.dwell_s,
         }
         if self.exponent is not None:
             checks["exponent"] = self.exponent > 0
+        if self.sweep not in SWEEPS:
+            raise RadioError(f"sim: sweep={self.sweep!r}: expected one of {', '.join(SWEEPS)}")
         for name, ok in checks.items():
             if not ok:
                 raise RadioError(f"sim: {name}={getattr(self, name)} is out of range")

@@ -18,6 +18,7 @@ from .environment import RadioEnvironment
 from .params import SimParams
 from .scenarios import SCENARIOS
 from .spec import SimSpec, parse_spec
+from .sweep import ChannelSweep
 
 # A fixed instant in the report's year (2008-08-29 09:46:40 UTC), so that a seed alone fixes
 # every byte of a simulated recording, timestamps included.
@@ -30,7 +31,9 @@ class Simulator:
 
     ``spec`` is the text after ``sim:`` (see ``driverwom.sim.spec``) or a parsed ``SimSpec``; a
     ``seed=`` inside it wins over the ``seed`` argument. ``period`` only bounds the readings'
-    ages (a live card's cache is at most one scan old).
+    ages of the ideal sweep (a live card's cache is at most one scan old); the kernel sweep
+    (``driverwom.sim.sweep``, the default) reports each AP only in the rows after its channel
+    was visited, aged since the visit.
     """
 
     def __init__(
@@ -50,24 +53,46 @@ class Simulator:
             raise RadioError(f"sim: the scan period must be > 0 s, not {period}")
         self.period = period
         self.env = RadioEnvironment(config, self.spec.params)
-        motion, radio, ages = np.random.SeedSequence(self.seed).spawn(3)
+        motion, radio, ages, sweep = np.random.SeedSequence(self.seed).spawn(4)
         self.scenario = SCENARIOS[self.spec.scenario](
             config, self.spec.params, np.random.default_rng(motion)
         )
         self.channel = Channel(self.env, radio)
         self._age_rng = np.random.default_rng(ages)
         self._freqs = [int(f) for f in self.env.freq_hz]
+        self.sweep = (
+            ChannelSweep(self.env.freq_hz, self.spec.params, np.random.default_rng(sweep))
+            if self.spec.params.sweep == "kernel"
+            else None
+        )
 
     def run(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions (n, 3) and reported RSSI (n, m, NaN = not heard) at ``t`` seconds since
         the start; successive calls must not go back in time."""
+        rx, rssi, _ = self.sample(t)
+        return rx, rssi
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``run`` and the readings' ages (n, m) s as the sweep delivers them (None for the
+        ideal sweep: ``scans`` draws them). The RSSI is drawn at the row's own time and place
+        (a reading is at most one sweep cycle older than its row)."""
         t = np.asarray(t, float)
         rx = self.scenario.positions(t)
-        return rx, self.channel.sample(t, rx)
+        rssi = self.channel.sample(t, rx)
+        if self.sweep is None:
+            return rx, rssi, None
+        new, age = self.sweep.fresh(t)
+        rssi[~new] = np.nan
+        return rx, rssi, age
 
-    def scans(self, timestamps: np.ndarray, rssi: np.ndarray) -> list[Scan]:
-        """Wrap RSSI rows into ``Scan`` objects exactly like a real radio's."""
-        ages = np.round(self._age_rng.uniform(0, self.period / 2, rssi.shape), 3).tolist()
+    def scans(
+        self, timestamps: np.ndarray, rssi: np.ndarray, ages: np.ndarray | None = None
+    ) -> list[Scan]:
+        """Wrap RSSI rows into ``Scan`` objects exactly like a real radio's; ``ages`` from
+        ``sample`` (None: drawn as a card's cache ages)."""
+        if ages is None:
+            ages = self._age_rng.uniform(0, self.period / 2, rssi.shape)
+        ages = np.round(np.nan_to_num(ages), 3).tolist()
         macs, freqs, ssid = self.env.macs, self._freqs, self.spec.params.ssid
         out = []
         for stamp, row, row_ages in zip(
@@ -109,10 +134,10 @@ def simulate(
         raise ValueError(f"n_scans must be >= 0, not {n_scans}")
     sim = Simulator(config, scenario, seed=seed, period=period, params=params)
     elapsed = np.arange(n_scans) * period
-    rx, rssi = sim.run(elapsed)
+    rx, rssi, ages = sim.sample(elapsed)
     timestamps = t0 + elapsed
     return SimulatedRecording(
-        scans=sim.scans(timestamps, rssi),
+        scans=sim.scans(timestamps, rssi, ages),
         truth=np.column_stack([timestamps, rx]),
         rssi=rssi,
         macs=list(sim.env.macs),
