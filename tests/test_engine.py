@@ -15,12 +15,15 @@ from driverwom import positioning
 from driverwom.config import load_config, parse_config
 from driverwom.positioning import Engine, LinkBudget, model_for, solve_batch, trilateration
 from driverwom.positioning.filters import Consumes, consuming
+from driverwom.positioning.recent import inflate_sigma, remember
 from driverwom.scan import Reading, Scan
+from driverwom.sim import simulate
 
 FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
 LAB = np.array([25.0, 5.0])
 TRILATERATION = sorted(trilateration.METHODS)
 RSSI_FED = consuming(Consumes.RSSI)
+RANGE_FED = consuming(Consumes.RANGES)
 PAIRS = [
     (m, f) for m in TRILATERATION for f in sorted(positioning.FILTERS) if f not in RSSI_FED
 ] + [(positioning.GRID_METHOD, f) for f in RSSI_FED]
@@ -95,6 +98,34 @@ def test_kalman_settles_on_a_fixed_point(site):
         )
         est = engine.update(Scan(scan.timestamp, noisy))
     assert math.dist((est.x, est.y), LAB) < 1.0 and est.zone == "Lab"
+
+
+def test_engine_matches_the_batch_path_on_partial_scans(site):
+    """On a swept radio's partial scans the daemon (one scan at a time, its memory) and
+    ``evaluate``'s path (the whole recording, ``remember``) position from the same readings
+    with the same weights, so they give the same fixes."""
+    rec = simulate(site, "walk,seed=4", n_scans=150)
+    rssi, freq = rec.rssi, np.array([[ap.freq_hz for ap in site.aps]] * len(rec.rssi), float)
+    age = np.array([[_age(s, ap.mac) for ap in site.aps] for s in rec.scans])
+    times = rec.truth[:, 0]
+    r, f, a = remember(times, rssi, freq, age)
+    d, sigma = LinkBudget(site, "itu").distances(r, f)
+    sigma = inflate_sigma(sigma, a)
+    anchors = np.array([ap.position for ap in site.aps])
+    for method in TRILATERATION:
+        batch = solve_batch(method, anchors, d, sigma=sigma)
+        assert batch.ok[10:].mean() > 0.3  # the memory did complete rows
+        engine = Engine(site, "itu", method, "raw")
+        for i, scan in enumerate(rec.scans):
+            est = engine.update(scan)
+            assert est.fix == batch.ok[i] and est.reason == batch.reasons[i]
+            if est.fix:
+                assert (est.x, est.y) == pytest.approx(tuple(batch.positions[i]), abs=1e-6)
+
+
+def _age(scan, mac):
+    reading = scan.get(mac)
+    return reading.age_s if reading else math.nan
 
 
 def test_engine_matches_the_batch_path(site):
@@ -212,6 +243,7 @@ readings = st.lists(
         st.integers(0, 3),  # 3 = a MAC the site does not know
         st.one_of(st.floats(-120, 0), st.sampled_from([math.nan, math.inf, -math.inf, 50.0])),
         st.sampled_from([0, -5, 2412000000, 2437000000, 5180000000, 60000000000]),
+        st.sampled_from([0.0, 0.05, 0.4, -1.0, math.nan, math.inf]),  # the radio's age
     ),
     max_size=6,
 )
@@ -228,8 +260,82 @@ def test_any_scan_sequence_gives_an_estimate_never_an_exception(site, scans, pai
     macs = [ap.mac for ap in site.aps] + ["AA:BB:CC:DD:EE:FF"]
     engine = Engine(site, "itu", method, filt)
     for t, rows in scans:
-        est = engine.update(Scan(t, tuple(Reading(macs[i], rssi, f) for i, rssi, f in rows)))
+        est = engine.update(
+            Scan(t, tuple(Reading(macs[i], rssi, f, "", age) for i, rssi, f, age in rows))
+        )
         assert est.fix == (math.isfinite(est.x) and math.isfinite(est.y))
         assert est.fix or est.reason
         assert est.zone in (None, "Hallway", "Lab")
         assert set(est.aps) <= set(macs[:3]) and len(set(est.aps)) == len(est.aps)
+
+
+# --- a walk as a real radio delivers it: the kernel's channel sweep, no row with all APs ---
+
+SWEEP_PAIRS = [(m, f) for m, f in PAIRS if m != positioning.GRID_METHOD]
+CLOSED_FORMS = ("linear", "coordinate-free")
+
+
+@pytest.fixture(scope="module")
+def sweep_walks(site):
+    """The hallway walk (there and back, 40 s) with the kernel sweep and with every AP in
+    every row, the same world: each pair's fix rate and mean error after the first second
+    with the memory off (``max_age_s=0``), on (the default), and on the ideal radio."""
+    swept = simulate(site, "hallway", n_scans=400, seed=1)
+    ideal = simulate(site, "hallway,sweep=ideal", n_scans=400, seed=1)
+    assert not np.isfinite(swept.rssi).all(axis=1).any()  # as on the kernel: no full row
+
+    def score(rec, method, filt, **kw):
+        engine = Engine(site, "log-distance", method, filt, **kw)
+        est = [engine.update(scan) for scan in rec.scans][10:]
+        fixed = np.array([e.fix for e in est])
+        xy = np.array([(e.x, e.y) for e in est])
+        err = np.linalg.norm(xy - rec.truth[10:, 1:3], axis=1)
+        return fixed.mean(), float(err[fixed].mean()) if fixed.any() else math.nan, est
+
+    return {
+        pair: {
+            "off": score(swept, *pair, max_age_s=0.0),
+            "on": score(swept, *pair),
+            "ideal": score(ideal, *pair),
+        }
+        for pair in [*SWEEP_PAIRS, (positioning.GRID_METHOD, "bayes-grid")]
+    }
+
+
+@pytest.mark.parametrize("pair", SWEEP_PAIRS)
+def test_without_the_memory_trilateration_never_fixes_on_a_swept_radio(sweep_walks, pair):
+    """No row holds three APs, so without the memory no method ever has a fix to give or to
+    start a filter from (what the kernel harness found)."""
+    assert sweep_walks[pair]["off"][0] == 0.0
+
+
+@pytest.mark.parametrize("pair", SWEEP_PAIRS)
+def test_with_the_memory_every_method_positions_from_partial_scans(sweep_walks, pair):
+    """With it, every method fixes on at least 90 % of the rows, except where the method
+    itself fails that often when every AP is heard in every row: the closed forms alone
+    reject about half of this walk's rows (inconsistent ranges) on the ideal radio too, and
+    must then keep at least 90 % of their ideal-radio rate.
+
+    Trilateration's completed rows hold readings at most 0.6 s old, 0.6 m of walking,
+    against metres of error from 5 dB shadowing: its mean error (raw or Kalman-filtered)
+    stays within 15 % of what the same method makes with every AP in every row. The range
+    filter folds in only the fresh readings, which the sweep delivers in 43 % of the rows
+    instead of 98 %, so it averages over about half as many: sqrt(2.3) = 1.5 times the
+    error by statistics alone, and its error on one 40 s walk varies by as much again with
+    its tuning (gate, process noise) on the ideal radio: it must stay within twice it."""
+    rate, mean, _ = sweep_walks[pair]["on"]
+    ideal_rate, ideal_mean, _ = sweep_walks[pair]["ideal"]
+    if pair[0] in CLOSED_FORMS and pair[1] == "raw":
+        assert ideal_rate < 0.7 and rate >= 0.9 * ideal_rate
+    else:
+        assert rate >= 0.9
+    assert mean <= (2.0 if pair[1] in RANGE_FED else 1.15) * ideal_mean
+
+
+def test_the_default_grid_is_untouched_by_the_memory(sweep_walks):
+    """The grid filter folds each partial scan into its posterior itself; a remembered
+    reading would count twice, so it is not given one: the same estimates as before."""
+    results = sweep_walks[(positioning.GRID_METHOD, "bayes-grid")]
+    off, on = results["off"][2], results["on"][2]
+    assert [(e.x, e.y) for e in off] == [(e.x, e.y) for e in on]
+    assert results["on"][0] == 1.0

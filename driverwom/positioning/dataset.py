@@ -33,6 +33,7 @@ class Recording:
     freq: np.ndarray  # (m, n) Hz; the AP's configured frequency where the scan did not say
     truth: np.ndarray  # (m, 3) metres, interpolated at the scan timestamps
     static: bool  # the truth file held a single point
+    age: np.ndarray | None = None  # (m, n) s, each reading's age as the radio gave it; None: 0
 
     @property
     def name(self) -> str:
@@ -99,21 +100,25 @@ def load_recording(config: SiteConfig, path: str | Path) -> Recording:
     timestamps: list[float] = []
     rssi_rows: list[np.ndarray] = []
     freq_rows: list[np.ndarray] = []
+    age_rows: list[np.ndarray] = []
     unknown: set[str] = set()
     for scan in read_scans(path):
         rssi = np.full(len(column), np.nan)
         freq = nominal.copy()
+        age = np.zeros(len(column))
         for reading in scan.readings:
             j = column.get(reading.mac)
             if j is None:
                 unknown.add(reading.mac)
                 continue
             rssi[j] = reading.rssi_dbm
+            age[j] = reading.age_s
             if reading.freq_hz:
                 freq[j] = reading.freq_hz
         timestamps.append(scan.timestamp)
         rssi_rows.append(rssi)
         freq_rows.append(freq)
+        age_rows.append(age)
     if unknown:
         raise RecordingError(
             f"{path}: APs not in the config {config.path}: {', '.join(sorted(unknown))}"
@@ -128,6 +133,7 @@ def load_recording(config: SiteConfig, path: str | Path) -> Recording:
         freq=np.array(freq_rows),
         truth=interpolate_truth(truth_times, truth_xyz, stamps),
         static=len(truth_times) == 1,
+        age=np.array(age_rows),
     )
 
 

@@ -26,6 +26,7 @@ from .filters import (
 )
 from .pathloss import LinkBudget
 from .radiomap import site_map
+from .recent import MAX_AGE_S, SPEED_MS, RecentReadings, inflate_sigma
 from .trilateration import METHODS as TRILATERATION_METHODS
 from .trilateration import Trilaterator
 from .zones import zone_of
@@ -61,6 +62,14 @@ class Engine:
     ``filter="kalman"`` alone ``FIX_DEFAULT_METHOD`` + "kalman". ``label`` (and each
     ``Estimate.method``) says what runs. Each scan computes what the filter consumes and
     nothing more: the grid filter never costs a distance or a trilateration.
+
+    A scan with fewer APs than a fix needs is completed, for trilateration, from each AP's
+    latest reading younger than ``max_age_s`` (``positioning.recent``), its range sigma
+    widened by ``speed_ms`` times its age: a real radio's scans each hold only the APs of the
+    channels it visited since the last; ``max_age_s=0`` uses each scan alone. The RSSI and
+    range filters fold partial scans in themselves (the range filter completes its start
+    the same way). ``Estimate.aps`` still names the
+    APs heard in the scan itself.
     """
 
     def __init__(
@@ -70,6 +79,9 @@ class Engine:
         method: str | None = None,
         filter: str | None = None,
         dim: int = 2,
+        *,
+        max_age_s: float = MAX_AGE_S,
+        speed_ms: float = SPEED_MS,
         **filter_params: Any,
     ) -> None:
         from . import (
@@ -104,10 +116,16 @@ class Engine:
         self.anchors = self.link.anchors
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
         self.trilaterator = Trilaterator(self.anchors, dim)
+        self.recent = RecentReadings(len(site.aps), max_age_s, min_aps=dim + 1)
+        if not speed_ms >= 0:
+            raise ValueError(f"speed_ms must be >= 0, got {speed_ms}")
+        self.speed_ms = float(speed_ms)
         radio_map = None
         if cls.consumes is Consumes.RSSI and "radio_map" not in filter_params:
             radio_map = site_map(site, self.model)  # what calibration learnt, if the site has it
         context = FilterContext(self.link, self.model, self.method, site.rx_offset_sd_db, radio_map)
+        if cls.consumes is Consumes.RANGES:  # the range filter's start: the same bound
+            filter_params.setdefault("max_age_s", max_age_s)
         self.filter: Filter = cls.create(context, **filter_params)
         self.label = (
             self.method
@@ -117,27 +135,30 @@ class Engine:
             else f"{self.method}+{self.filter_name}"
         )
 
-    def _row(self, scan: Scan) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    def _row(self, scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
         n = len(self.site.aps)
-        rssi = np.full((1, n), np.nan)
-        freq = np.full((1, n), np.nan)
+        rssi, freq, age = np.full((3, 1, n), np.nan)
         for reading in scan.readings:  # a MAC read twice: the later reading counts
             j = self.column.get(reading.mac)
             if j is not None and math.isfinite(reading.rssi_dbm):
                 rssi[0, j] = reading.rssi_dbm
                 freq[0, j] = reading.freq_hz
+                age[0, j] = reading.age_s
         heard = tuple(self.site.aps[j].mac for j in np.flatnonzero(np.isfinite(rssi[0])))
-        return rssi, freq, heard
+        return rssi, freq, age, heard
 
     def update(self, scan: Scan) -> Estimate:
-        rssi, freq, heard = self._row(scan)
+        rssi, freq, age, heard = self._row(scan)
         t = scan.timestamp
         consumes = self.filter.consumes
         if consumes is Consumes.RSSI:
             return self._filtered(t, self.filter.update(t, rssi[0], freq[0]), heard)
-        d, sigma = self.link.distances(rssi, freq)
         if consumes is Consumes.RANGES:
+            d, sigma = self.link.distances(rssi, freq)
             return self._filtered(t, self.filter.update(t, d[0], sigma[0]), heard)
+        recent_rssi, recent_freq, recent_age = self.recent.update(t, rssi[0], freq[0], age[0])
+        d, sigma = self.link.distances(recent_rssi[None], recent_freq[None])
+        sigma = inflate_sigma(sigma, recent_age[None], self.speed_ms)
         res = self.trilaterator.solve(self.method, d, sigma=sigma)
         ok, why = bool(res.ok[0]), res.reasons[0]
         pos, cov = self.filter.update(

@@ -54,6 +54,7 @@ from .calibrate import Calibration, calibrate
 from .dataset import Recording
 from .filters import FILTERS, Consumes, Filter, FilterContext, filter_class
 from .radiomap import RadioMap, learn, site_map
+from .recent import MAX_AGE_S, SPEED_MS, inflate_sigma, remember
 
 BASELINE_MODEL = pathloss.GLOBAL_MODEL
 BASELINE_METHOD = trilateration.PLAIN_GAUSS_NEWTON
@@ -203,6 +204,8 @@ def evaluate_recording(
     wanted: Sequence[Combination],
     offset_sd_db: float | None = None,
     map_recordings: Sequence[Recording] = (),
+    max_age_s: float = MAX_AGE_S,
+    speed_ms: float = SPEED_MS,
 ) -> list[Track]:
     """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP and global
     parameters (no baseline track without a global fit), ``offset_sd_db`` the receiver offset
@@ -213,11 +216,15 @@ def evaluate_recording(
 
     Each row's filter is fed what it declares it consumes: the RSSI, the distances, or a
     method's fixes. Fix-fed rows of one filter are run together, across models and methods
-    (the Kalman filter's vectorised ``batch`` steps them all through the scans at once)."""
+    (the Kalman filter's vectorised ``batch`` steps them all through the scans at once).
+    The trilateration rows position from the readings ``Engine`` would: a scan with too few
+    APs completed from each AP's latest younger than ``max_age_s``, widened by ``speed_ms``
+    times its age."""
     anchors = np.array([ap.position for ap in config.aps])
     solver = trilateration.Trilaterator(anchors, 2)  # keeps each heard-AP subset's geometry
     tracks: list[Track] = []
     fix_fed: dict[type[Filter], _FixRows] = {}
+    recent: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     by_model: dict[str, list[Combination]] = {}
     for c in wanted:
         if c in (BASELINE, ROBUST_BASELINE) and config.pathloss is None:
@@ -239,14 +246,21 @@ def evaluate_recording(
                 tracks.append(_track(c, rec, positions, np.full_like(positions, np.nan)))
                 continue
             if distances is None:
-                distances = link.distances(rec.rssi, rec.freq)
+                if recent is None:
+                    recent = remember(rec.timestamps, rec.rssi, rec.freq, rec.age, max_age_s)
+                d, sigma = link.distances(recent[0], recent[1])
+                distances = d, inflate_sigma(sigma, recent[2], speed_ms)
             d, sigma = distances
             if c.method not in fixes:
                 fixes[c.method] = solver.solve(c.method, d, sigma=sigma)
             batch = fixes[c.method]
             raw = batch.positions[:, :2]
-            if cls.consumes is Consumes.RANGES:
-                positions = _one(cls.batch(ctx, rec.timestamps, d[None], sigma[None]))
+            if cls.consumes is Consumes.RANGES:  # it folds in partial scans itself
+                fresh_d, fresh_sigma = link.distances(rec.rssi, rec.freq)
+                fresh = cls.batch(
+                    ctx, rec.timestamps, fresh_d[None], fresh_sigma[None], max_age_s=max_age_s
+                )
+                positions = _one(fresh)
                 tracks.append(_track(c, rec, positions, raw))
                 continue
             track = Track(c, np.empty((0, 2)), np.empty(0), raw)

@@ -11,7 +11,9 @@ filter at the next fix, so it cannot stay lost.
 ``RssiEKF`` goes further: its measurements are the APs heard in the scan, each one the
 log-distance ``ln d_i`` (an affine map of the RSSI under the path-loss model, so its noise is
 the Gaussian shadowing exactly), with ``h_i(x) = ln |p - a_i|``. A scan with one or two APs,
-which no trilateration can use, still corrects the state.
+which no trilateration can use, still corrects the state; to start (or restart) it, the
+scan's ranges are completed from each AP's latest range (``positioning.recent``), since a
+swept radio's scans rarely hold three APs.
 
 ``kalman_lockstep`` is ``ConstantVelocityKF`` for many fix sequences of one recording at once
 (``evaluate``'s rows), vectorised over them; the per-scan filter remains its reference.
@@ -29,6 +31,7 @@ from numpy.typing import ArrayLike
 
 from .filters import Consumes, Estimates, Filter, FilterContext, run_each
 from .pathloss import ln_sigma_from
+from .recent import MAX_AGE_S, RecentReadings, inflate_sigma
 from .trilateration import Trilaterator
 
 H_POS = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # picks x, y from the state
@@ -241,6 +244,7 @@ class RssiEKF(_CVBase):
         v0_ms: float = 1.0,
         init_method: str = "ml-rssi",
         r_scale: float = 1.0,
+        max_age_s: float = MAX_AGE_S,
     ) -> None:
         super().__init__(
             ExtendedKalmanFilter(dim_x=4, dim_z=1),
@@ -255,6 +259,7 @@ class RssiEKF(_CVBase):
         self.r_scale = r_scale
         self.trilaterator = Trilaterator(self.anchors, 2)
         self.ap_rejected = 0
+        self.recent = RecentReadings(len(self.anchors), max_age_s)  # ranges, not RSSI
 
     @classmethod
     def create(cls, ctx: FilterContext, **params: Any) -> RssiEKF:
@@ -282,8 +287,10 @@ class RssiEKF(_CVBase):
         d = np.asarray(d, dtype=float)
         sigma = np.asarray(sigma, dtype=float)
         heard = np.isfinite(d) & np.isfinite(sigma) & (d > 0) & (sigma > 0)
+        ranges, spread, age = self.recent.update(t, np.where(heard, d, np.nan), sigma)
+        start = ranges, inflate_sigma(spread, age)  # what a (re)start trilaterates
         if not self.initialised or self._long_gap(t):
-            fix = self._fix(np.where(heard, d, np.nan), sigma)
+            fix = self._fix(*start)
             if fix is not None:
                 self._start(t, *fix)
             else:
@@ -302,7 +309,7 @@ class RssiEKF(_CVBase):
         keep = innovation**2 <= self.gate_sigma**2 * s
         self.ap_rejected += int((~keep).sum())
         if self._gated(bool(keep.any())):
-            fix = self._fix(np.where(heard, d, np.nan), sigma)
+            fix = self._fix(*start)
             if fix is not None:
                 self._start(t, *fix)
             return self.output()

@@ -54,7 +54,7 @@ class SimParams:
     sweep: str = "kernel"  # or "ideal": every AP in every scan, as the simulator once was
     scan_fixed_s: float = 0.040  # per scan besides its channels: set-up, results
     dwell_s: float = 0.062  # per channel in one active scan
-    sweep_jitter_s: float = 0.010  # each scan lasts its nominal time +- up to this
+    sweep_jitter_s: float = 0.008  # each scan lasts its nominal time +- up to this
     # --- scenarios ---
     place: str = ""  # static: the <Place> to stand at (name); empty: the first place
     hallway_speed: float = 1.0  # m/s, walking pace of the report's hallway walk
