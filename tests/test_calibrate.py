@@ -112,6 +112,7 @@ def test_calibration_recovers_simulated_exponent_and_pl0(tmp_path):
         rician_k_nlos_db=20.0,
         dropout=0.0,
         weak_dropout=0.0,
+        sweep="ideal",  # every AP in every row: the sample counts below
     )
     paths = [
         write_sim_recording(tmp_path, f"w{s}", n_scans=1500, seed=s, params=params, walls=False)

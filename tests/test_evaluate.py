@@ -15,9 +15,10 @@ from click.testing import CliRunner
 from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
 from driverwom.errors import DriverWomError
-from driverwom.positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, report
+from driverwom.positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, Engine, report
 from driverwom.positioning import evaluate as ev
-from driverwom.positioning.dataset import load_recordings
+from driverwom.positioning.dataset import Recording, load_recordings
+from driverwom.sim import simulate
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_calibrate import FLOOR8, ROOT, write_sim_recording
@@ -286,3 +287,27 @@ def test_grid_rows_need_no_method_and_beat_raw_gauss_newton_on_the_sim(sim_evalu
     raw = rows[ev.Combination("log-distance", "gauss-newton", "raw")]
     assert default.mean_m < raw.mean_m and default.p90_m < raw.p90_m
     assert default.failed <= 0.05 * default.n
+
+
+def test_evaluate_positions_a_swept_radio_as_the_daemon_does():
+    """On the kernel sweep's partial scans (no row holds every AP), ``evaluate``'s rows are
+    what the daemon's ``Engine`` gives scan by scan: the same readings completed from memory
+    with the same ages, so its numbers describe the daemon."""
+    site = load_config(FLOOR8)
+    sim = simulate(site, "hallway", n_scans=200, seed=2)
+    column = {ap.mac: j for j, ap in enumerate(site.aps)}
+    age = np.full(sim.rssi.shape, np.nan)
+    for i, scan in enumerate(sim.scans):
+        for r in scan.readings:
+            age[i, column[r.mac]] = r.age_s
+    freq = np.array([[ap.freq_hz for ap in site.aps]] * len(sim.scans), dtype=float)
+    rec = Recording("sweep", sim.truth[:, 0], sim.rssi, freq, sim.truth[:, 1:], False, age)
+    assert not np.isfinite(rec.rssi).all(axis=1).any()
+    wanted = [ev.Combination("log-distance", m, "raw") for m in ("gauss-newton", "ml-rssi")]
+    wanted.append(ev.Combination("log-distance", "gauss-newton", "ekf-rssi"))
+    for track in ev.evaluate_recording(rec, site, wanted):
+        c = track.combination
+        engine = Engine(site, c.model, c.method, c.filter)
+        daemon = np.array([[(e := engine.update(s)).x, e.y] for s in sim.scans])
+        assert np.isfinite(track.positions[20:]).all()  # positions from the second second on
+        np.testing.assert_allclose(track.positions, daemon, atol=1e-6)
