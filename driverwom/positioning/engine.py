@@ -68,8 +68,7 @@ class Engine:
     widened by ``speed_ms`` times its age: a real radio's scans each hold only the APs of the
     channels it visited since the last; ``max_age_s=0`` uses each scan alone. The RSSI and
     range filters fold partial scans in themselves (the range filter completes its start
-    the same way). ``Estimate.aps`` still names the
-    APs heard in the scan itself.
+    the same way). ``Estimate.aps`` still names the APs heard in the scan itself.
     """
 
     def __init__(
