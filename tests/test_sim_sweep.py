@@ -85,6 +85,7 @@ def test_the_schedule_does_not_depend_on_how_rows_are_asked_for(floor8):
         ("static,sweep=fast", "sim: sweep='fast': expected one of kernel, ideal"),
         ("static,dwell_s=0", "sim: dwell_s=0.0 is out of range"),
         ("static,sweep_jitter_s=1", "sim: sweep_jitter_s=1.0 is out of range"),
+        ("static,dwell_s=1e-6", "sim: dwell_s=1e-06 is out of range"),
     ],
 )
 def test_bad_sweep_options_are_one_line(floor8, spec, message):

@@ -74,8 +74,10 @@ class SimParams:
             "hallway_speed": self.hallway_speed > 0,
             "walk_speed_min": 0 < self.walk_speed_min <= self.walk_speed_max,
             "walk_min_extent_m": self.walk_min_extent_m > 0,
-            "scan_fixed_s": self.scan_fixed_s >= 0,
-            "dwell_s": self.dwell_s > 0,
+            # a radio dwells milliseconds to a few hundred per channel; a microsecond dwell
+            # would schedule a million scans per simulated second
+            "scan_fixed_s": 0 <= self.scan_fixed_s <= 10,
+            "dwell_s": 0.001 <= self.dwell_s <= 10,
             "sweep_jitter_s": 0 <= self.sweep_jitter_s <= self.dwell_s,
         }
         if self.exponent is not None:
