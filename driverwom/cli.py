@@ -15,9 +15,11 @@ import click
 
 from . import __version__
 from .config import load_config
+from .io.base import refuse_overwrite
 from .io.channels import open_writers, output_paths
 from .radios import DEFAULT_PERIOD_S, open_radio, parse_device
 from .runtime import run_command, stop_on_signals
+from .runtime.options import FiniteFloatRange
 from .scanner import run_scan_loop
 
 # subcommand name -> "module:attribute" of its click command
@@ -28,6 +30,7 @@ SUBCOMMANDS: dict[str, str] = {
     "listen": "driverwom.commands.listen:listen",
 }
 
+MAX_PERIOD_S = 3600.0  # a scan an hour; beyond it a typo, not a survey
 CHANNEL_HELP = "Output channel bit mask: 1 screen, 2 network (UDP), 4 XML file, 8 CSV file."
 
 
@@ -113,7 +116,7 @@ class DriverWomGroup(click.Group):
 )
 @click.option(
     "--period",
-    type=click.FloatRange(min=0.001),
+    type=FiniteFloatRange(min=0.001, max=MAX_PERIOD_S),
     default=DEFAULT_PERIOD_S,
     show_default=True,
     metavar="SECONDS",
@@ -168,9 +171,14 @@ def cli(
             f"missing {missing}, e.g. -c etc/driverwom/floor8.xml -w sim", ctx=ctx
         )
     config = load_config(config_path)
-    backend, _ = parse_device(device)
+    backend, arg = parse_device(device)
     if truth_path and backend != "sim":
         raise click.UsageError("--truth needs the simulated radio (-w sim...)", ctx=ctx)
+    inputs = [config_path, *([arg] if backend == "replay" and arg else [])]
+    if config.radio_map:
+        inputs.append(config.radio_map)
+    outputs = [*output_paths(mask, output).values(), *([truth_path] if truth_path else [])]
+    refuse_overwrite(outputs, inputs)
     options = radio_options(backend, fast=fast, loop=replay_loop, truth_path=truth_path)
     stop = threading.Event()
     with open_radio(device, config, period=period, **options) as radio:

@@ -37,11 +37,28 @@ from typing import overload
 from lxml import etree
 
 from .errors import ConfigError
+from .runtime.files import read_bounded
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 ENVIRONMENTS = ("residential", "office", "commercial")
 DEFAULT_RX_GAIN_DBI = 2.0  # the GainRx column of listing B.1
 _MAC_RE = re.compile(r"^[0-9A-Fa-f]{2}([:-][0-9A-Fa-f]{2}){5}$")
+# A site config is a few kB; a cap far above any real one refuses /dev/zero or a recording
+# named by mistake in one line instead of reading it into memory.
+MAX_CONFIG_BYTES = 4 << 20
+# Every WLAN band, 802.11ah's 900 MHz to 802.11ad's 60 GHz, with room on both sides.
+FREQ_RANGE_HZ = (1e8, 1e11)
+# Physical bounds of the fields: wide enough for any real site, narrow enough that nothing
+# downstream (distances, link budgets, dB sums) can overflow or lose all precision.
+COORD_LIMIT_M = 1e5  # |x|, |y|, |z|: a 100 km site
+GAIN_RANGE_DBI = (-50.0, 50.0)
+POWER_RANGE_DBM = (-100.0, 100.0)
+FLOORS_MAX = 100
+EXPONENT_RANGE = (0.1, 20.0)
+PL0_RANGE_DB = (-100.0, 300.0)
+SIGMA_RANGE_DB = (0.0, 100.0)
+D0_RANGE_M = (1e-3, 1e3)
+WALL_LOSS_RANGE_DB = (0.0, 200.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,43 +169,77 @@ class _Parser:
     def fail(self, node: etree._Element | None, fld: str, problem: str) -> ConfigError:
         return ConfigError(self.path, node.sourceline if node is not None else None, fld, problem)
 
-    def number(self, text: str | None, node: etree._Element, fld: str) -> float:
+    def number(
+        self,
+        text: str | None,
+        node: etree._Element,
+        fld: str,
+        bounds: tuple[float, float] | None = None,
+    ) -> float:
+        """``text`` as a finite number within ``bounds`` (inclusive), else a ConfigError."""
         if text is None or not text.strip():
             raise self.fail(node, fld, "missing value")
         try:
             value = float(text)
         except ValueError:
-            raise self.fail(node, fld, f"{text.strip()!r} is not a number") from None
+            raise self.fail(node, fld, f"{_shown(text)} is not a number") from None
         if not math.isfinite(value):
-            raise self.fail(node, fld, f"{text.strip()!r} is not a finite number")
+            raise self.fail(node, fld, f"{_shown(text)} is not a finite number")
+        if bounds is not None and not bounds[0] <= value <= bounds[1]:
+            raise self.fail(node, fld, f"{_shown(text)} is outside {bounds[0]:g}..{bounds[1]:g}")
         return value
 
     def child_number(
-        self, ap: etree._Element, tag: str, label: str, default: float | None = None
+        self,
+        ap: etree._Element,
+        tag: str,
+        label: str,
+        bounds: tuple[float, float],
+        default: float | None = None,
     ) -> float:
         node = ap.find(tag)
         if node is None:
             if default is not None:
                 return default
             raise self.fail(ap, f"{label} <{tag}>", "missing element")
-        return self.number(node.text, node, f"{label} <{tag}>")
+        return self.number(node.text, node, f"{label} <{tag}>", bounds)
 
     @overload
-    def attr_number(self, node: etree._Element, name: str, label: str) -> float | None: ...
+    def attr_number(
+        self, node: etree._Element, name: str, label: str, bounds: tuple[float, float]
+    ) -> float | None: ...
 
     @overload
-    def attr_number(self, node: etree._Element, name: str, label: str, default: float) -> float: ...
+    def attr_number(
+        self,
+        node: etree._Element,
+        name: str,
+        label: str,
+        bounds: tuple[float, float],
+        default: float,
+    ) -> float: ...
 
     def attr_number(
-        self, node: etree._Element, name: str, label: str, default: float | None = None
+        self,
+        node: etree._Element,
+        name: str,
+        label: str,
+        bounds: tuple[float, float],
+        default: float | None = None,
     ) -> float | None:
         raw = node.get(name)
         if raw is None:
             return default
-        return self.number(raw, node, f"{label} @{name}")
+        return self.number(raw, node, f"{label} @{name}", bounds)
+
+    @property
+    def coord_bounds(self) -> tuple[float, float]:
+        """The coordinate limit in the file's own unit, so the message quotes what was written."""
+        limit = COORD_LIMIT_M / self.scale
+        return (-limit, limit)
 
     def coord(self, node: etree._Element, name: str, label: str) -> float:
-        value = self.attr_number(node, name, label)
+        value = self.attr_number(node, name, label, self.coord_bounds)
         if value is None:
             raise self.fail(node, f"{label} @{name}", "missing attribute")
         return value * self.scale
@@ -209,10 +260,10 @@ class _Parser:
         receiver = root.find("Receiver")
         rx_gain, rx_offset_sd = DEFAULT_RX_GAIN_DBI, None
         if receiver is not None:
-            rx_gain = self.attr_number(receiver, "gain", "Receiver", DEFAULT_RX_GAIN_DBI)
-            rx_offset_sd = self.attr_number(receiver, "offset_sd", "Receiver")
-            if rx_offset_sd is not None and rx_offset_sd < 0:
-                raise self.fail(receiver, "Receiver @offset_sd", "must be >= 0")
+            rx_gain = self.attr_number(
+                receiver, "gain", "Receiver", GAIN_RANGE_DBI, DEFAULT_RX_GAIN_DBI
+            )
+            rx_offset_sd = self.attr_number(receiver, "offset_sd", "Receiver", SIGMA_RANGE_DB)
         return SiteConfig(
             path=self.path,
             aps=aps,
@@ -262,23 +313,32 @@ class _Parser:
         freq_node = node.find("Freq")
         if freq_node is not None:
             freq_value = self.number(freq_node.text, freq_node, f"{label} <Freq>")
-            if freq_value < 1e6:  # given in MHz: accept it, the files store Hz
+            if abs(freq_value) < 1e6:  # given in MHz: accept it, the files store Hz
                 freq_value *= 1e6
+            low, high = FREQ_RANGE_HZ
+            if not low <= freq_value <= high:
+                raise self.fail(
+                    freq_node,
+                    f"{label} <Freq>",
+                    f"{_shown(freq_node.text)} is outside {low:g}..{high:g} Hz "
+                    f"({low / 1e6:g}..{high / 1e6:g} MHz)",
+                )
             freq = round(freq_value)
-        floors = int(self.child_number(node, "Floors", label, default=0))
-        if floors < 0:
-            raise self.fail(node.find("Floors"), f"{label} <Floors>", "must be >= 0")
+        floors_value = self.child_number(node, "Floors", label, (0, FLOORS_MAX), default=0.0)
+        if not floors_value.is_integer():
+            raise self.fail(node.find("Floors"), f"{label} <Floors>", "must be a whole number")
+        coord = self.coord_bounds
         return AccessPoint(
             mac=mac,
             name=name,
             desc=(node.findtext("Desc") or "").strip(),
-            x=self.child_number(node, "X", label) * self.scale,
-            y=self.child_number(node, "Y", label) * self.scale,
-            z=self.child_number(node, "Z", label) * self.scale,
-            gain_dbi=self.child_number(node, "AntenneGain", label),
-            power_dbm=self.child_number(node, "Power", label),
+            x=self.child_number(node, "X", label, coord) * self.scale,
+            y=self.child_number(node, "Y", label, coord) * self.scale,
+            z=self.child_number(node, "Z", label, coord) * self.scale,
+            gain_dbi=self.child_number(node, "AntenneGain", label, GAIN_RANGE_DBI),
+            power_dbm=self.child_number(node, "Power", label, POWER_RANGE_DBM),
             freq_hz=freq,
-            floors=floors,
+            floors=int(floors_value),
             pathloss=self.pathloss(node.find("PathLoss"), label),
             line=node.sourceline,
         )
@@ -308,20 +368,18 @@ class _Parser:
         model = node.get("model")
         if model is not None and model not in ("log-distance", "itu"):
             raise self.fail(node, f"{where} @model", f"{model!r} is not log-distance or itu")
-        d0 = self.attr_number(node, "d0", where)
-        if d0 is not None and d0 <= 0:
-            raise self.fail(node, f"{where} @d0", "must be > 0")
         return PathLossParams(
             model=model,
-            exponent=self.attr_number(node, "exponent", where),
-            d0=d0,
-            pl0=self.attr_number(node, "pl0", where),
-            sigma=self.attr_number(node, "sigma", where),
+            exponent=self.attr_number(node, "exponent", where, EXPONENT_RANGE),
+            d0=self.attr_number(node, "d0", where, D0_RANGE_M),
+            pl0=self.attr_number(node, "pl0", where, PL0_RANGE_DB),
+            sigma=self.attr_number(node, "sigma", where, SIGMA_RANGE_DB),
         )
 
     def wall(self, node: etree._Element) -> Wall:
         x1, y1, x2, y2 = (self.coord(node, k, "Wall") for k in ("x1", "y1", "x2", "y2"))
-        return Wall(x1, y1, x2, y2, loss_db=self.attr_number(node, "loss", "Wall", default=5.0))
+        loss = self.attr_number(node, "loss", "Wall", WALL_LOSS_RANGE_DB, default=5.0)
+        return Wall(x1, y1, x2, y2, loss_db=loss)
 
     def zone(self, node: etree._Element) -> Zone:
         name = (node.get("name") or "").strip()
@@ -339,7 +397,8 @@ class _Parser:
         name = (node.get("name") or "").strip()
         if not name:
             raise self.fail(node, "Place @name", "missing attribute")
-        z = self.attr_number(node, "z", f"Place {name}", default=0.0) * self.scale
+        z = self.attr_number(node, "z", f"Place {name}", self.coord_bounds, default=0.0)
+        z *= self.scale
         return Place(
             name, self.coord(node, "x", f"Place {name}"), self.coord(node, "y", f"Place {name}"), z
         )
@@ -348,11 +407,9 @@ class _Parser:
 def load_config(path: str | Path) -> SiteConfig:
     """Read and check a site config; raises ``ConfigError`` with file, line and field."""
     path = str(path)
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except OSError as e:
-        raise ConfigError(path, None, "file", e.strerror or str(e)) from None
+    data = read_bounded(
+        path, MAX_CONFIG_BYTES, lambda problem: ConfigError(path, None, "file", problem)
+    )
     return parse_config(data, path)
 
 
@@ -366,3 +423,9 @@ def parse_config(data: bytes, path: str = "<config>") -> SiteConfig:
         line = e.lineno if e.lineno else None
         raise ConfigError(path, line, "XML", e.msg or str(e)) from None
     return _Parser(path).parse(root)
+
+
+def _shown(text: str | None) -> str:
+    """A field's text quoted for a message, cut short: a 400-digit number stays one line."""
+    text = (text or "").strip()
+    return repr(text if len(text) <= 40 else text[:37] + "...")

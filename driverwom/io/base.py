@@ -9,15 +9,21 @@ off by a killed writer and skipped.
 
 from __future__ import annotations
 
+import os
+import stat
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
+from collections.abc import Generator, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any, Generic, Literal, TypeVar, overload
 
-from ..errors import DriverWomError, RecordingError
+from ..errors import DriverWomError, ExitCode, RecordingError
 from ..scan import Scan
 
 T = TypeVar("T")
+
+# A recording's physical line: a row of 1000 APs is ~50 kB, so 1 MiB is no limit for a real
+# file, yet /dev/zero or a file without newlines cannot be read whole into memory.
+MAX_LINE_CHARS = 1 << 20
 
 
 class Listener(ABC):
@@ -50,13 +56,69 @@ class Reader(ABC, Generic[T]):
         where = f"{self.path}:{line}" if line else self.path
         return RecordingError(f"{where}: {problem}")
 
+    def _lines(self) -> Generator[tuple[int, str], None, None]:
+        """(1-based number, text) of each line, streamed: a line longer than
+        ``MAX_LINE_CHARS`` is a ``RecordingError``, never a read of the whole file."""
+        with open_input(self.path) as source:
+            number = 0
+            while line := source.readline(MAX_LINE_CHARS + 1):
+                number += 1
+                if len(line) > MAX_LINE_CHARS:
+                    raise self._fail(number, f"line longer than {MAX_LINE_CHARS} characters")
+                yield number, line
+
+
+def display_name(path: str | Path) -> str:
+    """``path`` fit for a message or an XML text: a file name that is not valid UTF-8 (its
+    bytes arrive as surrogates) shows U+FFFD instead of failing to encode."""
+    return os.fsencode(path).decode("utf-8", "replace")
+
+
+def write_error(path: str | Path, what: str, err: OSError) -> DriverWomError:
+    """The one line for an output that cannot be written (missing directory, full disk)."""
+    return DriverWomError(f"cannot write {what} file {display_name(path)}: {err.strerror or err}")
+
 
 def open_output(path: str | Path, what: str) -> IO[bytes]:
     """Open a recording for writing, or fail with one line the user can act on."""
     try:
         return open(path, "wb")
     except OSError as err:
-        raise DriverWomError(f"cannot write {what} file {path}: {err.strerror}") from err
+        raise write_error(path, what, err) from err
+
+
+class OverwriteError(DriverWomError):
+    """An output that would destroy an input: a bad command line, so the usage code."""
+
+    exit_code = ExitCode.USAGE
+
+
+def refuse_overwrite(outputs: Iterable[str | Path], inputs: Iterable[str | Path]) -> None:
+    """Refuse to start when an output file is one of the inputs (or another output), by
+    device and inode, so ``-o`` naming the recording or the config through another name, a
+    symlink or a hard link cannot truncate it."""
+    seen: dict[tuple[int, int], str] = {}
+    for path in inputs:
+        key = _identity(path)
+        if key is not None:
+            seen.setdefault(key, f"input {display_name(path)}")
+    for path in outputs:
+        key = _identity(path)
+        if key is None:
+            continue
+        if key in seen:
+            raise OverwriteError(f"refusing to write {display_name(path)}: it is the {seen[key]}")
+        seen[key] = f"output {display_name(path)}"
+
+
+def _identity(path: str | Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None  # does not exist (yet): cannot be an existing input
+    if not stat.S_ISREG(st.st_mode):
+        return None  # /dev/null, a terminal, a FIFO: writing there destroys nothing
+    return st.st_dev, st.st_ino
 
 
 @overload

@@ -71,7 +71,7 @@ def open_writers(
             DEFAULT_ADDRESS if address is None else address,
             DEFAULT_PORT if port is None else port,
         ),
-        XML: lambda: XmlWriter(config, paths[XML], fsync=fsync),
+        XML: lambda: XmlWriter(config, paths[XML], comment, fsync=fsync),
         CSV: lambda: CsvWriter(config, paths[CSV], comment, fsync=fsync),
     }
     writers: list[Listener] = []

@@ -14,6 +14,7 @@ lines and the reader accepts that; the writer writes one line per row unless ``w
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import time
@@ -21,8 +22,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ..config import SiteConfig, normalize_mac
+from ..errors import DriverWomError
 from ..scan import Reading, Scan
-from .base import Listener, Reader, open_input, open_output
+from . import values
+from .base import MAX_LINE_CHARS, Listener, Reader, display_name, open_output, write_error
 
 END_MARK = "#endLine"
 FIELDS_PER_AP = 8
@@ -92,10 +95,19 @@ class CsvWriter(Listener):
         self._write(header)
 
     def _write(self, text: str) -> None:
-        self._file.write(text.encode())
-        self._file.flush()
-        if self._fsync:
-            os.fsync(self._file.fileno())
+        if self._file.closed:
+            raise DriverWomError(f"CSV file {display_name(self.path)} is closed")
+        try:
+            # a comment or name that is not UTF-8 (surrogates from the command line) is kept
+            # as its own bytes rather than failing to encode
+            self._file.write(text.encode("utf-8", "surrogateescape"))
+            self._file.flush()
+            if self._fsync:
+                os.fsync(self._file.fileno())
+        except OSError as err:
+            with contextlib.suppress(OSError):
+                self._file.close()  # what reached the disk stays; nothing more is written
+            raise write_error(self.path, "CSV", err) from None
 
     def format_row(self, scan: Scan) -> str:
         heard = scan.by_mac()
@@ -113,7 +125,10 @@ class CsvWriter(Listener):
         self._write(self.format_row(scan))
 
     def close(self) -> None:
-        self._file.close()
+        try:
+            self._file.close()
+        except OSError as err:
+            raise write_error(self.path, "CSV", err) from None
 
 
 class CsvReader(Reader[Scan]):
@@ -135,9 +150,10 @@ class CsvReader(Reader[Scan]):
         self._read_header()
 
     def _read_header(self) -> None:
-        with open_input(self.path) as lines:
+        lines = self._lines()
+        try:
             column_text = ""
-            for number, line in enumerate(lines, 1):
+            for number, line in lines:
                 stripped = line.strip()
                 if not column_text and stripped.startswith("#"):
                     self._header_comment(stripped, number)
@@ -150,8 +166,12 @@ class CsvReader(Reader[Scan]):
                 if END_MARK in stripped:
                     self._data_line = number + 1
                     break
+                if len(column_text) > MAX_LINE_CHARS:
+                    raise self._fail(number, "column header without an end ('#endLine')")
             else:
                 raise self._fail(None, "no complete column header ('TimeStamp, ... #endLine')")
+        finally:
+            lines.close()
         columns = column_text.split(END_MARK)[0].split(",")
         self._columns = len(columns)
         if not self.macs:
@@ -181,10 +201,12 @@ class CsvReader(Reader[Scan]):
         expected = self._columns
         macs = self.macs
         rssi_at = range(7, expected, FIELDS_PER_AP)
-        with open_input(self.path) as lines:
+        lines = self._lines()
+        try:
             pending: list[str] = []
+            pending_chars = 0
             start = 0
-            for number, line in enumerate(lines, 1):
+            for number, line in lines:
                 if number < self._data_line:
                     continue
                 if not pending:
@@ -195,32 +217,26 @@ class CsvReader(Reader[Scan]):
                 mark = line.find(END_MARK)
                 if mark < 0:
                     pending.append(line)
+                    pending_chars += len(line)
+                    if pending_chars > MAX_LINE_CHARS:
+                        raise self._fail(start, "row without an end ('#endLine')")
                     continue
                 pending.append(line[:mark])
                 fields = "".join(pending).split(",")
-                pending = []
+                pending, pending_chars = [], 0
                 if len(fields) != expected:
                     raise self._fail(start, f"row has {len(fields)} fields, expected {expected}")
                 try:
-                    timestamp = float(fields[0])
+                    timestamp = values.timestamp(fields[0])
                     readings = tuple(
-                        Reading(macs[k], float(fields[i]), _freq(fields[i - 1]))
+                        Reading(macs[k], values.rssi(fields[i]), values.freq_hz(fields[i - 1]))
                         for k, i in enumerate(rssi_at)
                         if fields[i].strip()
                     )
                 except ValueError as err:
-                    raise self._fail(start, f"not a number: {err}") from None
+                    raise self._fail(start, str(err)) from None
                 yield Scan(timestamp, readings)
             if pending and "".join(pending).strip():
                 self.truncated = True
-
-
-def _freq(text: str) -> int:
-    """Frequency field -> Hz; empty (the 2008 program's 'unknown') -> 0."""
-    text = text.strip()
-    if not text:
-        return 0
-    try:
-        return int(text)
-    except ValueError:
-        return round(float(text))
+        finally:
+            lines.close()

@@ -8,6 +8,8 @@ one line and none is skipped.
 
 from __future__ import annotations
 
+import logging
+import os
 import sys
 import time
 from collections import deque
@@ -15,6 +17,7 @@ from collections.abc import Callable
 from typing import TextIO
 
 from ..config import SiteConfig
+from ..errors import DriverWomError
 from ..scan import Reading, Scan
 from .base import Listener
 
@@ -22,6 +25,7 @@ HOME, CLEAR_SCREEN, CLEAR_LINE, CLEAR_BELOW = "\x1b[H", "\x1b[2J", "\x1b[K", "\x
 BAR_WIDTH = 20
 BAR_FLOOR_DBM, BAR_CEIL_DBM = -100.0, -30.0
 _RATE_WINDOW = 20  # scans over which the scan rate is averaged
+log = logging.getLogger(__name__)
 
 
 def bar(rssi_dbm: float) -> str:
@@ -40,7 +44,10 @@ class ScreenWriter(Listener):
         max_rate_hz: float = 10.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._stream = sys.stdout if stream is None else stream
+        chosen = sys.stdout if stream is None else stream
+        if chosen is None:  # the process was started with its stdout closed (>&-)
+            raise DriverWomError("screen channel (-C 1): standard output is closed")
+        self._stream = chosen
         isatty = getattr(self._stream, "isatty", None)
         self.tty = bool(isatty and isatty())
         self._aps = config.aps
@@ -114,5 +121,25 @@ class ScreenWriter(Listener):
             self._stream.flush()
         except BrokenPipeError:
             self.broken = True
+            _silence(self._stream)
+            log.warning("screen channel: the reader of standard output went away; screen off")
             return
+        except OSError as err:  # a full disk behind ``> file``, a terminal gone
+            raise DriverWomError(
+                f"screen channel (-C 1): cannot write standard output: {err.strerror or err}"
+            ) from None
         self.draws += 1
+
+
+def _silence(stream: TextIO) -> None:
+    """Point a dead pipe's descriptor at /dev/null, so the interpreter's own flush at exit
+    does not fail again with 'Exception ignored ... BrokenPipeError' and exit code 120."""
+    try:
+        fd = stream.fileno()
+    except (OSError, ValueError):
+        return  # not a real file (a test's StringIO): nothing will flush it at exit
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, fd)
+    finally:
+        os.close(null)

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TextIO
 
 from ..errors import RecordingError
-from .base import Reader, open_input
+from .base import Reader
 
 TRUTH_HEADER = "timestamp,x,y,z"
 TRUTH_SUFFIX = ".truth.csv"
@@ -33,8 +33,9 @@ class TruthReader(Reader[TruthRow]):
     ``RecordingError`` naming file and line."""
 
     def __iter__(self) -> Iterator[TruthRow]:
-        with open_input(self.path) as lines:
-            for number, line in enumerate(lines, 1):
+        lines = self._lines()
+        try:
+            for number, line in lines:
                 text = line.strip()
                 if not text or text.startswith("#") or text.lower().startswith("timestamp"):
                     continue
@@ -44,10 +45,12 @@ class TruthReader(Reader[TruthRow]):
                 try:
                     t, x, y, z = (float(f) for f in fields)
                 except ValueError:
-                    raise self._fail(number, f"not a number in {text!r}") from None
+                    raise self._fail(number, f"not a number in {text[:80]!r}") from None
                 if not all(math.isfinite(v) for v in (t, x, y, z)):
-                    raise self._fail(number, f"non-finite value in {text!r}")
+                    raise self._fail(number, f"non-finite value in {text[:80]!r}")
                 yield t, x, y, z
+        finally:
+            lines.close()
 
 
 class TruthWriter:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -24,7 +25,8 @@ from lxml import etree
 
 from ..config import SiteConfig, normalize_mac
 from ..scan import Reading, Scan
-from .base import Listener, Reader, open_input, open_output
+from . import values
+from .base import Listener, Reader, open_input, open_output, write_error
 from .csv import format_number
 
 DECLARATION = b'<?xml version="1.0" ?>\n'
@@ -38,6 +40,7 @@ class XmlWriter(Listener):
         self,
         config: SiteConfig,
         path: str | Path,
+        comment: str = "",
         *,
         created: float | None = None,
         fsync: bool = False,
@@ -46,27 +49,42 @@ class XmlWriter(Listener):
         self._fsync = fsync
         self._aps = config.aps
         self._scans = 0
+        self._closed = self._failed = False  # a failed write closes the file at once
         # Filling in a prebuilt element per AP is cheaper than building one per scan (make bench).
         self._templates = [(_template(ap.mac, False), _template(ap.mac, True)) for ap in config.aps]
         self._file = open_output(path, "XML")
-        # lxml writes its declaration with single quotes and an encoding; listing B.2 has
-        # the bare double-quoted form, so we write that one ourselves (UTF-8 is the default).
-        self._file.write(DECLARATION)
         self._stack = contextlib.ExitStack()
-        self._xf = self._stack.enter_context(etree.xmlfile(self._file, encoding="utf-8"))
-        self._stack.enter_context(self._xf.element("ScanEvent"))
         options = etree.Element("ScanOptions")
         options.text = "\n    "
         etree.SubElement(options, "Time").text = time.ctime(
             time.time() if created is None else created
         )
         options[-1].tail = "\n    "
-        etree.SubElement(options, "FileName").text = self.path
+        etree.SubElement(options, "FileName").text = xml_text(self.path)
+        if comment:
+            options[-1].tail = "\n    "
+            etree.SubElement(options, "Comment").text = xml_text(" ".join(comment.splitlines()))
         options[-1].tail = "\n  "
-        self._xf.write("\n  ", etree.Comment(" Options of this ScanEvent "), "\n  ")
-        self._xf.write(options, "\n  ", etree.Comment(" Scan measurements from here "))
-        self._flush()
-        self._closed = False
+        with self._writing():
+            # lxml writes its declaration with single quotes and an encoding; listing B.2 has
+            # the bare double-quoted form, so we write that one ourselves (UTF-8 is the default).
+            self._file.write(DECLARATION)
+            self._xf = self._stack.enter_context(etree.xmlfile(self._file, encoding="utf-8"))
+            self._stack.enter_context(self._xf.element("ScanEvent"))
+            self._xf.write("\n  ", etree.Comment(" Options of this ScanEvent "), "\n  ")
+            self._xf.write(options, "\n  ", etree.Comment(" Scan measurements from here "))
+            self._flush()
+
+    @contextlib.contextmanager
+    def _writing(self) -> Iterator[None]:
+        """A write that fails (full disk, device gone) is one line naming the file."""
+        try:
+            yield
+        except OSError as err:
+            self._failed = self._closed = True
+            with contextlib.suppress(OSError):
+                self._file.close()  # what reached the disk stays; nothing more is written
+            raise write_error(self.path, "XML", err) from None
 
     def _flush(self) -> None:
         self._xf.flush()
@@ -75,6 +93,10 @@ class XmlWriter(Listener):
             os.fsync(self._file.fileno())
 
     def on_scan(self, scan: Scan) -> None:
+        with self._writing():
+            self._write_scan(scan)
+
+    def _write_scan(self, scan: Scan) -> None:
         xf = self._xf
         if self._scans:
             xf.write("\n  ", etree.Comment(NEXT_COMMENT))
@@ -102,10 +124,20 @@ class XmlWriter(Listener):
         if self._closed:
             return
         self._closed = True
-        self._xf.write("\n")
-        self._stack.close()  # writes </ScanEvent>
-        self._file.write(b"\n")
-        self._file.close()
+        with self._writing():
+            self._xf.write("\n")
+            self._stack.close()  # writes </ScanEvent>
+            self._file.write(b"\n")
+            self._file.close()
+
+
+# What XML 1.0 can hold; anything else (control characters, the surrogates of a file name
+# that is not UTF-8) becomes U+FFFD rather than a document lxml refuses to write.
+_NOT_XML = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def xml_text(text: str) -> str:
+    return _NOT_XML.sub("\ufffd", text)
 
 
 def _template(
@@ -146,6 +178,7 @@ class XmlReader(Reader[Scan]):
             if event == "end" and node.tag == "ScanOptions":
                 self.created = (node.findtext("Time") or "").strip()
                 self.filename = (node.findtext("FileName") or "").strip()
+                self.comment = (node.findtext("Comment") or "").strip()
                 break
             if event == "end" and node.tag == "Measurement":
                 break
@@ -201,7 +234,7 @@ class XmlReader(Reader[Scan]):
                 if stamp_text is not None:
                     yield Scan(timestamp, tuple(readings))
                 stamp_text, readings = text, []
-                timestamp = self._number(text, node, "timestamp", float)
+                timestamp = self._number(text, node, values.timestamp)
             readings.extend(self._reading(entry) for entry in node.iterchildren("AP"))
             node.clear()  # drop what is parsed: memory stays flat on long recordings
             parent = node.getparent()
@@ -220,16 +253,12 @@ class XmlReader(Reader[Scan]):
         freq = entry.findtext("Freq")
         return Reading(
             mac,
-            self._number(rssi, entry, "RSSI", float),
-            self._number(freq, entry, "Freq", _hz) if freq and freq.strip() else 0,
+            self._number(rssi, entry, values.rssi),
+            self._number(freq, entry, values.freq_hz) if freq else 0,
         )
 
-    def _number(self, text: str, node: etree._Element, what: str, kind: Callable[[str], T]) -> T:
+    def _number(self, text: str, node: etree._Element, kind: Callable[[str], T]) -> T:
         try:
             return kind(text)
-        except ValueError:
-            raise self._fail(node.sourceline, f"{what} {text!r} is not a number") from None
-
-
-def _hz(text: str) -> int:
-    return round(float(text))
+        except ValueError as err:
+            raise self._fail(node.sourceline, str(err)) from None

@@ -7,7 +7,8 @@ everything downstream (positioning, daemon, network channel) can re-process any 
 Pacing: by default scan k is released at start + (t_k - t_0) on an absolute schedule (no drift
 over long files, and a stall is caught up rather than stretching the run); ``fast=True`` yields
 as fast as the consumer takes them. ``loop=True`` plays the file again and again; each later
-pass is shifted by whole recording lengths so timestamps never go back.
+pass is shifted past the latest timestamp of the one before, so timestamps never go back
+from one pass to the next, whatever order the recording holds them in.
 """
 
 from __future__ import annotations
@@ -47,22 +48,25 @@ class ReplayRadio(Radio):
         pace = RecordedPace(stop)
         shift = 0.0  # added to the timestamps of later passes when looping
         while True:
-            first = last = None
+            low = high = None
             count = 0
             for recorded in self.reader:
                 scan = replace(recorded, timestamp=recorded.timestamp + shift)
                 ready = not stop.is_set() if self.fast else pace.wait_until(scan.timestamp)
                 if not ready:
                     return
-                first = recorded.timestamp if first is None else first
-                last = recorded.timestamp
+                t = recorded.timestamp
+                low = t if low is None else min(low, t)
+                high = t if high is None else max(high, t)
                 count += 1
                 yield scan
-            if not self.loop or first is None or last is None:
+            if not self.loop or low is None or high is None:
                 return
-            # one pass moves the clock by its span plus one mean scan interval
-            step = (last - first) / (count - 1) if count > 1 and last > first else self.period
-            shift += last - first + step
+            # the next pass starts one mean scan interval after the latest timestamp of this
+            # one, so every pass lies after the last even when the recording's own
+            # timestamps go backwards or repeat
+            step = (high - low) / (count - 1) if count > 1 and high > low else self.period
+            shift += high - low + step
 
 
 class RecordedPace:
@@ -77,7 +81,9 @@ class RecordedPace:
         """Sleep until ``timestamp`` is due; False if ``stop`` was set meanwhile."""
         if self.anchor is None:
             self.anchor = (time.monotonic(), timestamp)
-        delay = self.anchor[0] + (timestamp - self.anchor[1]) - time.monotonic()
-        if delay > 0:
-            return not self.stop.wait(delay)
+        due = self.anchor[0] + (timestamp - self.anchor[1])
+        while (delay := due - time.monotonic()) > 0:
+            # a gap of centuries in a recording is longer than one wait can be
+            if self.stop.wait(min(delay, threading.TIMEOUT_MAX)):
+                return False
         return not self.stop.is_set()

@@ -1,6 +1,7 @@
 """What every driverwom process needs around its real work, whichever command it is.
 
-Stopping on SIGINT/SIGTERM (``stop_on_signals``), talking to systemd (``Notifier``), log lines
+Stopping on SIGINT/SIGTERM (``stop_on_signals``), reading a small file without trusting its
+size (``read_bounded``), talking to systemd (``Notifier``), log lines
 (``configure_logging``) and ending with one line and the documented exit code (``run_command``,
 ``exit_status``). Nothing here imports the positioning stack, so jiwyd stays small.
 """
@@ -8,6 +9,7 @@ Stopping on SIGINT/SIGTERM (``stop_on_signals``), talking to systemd (``Notifier
 from __future__ import annotations
 
 from .exits import UserError, exit_status, run_command
+from .files import read_bounded
 from .logs import configure_logging
 from .sdnotify import Notifier
 from .signals import stop_on_signals
@@ -17,6 +19,7 @@ __all__ = [
     "UserError",
     "configure_logging",
     "exit_status",
+    "read_bounded",
     "run_command",
     "stop_on_signals",
 ]
