@@ -15,10 +15,10 @@ import click
 
 from . import __version__
 from .config import load_config
-from .io.base import refuse_overwrite
+from .io.base import display_name, refuse_overwrite
 from .io.channels import open_writers, output_paths
 from .radios import DEFAULT_PERIOD_S, open_radio, parse_device
-from .runtime import run_command, stop_on_signals
+from .runtime import configure_logging, run_command, stop_on_signals
 from .runtime.options import FiniteFloatRange
 from .scanner import run_scan_loop
 
@@ -170,6 +170,7 @@ def cli(
         raise click.UsageError(
             f"missing {missing}, e.g. -c etc/driverwom/floor8.xml -w sim", ctx=ctx
         )
+    configure_logging("driverwom")  # the radio's and the screen's warnings, in our format
     config = load_config(config_path)
     backend, arg = parse_device(device)
     if truth_path and backend != "sim":
@@ -191,7 +192,7 @@ def cli(
         finally:
             for writer in writers:
                 writer.close()
-    files = ", ".join(output_paths(mask, output).values())
+    files = ", ".join(display_name(p) for p in output_paths(mask, output).values())
     click.echo(
         f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s, scan timestamps at "
         f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}",

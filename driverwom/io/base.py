@@ -94,21 +94,26 @@ class OverwriteError(DriverWomError):
 
 
 def refuse_overwrite(outputs: Iterable[str | Path], inputs: Iterable[str | Path]) -> None:
-    """Refuse to start when an output file is one of the inputs (or another output), by
-    device and inode, so ``-o`` naming the recording or the config through another name, a
-    symlink or a hard link cannot truncate it."""
-    seen: dict[tuple[int, int], str] = {}
+    """Refuse to start when an output file is one of the inputs or another output.
+
+    Existing files are compared by device and inode, so ``-o`` naming the recording or the
+    config through another name, a symlink or a hard link cannot truncate it; outputs not
+    created yet by their resolved path (``-o x.csv --truth ./x.csv``).
+    """
+    seen: dict[object, str] = {}
     for path in inputs:
         key = _identity(path)
         if key is not None:
             seen.setdefault(key, f"input {display_name(path)}")
     for path in outputs:
-        key = _identity(path)
-        if key is None:
-            continue
+        key = _identity(path) or os.path.realpath(path)
         if key in seen:
             raise OverwriteError(f"refusing to write {display_name(path)}: it is the {seen[key]}")
-        seen[key] = f"output {display_name(path)}"
+        if key not in _HARMLESS:
+            seen[key] = f"output {display_name(path)}"
+
+
+_HARMLESS = frozenset({os.path.realpath(os.devnull)})  # writing it twice destroys nothing
 
 
 def _identity(path: str | Path) -> tuple[int, int] | None:
@@ -133,4 +138,4 @@ def open_input(path: str | Path, binary: bool = False) -> IO[Any]:
             return open(path, "rb")
         return open(path, encoding="utf-8-sig", errors="replace")
     except OSError as err:
-        raise RecordingError(f"cannot read recording {path}: {err.strerror}") from err
+        raise RecordingError(f"cannot read recording {display_name(path)}: {err.strerror}") from err

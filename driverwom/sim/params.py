@@ -55,23 +55,18 @@ class SimParams:
     walk_min_extent_m: float = 4.0  # the APs' bounding box is widened to at least this
 
     def __post_init__(self) -> None:
-        checks = {
-            "d0_m": self.d0_m > 0,
-            "min_distance_m": self.min_distance_m > 0,
-            "shadow_sigma_db": self.shadow_sigma_db >= 0,
-            "shadow_decorr_m": self.shadow_decorr_m > 0,
-            "shadow_decorr_s": self.shadow_decorr_s > 0,
-            "dropout": 0 <= self.dropout <= 1,
-            "weak_dropout": 0 <= self.weak_dropout <= 1,
-            "hallway_speed": self.hallway_speed > 0,
-            "walk_speed_min": 0 < self.walk_speed_min <= self.walk_speed_max,
-            "walk_min_extent_m": self.walk_min_extent_m > 0,
-        }
-        if self.exponent is not None:
-            checks["exponent"] = self.exponent > 0
-        for name, ok in checks.items():
-            if not ok:
-                raise RadioError(f"sim: {name}={getattr(self, name)} is out of range")
+        for name, (low, high) in _BOUNDS.items():
+            value = getattr(self, name)
+            if value is None:
+                continue
+            rayleigh = name.startswith("rician_k") and value == -math.inf
+            if not (low < value <= high or (value == low and name in _CLOSED_BELOW) or rayleigh):
+                raise RadioError(f"sim: {name}={value} is out of range ({low:g}..{high:g})")
+        if self.walk_speed_min > self.walk_speed_max:
+            raise RadioError(
+                f"sim: walk_speed_min={self.walk_speed_min} is above "
+                f"walk_speed_max={self.walk_speed_max}"
+            )
 
     def with_options(self, options: dict[str, str]) -> SimParams:
         """Override fields from ``key=value`` text (the ``sim:`` device options)."""
@@ -84,6 +79,41 @@ class SimParams:
                 )
             changes[key] = _convert(key, text, getattr(self, key))
         return replace(self, **changes)
+
+
+# Physical bounds of every number (low exclusive unless in _CLOSED_BELOW): wide enough for any
+# experiment, narrow enough that no distance, loss or speed overflows or hangs the walk.
+_BOUNDS: dict[str, tuple[float, float]] = {
+    "exponent": (0.0, 20.0),
+    "d0_m": (0.0, 1e3),
+    "min_distance_m": (0.0, 1e3),
+    "shadow_sigma_db": (0.0, 100.0),
+    "shadow_decorr_m": (0.0, 1e5),
+    "shadow_decorr_s": (0.0, 1e9),
+    "rician_k_los_db": (-100.0, 100.0),
+    "rician_k_nlos_db": (-100.0, 100.0),
+    "rx_sensitivity_dbm": (-200.0, 100.0),
+    "dropout": (0.0, 1.0),
+    "weak_dropout": (0.0, 1.0),
+    "weak_start_dbm": (-200.0, 100.0),
+    "rx_height_m": (-1e5, 1e5),
+    "hallway_speed": (0.0, 100.0),
+    "walk_speed_min": (0.0, 100.0),
+    "walk_speed_max": (0.0, 100.0),
+    "walk_min_extent_m": (0.0, 1e5),
+}
+_CLOSED_BELOW = frozenset(
+    {
+        "shadow_sigma_db",
+        "dropout",
+        "weak_dropout",
+        "rician_k_los_db",
+        "rician_k_nlos_db",
+        "rx_sensitivity_dbm",
+        "weak_start_dbm",
+        "rx_height_m",
+    }
+)
 
 
 def _convert(key: str, text: str, current: object) -> object:
