@@ -102,11 +102,11 @@ def refuse_overwrite(outputs: Iterable[str | Path], inputs: Iterable[str | Path]
     """
     seen: dict[object, str] = {}
     for path in inputs:
-        key = _identity(path)
-        if key is not None:
-            seen.setdefault(key, f"input {display_name(path)}")
+        identity = _identity(path)
+        if identity is not None:
+            seen.setdefault(identity, f"input {display_name(path)}")
     for path in outputs:
-        key = _identity(path) or os.path.realpath(path)
+        key: object = _identity(path) or os.path.realpath(path)
         if key in seen:
             raise OverwriteError(f"refusing to write {display_name(path)}: it is the {seen[key]}")
         if key not in _HARMLESS:
