@@ -37,6 +37,7 @@ from typing import overload
 from lxml import etree
 
 from .errors import ConfigError
+from .runtime.exits import one_line
 from .runtime.files import read_bounded
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -421,7 +422,7 @@ def parse_config(data: bytes, path: str = "<config>") -> SiteConfig:
         root = etree.fromstring(data, parser)
     except etree.XMLSyntaxError as e:
         line = e.lineno if e.lineno else None
-        raise ConfigError(path, line, "XML", e.msg or str(e)) from None
+        raise ConfigError(path, line, "XML", one_line(e.msg or str(e))) from None
     return _Parser(path).parse(root)
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import IO, Any, Generic, Literal, TypeVar, overload
 
 from ..errors import DriverWomError, ExitCode, RecordingError
+from ..runtime.exits import one_line
 from ..scan import Scan
 
 T = TypeVar("T")
@@ -53,8 +54,8 @@ class Reader(ABC, Generic[T]):
         """The records in file order; sets ``truncated`` when the file ends mid-record."""
 
     def _fail(self, line: int | None, problem: str) -> RecordingError:
-        where = f"{self.path}:{line}" if line else self.path
-        return RecordingError(f"{where}: {problem}")
+        where = f"{display_name(self.path)}:{line}" if line else display_name(self.path)
+        return RecordingError(f"{where}: {one_line(problem)}")
 
     def _lines(self) -> Generator[tuple[int, str], None, None]:
         """(1-based number, text) of each line, streamed: a line longer than

@@ -23,17 +23,17 @@ def exit_status(exc: BaseException) -> tuple[str, int] | None:
     what they had to say).
     """
     if isinstance(exc, DriverWomError):
-        return _one_line(str(exc)), exc.exit_code
+        return one_line(str(exc)), exc.exit_code
     if isinstance(exc, click.UsageError):
-        return _one_line(_usage_line(exc)), ExitCode.USAGE
+        return one_line(_usage_line(exc)), ExitCode.USAGE
     if isinstance(exc, click.ClickException):
-        return _one_line(exc.format_message()), exc.exit_code
+        return one_line(exc.format_message()), exc.exit_code
     if isinstance(exc, click.exceptions.Exit):
         return "", exc.exit_code
     if isinstance(exc, click.Abort | KeyboardInterrupt):
         return "interrupted", ExitCode.INTERRUPTED
     if isinstance(exc, OSError):
-        return _one_line(_os_line(exc)), ExitCode.FAILURE
+        return one_line(_os_line(exc)), ExitCode.FAILURE
     return None
 
 
@@ -42,7 +42,7 @@ class UserError(click.ClickException):
     test runner, other programs): click then prints it like ``run_command`` does."""
 
     def __init__(self, error: DriverWomError) -> None:
-        super().__init__(_one_line(str(error)))
+        super().__init__(one_line(str(error)))
         # click types exit_code as a ClassVar, yet reads it from the instance it caught
         self.exit_code = error.exit_code  # type: ignore[misc]
         ctx = click.get_current_context(silent=True)
@@ -84,5 +84,6 @@ def _os_line(exc: OSError) -> str:
     return f"{exc.filename}: {text}" if exc.filename else text
 
 
-def _one_line(text: str) -> str:
+def one_line(text: str) -> str:
+    """A message that may span lines (lxml's do) as the one line every error is."""
     return " ".join(part.strip() for part in text.splitlines() if part.strip())
