@@ -218,3 +218,20 @@ def test_unknown_frequency_leaves_freq_out(tmp_path: Path) -> None:
     root = etree.parse(str(tmp_path / "f.xml")).getroot()
     assert [m.findtext("AP/Freq") for m in root.iter("Measurement")] == [None, "5180000000"]
     assert list(XmlReader(tmp_path / "f.xml")) == scans
+
+
+def test_the_comment_is_written_into_the_options_and_read_back(tmp_path: Path) -> None:
+    path = tmp_path / "c.xml"
+    with XmlWriter(load_config(FLOOR8), path, "Moving from 8252\nto 8242 <&>") as writer:
+        writer.on_scan(FIRST)
+    options = etree.parse(str(path)).getroot().find("ScanOptions")
+    assert options is not None
+    assert [child.tag for child in options] == ["Time", "FileName", "Comment"]
+    assert XmlReader(path).comment == "Moving from 8252 to 8242 <&>"
+
+
+def test_without_a_comment_the_options_stay_those_of_listing_b2(tmp_path: Path) -> None:
+    path = tmp_path / "c.xml"
+    with XmlWriter(load_config(FLOOR8), path) as writer:
+        writer.on_scan(FIRST)
+    assert b"<Comment>" not in path.read_bytes()

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from driverwom.config import load_config
 from driverwom.errors import RadioError, RecordingError
@@ -104,6 +107,35 @@ def test_loop_keeps_timestamps_increasing(floor8, tmp_path):
             if len(got) == 8:
                 stop.set()
     assert got == pytest.approx([1000.0, 1000.5, 1001.0, 1001.5, 1002.0, 1002.5, 1003.0, 1003.5])
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    steps=st.lists(
+        st.sampled_from([0.0, 0.0, 0.1, 0.5, -0.3, -2.0, 10.0]).map(float), min_size=0, max_size=6
+    )
+)
+def test_loop_passes_follow_each_other_whatever_the_recorded_order(floor8, tmp_path_factory, steps):
+    stamps = [1000.0]
+    for step in steps:
+        stamps.append(round(stamps[-1] + step, 6))  # backwards, repeated, jumping ahead
+    path = hand_made(floor8, tmp_path_factory.mktemp("loop") / "l.csv", stamps)
+    stop = threading.Event()
+    passes = 4
+    got = []
+    with ReplayRadio(floor8, str(path), fast=True, loop=True) as radio:
+        for scan in radio.scans(stop):
+            got.append(scan.timestamp)
+            if len(got) == passes * len(stamps):
+                stop.set()
+    n = len(stamps)
+    chunks = [got[k * n : (k + 1) * n] for k in range(passes)]
+    for earlier, later in itertools.pairwise(chunks):
+        assert min(later) > max(earlier)  # every pass lies after the whole previous one
+        # and inside a pass the recording's own intervals are kept
+        assert [b - a for a, b in itertools.pairwise(later)] == pytest.approx(
+            [b - a for a, b in itertools.pairwise(earlier)], abs=1e-5
+        )
 
 
 def test_a_real_dataset_recording_replays_completely():
