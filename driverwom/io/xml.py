@@ -131,6 +131,18 @@ class XmlWriter(Listener):
             self._file.close()
 
 
+def _drop_if_top(node: etree._Element) -> None:
+    """Free a finished child of the document element and everything before it (the pull
+    parser would otherwise keep the whole file as a tree); deeper elements belong to a
+    parent still being read."""
+    parent = node.getparent()
+    if parent is None or parent.getparent() is not None:
+        return
+    node.clear()
+    while node.getprevious() is not None:
+        del parent[0]
+
+
 # What XML 1.0 can hold; anything else (control characters, the surrogates of a file name
 # that is not UTF-8) becomes U+FFFD rather than a document lxml refuses to write.
 _NOT_XML = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
@@ -182,6 +194,8 @@ class XmlReader(Reader[Scan]):
                 break
             if event == "end" and node.tag == "Measurement":
                 break
+            if event == "end":
+                _drop_if_top(node)
 
     @property
     def macs(self) -> list[str]:
@@ -226,6 +240,7 @@ class XmlReader(Reader[Scan]):
                     stamp_text, readings = None, []
                 continue
             if node.tag != "Measurement":
+                _drop_if_top(node)  # foreign elements must not pile up in memory either
                 continue
             text = node.get("timestamp")
             if text is None:
@@ -236,10 +251,7 @@ class XmlReader(Reader[Scan]):
                 stamp_text, readings = text, []
                 timestamp = self._number(text, node, values.timestamp)
             readings.extend(self._reading(entry) for entry in node.iterchildren("AP"))
-            node.clear()  # drop what is parsed: memory stays flat on long recordings
-            parent = node.getparent()
-            while parent is not None and node.getprevious() is not None:
-                del parent[0]
+            _drop_if_top(node)  # drop what is parsed: memory stays flat on long recordings
         if stamp_text is not None:
             yield Scan(timestamp, tuple(readings))
 
