@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import overload
@@ -186,8 +186,8 @@ class _Parser:
             raise self.fail(node, fld, f"{_shown(text)} is not a number") from None
         if not math.isfinite(value):
             raise self.fail(node, fld, f"{_shown(text)} is not a finite number")
-        if bounds is not None and not bounds[0] <= value <= bounds[1]:
-            raise self.fail(node, fld, f"{_shown(text)} is outside {bounds[0]:g}..{bounds[1]:g}")
+        if bounds is not None:
+            _check(value, bounds, text, lambda problem: self.fail(node, fld, problem))
         return value
 
     def child_number(
@@ -316,14 +316,12 @@ class _Parser:
             freq_value = self.number(freq_node.text, freq_node, f"{label} <Freq>")
             if abs(freq_value) < 1e6:  # given in MHz: accept it, the files store Hz
                 freq_value *= 1e6
-            low, high = FREQ_RANGE_HZ
-            if not low <= freq_value <= high:
-                raise self.fail(
-                    freq_node,
-                    f"{label} <Freq>",
-                    f"{_shown(freq_node.text)} is outside {low:g}..{high:g} Hz "
-                    f"({low / 1e6:g}..{high / 1e6:g} MHz)",
-                )
+            _check(
+                freq_value,
+                FREQ_RANGE_HZ,
+                freq_node.text,
+                lambda problem: self.fail(freq_node, f"{label} <Freq>", problem + " (as Hz)"),
+            )
             freq = round(freq_value)
         floors_value = self.child_number(node, "Floors", label, (0, FLOORS_MAX), default=0.0)
         if not floors_value.is_integer():
@@ -424,6 +422,20 @@ def parse_config(data: bytes, path: str = "<config>") -> SiteConfig:
         line = e.lineno if e.lineno else None
         raise ConfigError(path, line, "XML", one_line(e.msg or str(e))) from None
     return _Parser(path).parse(root)
+
+
+def _check(
+    value: float,
+    bounds: tuple[float, float],
+    text: str | None,
+    fail: Callable[[str], ConfigError],
+) -> None:
+    """Raise ``fail("must be >= low, not 'text'")`` (or ``<= high``) outside ``bounds``."""
+    low, high = bounds
+    if value < low:
+        raise fail(f"must be >= {low:g}, not {_shown(text)}")
+    if value > high:
+        raise fail(f"must be <= {high:g}, not {_shown(text)}")
 
 
 def _shown(text: str | None) -> str:
