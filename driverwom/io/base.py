@@ -9,15 +9,22 @@ off by a killed writer and skipped.
 
 from __future__ import annotations
 
+import os
+import stat
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
+from collections.abc import Generator, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any, Generic, Literal, TypeVar, overload
 
-from ..errors import DriverWomError, RecordingError
+from ..errors import DriverWomError, ExitCode, RecordingError
+from ..runtime.exits import one_line
 from ..scan import Scan
 
 T = TypeVar("T")
+
+# A recording's physical line: a row of 1000 APs is ~50 kB, so 1 MiB is no limit for a real
+# file, yet /dev/zero or a file without newlines cannot be read whole into memory.
+MAX_LINE_CHARS = 1 << 20
 
 
 class Listener(ABC):
@@ -47,8 +54,30 @@ class Reader(ABC, Generic[T]):
         """The records in file order; sets ``truncated`` when the file ends mid-record."""
 
     def _fail(self, line: int | None, problem: str) -> RecordingError:
-        where = f"{self.path}:{line}" if line else self.path
-        return RecordingError(f"{where}: {problem}")
+        where = f"{display_name(self.path)}:{line}" if line else display_name(self.path)
+        return RecordingError(f"{where}: {one_line(problem)}")
+
+    def _lines(self) -> Generator[tuple[int, str], None, None]:
+        """(1-based number, text) of each line, streamed: a line longer than
+        ``MAX_LINE_CHARS`` is a ``RecordingError``, never a read of the whole file."""
+        with open_input(self.path) as source:
+            number = 0
+            while line := source.readline(MAX_LINE_CHARS + 1):
+                number += 1
+                if len(line) > MAX_LINE_CHARS:
+                    raise self._fail(number, f"line longer than {MAX_LINE_CHARS} characters")
+                yield number, line
+
+
+def display_name(path: str | Path) -> str:
+    """``path`` fit for a message or an XML text: a file name that is not valid UTF-8 (its
+    bytes arrive as surrogates) shows U+FFFD instead of failing to encode."""
+    return os.fsencode(path).decode("utf-8", "replace")
+
+
+def write_error(path: str | Path, what: str, err: OSError) -> DriverWomError:
+    """The one line for an output that cannot be written (missing directory, full disk)."""
+    return DriverWomError(f"cannot write {what} file {display_name(path)}: {err.strerror or err}")
 
 
 def open_output(path: str | Path, what: str) -> IO[bytes]:
@@ -56,7 +85,46 @@ def open_output(path: str | Path, what: str) -> IO[bytes]:
     try:
         return open(path, "wb")
     except OSError as err:
-        raise DriverWomError(f"cannot write {what} file {path}: {err.strerror}") from err
+        raise write_error(path, what, err) from err
+
+
+class OverwriteError(DriverWomError):
+    """An output that would destroy an input: a bad command line, so the usage code."""
+
+    exit_code = ExitCode.USAGE
+
+
+def refuse_overwrite(outputs: Iterable[str | Path], inputs: Iterable[str | Path]) -> None:
+    """Refuse to start when an output file is one of the inputs or another output.
+
+    Existing files are compared by device and inode, so ``-o`` naming the recording or the
+    config through another name, a symlink or a hard link cannot truncate it; outputs not
+    created yet by their resolved path (``-o x.csv --truth ./x.csv``).
+    """
+    seen: dict[object, str] = {}
+    for path in inputs:
+        identity = _identity(path)
+        if identity is not None:
+            seen.setdefault(identity, f"input {display_name(path)}")
+    for path in outputs:
+        key: object = _identity(path) or os.path.realpath(path)
+        if key in seen:
+            raise OverwriteError(f"refusing to write {display_name(path)}: it is the {seen[key]}")
+        if key not in _HARMLESS:
+            seen[key] = f"output {display_name(path)}"
+
+
+_HARMLESS = frozenset({os.path.realpath(os.devnull)})  # writing it twice destroys nothing
+
+
+def _identity(path: str | Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None  # does not exist (yet): cannot be an existing input
+    if not stat.S_ISREG(st.st_mode):
+        return None  # /dev/null, a terminal, a FIFO: writing there destroys nothing
+    return st.st_dev, st.st_ino
 
 
 @overload
@@ -71,4 +139,4 @@ def open_input(path: str | Path, binary: bool = False) -> IO[Any]:
             return open(path, "rb")
         return open(path, encoding="utf-8-sig", errors="replace")
     except OSError as err:
-        raise RecordingError(f"cannot read recording {path}: {err.strerror}") from err
+        raise RecordingError(f"cannot read recording {display_name(path)}: {err.strerror}") from err
