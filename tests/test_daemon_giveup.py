@@ -56,7 +56,7 @@ def test_a_corrupt_recording_is_retried_then_given_up_without_feeding_the_watchd
     assert all(re.search(r"; retrying in \d+(\.\d+)? s$", line) for line in retries)
     assert re.fullmatch(
         r"driverwom: giving up: the input failed for \d+ s \(--give-up-after 2; \d+ failures, "
-        r"last: RecordingError: .*walk\.csv:\d+: not a number: .*\)",
+        r"last: RecordingError: .*walk\.csv:\d+: timestamp .* is not a number\)",
         lines[-1],
     ), lines[-1]
 

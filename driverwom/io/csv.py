@@ -228,8 +228,10 @@ class CsvReader(Reader[Scan]):
                     raise self._fail(start, f"row has {len(fields)} fields, expected {expected}")
                 try:
                     timestamp = values.timestamp(fields[0])
+                    # every Freq is checked, heard or not: a bad number is a bad row either way
+                    freqs = [values.freq_hz(fields[i - 1]) for i in rssi_at]
                     readings = tuple(
-                        Reading(macs[k], values.rssi(fields[i]), values.freq_hz(fields[i - 1]))
+                        Reading(macs[k], values.rssi(fields[i]), freqs[k])
                         for k, i in enumerate(rssi_at)
                         if fields[i].strip()
                     )
