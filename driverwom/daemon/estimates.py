@@ -4,7 +4,8 @@ python-can's Notifier/Listener shape one level up: ``EngineStage`` is a scan ``L
 runs the engine once per scan and hands the estimate to every ``EstimateListener`` (the Zenoh
 position publisher, a JSON-lines file, a ROS 2 output), so an output is added without
 touching the engine or the other outputs. A failing engine or listener is counted in
-``Health`` and the scan loop goes on.
+``Health`` and the next scan goes on. The daemon runs the stage on a thread of its own
+(``engine_thread.EngineThread``), so its cost never delays the scan loop.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ class PositionEngine(Protocol):
 
 
 class EstimateListener(ABC):
-    """Takes each scan's estimate; called from the scan thread, so it must not block."""
+    """Takes each scan's estimate; called from the engine thread, so blocking here delays the
+    estimates (the engine then skips scans), never the scans themselves."""
 
     name = "estimate listener"  # what a counted failure is reported as
 

@@ -1,8 +1,9 @@
 """What the daemon knows about itself, shared between the scan thread and everyone asking.
 
-The scan thread writes (scans, errors, APs heard, the current zone); the status queryable
-(a zenoh thread), the watchdog and the STATUS= line (main thread) read a snapshot. Writes are
-a few attribute updates under one lock, cheap enough for every scan.
+The scan thread writes (scans, errors, APs heard), the engine thread too (the current zone,
+its own progress, the scans it had no time for); the status queryable (a zenoh thread), the
+watchdog and the STATUS= line (main thread) read a snapshot. Writes are a few attribute
+updates under one lock, cheap enough for every scan.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from ..scanner import ScanStats
 log = logging.getLogger("driverwom.daemon")
 LOGGED_ERRORS = 10  # then every 100th, so a broken writer cannot flood the journal
 RECENT_SCANS = 50  # the "recent" rate is over this many scans (5 s at 10 Hz)
+# ten scan periods on one scan: no engine choice is that slow, so the status calls it stuck
+ENGINE_STUCK_S = 1.0
 
 
 class Health:
@@ -40,11 +43,51 @@ class Health:
         self._lock = threading.Lock()
         self.input_failures = 0  # radio opens and scan streams that ended in an error
         self.last_input_error: BaseException | None = None
+        self.engine_updates = 0  # scans the engine thread finished (estimate or counted error)
+        self.scans_skipped_by_engine = 0  # replaced by a newer scan before the engine took them
+        self._engine_busy_since: float | None = None  # monotonic; None while it waits
+        self.engine_died: str | None = None  # why the engine thread ended before its close
 
     def seconds_since_beat(self) -> float:
-        """Since the last scan: the only progress the watchdog is told about (a retry is not)."""
+        """Since the last scan (a retry is not one)."""
         beat = self._beat
         return float("inf") if beat is None else time.monotonic() - beat
+
+    def seconds_engine_stuck(self) -> float:
+        """How long the engine thread has been on its current scan; infinite once it died."""
+        if self.engine_died is not None:
+            return float("inf")
+        since = self._engine_busy_since
+        return 0.0 if since is None else time.monotonic() - since
+
+    def seconds_without_progress(self) -> float:
+        """What the watchdog is fed by: scans arriving, and an engine thread that is alive and
+        not stuck on one scan, so a wedged driver call or a wedged engine both stop it."""
+        return max(self.seconds_since_beat(), self.seconds_engine_stuck())
+
+    def engine_took(self) -> None:
+        self._engine_busy_since = time.monotonic()
+
+    def engine_done(self) -> None:
+        with self._lock:
+            self.engine_updates += 1
+        self._engine_busy_since = None
+
+    def engine_skipped(self) -> None:
+        with self._lock:
+            self.scans_skipped_by_engine += 1
+
+    def engine_thread_died(self, exc: BaseException) -> None:
+        self.engine_died = f"{type(exc).__name__}: {exc}"
+
+    def engine_state(self) -> str:
+        """``idle``, ``busy``, ``stuck`` (on one scan for ``ENGINE_STUCK_S``) or ``dead``."""
+        stuck = self.seconds_engine_stuck()
+        if stuck == float("inf"):
+            return "dead"
+        if stuck >= ENGINE_STUCK_S:
+            return "stuck"
+        return "busy" if self._engine_busy_since is not None else "idle"
 
     def input_failed(self, exc: BaseException) -> None:
         """The radio failed to open or its scan stream ended in an error (already counted in
@@ -87,6 +130,7 @@ class Health:
         with self._lock:
             aps = {mac: self._aps_seen[mac] for mac in sorted(self._aps_seen)}
             published, last_published_t = self.published, self.last_published_t
+            updates, skipped = self.engine_updates, self.scans_skipped_by_engine
         return {
             "uptime_s": round(time.time() - self.started_wall, 3),
             "started": self.started_wall,
@@ -102,6 +146,10 @@ class Health:
             "aps_seen": list(aps),
             "last_rssi_dbm": aps,
             "zone": self.zone,
+            "engine_updates": updates,
+            "scans_skipped_by_engine": skipped,
+            "engine_state": self.engine_state(),
+            "engine_died": self.engine_died,
         }
 
     def summary(self) -> str:
@@ -110,6 +158,16 @@ class Health:
             f"{self.stats.scans} scans, {self.recent_rate_hz():.1f} Hz, "
             f"{len(self._aps_seen)} APs seen, {self.errors} errors"
             + (f" (last: {self.last_error})" if self.last_error else "")
+            + self._engine_summary()
+        )
+
+    def _engine_summary(self) -> str:
+        state = self.engine_state()
+        if state == "dead":
+            return f"; engine thread died ({self.engine_died})"
+        skipped = self.scans_skipped_by_engine
+        return (f"; engine {state}" if state == "stuck" else "") + (
+            f"; {skipped} scans skipped by engine" if skipped else ""
         )
 
 

@@ -3,8 +3,9 @@
 Threads and who owns what:
 
 * the **scan thread** runs the ordinary scan loop (``run_scan_loop``) with the chosen writers,
-  the raw-scan publisher and the engine stage as listeners; the engine stage hands each
-  estimate to the estimate listeners (the position publisher, the ``--positions`` file). A
+  the raw-scan publisher and the engine thread's mailbox as listeners; the **engine thread**
+  takes the newest scan from it and hands each estimate to the estimate listeners (the
+  position publisher, the ``--positions`` file), so a slow engine skips scans, never slows them. A
   radio failure is counted, the radio reopened after a back-off, and the loop resumed, so a
   flaky interface is never fatal;
 * the **main thread** only supervises: it sends READY/STATUS/WATCHDOG to systemd, and on
@@ -14,8 +15,9 @@ Threads and who owns what:
   ``QUERY_RATE`` times a second (a token bucket); the rest are dropped and counted, so a
   query flood cannot starve the scan thread.
 
-The watchdog is fed only while scans arrive and the input is not failing, so a scan thread
-wedged in a driver call gets the service restarted by systemd. An input that keeps failing
+The watchdog is fed only while scans arrive, the engine thread lives and is not stuck on one
+scan, and the input is not failing, so a scan thread wedged in a driver call (or a wedged
+engine) gets the service restarted by systemd. An input that keeps failing
 (a corrupt recording, a radio that refuses every trigger) is retried with back-off and given
 up after ``--give-up-after`` seconds with its own exit code, so systemd's restart limit sees
 a daemon that cannot work rather than one that looks busy.
@@ -46,6 +48,7 @@ from ..radios import open_radio, parse_device
 from ..radios.base import DEFAULT_PERIOD_S, Radio
 from ..runtime import Notifier
 from ..scanner import run_scan_loop
+from .engine_thread import EngineThread
 from .estimates import EngineStage, EstimateListener, PositionFile
 from .health import FailingInput, Health, ScanSeen, report_error
 from .publisher import Guarded, PositionPublisher, ScanPublisher
@@ -309,7 +312,9 @@ class Daemon:
     ) -> None:
         scans = ScanPublisher(session, self.robot)
         positions = PositionPublisher(session, self.robot, self.health)
-        stage = EngineStage(self.engine, [positions, *files], self.health)
+        stage = EngineThread(
+            EngineStage(self.engine, [positions, *files], self.health), self.health, JOIN_TIMEOUT_S
+        )
         listeners: list[Listener] = [
             ScanSeen(self.health),
             *writers,
@@ -322,6 +327,7 @@ class Daemon:
             target=self._scan_thread, args=(listeners,), name="scan", daemon=True
         )
         try:
+            stage.start()
             thread.start()
             self.notifier.ready(f"publishing {bus.all_keys(self.robot)}")
             log.info("publishing %s from %s", bus.all_keys(self.robot), self.options.device)
@@ -333,6 +339,7 @@ class Daemon:
             if thread.is_alive():  # wedged in a driver call: closing the radio unblocks it
                 self._close_radio()
                 thread.join(JOIN_TIMEOUT_S)
+            stage.close()  # the last scan's estimate, then the engine thread joined
             scans.close()
             positions.close()
             token.undeclare()
@@ -358,7 +365,7 @@ class Daemon:
             failing_s = failing.update(self.health.stats.scans, failures, now)
             if failing_s >= give_up:
                 raise self._gave_up(failing_s)
-            scanning = self.health.seconds_since_beat() < (watchdog_s or 0)
+            scanning = self.health.seconds_without_progress() < (watchdog_s or 0)
             if interval and now - last_ping >= interval and scanning and failing.since is None:
                 self.notifier.watchdog()
                 last_ping = now
