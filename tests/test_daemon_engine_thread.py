@@ -7,17 +7,20 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
+import signal
 import threading
 import time
 
 import numpy as np
 import pytest
+from helpers.daemon import Daemon, Subscriber
 from helpers.paths import FLOOR8
 from helpers.zenoh_peers import free_port, listener_overrides, wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from driverwom import bus
+from driverwom import bus, payloads
 from driverwom.config import load_config
 from driverwom.daemon.engine_thread import EngineThread
 from driverwom.daemon.estimates import EngineStage, EstimateListener
@@ -229,3 +232,28 @@ def test_the_grid_filter_tracks_a_walk_from_every_fifth_scan(site):
 
     every, fifth = mean_error(1), mean_error(5)
     assert fifth < 1.5 * every + 0.5, (every, fifth)
+
+
+def test_the_daemon_with_a_fast_engine_writes_one_position_per_scan(tmp_path):
+    """The real daemon on ``-w sim``: its status shows the engine thread keeping up, and after
+    SIGTERM the positions file holds exactly one line per scan the daemon counted."""
+    port = free_port()
+    path = tmp_path / "positions.jsonl"
+    fast = ("--method", "linear", "--filter", "raw")
+    daemon = Daemon(tmp_path, port, *fast, "--positions", str(path)).start()
+    sub = Subscriber(port)
+    try:
+        assert wait_for(lambda: sub.status()["scans"] >= 20, 30), daemon.output()
+        status = sub.status()
+    finally:
+        code = daemon.stop(signal.SIGTERM)
+        sub.close()
+    assert code == 0, daemon.output()
+    assert status["scans_skipped_by_engine"] == 0 and status["engine_died"] is None
+    assert status["engine_state"] in ("idle", "busy")
+    assert status["engine_updates"] >= status["scans"] - 1  # at most the one in hand
+    lines = path.read_bytes().splitlines()
+    stopped = re.findall(r"stopped: (\d+) scans", daemon.output())
+    assert stopped and len(lines) == int(stopped[-1]) >= 20
+    times = [payloads.decode_position(line).t for line in lines]
+    assert all(b > a for a, b in itertools.pairwise(times))
