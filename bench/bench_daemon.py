@@ -12,6 +12,11 @@ CPU share = (utime+stime) delta from /proc/<pid>/stat over the window / window l
 simulated radio's propagation model runs inside the daemon, so this overstates a real robot's
 cost. RSS is VmRSS from /proc/<pid>/status at the end, plus VmHWM (peak).
 
+The engine runs on a thread of its own (the scan thread hands each scan over without waiting);
+the status queried at the end of each run says how many scans it had no time for. The
+in-process hand-off line is that thread hop alone: ``on_scan`` on the scan thread to the
+estimate listener on the engine thread, with an engine that costs nothing.
+
 A second, shorter run uses ``--method linear --filter raw`` (the cheapest solver, no filter)
 to show what the daemon costs with the engine's share made small; an in-process breakdown
 splits one scan's time. (A daemon running a filterpy filter, ``kalman`` or ``ekf-rssi``, needs
@@ -32,6 +37,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -152,6 +158,7 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
                 recording.clear()
                 cpu1, t1 = cpu_seconds(daemon.pid), time.monotonic()
                 memory = memory_mb(daemon.pid)
+                status = query_status(session)
                 stop_started = time.monotonic()
                 daemon.send_signal(signal.SIGTERM)
                 code = daemon.wait(timeout=10)
@@ -175,6 +182,11 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
     print(f"  positions received   {positions} ({positions / (t1 - t0):.2f} Hz)")
     print(f"  scan -> position     {percentiles(latency['position'])}")
     print(f"  scan -> raw scan     {percentiles(latency['scan'])}")
+    print(
+        f"  engine thread        {status.get('engine_updates', '?')} updates, "
+        f"{status.get('scans_skipped_by_engine', '?')} scans skipped, "
+        f"of {status.get('scans', '?')} scans"
+    )
     print(f"  daemon CPU           {cpu_pct:.2f} % of one core")
     print(f"  daemon RSS           {memory['VmRSS']:.1f} MB (peak {memory['VmHWM']:.1f} MB)")
     print(f"  SIGTERM -> exit      {stop_s * 1000:.0f} ms, exit code {code}")
@@ -184,6 +196,46 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
         "rss_mb": memory["VmRSS"],
         "ok": float(code == 0 and positions > 0),
     }
+
+
+def query_status(session) -> dict:
+    """The daemon's status reply, or {} when none came within 2 s."""
+    for reply in session.get(bus.status_key(ROBOT), timeout=2.0):
+        if reply.ok is not None:
+            return json.loads(reply.ok.payload.to_bytes())
+    return {}
+
+
+def handoff_ms(n: int = 500) -> list[float]:
+    """Scan thread -> estimate listener on the engine thread, the engine's cost taken out: the
+    price of running the engine on a thread of its own."""
+    from driverwom.daemon.engine_thread import EngineThread
+    from driverwom.daemon.estimates import EngineStage, EstimateListener
+    from driverwom.daemon.health import Health
+    from driverwom.scan import Scan
+
+    arrived = threading.Event()
+    handed: list[float] = []
+    ms: list[float] = []
+
+    class Free:
+        def update(self, scan):
+            return SimpleNamespace(zone=None)  # all the stage reads; the listener only stamps
+
+    class Stamp(EstimateListener):
+        def on_estimate(self, scan, estimate) -> None:
+            ms.append((time.perf_counter() - handed[-1]) * 1000)
+            arrived.set()
+
+    health = Health()
+    with EngineThread(EngineStage(Free(), [Stamp()], health), health, 1.0) as stage:
+        for i in range(n):
+            arrived.clear()
+            handed.append(time.perf_counter())
+            stage.on_scan(Scan(float(i), ()))
+            arrived.wait(1.0)
+            time.sleep(0.002)  # the thread is back waiting, as between two scans
+    return ms
 
 
 def print_ratios(results: dict[str, float]) -> None:
@@ -203,6 +255,7 @@ def main() -> int:
     print("in-process breakdown per scan (default engine, same code, no subprocess):")
     for name, ms in in_process_breakdown().items():
         print(f"  {name:<26} {percentiles(ms)}")
+    print(f"  {'hand-off to engine thread':<26} {percentiles(handoff_ms())}")
     return 0 if default["ok"] and cheap["ok"] else 1
 
 

@@ -1,9 +1,10 @@
 """The daemon's Zenoh outputs: raw scans as a scan listener, positions and zone changes as an
 estimate listener. Failures are counted, not fatal.
 
-They run on the scan thread: every put uses congestion control DROP, so a slow or frozen
-subscriber costs samples, never a late scan. After ``close`` they drop what still arrives,
-since a scan thread wedged in a driver call may outlive the session's shutdown.
+They run on the scan thread (raw scans) and the engine thread (positions): every put uses
+congestion control DROP, so a slow or frozen subscriber costs samples, never a late scan.
+After ``close`` they drop what still arrives, since a thread wedged in a driver call or an
+engine may outlive the session's shutdown.
 """
 
 from __future__ import annotations
