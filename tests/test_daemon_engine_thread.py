@@ -5,10 +5,12 @@ loop, a real CSV file, a real Zenoh session carrying the raw scans, the real eng
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import re
 import signal
+import socket
 import threading
 import time
 
@@ -16,7 +18,7 @@ import numpy as np
 import pytest
 from helpers.daemon import Daemon, Subscriber
 from helpers.paths import FLOOR8
-from helpers.zenoh_peers import free_port, listener_overrides, wait_for
+from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -26,10 +28,13 @@ from driverwom.daemon.engine_thread import EngineThread
 from driverwom.daemon.estimates import EngineStage, EstimateListener
 from driverwom.daemon.health import ENGINE_STUCK_S, Health, ScanSeen
 from driverwom.daemon.publisher import ScanPublisher
+from driverwom.daemon.service import Daemon as ServiceDaemon
+from driverwom.daemon.service import DaemonOptions
 from driverwom.io.base import Listener
 from driverwom.io.csv import CsvReader, CsvWriter
 from driverwom.positioning.engine import Engine, Estimate
 from driverwom.radios import open_radio
+from driverwom.runtime import Notifier
 from driverwom.scan import Scan
 from driverwom.scanner import run_scan_loop
 from driverwom.sim.simulator import Simulator
@@ -257,3 +262,65 @@ def test_the_daemon_with_a_fast_engine_writes_one_position_per_scan(tmp_path):
     assert stopped and len(lines) == int(stopped[-1]) >= 20
     times = [payloads.decode_position(line).t for line in lines]
     assert all(b > a for a, b in itertools.pairwise(times))
+
+
+class WedgesLater:
+    """The daemon's own engine until ``armed``; then it hangs in its next update."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self.armed, self.entered, self.release = (threading.Event() for _ in range(3))
+
+    def update(self, scan: Scan) -> Estimate:
+        if self.armed.is_set():
+            self.entered.set()
+            self.release.wait(30)
+        return self.engine.update(scan)
+
+
+def test_a_wedged_engine_stops_the_watchdog_while_the_scans_go_on(tmp_path):
+    """The service itself (real sim radio, real Zenoh session, a real notify socket): while
+    the engine works the watchdog is fed; once it hangs on one scan for WatchdogSec the pings
+    stop although scans keep arriving, and SIGTERM's stop still ends the run promptly."""
+    notify_path = str(tmp_path / "notify")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(notify_path)
+    sock.settimeout(0.1)
+    notifier = Notifier({"NOTIFY_SOCKET": notify_path, "WATCHDOG_USEC": "1000000"})
+    options = DaemonOptions(
+        config_path=str(FLOOR8), device="sim", robot="wedge", listen=(endpoint(free_port()),)
+    )
+    daemon = ServiceDaemon(options, notifier)
+    engine = WedgesLater(daemon.engine)
+    daemon.engine = engine  # type: ignore[assignment]
+    runner = threading.Thread(target=daemon.run)
+    pings: list[float] = []
+
+    def receive_for(seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            with contextlib.suppress(TimeoutError):
+                if sock.recv(4096) == b"WATCHDOG=1":
+                    pings.append(time.monotonic())
+
+    try:
+        runner.start()
+        receive_for(2.0)
+        assert len(pings) >= 2  # fed every 0.5 s while the engine keeps up
+        engine.armed.set()
+        assert engine.entered.wait(5)
+        wedged = time.monotonic()
+        scans = daemon.health.stats.scans
+        receive_for(3.0)
+        assert daemon.health.stats.scans >= scans + 10  # the scan loop did not wait
+        assert daemon.health.engine_state() == "stuck"
+        assert [t for t in pings if t > wedged + 1.0 + 0.3] == []  # 1 s stuck: no more pings
+        stopping = time.monotonic()
+        daemon.stop.set()
+        runner.join(5)
+        assert not runner.is_alive() and time.monotonic() - stopping < 2.5
+    finally:
+        engine.release.set()
+        daemon.stop.set()
+        runner.join(5)
+        sock.close()
