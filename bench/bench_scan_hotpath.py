@@ -1,4 +1,4 @@
-"""The scanner's whole hot path per scan, as issue 2 budgets it (< 1 ms, i.e. < 1 % of a core at
+"""The scanner's whole hot path per scan, against its budget (< 1 ms, i.e. < 1 % of a core at
 10 Hz): decode a 60-BSS GET_SCAN dump, keep the configured APs' fresh readings, and feed the
 scan to all four writers (screen piped to /dev/null, UDP to a loopback socket, XML and CSV to
 temporary files).

@@ -51,7 +51,7 @@ def test_loop_keeps_1khz_in_a_subprocess_on_the_sim_backend(tmp_path):
     )
     assert s["faults"] == [] and s["sim_end_stop_hits"] == 0
     assert s["status_published"] >= 5  # 5 Hz for 2 s, from the service thread
-    assert s["peak_rss_mb"] < 60  # issue 5's budget; numpy/scipy must stay out of jiwyd
+    assert s["peak_rss_mb"] < 60  # jiwyd's memory budget: numpy/scipy must stay out of it
 
 
 def test_jiwyd_imports_no_numerics():

@@ -1,8 +1,8 @@
 """What Linux and CPython offer to keep the 1 kHz loop on time, each step optional.
 
-Measured here (/work/shared/notes/realtime.md): without SCHED_FIFO the loop's p99 lateness is in
-milliseconds under load; FIFO + mlockall + a frozen GC + /dev/cpu_dma_latency held at 0 + the
-sleep-then-spin wake-up bring p99.9 to ~60-180 us. Each step that is not permitted (no
+Without SCHED_FIFO a Python loop's lateness under load is in milliseconds; FIFO + mlockall + a
+frozen GC + /dev/cpu_dma_latency held at 0 + the sleep-then-spin wake-up bring it to the tens
+of microseconds (docs/jiwy.md and ``make bench`` have the numbers). Each step that is not permitted (no
 CAP_SYS_NICE, RLIMIT_MEMLOCK too small, no access to the device) becomes one warning line and
 the daemon runs on: an engineer's laptop must be able to run jiwyd on the simulator.
 
