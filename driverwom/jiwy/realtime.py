@@ -2,9 +2,10 @@
 
 Without SCHED_FIFO a Python loop's lateness under load is in milliseconds; FIFO + mlockall + a
 frozen GC + /dev/cpu_dma_latency held at 0 + the sleep-then-spin wake-up bring it to the tens
-of microseconds (docs/jiwy.md and ``make bench`` have the numbers). Each step that is not permitted (no
-CAP_SYS_NICE, RLIMIT_MEMLOCK too small, no access to the device) becomes one warning line and
-the daemon runs on: an engineer's laptop must be able to run jiwyd on the simulator.
+of microseconds (docs/jiwy.md and ``make bench`` have the numbers). Each step that is not
+permitted (no CAP_SYS_NICE, RLIMIT_MEMLOCK too small, no access to the device) becomes one
+warning line and the daemon runs on: an engineer's laptop must be able to run jiwyd on the
+simulator.
 
 Call ``enter_realtime`` from the loop's own thread, after every other thread (Zenoh's, the
 status publisher) has been started: threads inherit the scheduling policy of their creator, and
