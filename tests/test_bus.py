@@ -5,31 +5,17 @@ from __future__ import annotations
 import json
 import os
 import threading
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import pytest
 import zenoh
+from helpers.estimates import Est
 from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from driverwom import bus, payloads
 from driverwom.errors import ConfigError
-
-
-@dataclass
-class Est:
-    timestamp: float = 1700000000.25
-    fix: bool = True
-    x: float | None = 1.5
-    y: float | None = -2.0
-    z: float | None = 1.0
-    cov: Any = ((0.25, 0.01, 0.0), (0.01, 0.36, 0.0), (0.0, 0.0, 9.0))
-    method: str = "trilateration"
-    aps: tuple[str, ...] = ("00:07:0E:15:A4:90", "00:07:0E:15:A4:91")
-    zone: str | None = "hallway"
 
 
 def test_keys_follow_the_documented_space() -> None:

@@ -5,11 +5,11 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import msgspec
 import pytest
+from helpers.estimates import Est
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -17,20 +17,6 @@ from driverwom import payloads
 from driverwom.config import AccessPoint, SiteConfig
 from driverwom.payloads import PayloadError
 from driverwom.scan import Reading, Scan
-
-
-@dataclass
-class Est:
-    timestamp: float = 1700000000.25
-    fix: bool = True
-    x: float | None = 1.5
-    y: float | None = -2.0
-    z: float | None = 1.0
-    cov: Any = ((0.25, 0.01, 0.0), (0.01, 0.36, 0.0), (0.0, 0.0, 9.0))
-    method: str = "trilateration"
-    aps: tuple[str, ...] = ("00:07:0E:15:A4:90", "00:07:0E:15:A4:91")
-    zone: str | None = "hallway"
-
 
 DECODERS = [
     payloads.decode_position,
