@@ -29,8 +29,8 @@ from typing import Any
 
 import pytest
 import zenoh
+from helpers.daemon import sim_daemon_cmd
 from helpers.jiwyd import JIWYD, summary_of, write_config
-from helpers.paths import FLOOR8
 from helpers.zenoh_peers import driverwom_cmd, free_port, wait_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -457,13 +457,7 @@ def test_the_real_daemon_jiwyd_and_listen_work_through_the_secure_router(
     queries, liveliness; jiwyd tracks the daemon."""
     robot = "securereal"
     daemon = subprocess.Popen(
-        driverwom_cmd(
-            "daemon",
-            "-c",
-            str(FLOOR8),
-            "-w",
-            "sim",
-            "--robot",
+        sim_daemon_cmd(
             robot,
             "--zenoh",
             str(secure.configs["daemon"]),

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from helpers.daemon import ROBOT, Daemon, Subscriber
+from helpers.daemon import ROBOT, Daemon, Subscriber, sim_daemon_cmd
 from helpers.paths import FLOOR8
-from helpers.zenoh_peers import driverwom_cmd, endpoint, free_port, wait_for
+from helpers.zenoh_peers import endpoint, free_port, wait_for
 
 from driverwom import bus, payloads
 from driverwom.config import load_config
@@ -153,18 +153,8 @@ def test_bad_start_is_a_one_line_error_and_non_zero_exit(tmp_path, args, expecte
     bad = tmp_path / "zenoh.json5"
     bad.write_text("{\n  mode: 'peer',,\n}\n")
     args = [a.replace("{zenoh_bad}", str(bad)) for a in args]
-    base = [
-        "daemon",
-        "-c",
-        str(FLOOR8),
-        "-w",
-        "sim",
-        "--robot",
-        ROBOT,
-        "--listen",
-        endpoint(free_port()),
-    ]
-    done = subprocess.run(driverwom_cmd(*base, *args), capture_output=True, text=True, timeout=60)
+    command = sim_daemon_cmd(ROBOT, "--listen", endpoint(free_port()), *args)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=60)
     assert done.returncode not in (0, None)
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr

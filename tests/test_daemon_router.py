@@ -12,8 +12,8 @@ import subprocess
 import threading
 from pathlib import Path
 
-from helpers.paths import FLOOR8
-from helpers.zenoh_peers import driverwom_cmd, endpoint, free_port, wait_for
+from helpers.daemon import sim_daemon_cmd
+from helpers.zenoh_peers import endpoint, free_port, wait_for
 
 from driverwom import bus, payloads
 
@@ -59,13 +59,7 @@ def test_two_robots_through_one_router(tmp_path) -> None:
         station.liveliness().declare_subscriber("driverwom/*/alive", on_alive, history=True)
         daemons = [
             subprocess.Popen(
-                driverwom_cmd(
-                    "daemon",
-                    "-c",
-                    str(FLOOR8),
-                    "-w",
-                    "sim",
-                    "--robot",
+                sim_daemon_cmd(
                     robot,
                     "--zenoh",
                     str(robot_zenoh_file(tmp_path, robot, router_port)),

@@ -21,6 +21,11 @@ from .zenoh_peers import driverwom_cmd, endpoint, wait_for
 ROBOT = "testbot"
 
 
+def sim_daemon_cmd(robot: str, *extra: str) -> list[str]:
+    """``driverwom daemon`` on floor 8's simulated radio for ``robot``, plus ``extra`` options."""
+    return driverwom_cmd("daemon", "-c", str(FLOOR8), "-w", "sim", "--robot", robot, *extra)
+
+
 def zenoh_file(tmp_path: Path, port: int) -> Path:
     """The daemon's side: listen on one loopback port, no scouting at all."""
     path = tmp_path / "zenoh.json5"
@@ -35,18 +40,7 @@ class Daemon:
     """``driverwom daemon`` as a subprocess; stderr kept for the failure message."""
 
     def __init__(self, tmp_path: Path, port: int, *extra: str) -> None:
-        self.args = driverwom_cmd(
-            "daemon",
-            "-c",
-            str(FLOOR8),
-            "-w",
-            "sim",
-            "--robot",
-            ROBOT,
-            "--zenoh",
-            str(zenoh_file(tmp_path, port)),
-            *extra,
-        )
+        self.args = sim_daemon_cmd(ROBOT, "--zenoh", str(zenoh_file(tmp_path, port)), *extra)
         self.log = tmp_path / f"daemon-{port}.log"
         self.proc: subprocess.Popen[bytes] | None = None
 
