@@ -136,6 +136,14 @@ class DriverWomGroup(click.Group):
     help="Simulated radio only: write the receiver's true position per scan "
     "(<rec>.truth.csv, for calibrate/evaluate).",
 )
+@click.option(
+    "--mcap",
+    "mcap_path",
+    metavar="FILE",
+    type=click.Path(dir_okay=False),
+    help="Also record every scan into FILE (MCAP, for Foxglove and ros2 bag; replay with "
+    "-w replay:FILE).",
+)
 @click.version_option(__version__, "-V", "--version")
 @click.pass_context
 def cli(
@@ -152,6 +160,7 @@ def cli(
     fast: bool,
     replay_loop: bool,
     truth_path: str | None,
+    mcap_path: str | None,
 ) -> None:
     """Scan the WLAN access points named in the config and write what is heard.
 
@@ -178,12 +187,16 @@ def cli(
             mask, config, output=output, address=address, port=port, comment=comment
         )
         try:
+            if mcap_path:
+                from .io.mcap import scan_recorder  # the mcap library only when recording
+
+                writers.append(scan_recorder(mcap_path, config))
             with stop_on_signals(stop):
                 stats = run_scan_loop(radio, writers, stop, loops=loops)
         finally:
             for writer in writers:
                 writer.close()
-    files = ", ".join(output_paths(mask, output).values())
+    files = ", ".join([*output_paths(mask, output).values(), *([mcap_path] if mcap_path else [])])
     click.echo(
         f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s, scan timestamps at "
         f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}",

@@ -7,7 +7,6 @@ when the publisher closes. Also measures Engine output -> subscriber receipt lat
 from __future__ import annotations
 
 import json
-import subprocess
 import threading
 import time
 from pathlib import Path
@@ -15,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+from helpers.rmw_zenoh import RmwSubscriber, router_config
 from helpers.zenoh_peers import endpoint, free_port, wait_for
 from ros_venv import rmw_zenoh_core_python
 
@@ -28,39 +28,6 @@ from driverwom.ros2.rmw_zenoh import RmwZenohPublisher
 FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
 SCANS = 40
 
-# A ROS 2 subscriber's rules, as rmw_zenoh applies them: declare exactly the topic's data key,
-# drop a sample without a (33-byte) attachment, watch the graph under @ros2_lv/<domain>/**.
-RMW_SUBSCRIBER = r"""
-import json, sys, time, zenoh
-router, key, domain = sys.argv[1], sys.argv[2], sys.argv[3]
-conf = zenoh.Config()
-conf.insert_json5("mode", '"peer"')
-conf.insert_json5("connect/endpoints", json.dumps([router]))
-conf.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
-conf.insert_json5("scouting/multicast/enabled", "false")
-conf.insert_json5("scouting/gossip/enabled", "true")
-session = zenoh.open(conf)
-def say(**event):
-    print(json.dumps(event), flush=True)
-def on_sample(sample):
-    now = time.time_ns()
-    att = sample.attachment
-    if att is None or len(att.to_bytes()) != 33:
-        say(dropped=str(sample.key_expr))
-        return
-    raw = att.to_bytes()
-    say(seq=int.from_bytes(raw[:8], "little"), ts=int.from_bytes(raw[8:16], "little"),
-        gid=raw[17:].hex(), recv=now, payload=sample.payload.to_bytes().hex(),
-        key=str(sample.key_expr))
-def on_token(sample):
-    say(token=str(sample.key_expr), kind=str(sample.kind))
-sub = session.declare_subscriber(key, on_sample)
-lv = session.liveliness().declare_subscriber(f"@ros2_lv/{domain}/**", on_token, history=True)
-say(ready=zenoh.__version__ if hasattr(zenoh, "__version__") else "?")
-sys.stdin.read()  # until the test closes stdin
-session.close()
-"""
-
 
 def peer_config(router: str) -> zenoh.Config:
     conf = zenoh.Config()
@@ -72,37 +39,9 @@ def peer_config(router: str) -> zenoh.Config:
     return conf
 
 
-def router_config(port: int) -> zenoh.Config:
-    """rmw_zenohd's DEFAULT_RMW_ZENOH_ROUTER_CONFIG in what matters here: router mode, gossip
-    on, multicast scouting off (on loopback instead of [::]:7447)."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint(port)]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "true")
-    return conf
-
-
 @pytest.fixture(autouse=True)
 def _no_zenoh_logs(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("RUST_LOG", "error")
-
-
-class Events:
-    """The subscriber's JSON lines, collected by a reader thread."""
-
-    def __init__(self, proc: subprocess.Popen[str]) -> None:
-        self.items: list[dict] = []
-        self.thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
-        self.thread.start()
-
-    def _read(self, proc: subprocess.Popen[str]) -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            self.items.append(json.loads(line))
-
-    def having(self, field: str) -> list[dict]:
-        return [e for e in list(self.items) if field in e]
 
 
 def test_rmw_zenoh_subscriber_receives_every_position_and_tokens_vanish() -> None:
@@ -111,31 +50,24 @@ def test_rmw_zenoh_subscriber_receives_every_position_and_tokens_vanish() -> Non
     opts = Ros2Options.for_robot("robot1", domain=7)
     with zenoh.open(router_config(port)) as _router:
         key = f"7/robot1/driverwom/pose/{cdr.DDS_TYPE}/{cdr.TYPE_HASH}"
-        proc = subprocess.Popen(
-            [str(python), "-c", RMW_SUBSCRIBER, endpoint(port), key, "7"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        events = Events(proc)
+        events = RmwSubscriber(python, endpoint(port), key, 7)
         try:
             assert wait_for(lambda: events.having("ready"), 30), "subscriber did not start"
             session = zenoh.open(peer_config(endpoint(port)))
             publisher = RmwZenohPublisher(session, opts)
             assert publisher.key == key
             tokens = {publisher.node_token, publisher.publisher_token}
-            assert wait_for(lambda: tokens <= {e["token"] for e in events.having("token")}, 10)
+            assert wait_for(lambda: tokens <= events.tokens("PUT"), 10)
             time.sleep(0.3)  # the route from publisher to subscriber is set up by now
 
             sent = run_engine(publisher)
             assert wait_for(lambda: len(events.having("seq")) >= len(sent), 10)
             publisher.close()
-            assert wait_for(lambda: len(gone(events)) == 2, 10), "tokens did not vanish"
-            assert gone(events) == tokens
+            assert wait_for(lambda: len(events.tokens("DELETE")) == 2, 10), "tokens stayed"
+            assert events.tokens("DELETE") == tokens
             session.close()
         finally:
-            proc.stdin.close()  # type: ignore[union-attr]
-            proc.wait(10)
+            events.close()
 
     received = events.having("seq")
     assert not events.having("dropped")
@@ -150,10 +82,6 @@ def test_rmw_zenoh_subscriber_receives_every_position_and_tokens_vanish() -> Non
         f"\nEngine -> rmw_zenoh-core subscriber latency over {len(sent)} positions: "
         f"p50 {np.percentile(latency_ms, 50):.2f} ms, p99 {np.percentile(latency_ms, 99):.2f} ms"
     )
-
-
-def gone(events: Events) -> set[str]:
-    return {e["token"] for e in events.having("token") if "DELETE" in e["kind"]}
 
 
 def run_engine(publisher: RmwZenohPublisher) -> list[tuple[int, cdr.PoseWithCovarianceStamped]]:

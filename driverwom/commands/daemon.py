@@ -13,9 +13,11 @@ import threading
 import click
 
 from ..bus import default_robot_name
+from ..daemon.ros2 import DDS_LOOPBACK, Ros2Settings
 from ..daemon.service import DEFAULT_GIVE_UP_S, Daemon, DaemonOptions
 from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
 from ..radios.base import DEFAULT_PERIOD_S
+from ..ros2.names import DEFAULT_FRAME_ID, MAX_DOMAIN_ID
 from ..runtime import configure_logging, stop_on_signals
 
 CHANNEL_HELP = "Extra outputs, as the scanner's -C: 1 screen, 2 UDP, 4 XML, 8 CSV [default: 0]."
@@ -40,7 +42,10 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
     "  driverwom daemon -c etc/driverwom/floor8.xml -w sim --robot r1\n"
     "  driverwom daemon -c /etc/driverwom/site.xml -w wlan0 --zenoh /etc/driverwom/zenoh.json5\n"
     "  driverwom daemon -c site.xml -w wlan0 --connect tcp/10.0.0.2:7447 -C 8 -o /var/log/r1\n"
-    "  driverwom daemon -c site.xml -w wlan0 --positions /var/log/r1-positions.jsonl\n",
+    "  driverwom daemon -c site.xml -w wlan0 --positions /var/log/r1-positions.jsonl\n"
+    "  driverwom daemon -c site.xml -w wlan0 --robot r1 --ros2 "
+    "--zenoh /etc/driverwom/zenoh-ros2.json5\n"
+    "  driverwom daemon -c site.xml -w wlan0 --robot r1 --ros2-dds --mcap /var/log/r1.mcap\n",
 )
 @click.option(
     "-c",
@@ -181,6 +186,72 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
     "long without a working stretch; keep it below systemd's WatchdogSec.",
 )
 @click.option(
+    "--ros2",
+    "ros2_zenoh",
+    is_flag=True,
+    envvar=_env("ROS2"),
+    help="Also publish every fix as geometry_msgs/msg/PoseWithCovarianceStamped for ROS 2 "
+    "nodes on rmw_zenoh, on this daemon's Zenoh session (extra 'ros2'; join rmw_zenohd with "
+    "--zenoh etc/driverwom/zenoh-ros2.json5). The robot name must be a ROS name.",
+)
+@click.option(
+    "--ros2-dds",
+    is_flag=True,
+    envvar=_env("ROS2_DDS"),
+    help="Also publish every fix over DDS, for ROS 2 on its default middleware (extra 'dds').",
+)
+@click.option(
+    "--ros2-domain",
+    type=click.IntRange(0, MAX_DOMAIN_ID),
+    envvar=_env("ROS2_DOMAIN"),
+    metavar="ID",
+    help="ROS 2 domain [default: ROS_DOMAIN_ID, else 0].",
+    show_default=False,
+)
+@click.option(
+    "--ros2-topic",
+    envvar=_env("ROS2_TOPIC"),
+    metavar="TOPIC",
+    help="ROS 2 topic of the poses [default: /<robot>/driverwom/pose].",
+    show_default=False,
+)
+@click.option(
+    "--ros2-frame",
+    default=DEFAULT_FRAME_ID,
+    envvar=_env("ROS2_FRAME"),
+    metavar="FRAME",
+    help="header.frame_id of the poses (the site config's world-fixed frame).",
+)
+@click.option(
+    "--ros2-initialpose",
+    is_flag=True,
+    envvar=_env("ROS2_INITIALPOSE"),
+    help="Also send one settled fix on /initialpose for AMCL, once (never streamed).",
+)
+@click.option(
+    "--ros2-dds-interface",
+    default=DDS_LOOPBACK,
+    envvar=_env("ROS2_DDS_INTERFACE"),
+    metavar="ADDR",
+    help="Address of the one interface DDS discovery and data use (loopback: this host only).",
+)
+@click.option(
+    "--ros2-dds-peer",
+    "ros2_dds_peers",
+    multiple=True,
+    envvar=_env("ROS2_DDS_PEER"),
+    metavar="ADDR",
+    help="Unicast DDS discovery peer (repeatable) [default: the --ros2-dds-interface address].",
+)
+@click.option(
+    "--mcap",
+    envvar=_env("MCAP"),
+    type=click.Path(dir_okay=False),
+    metavar="FILE",
+    help="Also record scans and poses into FILE (MCAP, for Foxglove and ros2 bag; replay "
+    "with -w replay:FILE). The robot name must be a ROS name.",
+)
+@click.option(
     "-l",
     "--loops",
     type=click.IntRange(min=1),
@@ -207,12 +278,22 @@ def daemon(
     comment: str,
     take_over: bool,
     give_up_after: float,
+    ros2_zenoh: bool,
+    ros2_dds: bool,
+    ros2_domain: int | None,
+    ros2_topic: str | None,
+    ros2_frame: str,
+    ros2_initialpose: bool,
+    ros2_dds_interface: str,
+    ros2_dds_peers: tuple[str, ...],
+    mcap: str | None,
     loops: int | None,
 ) -> None:
     """Scan, estimate the position and publish it on Zenoh, until SIGTERM.
 
     Publishes driverwom/<robot>/position, /scan and /room (JSON v1), answers queries on
-    driverwom/<robot>/status and holds the liveliness token driverwom/<robot>/alive.
+    driverwom/<robot>/status and holds the liveliness token driverwom/<robot>/alive;
+    with --ros2 / --ros2-dds also /<robot>/driverwom/pose for ROS 2 nodes (docs/ros2.md).
     Under systemd (Type=notify) it reports READY, STATUS and WATCHDOG.
     """
     configure_logging("driverwom daemon")
@@ -234,6 +315,17 @@ def daemon(
         take_over=take_over,
         give_up_after_s=give_up_after,
         engine={"model": model, "method": method, "filter": filter_},
+        ros2=Ros2Settings(
+            zenoh=ros2_zenoh,
+            dds=ros2_dds,
+            domain=ros2_domain,
+            topic=ros2_topic,
+            frame_id=ros2_frame,
+            initialpose=ros2_initialpose,
+            dds_interface=ros2_dds_interface,
+            dds_peers=ros2_dds_peers,
+            mcap=mcap,
+        ),
     )
     stop = threading.Event()
     with stop_on_signals(stop):  # before anything opens, so SIGTERM always closes cleanly

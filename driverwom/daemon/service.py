@@ -4,9 +4,10 @@ Threads and who owns what:
 
 * the **scan thread** runs the ordinary scan loop (``run_scan_loop``) with the chosen writers,
   the raw-scan publisher and the engine stage as listeners; the engine stage hands each
-  estimate to the estimate listeners (the position publisher, the ``--positions`` file). A
-  radio failure is counted, the radio reopened after a back-off, and the loop resumed, so a
-  flaky interface is never fatal;
+  estimate to the estimate listeners (the position publisher, the ``--positions`` file, the
+  ROS 2 publishers and the MCAP recorder of ``daemon/ros2.py``). A radio failure is counted,
+  the radio reopened after a back-off, and the loop resumed, so a flaky interface is never
+  fatal;
 * the **main thread** only supervises: it sends READY/STATUS/WATCHDOG to systemd, and on
   SIGTERM (which only sets ``stop``) it closes everything in order -- STOPPING=1, scan thread
   joined, files closed, liveliness token withdrawn, session closed -- well within a second;
@@ -50,6 +51,7 @@ from .estimates import EngineStage, EstimateListener, PositionFile
 from .health import FailingInput, Health, ScanSeen, report_error
 from .publisher import Guarded, PositionPublisher, ScanPublisher
 from .ratelimit import TokenBucket
+from .ros2 import Ros2Outputs, Ros2Settings, open_ros2_outputs
 
 log = logging.getLogger("driverwom.daemon")
 
@@ -100,6 +102,7 @@ class DaemonOptions:
     loops: int | None = None
     take_over: bool = False  # start even though another daemon holds this robot's token
     give_up_after_s: float = DEFAULT_GIVE_UP_S
+    ros2: Ros2Settings = field(default_factory=Ros2Settings)  # --ros2..., --mcap
 
     def zenoh_overrides(self) -> dict[str, Any]:
         return bus.endpoint_overrides(self.listen, self.connect)
@@ -144,7 +147,9 @@ class Daemon:
         # fail fast, before any radio or file is touched, on a bad site or zenoh config
         self.site = load_config(options.config_path)
         self.zenoh_config = bus.load_zenoh_config(options.zenoh_config, options.zenoh_overrides())
+        self.ros2_options = options.ros2.check(self.robot)  # ROS names and extras
         self.engine = build_engine(self.site, options)
+        self.ros2: Ros2Outputs | None = None
         self.radio: Radio | None = None
         self.queries = TokenBucket(QUERY_RATE, QUERY_BURST)
 
@@ -186,7 +191,15 @@ class Daemon:
                 "listen": list(o.listen),
                 "connect": list(o.connect),
             },
-            "outputs": {"channels": o.mask, "output": o.output, "positions": o.positions},
+            "outputs": {
+                "channels": o.mask,
+                "output": o.output,
+                "positions": o.positions,
+                "ros2": {
+                    **o.ros2.describe(self.ros2_options),
+                    "published": self.ros2.published() if self.ros2 else {},
+                },
+            },
             "queries": self.queries.counts(),
             "keys": {
                 "position": bus.position_key(self.robot),
@@ -295,14 +308,21 @@ class Daemon:
         )
         guarded: list[Listener] = [Guarded(w, self.health, "writer") for w in writers]
         files: list[EstimateListener] = []
+        ros2 = Ros2Outputs()
         try:
             if o.positions:
                 files.append(PositionFile(o.positions, self.robot))
-            self._serve(session, guarded, files)
+            ros2 = self.ros2 = open_ros2_outputs(
+                session, o.ros2, self.ros2_options, self.site, self.health
+            )
+            self._serve(
+                session, [*guarded, *ros2.scan_listeners], [*files, *ros2.estimate_listeners]
+            )
         finally:
             outputs: list[Listener | EstimateListener] = [*guarded, *files]
             for output in outputs:
                 output.close()  # files complete: the last row was flushed whole
+            ros2.close()  # ROS tokens withdrawn while the session is still open
 
     def _serve(
         self, session: zenoh.Session, writers: list[Listener], files: list[EstimateListener]

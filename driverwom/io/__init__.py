@@ -1,7 +1,7 @@
 """Output channels (writers, one ``Listener`` each) and the recording readers.
 
 ``open_writers(mask, config, ...)`` builds the writers of a ``-C`` mask; ``read_scans(path)``
-replays a CSV or XML recording, whichever the file holds; ``TruthReader`` / ``TruthWriter``
+replays a CSV, XML or MCAP recording, whichever the file holds; ``TruthReader`` / ``TruthWriter``
 read and write the ground truth beside a recording.
 """
 
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import RecordingError
 from ..scan import Scan
@@ -19,6 +20,9 @@ from .screen import ScreenWriter
 from .truth import TruthReader, TruthWriter, truth_path, write_truth_csv
 from .udp import DatagramError, UdpWriter, decode_datagram
 from .xml import XmlReader, XmlWriter
+
+if TYPE_CHECKING:
+    from .mcap import McapScanReader
 
 __all__ = [
     "CSV",
@@ -46,13 +50,19 @@ __all__ = [
 ]
 
 
-def open_recording(path: str | Path) -> CsvReader | XmlReader:
-    """The reader for a recording, chosen by content (first non-blank character ``<`` = XML),
-    since a recording's name need not say what it holds."""
+def open_recording(path: str | Path) -> CsvReader | XmlReader | McapScanReader:
+    """The reader for a recording, chosen by content (MCAP's magic bytes, else first
+    non-blank character ``<`` = XML, else CSV), since a recording's name need not say what
+    it holds."""
     with open_input(path, binary=True) as source:
-        head = source.read(4096).lstrip(b"\xef\xbb\xbf \t\r\n")
+        raw = source.read(4096)
+    head = raw.lstrip(b"\xef\xbb\xbf \t\r\n")
     if not head:
         raise RecordingError(f"{path}: empty recording")
+    from .mcap import MAGIC, McapScanReader  # the mcap library, only when replaying
+
+    if raw.startswith(MAGIC):
+        return McapScanReader(path)
     return XmlReader(path) if head.startswith(b"<") else CsvReader(path)
 
 

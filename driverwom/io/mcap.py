@@ -18,6 +18,7 @@ before it is readable (``McapScanReader`` stops cleanly at the cut).
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -32,7 +33,7 @@ from ..errors import DriverWomError, RecordingError
 from ..payloads import DatagramError, decode_datagram, encode_datagram
 from ..ros2 import cdr
 from ..ros2.message import EstimateLike, pose_message
-from ..ros2.names import Ros2Options
+from ..ros2.names import Ros2Options, as_token
 from ..scan import Scan
 from .base import Listener
 
@@ -87,7 +88,9 @@ def scan_topic(options: Ros2Options) -> str:
 
 class McapRecorder(Listener):
     """``on_scan`` per scan (a ``Listener``, so the classic scanner can record too),
-    ``on_estimate`` per engine output; ``close()`` writes the summary."""
+    ``on_estimate`` per engine output; ``close()`` writes the summary. The three may be called
+    from different threads (the daemon's engine runs apart from its scan loop): one lock
+    keeps the writer's chunks whole."""
 
     def __init__(
         self,
@@ -125,22 +128,28 @@ class McapRecorder(Listener):
         self._scan_seq = 0
         self._pose_seq = 0
         self._last_flush = time.monotonic()
+        self._lock = threading.Lock()
         self._closed = False
 
     def on_scan(self, scan: Scan) -> None:
-        if self._closed:
-            return
-        data = encode_datagram(self.config, scan, self._scan_seq)
-        self._add(self._scans, data, scan.timestamp, self._scan_seq)
-        self._scan_seq += 1
+        with self._lock:
+            if self._closed:
+                return
+            data = encode_datagram(self.config, scan, self._scan_seq)
+            self._add(self._scans, data, scan.timestamp, self._scan_seq)
+            self._scan_seq += 1
 
     def on_estimate(self, est: EstimateLike) -> bool:
         """Record ``est``'s message; False when it holds no position (nothing recorded)."""
         msg = pose_message(est, self.options.frame_id, self.options.unmeasured_variance)
-        if msg is None or self._closed:
+        if msg is None:
             return False
-        self._pose_seq += 1
-        self._add(self._poses, cdr.encode(msg), est.timestamp, self._pose_seq)
+        data = cdr.encode(msg)
+        with self._lock:
+            if self._closed:
+                return False
+            self._pose_seq += 1
+            self._add(self._poses, data, est.timestamp, self._pose_seq)
         return True
 
     def _add(self, channel: int, data: bytes, t: float, seq: int) -> None:
@@ -153,11 +162,21 @@ class McapRecorder(Listener):
             self._last_flush = now
 
     def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        self._writer.finish()
-        self._file.close()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.finish()
+            self._file.close()
+
+
+def scan_recorder(path: str | Path, config: SiteConfig) -> McapRecorder:
+    """The classic scanner's ``--mcap``: scans only (it runs no engine), on topics named after
+    the host, as the daemon's default robot name would be."""
+    from ..bus import default_robot_name
+
+    options = Ros2Options.for_robot(as_token(default_robot_name()), domain=0)
+    return McapRecorder(path, config, options)
 
 
 class McapScanReader:

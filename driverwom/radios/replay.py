@@ -1,4 +1,4 @@
-"""``-w replay:<file>``: a CSV or XML recording played back through the live pipeline.
+"""``-w replay:<file>``: a CSV, XML or MCAP recording played back through the live pipeline.
 
 Like gpsfake or python-can's ``can.player``: every recorded scan comes out again with its
 original timestamp, so ``-w replay:out.csv -C 8 -o again.csv`` writes the same scans, and
@@ -37,7 +37,9 @@ class ReplayRadio(Radio):
     ) -> None:
         super().__init__(config, period)
         if not arg:
-            raise RadioError("replay: no recording given (use -w replay:FILE.csv or FILE.xml)")
+            raise RadioError(
+                "replay: no recording given (use -w replay:FILE.csv, FILE.xml or FILE.mcap)"
+            )
         self.path = arg
         self.fast = fast
         self.loop = loop

@@ -113,7 +113,11 @@ def dds_topic(topic: str) -> str:
 
 class DdsPublisher:
     """``publish(estimate)`` writes one sample on ``rt/<topic>``, RELIABLE, VOLATILE,
-    KEEP_LAST(depth): a write never waits for a slow reader (the oldest sample goes)."""
+    KEEP_LAST(depth): a write never waits for a slow reader (the oldest sample goes).
+
+    Cyclone takes one configuration per domain and process, so a second topic in the same
+    domain (``/initialpose`` beside the pose) is ``share=`` the first publisher: its writer
+    joins the first one's participant."""
 
     def __init__(
         self,
@@ -121,19 +125,25 @@ class DdsPublisher:
         interface: str = LOOPBACK,
         peers: Sequence[str] = (LOOPBACK,),
         config: str | None = None,
+        share: "DdsPublisher | None" = None,
     ) -> None:
         self.options = options
-        self._domain = Domain(options.domain, config or loopback_config(interface, peers))
-        self._participant = DomainParticipant(options.domain)
+        if share is not None:
+            if share._participant is None or share.options.domain != options.domain:
+                raise ValueError("share= needs an open publisher in the same domain")
+            domain, participant = share._domain, share._participant
+        else:
+            domain = Domain(options.domain, config or loopback_config(interface, peers))
+            participant = DomainParticipant(options.domain)
+        self._domain: Domain | None = domain
+        self._participant: DomainParticipant | None = participant
         qos = Qos(
             Policy.Reliability.Reliable(max_blocking_time=0),
             Policy.Durability.Volatile,
             Policy.History.KeepLast(options.depth),
         )
-        topic = Topic(
-            self._participant, dds_topic(options.topic), PoseWithCovarianceStamped, qos=qos
-        )
-        self._writer: DataWriter | None = DataWriter(self._participant, topic, qos=qos)
+        topic = Topic(participant, dds_topic(options.topic), PoseWithCovarianceStamped, qos=qos)
+        self._writer: DataWriter | None = DataWriter(participant, topic, qos=qos)
         self.published = 0
 
     @property
@@ -154,5 +164,5 @@ class DdsPublisher:
         """Drops writer and participant (Cyclone deletes entities with their last reference),
         so subscribers see the publisher leave; safe to call twice."""
         self._writer = None
-        self._participant = None  # type: ignore[assignment]
-        self._domain = None  # type: ignore[assignment]
+        self._participant = None
+        self._domain = None

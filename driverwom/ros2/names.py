@@ -54,6 +54,16 @@ def check_topic(topic: str) -> str:
     return topic
 
 
+def as_token(name: str, fallback: str = "robot") -> str:
+    """``name`` (a host name, for recordings made without a ``--robot``) made into a ROS name
+    token: every other character becomes ``_``, runs of ``_`` one, a leading digit gets
+    ``r_`` in front. A robot name given by the user is checked, never mapped like this."""
+    token = re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9_]", "_", name)).strip("_")
+    if token[:1].isdigit():
+        token = f"r_{token}"
+    return token or fallback
+
+
 def domain_from_env(environ: dict[str, str] | None = None) -> int:
     """``ROS_DOMAIN_ID`` as ROS reads it: unset or empty is 0, anything else a number."""
     value = (os.environ if environ is None else environ).get("ROS_DOMAIN_ID", "").strip()

@@ -34,7 +34,10 @@ def zenoh_file(tmp_path: Path, port: int) -> Path:
 class Daemon:
     """``driverwom daemon`` as a subprocess; stderr kept for the failure message."""
 
-    def __init__(self, tmp_path: Path, port: int, *extra: str) -> None:
+    def __init__(
+        self, tmp_path: Path, port: int, *extra: str, zenoh_config: Path | None = None
+    ) -> None:
+        """``zenoh_config`` replaces the daemon's own loopback listener config on ``port``."""
         self.args = driverwom_cmd(
             "daemon",
             "-c",
@@ -44,7 +47,7 @@ class Daemon:
             "--robot",
             ROBOT,
             "--zenoh",
-            str(zenoh_file(tmp_path, port)),
+            str(zenoh_config or zenoh_file(tmp_path, port)),
             *extra,
         )
         self.log = tmp_path / f"daemon-{port}.log"
