@@ -52,7 +52,7 @@ def test_rmw_zenoh_subscriber_receives_every_position_and_tokens_vanish() -> Non
         key = f"7/robot1/driverwom/pose/{cdr.DDS_TYPE}/{cdr.TYPE_HASH}"
         events = RmwSubscriber(python, endpoint(port), key, 7)
         try:
-            assert wait_for(lambda: events.having("ready"), 30), "subscriber did not start"
+            assert wait_for(lambda: bool(events.having("ready")), 30), "subscriber did not start"
             session = zenoh.open(peer_config(endpoint(port)))
             publisher = RmwZenohPublisher(session, opts)
             assert publisher.key == key
