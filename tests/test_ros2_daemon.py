@@ -150,6 +150,21 @@ while time.monotonic() < until and rclpy.ok():
 """
 
 
+def run_bounded(cmd: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
+    """``cmd`` in a process group of its own, the whole group killed at ``timeout``: a
+    grandchild holding the pipes would otherwise keep the test waiting past it."""
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
 def test_rclpy_fast_dds_node_gets_every_position_of_the_daemon(tmp_path: Path) -> None:
     """Inside ``unshare -n``: the rclpy node starts first; the daemon runs ``-l`` scans and
     exits. A ROS node only gets what is written after discovery matched it (VOLATILE), so the
@@ -180,9 +195,7 @@ def test_rclpy_fast_dds_node_gets_every_position_of_the_daemon(tmp_path: Path) -
         f"{' '.join(daemon.args)} 2> {daemon.log}\n"
         "status=$?\nsleep 1\nkill $! 2>/dev/null\nwait\nexit $status\n"
     )
-    done = subprocess.run(
-        ["unshare", "-n", "sh", "-c", script], capture_output=True, text=True, timeout=180
-    )
+    done = run_bounded(["unshare", "-n", "sh", "-c", script], timeout=180)
     if done.returncode == 90:
         pytest.skip("cannot bring up loopback in a new network namespace")
     assert done.returncode == 0, done.stderr[-3000:] + daemon.output()

@@ -87,6 +87,12 @@ class RmwSubscriber:
         return {e["token"] for e in self.having("token") if kind in e["kind"]}
 
     def close(self) -> None:
+        """Ends the subscriber, killed if its session does not close in time, so a stuck
+        subprocess never outlives the test."""
         assert self.proc.stdin is not None
         self.proc.stdin.close()
-        self.proc.wait(10)
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(10)
