@@ -39,8 +39,12 @@ def zenoh_file(tmp_path: Path, port: int) -> Path:
 class Daemon:
     """``driverwom daemon`` as a subprocess; stderr kept for the failure message."""
 
-    def __init__(self, tmp_path: Path, port: int, *extra: str) -> None:
-        self.args = sim_daemon_cmd(ROBOT, "--zenoh", str(zenoh_file(tmp_path, port)), *extra)
+    def __init__(
+        self, tmp_path: Path, port: int, *extra: str, zenoh_config: Path | None = None
+    ) -> None:
+        """``zenoh_config`` replaces the daemon's own loopback listener config on ``port``."""
+        zenoh = zenoh_config or zenoh_file(tmp_path, port)
+        self.args = sim_daemon_cmd(ROBOT, "--zenoh", str(zenoh), *extra)
         self.log = tmp_path / f"daemon-{port}.log"
         self.proc: subprocess.Popen[bytes] | None = None
 
