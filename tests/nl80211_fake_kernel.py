@@ -5,15 +5,18 @@ No tests here. The fake kernel is the far end of a ``socketpair``: the radio's p
 radio makes is real netlink bytes encoded by pyroute2, and every reply is real netlink bytes:
 the captured BSS messages (with their address, signal and observation time rewritten the way a
 kernel would), NLMSG_ERROR replies in the kernel's layout, NLMSG_DONE, and ``scan`` multicast
-events. The kernel answers synchronously inside ``send`` so the tests are deterministic.
+events. The kernel answers synchronously inside ``send``; a triggered scan ends by itself
+``scan_s`` later, on a timer thread, as a real one does while the radio waits or reads the cache.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import socket
 import struct
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -234,13 +237,19 @@ class FakeKernel:
         # the kernel fills dump datagrams up to the reader's buffer (32 KiB); small here, so
         # that replies span several datagrams of several messages each
         self.datagram_limit = 1024
-        # what a triggered scan does: complete (NEW_SCAN_RESULTS event), abort (SCAN_ABORTED),
-        # silent (completes, its event is lost), hang (never ends: later triggers get EBUSY)
+        # what a triggered scan does scan_s after its trigger: complete (NEW_SCAN_RESULTS event),
+        # abort (SCAN_ABORTED), silent (completes, its event is lost), hang (never ends: later
+        # triggers get EBUSY)
         self.scan_outcome = "complete"
+        self.scan_s = 0.01
+        self.scans_started = 0
+        self.scans_ended = 0  # completed or aborted, with or without an event
+        self.lock = threading.RLock()  # the radio's requests and the scan timers
+        self.timers: list[threading.Timer] = []
         self.refresh_on_scan = True  # a completed scan re-observes the cached BSS it covered
         self.requests: list[nl80211cmd] = []
         self.memberships: list[object] = []
-        self.running_scan: list[int] | None = None  # MHz of our running scan, [] = all channels
+        self.running_scan: list[int] | None = None  # MHz of the running scan, [] = all channels
         self.ends: list[tuple[FakeNetlinkEnd, socket.socket]] = []
 
     # test controls
@@ -277,6 +286,9 @@ class FakeKernel:
         return sum(1 for end, _ in self.ends if end.fileno() != -1)
 
     def close(self) -> None:
+        for timer in self.timers:
+            timer.cancel()
+            timer.join()
         for end, far in self.ends:
             end.close()
             far.close()
@@ -284,13 +296,17 @@ class FakeKernel:
     # request handling
 
     def serve(self, far: socket.socket) -> None:
+        with self.lock:
+            self._serve(far)
+
+    def _serve(self, far: socket.socket) -> None:
         while True:
             try:
                 request = far.recv(65536)
             except BlockingIOError:
                 return
             held, self.held = self.held, []
-            replies = self.answer(request)
+            replies = self.answer(request, far)
             name = NL80211_CMDS.get(request[16]) if len(request) > 16 else None
             if name in self.delay_replies_to:
                 self.delay_replies_to.discard(name)
@@ -312,7 +328,7 @@ class FakeKernel:
                 datagrams.append(message)
         return datagrams
 
-    def answer(self, request: bytes) -> list[bytes]:
+    def answer(self, request: bytes, far: socket.socket) -> list[bytes]:
         _length, mtype, flags, seq, pid = _HDR.unpack_from(request)
         if mtype == GENL_ID_CTRL:
             return [self.family_reply(request)]
@@ -328,7 +344,7 @@ class FakeKernel:
             found = [with_header(interface_message(), seq, pid)] if self.interface_present else []
             return [*found, done_reply(seq, pid)]
         if cmd == CMD["NL80211_CMD_TRIGGER_SCAN"]:
-            reply = self.trigger(request, msg)
+            reply = self.trigger(request, msg, far)
             refused = struct.unpack_from("=i", reply, 16)[0] != 0
             return [reply] if refused or flags & NLM_F_ACK else []  # ACK only when asked for
         if cmd == CMD["NL80211_CMD_GET_SCAN"]:
@@ -362,7 +378,7 @@ class FakeKernel:
         msg.encode()
         return bytes(msg.data)
 
-    def trigger(self, request: bytes, msg: nl80211cmd) -> bytes:
+    def trigger(self, request: bytes, msg: nl80211cmd, far: socket.socket) -> bytes:
         code = self.trigger_errors.popleft() if self.trigger_errors else self.always_refuse_trigger
         if code == 0 and not self.interface_present:
             code = errno.ENODEV
@@ -372,6 +388,12 @@ class FakeKernel:
             return error_reply(request, code)
         freqs = msg.get_attr("NL80211_ATTR_SCAN_FREQUENCIES")
         self.running_scan = nested_u32s(freqs) if freqs else []
+        self.scans_started += 1
+        if self.scan_outcome != "hang":
+            timer = threading.Timer(self.scan_s, self.finish_scan, (far, self.scans_started))
+            timer.daemon = True
+            timer.start()
+            self.timers.append(timer)
         return error_reply(request, 0)  # the ACK
 
     def dump(self, request: bytes, seq: int, pid: int) -> list[bytes]:
@@ -379,8 +401,7 @@ class FakeKernel:
             return [error_reply(request, self.dump_errors.popleft())]
         if not self.interface_present:
             return [error_reply(request, errno.ENODEV)]
-        replies = [*self.extra_events, *self.finish_scan()]
-        self.extra_events = []
+        replies, self.extra_events = self.extra_events, []
         now = boottime_ns()
         for entry in self.cache.values():
             message = rewrite_bss(
@@ -398,29 +419,36 @@ class FakeKernel:
         replies.append(done_reply(seq, pid))
         return replies
 
-    def finish_scan(self) -> list[bytes]:
-        """A running scan ends (as the radio's next dump comes in): its multicast event."""
-        if self.running_scan is None or self.scan_outcome == "hang":
-            return []
-        covered, self.running_scan = self.running_scan, None
-        if self.scan_outcome == "abort":
-            return [scan_event("NL80211_CMD_SCAN_ABORTED", self.ifindex)]
-        if self.refresh_on_scan:
-            for entry in self.cache.values():
-                if not covered or entry.freq_mhz in covered:
-                    entry.observed_ns = boottime_ns()
-        if self.scan_outcome == "silent":
-            return []
-        return [scan_event("NL80211_CMD_NEW_SCAN_RESULTS", self.ifindex)]
+    def finish_scan(self, far: socket.socket, number: int) -> None:
+        """The running scan ends: the cache entries of its channels are re-observed (unless
+        ``refresh_on_scan`` is off) and its multicast event is sent (unless ``silent``)."""
+        with self.lock:
+            if self.running_scan is None or number != self.scans_started:
+                return  # ended by the test meanwhile
+            covered, self.running_scan = self.running_scan, None
+            self.scans_ended += 1
+            if self.scan_outcome == "abort":
+                event = scan_event("NL80211_CMD_SCAN_ABORTED", self.ifindex)
+            else:
+                if self.refresh_on_scan:
+                    for entry in self.cache.values():
+                        if not covered or entry.freq_mhz in covered:
+                            entry.observed_ns = boottime_ns()
+                if self.scan_outcome == "silent":
+                    return
+                event = scan_event("NL80211_CMD_NEW_SCAN_RESULTS", self.ifindex)
+            with contextlib.suppress(OSError):  # the radio closed its socket: nobody to tell
+                far.send(event)
 
 
 class FakeKernelRadio(Nl80211Radio):
-    """The real radio; only its socket factory points at the fake kernel, timeouts are short."""
+    """The real radio; only its socket factory points at the fake kernel, timeouts are short
+    (but long against the fake's 10 ms scans, whose timer threads a loaded host delays)."""
 
     kernel: FakeKernel
-    MIN_SCAN_TIMEOUT_S = 0.05
+    MIN_SCAN_TIMEOUT_S = 0.2
     CHANNEL_TIMEOUT_S = 0.01
-    FULL_SCAN_TIMEOUT_S = 0.05
+    FULL_SCAN_TIMEOUT_S = 0.2
     RECOVER_WAIT_S = 0.01
     REPLY_TIMEOUT_S = 0.05
 

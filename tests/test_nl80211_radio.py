@@ -3,6 +3,9 @@
 Every request is encoded by pyroute2 and read back by the fake kernel with pyroute2's parser;
 every reply is netlink bytes in the kernel's layout built from the captured messages
 (see nl80211_fake_kernel.py). Nothing in the radio is replaced but its socket factory.
+
+The radio's own thread triggers and reads the cache on its own time, so a change the test makes
+shows in a later row, not necessarily the next: ``rows_until`` takes rows until it does.
 """
 
 from __future__ import annotations
@@ -13,7 +16,8 @@ import logging
 import os
 import socket
 import threading
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -68,6 +72,20 @@ def take(radio: Nl80211Radio, count: int) -> list[Scan]:
         return list(itertools.islice(scans, count))
     finally:
         scans.close()
+
+
+def rows_until(
+    radio: Nl80211Radio, done: Callable[[list[Scan]], bool], limit_s: float = 5.0
+) -> list[Scan]:
+    """Rows until ``done(rows)`` holds; fails after ``limit_s``."""
+    rows: list[Scan] = []
+    deadline = time.monotonic() + limit_s
+    for scan in radio.scans(threading.Event()):
+        rows.append(scan)
+        if done(rows):
+            return rows
+        assert time.monotonic() < deadline, f"not after {len(rows)} rows: {radio.stats}"
+    raise AssertionError(f"the rows ended after {len(rows)}: {radio.stats}")
 
 
 def macs(scans: list[Scan]) -> list[list[str]]:
@@ -144,11 +162,13 @@ def test_fresh_observations_once_configured_aps_only(site: SiteConfig, kernel: F
     assert (hall.rssi_dbm, hall.freq_hz, hall.ssid) == (-61.0, 2_437_000_000, "Test-WIFI")
     assert first[AP_8252].ssid == "Rowan's Desk"
     assert all(0.0 <= r.age_s < 0.5 for r in scans[0].readings)
-    assert kernel.open_ends() == 0
 
     kernel.hear(AP_8242, -5500)  # a new beacon of one AP
-    (again,) = take(radio, 1)
-    assert [(r.mac, r.rssi_dbm) for r in again.readings] == [(AP_8242, -55.0)]
+    again = rows_until(radio, lambda rows: bool(rows[-1].readings))
+    assert [(r.mac, r.rssi_dbm) for r in again[-1].readings] == [(AP_8242, -55.0)]
+    assert not any(row.readings for row in again[:-1])
+    radio.close()
+    assert kernel.open_ends() == 0
 
 
 @pytest.mark.parametrize("datagram_limit", [1, 1024, 65536])
@@ -169,7 +189,7 @@ def test_old_cache_entries_are_not_a_first_reading(site: SiteConfig, kernel: Fak
     radio = radio_on(kernel, site, period=0.01)
     assert macs(take(radio, 2)) == [[], []]
     kernel.hear(AP_8252)
-    assert macs(take(radio, 1)) == [[AP_8252]]
+    assert macs(rows_until(radio, lambda rows: bool(rows[-1].readings)))[-1] == [AP_8252]
 
 
 def test_all_aps_reports_strangers_and_scans_every_channel(
@@ -179,8 +199,9 @@ def test_all_aps_reports_strangers_and_scans_every_channel(
     radio = radio_on(kernel, site, period=0.01, all_aps=True)
     (scan,) = take(radio, 1)
     assert sorted(r.mac for r in scan.readings) == sorted([AP_8242, AP_8252, AP_LAB, STRANGER])
-    (trigger,) = kernel.commands("NL80211_CMD_TRIGGER_SCAN")
-    assert trigger.get_attr("NL80211_ATTR_SCAN_FREQUENCIES") is None
+    radio.close()
+    for trigger in kernel.commands("NL80211_CMD_TRIGGER_SCAN"):
+        assert trigger.get_attr("NL80211_ATTR_SCAN_FREQUENCIES") is None
 
 
 def test_scans_are_stamped_with_wall_clock_time(site: SiteConfig, kernel: FakeKernel) -> None:
@@ -212,20 +233,49 @@ def test_trigger_is_active_restricted_to_config_channels_without_flush(
 
 
 def test_each_completed_scan_gives_one_new_reading(site: SiteConfig, kernel: FakeKernel) -> None:
-    stocked(kernel)
+    stocked(kernel).scan_s = 0.03  # longer than the period: rows between scans stay empty
     radio = radio_on(kernel, site, period=0.01)
-    scans = take(radio, 12)
+    scans = take(radio, 30)
+    radio.close()
     heard = [r.mac for s in scans for r in s.readings]
-    assert radio.stats.completed >= 3
-    # every completed scan re-observes each AP once; a cached entry is never reported twice.
-    # LAST_SEEN_BOOTTIME is exact: one reading per observation (+ the cache's first one) ...
-    assert heard.count(AP_8242) == radio.stats.completed + 1
-    # ... SEEN_MS_AGO is not: observations closer than its slack (12 ms; these fake scans
-    # finish every 10 ms, real ones every >= 60 ms) merge, but none is ever reported twice
-    assert 2 <= heard.count(AP_LAB) <= radio.stats.completed + 1
+    completed = radio.stats.completed
+    assert completed >= 3
+    # every completed scan re-observes each AP once, and the radio reads the cache when it
+    # ends; a cached entry is never reported twice. LAST_SEEN_BOOTTIME is exact: one reading
+    # per observation (+ the cache's first one), but the last scan may end after the last row
+    assert completed <= heard.count(AP_8242) <= completed + 1
+    # ... SEEN_MS_AGO is not (jiffies): none is reported twice, none lost either at 30 ms apart
+    assert completed <= heard.count(AP_LAB) <= completed + 1
     assert radio.stats.triggered == len(kernel.commands("NL80211_CMD_TRIGGER_SCAN"))
-    assert radio.stats.dumps == 12 == len(kernel.commands("NL80211_CMD_GET_SCAN"))
+    assert radio.stats.dumps == len(kernel.commands("NL80211_CMD_GET_SCAN")) >= completed
     assert (radio.stats.aborted, radio.stats.busy, radio.stats.errors) == (0, 0, 0)
+    assert sum(not s.readings for s in scans) >= 10
+
+
+def test_a_slow_consumer_still_gets_every_scans_readings(
+    site: SiteConfig, kernel: FakeKernel
+) -> None:
+    """The radio's thread keeps the radio busy while the consumer works (the daemon positions
+    and publishes between rows): scans go on back to back, and the next row holds the latest
+    reading of every AP they heard, aged to the row's time."""
+    stocked(kernel).scan_s = 0.02
+    radio = radio_on(kernel, site, period=0.05)
+    rows: list[Scan] = []
+    started = time.monotonic()
+    for scan in radio.scans(threading.Event()):
+        rows.append(scan)
+        if len(rows) == 5:
+            break
+        time.sleep(0.2)  # the consumer's work, four periods long
+    elapsed = time.monotonic() - started
+    radio.close()
+    # back to back 20 ms scans over ~0.8 s: ~40; a radio that waits for its consumer gets 5
+    assert radio.stats.completed >= 0.5 * elapsed / kernel.scan_s
+    assert radio.stats.timeouts == radio.stats.busy == radio.stats.errors == 0
+    for row in rows[1:]:
+        assert sorted(r.mac for r in row.readings) == sorted([AP_8242, AP_8252, AP_LAB])
+        # the latest of the scans since the previous row: at most a scan and its read old
+        assert all(r.age_s < 0.2 for r in row.readings), row
 
 
 def test_config_without_freq_does_one_full_scan_then_learns_channels(
@@ -253,17 +303,17 @@ def test_config_without_freq_does_one_full_scan_then_learns_channels(
 def test_ebusy_keeps_reading_the_cache(site: SiteConfig, kernel: FakeKernel) -> None:
     stocked(kernel).always_refuse_trigger = errno.EBUSY  # NetworkManager is scanning
     radio = radio_on(kernel, site, period=0.01)
-    stop = threading.Event()
-    scans = radio.scans(stop)
-    first, second = next(scans), next(scans)
+    first, second = take(radio, 2)
     kernel.hear(AP_LAB, -4200)  # their scan refreshed one AP in the shared cache
-    third = next(scans)
-    scans.close()
+    rows = rows_until(radio, lambda rows: bool(rows[-1].readings))
     assert len(first.readings) == 3 and second.readings == ()
-    assert [(r.mac, r.rssi_dbm) for r in third.readings] == [(AP_LAB, -42.0)]
+    assert [(r.mac, r.rssi_dbm) for r in rows[-1].readings] == [(AP_LAB, -42.0)]
     # the constructor's trigger, then one per period (no scan event of ours ever comes)
-    assert radio.stats.busy == 4 and radio.stats.triggered == 0 and radio.stats.dumps == 3
+    busy, dumps = radio.stats.busy, radio.stats.dumps
+    assert busy >= 3 and radio.stats.triggered == 0 and dumps >= 2
     assert radio.stats.mode == "scanning"
+    time.sleep(0.1)  # no rows taken: the radio goes on, once per period, not in a spin
+    assert 2 <= radio.stats.busy - busy <= 15 and 2 <= radio.stats.dumps - dumps <= 15
 
 
 def test_eperm_switches_to_dump_only_with_one_warning(
@@ -277,7 +327,7 @@ def test_eperm_switches_to_dump_only_with_one_warning(
     assert len(warnings) == 1 and "CAP_NET_ADMIN" in warnings[0].getMessage()
     assert "\n" not in warnings[0].getMessage()
     assert len(kernel.commands("NL80211_CMD_TRIGGER_SCAN")) == 1  # never asked again
-    assert radio.stats.mode == "dump-only" and radio.stats.dumps == 6
+    assert radio.stats.mode == "dump-only" and radio.stats.dumps >= 5
     assert len(scans[0].readings) == 3
 
 
@@ -322,10 +372,9 @@ def test_the_daemon_warns_again_and_again_that_its_radio_cannot_scan(
     warnings = [r.getMessage() for r in caplog.records if r.name == LOGGER]
     assert len(warnings) >= 2 and all("cannot scan" in w for w in warnings)
     assert radio.stats.mode == "cannot-scan" and "cannot scan" in radio.stats.last_error
-    assert radio.stats.errors >= 12 and len(scans[0].readings) == 3  # the cache is still read
+    assert radio.stats.errors >= 5 and len(scans[0].readings) == 3  # the cache is still read
     kernel.always_refuse_trigger = 0
-    take(radio, 2)
-    assert radio.stats.mode == "scanning" and radio.stats.triggered >= 1
+    rows_until(radio, lambda _: radio.stats.mode == "scanning" and radio.stats.triggered >= 1)
 
 
 def test_next_scan_starts_when_the_kernel_ends_the_last(
@@ -333,23 +382,10 @@ def test_next_scan_starts_when_the_kernel_ends_the_last(
 ) -> None:
     # scans end on their own, 20 ms after they start, well inside a 200 ms period: each end
     # must start the next scan at once, not at the next period
-    stocked(kernel).scan_outcome = "hang"  # a dump does not end them; the timer below does
-    done = threading.Event()
-
-    def end_scans() -> None:
-        while not done.wait(0.02):
-            if kernel.running_scan is not None:
-                kernel.running_scan = None
-                kernel.ends[-1][1].send(scan_event("NL80211_CMD_NEW_SCAN_RESULTS", 3))
-
-    ender = threading.Thread(target=end_scans)
-    ender.start()
-    try:
-        radio = radio_on(kernel, site, period=0.2)
-        take(radio, 3)
-    finally:
-        done.set()
-        ender.join()
+    stocked(kernel).scan_s = 0.02
+    radio = radio_on(kernel, site, period=0.2)
+    take(radio, 3)
+    radio.close()
     assert radio.stats.completed >= 10  # about one per 20 ms over ~0.4-0.6 s
     assert radio.stats.triggered >= radio.stats.completed
 
@@ -368,12 +404,10 @@ def test_rotating_one_channel_per_trigger(site: SiteConfig, kernel: FakeKernel) 
 def test_vanished_device_is_a_one_line_error(site: SiteConfig, kernel: FakeKernel) -> None:
     stocked(kernel)
     radio = radio_on(kernel, site, period=0.01)
-    stop = threading.Event()
-    scans = radio.scans(stop)
-    next(scans)
+    take(radio, 1)
     kernel.interface_present = False  # unplugged
     with pytest.raises(RadioError, match=r"^wlo1: device vanished \(unplugged"):
-        next(scans)
+        rows_until(radio, lambda _: False)
     assert kernel.open_ends() == 0
 
 
@@ -383,10 +417,10 @@ def test_recover_waits_out_an_outage(
     stocked(kernel)
     kernel.trigger_errors.append(errno.ENETDOWN)
     kernel.dump_errors.extend([errno.ENODEV, errno.ENODEV])
-    radio = radio_on(kernel, site, period=0.01, recover=True)
     with caplog.at_level(logging.WARNING, logger=LOGGER):
-        scans = take(radio, 5)
-    assert len(scans) == 5
+        radio = radio_on(kernel, site, period=0.01, recover=True)
+        rows_until(radio, lambda rows: len(rows[-1].readings) == 3)
+        radio.close()
     assert radio.stats.mode == "scanning" and radio.stats.errors == 3
     assert radio.stats.last_error == "device vanished (unplugged, or its driver unloaded)"
     messages = [r.getMessage() for r in caplog.records if r.name == LOGGER]
@@ -400,23 +434,24 @@ def test_recover_waits_out_an_outage(
 
 
 def test_recover_waits_for_the_device_to_come_back(site: SiteConfig, kernel: FakeKernel) -> None:
-    stocked(kernel).interface_present = True
-    radio = radio_on(kernel, site, period=0.01, recover=True)
+    radio = radio_on(stocked(kernel), site, period=0.01, recover=True)
+    take(radio, 1)
     kernel.interface_present = False
-    stop = threading.Event()
-    scans = radio.scans(stop)
-    threading.Timer(0.1, lambda: setattr(kernel, "interface_present", True)).start()
-    scan = next(scans)  # blocks while the device is away
-    scans.close()
-    assert radio.stats.errors >= 1 and radio.stats.mode == "scanning"
-    assert "no such network interface" in radio.stats.last_error
-    assert len(scan.readings) == 3
+    rows_until(radio, lambda _: "no such network interface" in radio.stats.last_error)
+    assert radio.stats.mode == "down"
+    kernel.interface_present = True
+    kernel.hear(AP_LAB)
+    rows = rows_until(radio, lambda rows: bool(rows[-1].readings))
+    assert radio.stats.mode == "scanning"
+    assert AP_LAB in macs(rows)[-1]
+    radio.close()
 
 
 def test_scan_aborted_is_counted_and_retried(site: SiteConfig, kernel: FakeKernel) -> None:
     stocked(kernel).scan_outcome = "abort"
     radio = radio_on(kernel, site, period=0.01)
     take(radio, 6)
+    radio.close()
     assert radio.stats.aborted >= 2 and radio.stats.completed == 0
     assert radio.stats.triggered == len(kernel.commands("NL80211_CMD_TRIGGER_SCAN")) >= 3
 
@@ -424,17 +459,18 @@ def test_scan_aborted_is_counted_and_retried(site: SiteConfig, kernel: FakeKerne
 def test_lost_scan_event_times_out_and_is_retried(site: SiteConfig, kernel: FakeKernel) -> None:
     stocked(kernel).scan_outcome = "silent"
     radio = radio_on(kernel, site, period=0.01)
-    take(radio, 25)  # 0.25 s, MIN_SCAN_TIMEOUT_S is 0.05 s in the fake-kernel radio
-    assert radio.stats.timeouts >= 1 and radio.stats.completed == 0
-    assert radio.stats.triggered == radio.stats.timeouts + 1
+    rows_until(radio, lambda _: radio.stats.timeouts >= 2)  # MIN_SCAN_TIMEOUT_S each
+    radio.close()
+    assert radio.stats.completed == 0
+    assert radio.stats.triggered - 1 <= radio.stats.timeouts <= radio.stats.triggered
 
 
 def test_hung_scan_times_out_then_meets_ebusy(site: SiteConfig, kernel: FakeKernel) -> None:
     stocked(kernel).scan_outcome = "hang"
     radio = radio_on(kernel, site, period=0.01)
-    scans = take(radio, 25)
-    assert radio.stats.timeouts >= 1 and radio.stats.busy >= 1 and radio.stats.triggered == 1
-    assert len(scans) == 25  # the cache is read every period regardless
+    scans = rows_until(radio, lambda _: radio.stats.busy >= 1)
+    assert radio.stats.timeouts >= 1 and radio.stats.triggered == 1
+    assert len(scans[0].readings) == 3  # the cache is read every period regardless
 
 
 def test_bad_dump_costs_one_scan(site: SiteConfig, kernel: FakeKernel) -> None:
@@ -442,9 +478,9 @@ def test_bad_dump_costs_one_scan(site: SiteConfig, kernel: FakeKernel) -> None:
     kernel.dump_errors.append(errno.EIO)
     kernel.truncate_next_dump = True
     radio = radio_on(kernel, site, period=0.01)
-    scans = take(radio, 3)
-    assert [len(s.readings) for s in scans] == [0, 0, 3]
-    assert radio.stats.errors == 2 and radio.stats.dumps == 1
+    scans = rows_until(radio, lambda rows: bool(rows[-1].readings))
+    assert len(scans[-1].readings) == 3
+    assert radio.stats.errors == 2 and radio.stats.dumps >= 1
     assert radio.stats.as_dict()["errors"] == 2
 
 
@@ -464,14 +500,14 @@ def test_lost_replies_time_out_and_late_ones_are_dropped(
     site: SiteConfig, kernel: FakeKernel
 ) -> None:
     stocked(kernel).refresh_on_scan = False
-    radio = radio_on(kernel, site, period=0.01)
     kernel.delay_replies_to.update({"NL80211_CMD_TRIGGER_SCAN", "NL80211_CMD_GET_SCAN"})
-    scans = take(radio, 3)
+    radio = radio_on(kernel, site, period=0.01)
+    scans = rows_until(radio, lambda rows: len(rows) >= 5 and any(s.readings for s in rows))
     # the first trigger's ACK and first dump never came in time; they then arrive late, ahead
-    # of the second requests' replies, and must not be taken for them
-    assert [len(s.readings) for s in scans] == [0, 3, 0]
+    # of the next requests' replies, and must not be taken for them: each AP once
+    assert sorted(r.mac for s in scans for r in s.readings) == sorted([AP_8242, AP_8252, AP_LAB])
     assert radio.stats.errors == 2 and "no reply in time" in radio.stats.last_error
-    assert radio.stats.dumps == 2 and radio.stats.triggered >= 1
+    assert radio.stats.dumps >= 1 and radio.stats.triggered >= 1
 
 
 def test_other_interfaces_events_and_garbled_events_change_nothing(

@@ -2,13 +2,19 @@
 
 A full scan of every channel takes 1.5-4 s, so 10 scans per second cannot mean 10 full scans.
 Instead the radio keeps short active scans, restricted to the configured APs' channels, running
-back to back: the next one is triggered the moment the kernel's ``scan`` multicast group says
-the last ended (NEW_SCAN_RESULTS / SCAN_ABORTED), not at the next period, so the radio is never
-idle between scans. Rows still leave once per period: each reads the kernel's BSS cache with the
-GET_SCAN dump (allowed without CAP_NET_ADMIN) through the raw decoder, keeps the configured APs
-and reports only observations made since the last report (``fresh.py``). A row therefore holds
-the APs whose channel was visited since the previous row; on real hardware a channel visit takes
-longer than a period, so rows are partial (docs/kernel.md has the measured dwell and cycle).
+back to back. A small radio thread owns the netlink socket: it triggers the next scan the moment
+the kernel's ``scan`` multicast group says the last ended (NEW_SCAN_RESULTS / SCAN_ABORTED),
+then reads the kernel's BSS cache with the GET_SCAN dump (allowed without CAP_NET_ADMIN) through
+the raw decoder, keeps the configured APs and notes each observation made since the last one it
+noted (``fresh.py``) as the latest reading of its AP. Whatever the consumer does between rows
+(the daemon positions and publishes on the same thread that takes them), the radio never waits
+for it. Rows leave once per period on absolute deadlines and take the latest readings noted
+since the previous row, each aged to the row's time. A row therefore holds the APs whose channel
+was visited since the previous row; on real hardware a channel visit takes longer than a period,
+so rows are partial (docs/kernel.md has the measured dwell and cycle).
+
+The cache is also read once per period when no scan ended, so the scans of another program (or
+of the kernel, when we may not trigger) still reach the rows.
 
 A config without ``<Freq>`` costs one full scan first; the channels heard there are used from
 then on, and any AP unheard for ``RESCAN_ALL_S`` triggers another full scan (it may have moved).
@@ -17,8 +23,8 @@ The constructor triggers the first scan, so that a radio that can never scan (in
 an access point's own interface: EOPNOTSUPP) fails there, in one line, before any output file
 is created. At run time, EBUSY (someone else is scanning: their results land in the same cache),
 SCAN_ABORTED and lost scans are counted and retried; EPERM switches to reading the cache only; a
-downed or vanished interface, or one that cannot scan, raises ``RadioError``, or with
-``recover=True`` (the daemon) is warned about and waited out.
+downed or vanished interface, or one that cannot scan, raises ``RadioError`` from the consumer's
+next row, or with ``recover=True`` (the daemon) is warned about and waited out.
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from pyroute2.netlink.exceptions import NetlinkError
 from pyroute2.netlink.nl80211 import NL80211
@@ -85,6 +91,16 @@ class Nl80211Stats:
         return asdict(self)
 
 
+class _Noted(NamedTuple):
+    """A fresh reading of one AP, kept until the next row ages it to that row's time."""
+
+    mac: str
+    rssi_dbm: float
+    freq_hz: int
+    ssid: str
+    observed_ns: int  # CLOCK_BOOTTIME
+
+
 class _DeviceGone(Exception):
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
@@ -131,22 +147,24 @@ class Nl80211Radio(Radio):
         self._dump_only = False
         self._rotation = 0  # next channel index when CHANNELS_PER_TRIGGER rotates
         self._cannot_scan_warned = -math.inf
-        self._link: Nl80211Link | None = None
-        self._first: tuple[Nl80211Link, int] | None = None
-        # fail now, in one line, if this can never work; else the first scan is under way
-        link, ifindex = self._connect()
-        try:
-            self._maybe_trigger(link, ifindex, time.monotonic())
-        except _DeviceGone as gone:
-            link.close()
-            if not recover:
-                raise RadioError(f"{self.ifname}: {gone.reason}") from None
-            self._outage(gone.reason)
-        except BaseException:
-            link.close()
-            raise
-        else:
-            self._first = (link, ifindex)
+        # shared with the radio thread: the latest fresh reading of each AP since the last row
+        self._lock = threading.Lock()
+        self._latest: dict[bytes, _Noted] = {}
+        self._halt = threading.Event()  # set by close(), or when the radio thread ends
+        self._failure: BaseException | None = None  # what ended the radio thread, for the rows
+        self._first_read = threading.Event()
+        # the thread opens, uses and closes the socket: pyroute2 keeps its sockets (and event
+        # loops) per thread. It fails now, in one line, if this can never work; else the first
+        # scan is under way when the constructor returns.
+        started = threading.Event()
+        self._thread = threading.Thread(
+            target=self._radio_thread, args=(started,), name=f"nl80211-{ifname}", daemon=True
+        )
+        self._thread.start()
+        started.wait()
+        if self._failure is not None:
+            self._thread.join()
+            raise self._failure
 
     # -- sockets ---------------------------------------------------------------------------------
 
@@ -201,41 +219,87 @@ class Nl80211Radio(Radio):
         raise RadioError(f"{self.ifname}: no such network interface (have: {', '.join(names)})")
 
     def close(self) -> None:
-        if self._first is not None:
-            self._first[0].close()
-            self._first = None
-        if self._link is not None:
-            self._link.close()
-            self._link = None
+        self._halt.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join()
 
-    # -- the scan loop ---------------------------------------------------------------------------
+    # -- the rows (the consumer's thread) ----------------------------------------------------------
 
     def scans(self, stop: threading.Event) -> Iterator[Scan]:
+        # the first row holds what the cache already knew (its first read, soon after start)
+        self._first_read.wait(self.REPLY_TIMEOUT_S)
         pacer = Pacer(self.period, stop)
-        while not stop.is_set():
-            session = self._session(stop)
-            if session is None:
-                return
-            link, ifindex = session
-            self._link = link
-            try:
-                while self._link is link and self._idle(pacer, link, ifindex):  # close() ends it
-                    yield self._one_scan(link, ifindex)
-                return
-            except _DeviceGone as gone:
-                if not self.recover:
-                    raise RadioError(f"{self.ifname}: {gone.reason}") from None
-                self._outage(gone.reason)
-            finally:
-                self.close()
-            if stop.wait(self.RECOVER_WAIT_S):
-                return
+        while pacer.wait() and not self._halt.is_set():
+            yield self._row()
+        if self._failure is not None:
+            raise self._failure
 
-    def _session(self, stop: threading.Event) -> tuple[Nl80211Link, int] | None:
-        """Connect; with ``recover`` keep trying (once per RECOVER_WAIT_S) until ``stop``."""
-        if self._first is not None:  # the constructor's link, its first scan running
-            first, self._first = self._first, None
-            return first
+    def _row(self) -> Scan:
+        read_ns = boottime_ns()
+        stamp = time.time()
+        with self._lock:
+            latest, self._latest = self._latest, {}
+        return Scan(
+            stamp,
+            tuple(
+                Reading(n.mac, n.rssi_dbm, n.freq_hz, n.ssid, max(0, read_ns - n.observed_ns) / 1e9)
+                for n in latest.values()
+            ),
+        )
+
+    # -- the radio thread: owns the link, triggers, reads the cache ------------------------------
+
+    def _radio_thread(self, started: threading.Event) -> None:
+        try:
+            first: tuple[Nl80211Link, int] | None = self._first_session()
+        except BaseException as exc:  # to the constructor
+            self._failure = exc
+            self._halt.set()
+            return
+        finally:
+            started.set()
+        try:
+            while not self._halt.is_set():
+                session = first or self._session()
+                first = None
+                if session is None:
+                    return
+                link, ifindex = session
+                try:
+                    self._serve(link, ifindex)
+                    return
+                except _DeviceGone as gone:
+                    if not self.recover:
+                        raise RadioError(f"{self.ifname}: {gone.reason}") from None
+                    self._outage(gone.reason)
+                finally:
+                    link.close()
+                if self._halt.wait(self.RECOVER_WAIT_S):
+                    return
+        except BaseException as exc:  # raised from the consumer's next row, on its thread
+            self._failure = exc
+        finally:
+            self._halt.set()
+            self._first_read.set()
+
+    def _first_session(self) -> tuple[Nl80211Link, int] | None:
+        """Connect and trigger the first scan: a RadioError here is the constructor's."""
+        link, ifindex = self._connect()
+        try:
+            self._maybe_trigger(link, ifindex, time.monotonic())
+        except _DeviceGone as gone:
+            link.close()
+            if not self.recover:
+                raise RadioError(f"{self.ifname}: {gone.reason}") from None
+            self._outage(gone.reason)
+            return None
+        except BaseException:
+            link.close()
+            raise
+        return link, ifindex
+
+    def _session(self) -> tuple[Nl80211Link, int] | None:
+        """Connect; with ``recover`` keep trying (once per RECOVER_WAIT_S) until closed."""
         while True:
             try:
                 return self._connect()
@@ -243,7 +307,7 @@ class Nl80211Radio(Radio):
                 if not self.recover:
                     raise
                 self._outage(str(exc))
-            if stop.wait(self.RECOVER_WAIT_S):
+            if self._halt.wait(self.RECOVER_WAIT_S):
                 return None
 
     def _outage(self, reason: str) -> None:
@@ -252,68 +316,79 @@ class Nl80211Radio(Radio):
         self.stats.mode = "down"
         self._error(reason)
         self._scan_deadline = None
+        self._first_read.set()  # no first read to wait for
 
     def _error(self, what: object) -> None:
         self.stats.errors += 1
         self.stats.last_error = str(what)
 
-    def _idle(self, pacer: Pacer, link: Nl80211Link, ifindex: int) -> bool:
-        """Wait for the next period, starting the next scan as soon as the kernel ends one."""
-        while not self._dump_only:
-            self._take_events(link, ifindex)
-            self._maybe_trigger(link, ifindex, time.monotonic())
-            remaining = pacer.next - time.monotonic()
-            if remaining <= 0 or not link.wait_readable(remaining):
-                break
-        return pacer.wait()
+    def _serve(self, link: Nl80211Link, ifindex: int) -> None:
+        """Trigger as soon as a scan ends, read the cache when it changed or a period passed."""
+        next_read = time.monotonic()
+        while not self._halt.is_set():
+            ended = self._take_events(link, ifindex)
+            now = time.monotonic()
+            if not self._dump_only:
+                self._maybe_trigger(link, ifindex, now)
+            if ended or now >= next_read:
+                self._read_cache(link, ifindex)
+                now = time.monotonic()
+                next_read = now + self.period
+            wake = next_read if self._scan_deadline is None else min(next_read, self._scan_deadline)
+            link.wait_readable(max(0.0, wake - now))
 
-    def _take_events(self, link: Nl80211Link, ifindex: int) -> None:
+    def _take_events(self, link: Nl80211Link, ifindex: int) -> bool:
+        """Handle the scan events received; True if a scan of this interface ended."""
         try:
-            for event in link.poll_events():
-                self._on_event(event, ifindex)
+            return any([self._on_event(event, ifindex) for event in link.poll_events()])
         except RUN_TIME_ERRORS as exc:  # e.g. ENOBUFS: events were lost, the timeout covers it
             self._error(exc)
+            return False
 
-    def _one_scan(self, link: Nl80211Link, ifindex: int) -> Scan:
+    def _read_cache(self, link: Nl80211Link, ifindex: int) -> None:
         now = time.monotonic()
-        self._take_events(link, ifindex)
         try:
             entries = link.dump_scan(ifindex, self._wanted)
         except RUN_TIME_ERRORS as exc:
             self._check_gone(exc)
             self._error(exc)
-            return Scan(time.time(), ())
+            return
+        finally:
+            self._first_read.set()
         read_ns = boottime_ns()
-        stamp = time.time()
         self.stats.dumps += 1
         if self.stats.mode == "down":
             self.stats.mode = "dump-only" if self._dump_only else "scanning"
             log.warning("%s: back, scanning again", self.ifname)
         if self._wanted is not None:
             self._learn_channels(entries)
-        return Scan(stamp, self._readings(entries, read_ns, now))
+        noted = self._fresh_readings(entries, read_ns, now)
+        with self._lock:
+            self._latest.update(noted)
 
-    def _readings(self, entries: list[Bss], read_ns: int, now: float) -> tuple[Reading, ...]:
-        readings = []
+    def _fresh_readings(self, entries: list[Bss], read_ns: int, now: float) -> dict[bytes, _Noted]:
+        noted = {}
         for bss, age_ns in self._fresh.fresh(entries, read_ns):
             if bss.signal_mbm is None or bss.freq_mhz is None:
                 continue  # a driver without dBm (SIGNAL_UNSPEC only) gives nothing to position on
             mhz = bss.freq_mhz
-            readings.append(
-                Reading(bss.mac, bss.signal_mbm / 100, mhz * 1_000_000, _ssid(bss), age_ns / 1e9)
+            noted[bss.bssid] = _Noted(
+                bss.mac, bss.signal_mbm / 100, mhz * 1_000_000, _ssid(bss), read_ns - age_ns
             )
             self._heard[bss.bssid] = now
-        return tuple(readings)
+        return noted
 
-    def _on_event(self, event: ScanEvent, ifindex: int) -> None:
-        if event.ifindex != ifindex or self._scan_deadline is None:
-            return  # another interface's scan, or one we did not start
-        if event.cmd == CMD_NEW_SCAN_RESULTS:
-            self.stats.completed += 1
+    def _on_event(self, event: ScanEvent, ifindex: int) -> bool:
+        """Count the end of a scan of ours; True if a scan of this interface (anyone's) ended."""
+        if event.ifindex != ifindex or event.cmd not in (CMD_NEW_SCAN_RESULTS, CMD_SCAN_ABORTED):
+            return False
+        if self._scan_deadline is not None:  # ours (only one scan per interface runs at once)
+            if event.cmd == CMD_NEW_SCAN_RESULTS:
+                self.stats.completed += 1
+            else:
+                self.stats.aborted += 1
             self._scan_deadline = None
-        elif event.cmd == CMD_SCAN_ABORTED:
-            self.stats.aborted += 1
-            self._scan_deadline = None
+        return event.cmd == CMD_NEW_SCAN_RESULTS
 
     def _maybe_trigger(self, link: Nl80211Link, ifindex: int, now: float) -> None:
         if self._scan_deadline is not None:
