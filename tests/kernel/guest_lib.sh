@@ -52,3 +52,29 @@ wait_count() {
     done
     return 1
 }
+
+# say WHAT: one line on stderr stamped with the guest's uptime, so a slow job shows where it was
+say() { echo "[$(cut -d' ' -f1 /proc/uptime)] $*" >&2; }
+
+# alive PID: the process runs (a zombie, exited but not yet reaped, does not count)
+alive() {
+    local state
+    state=$(cut -d' ' -f3 "/proc/$1/stat" 2>/dev/null) || return 1
+    [ "$state" != Z ]
+}
+
+# stop_pid PID NAME [SECONDS]: SIGTERM, SIGKILL if still running after SECONDS (default 10);
+# says how it ended. Prints the exit code on stdout as "NAME exit RC".
+stop_pid() {
+    local pid=$1 name=$2 limit=${3:-10} rc
+    kill -TERM "$pid" 2>/dev/null
+    for _ in $(seq $((limit * 4))); do alive "$pid" || break; sleep 0.25; done
+    if alive "$pid"; then
+        say "$name did not stop within $limit s of SIGTERM: SIGKILL"
+        kill -KILL "$pid" 2>/dev/null
+    fi
+    wait "$pid"
+    rc=$?
+    say "$name exit $rc"
+    echo "$name exit $rc"
+}

@@ -109,8 +109,8 @@ def scan_freshness(lines: list[dict], aps: Sequence[Ap], skip: int = 0) -> Fresh
     """Freshness of the daemon's published scans (these carry each reading's age)."""
     names = {hwsim_mac(ap.ifname): ap.name for ap in aps}
     scans = [m["data"] for m in lines if m.get("kind") == "scan" and "data" in m][skip:]
-    rows = [{r["mac"] for r in s["readings"]} for s in scans]
-    ages = [float(r["age_s"]) for s in scans for r in s["readings"]]
+    rows = [{r["mac"] for r in s["aps"]} for s in scans]
+    ages = [float(r["age"]) for s in scans for r in s["aps"]]
     return _fractions(rows, names, [float(s["t"]) for s in scans], ages)
 
 

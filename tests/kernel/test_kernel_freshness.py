@@ -28,7 +28,7 @@ from kernel_site import (
 
 SPREAD = [Ap("wlan0", 1, 0, 0), Ap("wlan1", 6, 10, 0), Ap("wlan2", 11, 5, 8)]
 SCANNER = "wlan3"
-ROWS = 60
+ROWS = 100  # 10 s: a host that stalls the guest for a moment costs a visit, not 2 % of them
 PERIOD_S = 0.1
 SHARE_OF_LIMIT = 0.9  # the issue's target: 90 % of the physical limit
 
@@ -102,19 +102,18 @@ def test_all_channels_per_trigger_beats_rotating_one(
     assert _mean(together) >= _mean(rotating)
 
 
-# The daemon's own rate is its scan thread's CPU: each row costs the radio, the engine and the
-# bus in turn. Under TCG the default grid engine alone costs a few tens of ms per scan (measured
-# and reported below), which with the rest overruns the 100 ms period on a busy host; the
-# freshness test therefore positions with the cheap linear engine, so what it measures is the
-# radio and the bus at 10 Hz. The walk runs the default engine.
-CHEAP_ENGINE = "--method linear --filter raw"
-DAEMON_SCANS = 120  # received by the listener: ~12 s of rows once both have started
+# The daemon runs its default engine. Its rows are its scan thread's CPU: each row costs the
+# engine and the bus in turn, and under TCG the grid engine alone costs tens of ms per scan
+# (measured and reported below), so on a busy host a row overruns its period and the pacer
+# skips one. The radio no longer waits for that work: its own thread triggers the next scan as
+# soon as the last ends and notes the readings, so the channel visits per second stay at the
+# cycle's limit whatever the row rate, and each row takes every AP visited since the last one.
+DAEMON_SCANS = 120  # received by the listener: ~12-20 s of rows once both have started
 RECEIVED_SHARE = 0.98  # loopback TCP at 10 Hz of ~300-byte samples never fills zenoh's queue
-# The scan thread runs the engine and the bus after each row, and a scan that ends meanwhile
-# waits for that work before the next is triggered: with tens of ms per row under TCG (more
-# on a loaded host) against a ~225 ms cycle, the daemon gets 70-76 % of the channel visits per
-# second the cycle allows (the CLI ~100 %). Held to 65 % until the radio triggers on its own.
-DAEMON_VISITS_OF_LIMIT = 0.65
+DAEMON_VISITS_OF_LIMIT = 0.9  # the issue's 90 % of the limit, as for the CLI
+# rows: 10 Hz less the periods skipped when the engine overran one (the engine is the daemon's
+# business, not the radio's); below 5 Hz the rows themselves would lose channel visits
+DAEMON_MIN_ROWS_HZ = 5.0
 
 
 def test_daemon_publishes_fresh_scans_with_their_age(
@@ -129,15 +128,16 @@ def test_daemon_publishes_fresh_scans_with_their_age(
     # emulated CPU more than the line itself
     guest.run(
         f"""
-$DW daemon -c {guest.guest_path(config)} -w {SCANNER} --robot kern {CHEAP_ENGINE} \\
+$DW daemon -c {guest.guest_path(config)} -w {SCANNER} --robot kern \\
     -C 8 -o /tmp/daemon.csv --listen tcp/127.0.0.1:7451 >/tmp/daemon.log 2>&1 &
 daemon=$!
-timeout 170 $DW listen --robot kern --json --no-alive --connect tcp/127.0.0.1:7451 \\
+$DW listen --robot kern --json --no-alive --connect tcp/127.0.0.1:7451 \\
     >/tmp/listen.jsonl 2>/tmp/listen.err &
 listener=$!
-wait_count /tmp/listen.jsonl '"kind":"scan"' {DAEMON_SCANS} 150
-kill -TERM $daemon; wait $daemon; echo "daemon exit $?"
-sleep 1; kill -TERM $listener; wait $listener
+wait_count /tmp/listen.jsonl '"kind":"scan"' {DAEMON_SCANS} 150 || say "too few scans in time"
+stop_pid $daemon daemon 20
+sleep 1
+stop_pid $listener listener 10
 cp /tmp/daemon.csv {guest.guest_path(recorded)}; cp /tmp/listen.jsonl {guest.guest_path(listen)}
 cp /tmp/daemon.log /tmp/listen.err spread/
 """,
@@ -147,7 +147,7 @@ cp /tmp/daemon.log /tmp/listen.err spread/
     fresh = scan_freshness(lines, spread, skip=10)
     sent, got = while_listening(lines, recorded)
     published = scans_freshness(sent, spread)
-    summary.append(fresh.line(f"channels 1/6/11, daemon ({CHEAP_ENGINE}) over Zenoh"))
+    summary.append(fresh.line("channels 1/6/11, daemon (default engine) over Zenoh"))
     summary.append(
         f"daemon: {published.rows} rows at {published.rate_hz:.1f} Hz written while the listener "
         f"listened, {got:.1%} of them received; default grid engine per scan in "
@@ -155,23 +155,27 @@ cp /tmp/daemon.log /tmp/listen.err spread/
     )
     log = (guest.job / "spread" / "daemon.log").read_text()
     assert fresh.rows >= DAEMON_SCANS - 10, log[-500:]
-    # 10 Hz less the periods the pacer skips when a row's work overran it: on an idle host
-    # 9.4-9.8 Hz, on this 2-core host shared with other jobs down to 8.4 Hz, with single gaps
-    # up to 0.7 s when the host stalls the guest; a row waiting out one of the radio's 1 s
-    # timeouts (a lost reply, a blocked put) would be a gap of a second or more
-    assert 8.0 <= published.rate_hz <= 11.0, "the daemon's rows must leave at ~10 Hz"
-    assert 8.0 <= fresh.rate_hz <= 11.0, "... and reach the listener so"
+    assert DAEMON_MIN_ROWS_HZ <= published.rate_hz <= 11.0, "the daemon's rows: ~10 Hz"
+    assert DAEMON_MIN_ROWS_HZ <= fresh.rate_hz <= 11.0, "... and reach the listener so"
+    # a row waiting out one of the radio's 1 s timeouts (a lost reply, a blocked put) would
+    # leave a gap of a second or more; a host stall of the guest up to ~0.7 s was seen
     stamps = [scan.timestamp for scan in sent]
     assert max(b - a for a, b in itertools.pairwise(stamps)) < 1.0
     assert got >= RECEIVED_SHARE
     assert any(m.get("kind") == "position" for m in lines)
     most = 1.0 / dwell["three"]  # fresh readings per AP per second: one per scan cycle
-    for name, share in fresh.per_ap.items():
-        per_s = share * fresh.rate_hz
+    visits = {name: share * fresh.rate_hz for name, share in fresh.per_ap.items()}
+    summary.append(
+        "daemon: fresh readings per second per AP "
+        + ", ".join(f"{name} {v:.2f}" for name, v in visits.items())
+        + f" of {most:.2f} (one per cycle): worst {min(visits.values()) / most:.0%} of the limit"
+    )
+    for name, per_s in visits.items():
         assert per_s >= DAEMON_VISITS_OF_LIMIT * most, f"{name}: {per_s:.1f}/s of {most:.1f}/s"
     # a reading is new since the previous row, so it was taken during the scan cycle that
-    # ended since then: it is at most one cycle old, plus the period it waited for its row
-    assert fresh.age_p90_s is not None and fresh.age_p90_s <= dwell["three"] + PERIOD_S
+    # ended since then: it is at most one cycle old, plus the gap to its row
+    row_gap = 1.0 / fresh.rate_hz
+    assert fresh.age_p90_s is not None and fresh.age_p90_s <= dwell["three"] + row_gap
     assert "0 errors" in log
 
 

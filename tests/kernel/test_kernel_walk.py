@@ -34,12 +34,8 @@ SPEED_M_S = 0.5  # a robot's walking pace
 STEP_S = 0.5  # tx powers change every 0.25 m of walk
 STAND_S = 8.0  # at the first corner before walking: the filter converges (not scored)
 HWSIM_FLOOR_DBM = -50  # tx power 0 dBm
-
-pytestmark = pytest.mark.skip(
-    reason="not yet green: its first run's guest job hit its 260 s timeout after the daemon "
-    "had stopped (rc 124, no walk-steps copied), and it costs ~4 min of the 10 min budget; "
-    "see docs/kernel.md"
-)
+# the daemon's and the listener's imports under TCG on a loaded host: 10-40 s each, in parallel
+START_LIMIT_S = 120
 
 
 def path_length() -> float:
@@ -89,28 +85,35 @@ def walk(guest: harness.Guest) -> Iterator[dict]:
         f"""
 {starts}
 {first}
+say "APs up"
 $DW daemon -c {g(config)} -w {SCANNER} --robot walk -C 8 -o /tmp/walk.csv \\
     --listen tcp/127.0.0.1:7452 >/tmp/walk-daemon.log 2>&1 &
 daemon=$!
-timeout 200 $DW listen --robot walk --json --no-alive --connect tcp/127.0.0.1:7452 \\
+$DW listen --robot walk --json --no-alive --connect tcp/127.0.0.1:7452 \\
     >/tmp/walk.jsonl 2>/tmp/walk-listen.err &
 listener=$!
-wait_count /tmp/walk.jsonl '"kind":"position"' 5 150 || echo "no positions in time" >&2
+wait_count /tmp/walk.jsonl '"kind":"position"' 5 {START_LIMIT_S} || say "no positions in time"
+say "positions flowing: walking"
 $PY {harness.HERE / "guest_walk.py"} {g(folder / "schedule.json")} /tmp/walk-steps.jsonl
 walked=$?
-kill -TERM $daemon; wait $daemon; echo "daemon exit $?"
-sleep 1; kill -TERM $listener; wait $listener
+say "walked ($walked)"
+stop_pid $daemon daemon 20
+sleep 1
+stop_pid $listener listener 10
 cp /tmp/walk.csv /tmp/walk.jsonl /tmp/walk-steps.jsonl /tmp/walk-daemon.log {g(folder)}/
 stop_all_aps
+say "done"
 exit $walked
 """,
-        timeout=260,
+        timeout=START_LIMIT_S + 2 * walk_seconds() + 60,
     )
     run.check()
     yield {
         "power": power,
         "wanted": np.array(wanted),
-        "steps": [json.loads(line) for line in (folder / "walk-steps.jsonl").read_text().split()],
+        "steps": [
+            json.loads(line) for line in (folder / "walk-steps.jsonl").read_text().splitlines()
+        ],
         "lines": listen_lines(folder / "walk.jsonl"),
         "log": (folder / "walk-daemon.log").read_text(),
     }

@@ -153,6 +153,7 @@ class Nl80211Radio(Radio):
         self._halt = threading.Event()  # set by close(), or when the radio thread ends
         self._failure: BaseException | None = None  # what ended the radio thread, for the rows
         self._first_read = threading.Event()
+        self._closed = False
         # the thread opens, uses and closes the socket: pyroute2 keeps its sockets (and event
         # loops) per thread. It fails now, in one line, if this can never work; else the first
         # scan is under way when the constructor returns.
@@ -219,9 +220,28 @@ class Nl80211Radio(Radio):
         raise RadioError(f"{self.ifname}: no such network interface (have: {', '.join(names)})")
 
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         self._halt.set()
         if self._thread is not threading.current_thread():
             self._thread.join()
+        seconds = time.monotonic() - self._started
+        st = self.stats
+        log.info(
+            "%s: closed after %.1f s: %d scans triggered, %d completed (%.2f/s), %d aborted, "
+            "%d timed out, %d refused busy, %d cache reads, %d errors",
+            self.ifname,
+            seconds,
+            st.triggered,
+            st.completed,
+            st.completed / seconds if seconds > 0 else 0.0,
+            st.aborted,
+            st.timeouts,
+            st.busy,
+            st.dumps,
+            st.errors,
+        )
 
     # -- the rows (the consumer's thread) ----------------------------------------------------------
 
