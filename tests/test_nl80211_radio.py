@@ -271,6 +271,7 @@ def test_a_slow_consumer_still_gets_every_scans_readings(
     radio.close()
     # back to back 20 ms scans over ~0.8 s: ~40; a radio that waits for its consumer gets 5
     assert radio.stats.completed >= 0.5 * elapsed / kernel.scan_s
+    assert radio.stats.scanning_s >= 0.5 * elapsed
     assert radio.stats.timeouts == radio.stats.busy == radio.stats.errors == 0
     for row in rows[1:]:
         assert sorted(r.mac for r in row.readings) == sorted([AP_8242, AP_8252, AP_LAB])

@@ -47,7 +47,9 @@ mac_of() { tr a-z A-Z <"/sys/class/net/$1/address"; }
 # polls 4 times a second: each grep is a fork and exec, dear on the emulated CPU
 wait_count() {
     for _ in $(seq $(($4 * 4))); do
-        [ "$(grep -c "$2" "$1" 2>/dev/null)" -ge "$3" ] && return 0
+        local n
+        n=$(grep -c "$2" "$1" 2>/dev/null)
+        [ "${n:-0}" -ge "$3" ] && return 0
         sleep 0.25
     done
     return 1

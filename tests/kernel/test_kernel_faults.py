@@ -30,7 +30,8 @@ KILLED = SPREAD[1]
 AP_BACK_S = 4.0
 # the daemon retries its radio once per RECOVER_WAIT_S (1 s); then a scan cycle and a row
 RECOVER_S = 4.0
-# the last frame of the killed AP may still be in flight in the scan running at the kill
+# each fault is stamped once its command returned; a reading noted just before still goes out
+# with the next row, which a loaded guest may write a few periods late
 STALE_GRACE_S = 0.5
 
 
@@ -78,24 +79,24 @@ $DW daemon -c {g(config)} -w {SCANNER} --robot faults -C 12 -o /tmp/faults \\
     --listen {endpoint} >/tmp/daemon.log 2>&1 &
 daemon=$!
 wait_count /tmp/faults.csv '#endLine' 30 120 || say "daemon: no rows in time"
-mark ap_kill
 stop_ap {KILLED.ifname}
+mark ap_gone
 sleep 5
 mark ap_restart
 start_ap {KILLED.ifname} {KILLED.channel}
 mark ap_started
 sleep {AP_BACK_S + 1}
-mark down
 ip link set {SCANNER} down
+mark down
 sleep 3
-mark up
 ip link set {SCANNER} up
+mark up
 sleep {RECOVER_S + 1}
-mark del
 iw dev {SCANNER} del
+mark del
 sleep 3
-mark add
 iw phy "$phy" interface add {SCANNER} type managed && ip link set {SCANNER} up
+mark add
 sleep {RECOVER_S + 1}
 mark second
 $DW -c {g(config)} -w {SCANNER} -C 8 -o /tmp/second.csv -l 50 >/tmp/second.out 2>/tmp/second.err
@@ -122,7 +123,7 @@ stop_all_aps
 def test_a_killed_ap_is_empty_then_back(faults: dict[str, Any], summary: list[str]) -> None:
     marks, rows = faults["marks"], faults["rows"]
     mac = hwsim_mac(KILLED.ifname)
-    gone = _between(rows, marks["ap_kill"] + STALE_GRACE_S, marks["ap_restart"])
+    gone = _between(rows, marks["ap_gone"] + STALE_GRACE_S, marks["ap_restart"])
     assert len(gone) >= 30, "rows while the AP was away"
     assert not [s.timestamp for s in gone if s.get(mac) is not None], "a stale reading reported"
     back = _first_with(rows, mac, marks["ap_started"])
@@ -199,6 +200,10 @@ def _find(tree: Any, key: str) -> Any:
 
 # -- short CLI runs ------------------------------------------------------------------------------
 
+NOFREQ_ROWS = 100
+# a full scan of every channel hwsim offers (2.4 and 5 GHz) takes ~4 s in this guest; after
+# 6 s the radio has long been on the three channels it learnt
+RESTRICTED_FROM_ROW = 60
 NOBODY = "setpriv --reuid=nobody --regid=nogroup --clear-groups"
 AMBIENT = f"{NOBODY} --inh-caps=+net_admin --ambient-caps=+net_admin"
 
@@ -216,7 +221,7 @@ def cli_runs(guest: harness.Guest) -> Iterator[dict[str, Any]]:
     runs = {
         "nobody": f"{NOBODY} $DW -c {g(config)} -w {SCANNER} -C 8 -l 40",
         "ambient": f"{AMBIENT} $DW -c {g(config)} -w {SCANNER} -C 8 -l 40",
-        "nofreq": f"$DW -c {g(nofreq)} -w {SCANNER} -C 8 -l 80",
+        "nofreq": f"$DW -c {g(nofreq)} -w {SCANNER} -C 8 -l {NOFREQ_ROWS}",
     }
     script = [starts]
     for name, cmd in runs.items():
@@ -245,8 +250,11 @@ def test_unprivileged_reads_the_cache_with_one_warning(
     summary.append(fresh.line("unprivileged (nobody) CLI"))
     assert run["rc"] == 0, run["err"]
     lines = run["err"].strip().splitlines()
-    assert len(lines) == 1 and "CAP_NET_ADMIN" in lines[0], run["err"]
+    assert sum("CAP_NET_ADMIN" in line for line in lines) == 1, run["err"]
+    assert len(lines) == 2 and " scans in " in lines[-1], "the warning, then the summary"
     assert len(run["rows"]) == 40
+    # nobody else scans here: the cache's old entries must not pass for readings
+    assert not any(s.readings for s in run["rows"])
 
 
 def test_ambient_cap_net_admin_scans_like_root(
@@ -268,17 +276,20 @@ def test_a_config_without_freq_scans_all_once_then_restricts(
     run = cli_runs["nofreq"]
     assert run["rc"] == 0, run["err"]
     rows = run["rows"]
-    first = next(i for i, s in enumerate(rows) if s.readings)
-    later = rows[first + 1 :]
-    share = {
-        ap.name: sum(s.get(hwsim_mac(ap.ifname)) is not None for s in later) / len(later)
-        for ap in SPREAD
-    }
+    assert len(rows) == NOFREQ_ROWS
+
+    def share(part: list[Scan]) -> dict[str, float]:
+        macs = {ap.name: hwsim_mac(ap.ifname) for ap in SPREAD}
+        return {n: sum(s.get(m) is not None for s in part) / len(part) for n, m in macs.items()}
+
+    # the first scan visits every channel once, over seconds: each AP at most once early on
+    early = [sum(s.get(hwsim_mac(ap.ifname)) is not None for s in rows[:15]) for ap in SPREAD]
+    later = share(rows[RESTRICTED_FROM_ROW:])
     summary.append(
-        f"no <Freq>: first readings after {first} rows (the full scan), then fresh per AP "
-        + ", ".join(f"{k} {v:.0%}" for k, v in share.items())
+        f"no <Freq>: readings per AP in the first 1.5 s {early} (one full scan), then fresh "
+        "per AP " + ", ".join(f"{k} {v:.0%}" for k, v in later.items()) + " (restricted)"
     )
-    # a full scan of every channel takes seconds here, so a radio that kept scanning them all
-    # would refresh each AP in a few % of the rows; restricted to three channels, ~44 %
-    assert len(later) >= 40
-    assert min(share.values()) >= 0.3
+    assert max(early) <= 1
+    # a radio that kept scanning every channel would refresh each AP in a few % of the rows;
+    # restricted to the three channels it learnt, in about period / cycle (~44 %)
+    assert min(later.values()) >= 0.3

@@ -143,6 +143,12 @@ def test_the_daemon_follows_the_walk(walk: dict, summary: list[str]) -> None:
         f"(always guessing the APs' centroid: {np.mean(guess):.2f} m); <Power> "
         f"{walk['power']:.1f} dBm, steps at most {late * 1000:.0f} ms late"
     )
+    # positions at >= 2 Hz: the rows come at 3-10 Hz in this guest, depending on the host's load
     assert len(scored) >= 2 * path_length() / SPEED_M_S, "positions at >= 2 Hz: " + walk["log"]
+    # the scans carry the truth (quantised to 1 dB) on every channel visit, so once the filter
+    # has converged at the first corner every position must be a fix
     assert fix_rate >= 0.9
+    # the truth moves 0.25 m per step and reaches the scans a step and a cycle late (~0.7 s),
+    # and the grid filter smooths over about as long again: ~0.7 m behind at 0.5 m/s. 1 m
+    # holds that with room, and is half the error of always guessing the APs' centroid (1.9 m)
     assert mean <= 1.0

@@ -84,6 +84,9 @@ class Nl80211Stats:
     timeouts: int = 0  # ... that never reported back (retried)
     busy: int = 0  # triggers refused with EBUSY: another program's scan was running
     dumps: int = 0  # cache reads that succeeded
+    # seconds scans of ours ran (accepted to their end seen): against the uptime, how busy the
+    # radio was kept; the rest is time between scans, or outages
+    scanning_s: float = 0.0
     errors: int = 0  # everything else that went wrong (netlink errors, outages, bad bytes)
     last_error: str = ""
 
@@ -143,6 +146,7 @@ class Nl80211Radio(Radio):
         self._heard: dict[bytes, float] = {}  # monotonic time each wanted AP was last reported
         self._last_full_scan = -math.inf
         self._scan_deadline: float | None = None  # set while a scan of ours is running
+        self._scan_started = 0.0  # monotonic time it was accepted
         self._restrict = True  # False after the kernel refused our channel list (EINVAL)
         self._dump_only = False
         self._rotation = 0  # next channel index when CHANNELS_PER_TRIGGER rotates
@@ -229,13 +233,15 @@ class Nl80211Radio(Radio):
         seconds = time.monotonic() - self._started
         st = self.stats
         log.info(
-            "%s: closed after %.1f s: %d scans triggered, %d completed (%.2f/s), %d aborted, "
-            "%d timed out, %d refused busy, %d cache reads, %d errors",
+            "%s: closed after %.1f s: %d scans triggered, %d completed (%.2f/s), scanning "
+            "%.0f %% of the time, %d aborted, %d timed out, %d refused busy, %d cache reads, "
+            "%d errors",
             self.ifname,
             seconds,
             st.triggered,
             st.completed,
             st.completed / seconds if seconds > 0 else 0.0,
+            100 * st.scanning_s / seconds if seconds > 0 else 0.0,
             st.aborted,
             st.timeouts,
             st.busy,
@@ -407,15 +413,19 @@ class Nl80211Radio(Radio):
                 self.stats.completed += 1
             else:
                 self.stats.aborted += 1
-            self._scan_deadline = None
+            self._scan_ended()
         return event.cmd == CMD_NEW_SCAN_RESULTS
+
+    def _scan_ended(self) -> None:
+        self.stats.scanning_s += time.monotonic() - self._scan_started
+        self._scan_deadline = None
 
     def _maybe_trigger(self, link: Nl80211Link, ifindex: int, now: float) -> None:
         if self._scan_deadline is not None:
             if now < self._scan_deadline:
                 return
             self.stats.timeouts += 1
-            self._scan_deadline = None
+            self._scan_ended()
         freqs = self._next_chunk(self._scan_freqs(now))
         try:
             link.trigger_scan(ifindex, freqs)
@@ -450,6 +460,7 @@ class Nl80211Radio(Radio):
         else:
             timeout = max(self.MIN_SCAN_TIMEOUT_S, self.CHANNEL_TIMEOUT_S * len(freqs))
         self._scan_deadline = now + timeout
+        self._scan_started = time.monotonic()
 
     def _scan_freqs(self, now: float) -> list[int] | None:
         """The channels (MHz) to scan next; None = all of them."""
