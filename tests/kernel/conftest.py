@@ -6,6 +6,7 @@ It runs when named: ``make test-kernel`` = ``pytest tests/kernel``.
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import harness
 import pytest
+from kernel_site import SCANNER, SPREAD
 
 HERE = Path(__file__).resolve().parent
 
@@ -51,6 +53,25 @@ def guest() -> Iterator[harness.Guest]:
     finally:
         vm.close()
         (job / "summary.txt").write_text("\n".join(SUMMARY) + "\n")
+
+
+@pytest.fixture(scope="session")
+def dwell(guest: harness.Guest, summary: list[str]) -> dict[str, float]:
+    """Median seconds from trigger to NEW_SCAN_RESULTS on this kernel, with nothing else
+    running: one channel, and the three of ``SPREAD``. The limits of the scenarios."""
+    starts = "\n".join(f"start_ap {ap.ifname} {ap.channel}" for ap in SPREAD)
+    out = guest.run(
+        f"{starts}\n$PY {HERE / 'guest_dwell.py'} {SCANNER} 15\nstop_all_aps", timeout=150
+    ).check()
+    measured = json.loads(out.out)
+    one, three = measured["1"]["median"], measured["3"]["median"]
+    summary.append(
+        f"dwell: one-channel scan {one * 1000:.0f} ms, three-channel scan {three * 1000:.0f} ms "
+        f"(min {measured['3']['min'] * 1000:.0f}, max {measured['3']['max'] * 1000:.0f}); "
+        f"per extra channel {(three - one) / 2 * 1000:.0f} ms, fixed part "
+        f"{(one - (three - one) / 2) * 1000:.0f} ms"
+    )
+    return {"one": one, "three": three}
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:

@@ -28,6 +28,11 @@ class Ap:
         return f"AP-{self.ifname}"
 
 
+# three APs on the three non-overlapping 2.4 GHz channels, scanned from a fourth radio
+SPREAD = (Ap("wlan0", 1, 0, 0), Ap("wlan1", 6, 10, 0), Ap("wlan2", 11, 5, 8))
+SCANNER = "wlan3"
+
+
 def hwsim_mac(ifname: str) -> str:
     """mac80211_hwsim numbers its radios' addresses 02:00:00:00:NN:00 (wlanN)."""
     return f"02:00:00:00:{int(ifname.removeprefix('wlan')):02X}:00"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -99,10 +100,13 @@ iw phy "$phy" interface add {SCANNER} type managed && ip link set {SCANNER} up
 mark add
 sleep {RECOVER_S + 1}
 mark second
-$DW -c {g(config)} -w {SCANNER} -C 8 -o /tmp/second.csv -l 50 >/tmp/second.out 2>/tmp/second.err
+$DW -c {g(config)} -w {SCANNER} -C 8 -o /tmp/second.csv -l 50 >/tmp/second.out 2>/tmp/second.err &
+second=$!
+# meanwhile (imports cost the emulated CPU tens of seconds): the outages in the status
+$DW listen --robot faults --status --connect {endpoint} >/tmp/status.json 2>/tmp/status.err
+wait $second
 echo $? >/tmp/second.rc
 mark second_done
-$DW listen --robot faults --status --connect {endpoint} >/tmp/status.json 2>/tmp/status.err
 mark sigterm
 stop_pid $daemon daemon 20 >/tmp/daemon.rc
 cp /tmp/marks.txt /tmp/daemon.log /tmp/faults.csv /tmp/faults.xml /tmp/second.* /tmp/status.* \\
@@ -160,20 +164,31 @@ def test_two_scanners_on_one_interface_both_keep_producing(
     folder, marks, rows = faults["folder"], faults["marks"], faults["rows"]
     assert (folder / "second.rc").read_text().strip() == "0", (folder / "second.err").read_text()
     second = csv_freshness(folder / "second.csv", SPREAD)
-    status = json.loads((folder / "status.json").read_text().splitlines()[0])
-    radio = _find(status, "radio")["stats"]
+    busy = re.search(r"(\d+) refused busy", faults["log"])
+    assert busy, faults["log"][-800:]
     overlap = _between(rows, marks["second"], marks["second_done"])
     daemon_heard = sum(bool(s.readings) for s in overlap) / max(len(overlap), 1)
     summary.append(
         second.line("faults: a second scanner (CLI) on the daemon's interface")
-        + f"; daemon rows with readings meanwhile {daemon_heard:.0%}; daemon radio: "
-        + ", ".join(f"{k} {radio[k]}" for k in ("triggered", "completed", "busy", "errors"))
+        + f"; daemon rows with readings meanwhile {daemon_heard:.0%}, its triggers refused "
+        f"busy {busy[1]}"
     )
     assert second.rows == 50
     assert min(second.per_ap.values()) >= 0.2, "the CLI hears every AP (shared scans)"
     assert daemon_heard >= 0.3, "... and so does the daemon"
-    assert radio["busy"] >= 1, "EBUSY (the other's scan running) is counted"
-    assert radio["errors"] >= 2, "the outages are counted"
+    assert int(busy[1]) >= 1, "EBUSY (the other's scan running) is counted"
+
+
+def test_the_outages_are_counted_in_the_status(faults: dict[str, Any], summary: list[str]) -> None:
+    status = json.loads((faults["folder"] / "status.json").read_text().splitlines()[0])
+    radio = _find(status, "radio")["stats"]
+    summary.append(
+        "faults: daemon status after the outages: radio "
+        + ", ".join(f"{k} {radio[k]}" for k in ("mode", "triggered", "completed", "errors"))
+        + f", last error {radio['last_error']!r}"
+    )
+    assert radio["mode"] == "scanning"
+    assert radio["errors"] >= 2, "the interface down and the interface deleted"
 
 
 def test_sigterm_leaves_complete_files(faults: dict[str, Any]) -> None:

@@ -14,20 +14,29 @@ The site is sized to that 20 dB window: the config's ``<Power>`` puts the model'
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
+import re
 from collections.abc import Iterator
 
 import harness
 import numpy as np
 import pytest
-from kernel_site import Ap, listen_lines, write_config
+from kernel_site import (
+    SCANNER,
+    SPREAD,
+    listen_lines,
+    scan_freshness,
+    scans_freshness,
+    while_listening,
+    write_config,
+)
 
 from driverwom.config import load_config
 from driverwom.positioning.pathloss import LinkBudget
 
-SITE = [Ap("wlan0", 1, 0, 0), Ap("wlan1", 6, 10, 0), Ap("wlan2", 11, 5, 8)]
-SCANNER = "wlan3"
+SITE = SPREAD
 LOOP = [(2.5, 1.5), (7.5, 1.5), (5.0, 5.5)]  # walked once, closed, from the first corner
 NEAREST_M = 2.5  # the closest the loop comes to any AP: -30 dBm (tx 20 dBm) there
 SPEED_M_S = 0.5  # a robot's walking pace
@@ -108,7 +117,10 @@ exit $walked
         timeout=START_LIMIT_S + 2 * walk_seconds() + 60,
     )
     run.check()
+    cost = guest.run(f"$PY {harness.HERE / 'guest_engine_cost.py'} {g(config)}").check()
     yield {
+        "engine_ms": json.loads(cost.out),
+        "csv": folder / "walk.csv",
         "power": power,
         "wanted": np.array(wanted),
         "steps": [
@@ -117,6 +129,34 @@ exit $walked
         "lines": listen_lines(folder / "walk.jsonl"),
         "log": (folder / "walk-daemon.log").read_text(),
     }
+
+
+# The daemon runs its default engine. Its rows are its scan thread's CPU: each row costs the
+# engine and the bus in turn, and under TCG the grid engine alone costs tens of ms per scan
+# (measured and reported below), so on a busy host a row overruns its period and the pacer
+# skips some. The radio no longer waits for that work: its own thread triggers the next scan as
+# soon as the last ends and notes the readings, and each row takes every AP visited since the
+# last one. What the radio controls is held here, from its own counters (logged when it
+# closes): it keeps the radio scanning, and the rows deliver the scans' visits.
+DAEMON_SCANS = 100  # received by the listener at the least, over the stand and the walk
+RECEIVED_SHARE = 0.98  # loopback TCP at 10 Hz of ~300-byte samples never fills zenoh's queue
+# between the end of a scan and the next trigger the radio thread only waits for the CPU
+DAEMON_SCANNING_SHARE = 0.9
+# each completed scan visits every channel once; when the rows come slower than the scans
+# (below), two visits of one AP can fall between two rows and only the latest is kept
+DAEMON_VISITS_OF_SCANS = 0.85
+# The engine, the bus and the listener load the guest's two emulated CPUs, and the kernel's own
+# scan work (mac80211, hwsim) waits for them too: in the daemon a scan takes longer than the
+# idle dwell measured above, so its cycle limit is lower. Held to half the idle limit; the
+# summary shows both.
+DAEMON_VISITS_OF_IDLE_LIMIT = 0.5
+# rows: 10 Hz less the periods the pacer skipped when the engine overran one (the engine is the
+# daemon's, not the radio's): 9-10 Hz on an idle host, 3-6 Hz on this one shared with others
+DAEMON_MIN_ROWS_HZ = 2.5
+CLOSED = re.compile(
+    r"closed after ([\d.]+) s: \d+ scans triggered, (\d+) completed \(([\d.]+)/s\), "
+    r"scanning (\d+) % of the time"
+)
 
 
 def test_the_site_fits_the_radios_20_db(walk: dict) -> None:
@@ -152,3 +192,52 @@ def test_the_daemon_follows_the_walk(walk: dict, summary: list[str]) -> None:
     # and the grid filter smooths over about as long again: ~0.7 m behind at 0.5 m/s. 1 m
     # holds that with room, and is half the error of always guessing the APs' centroid (1.9 m)
     assert mean <= 1.0
+
+
+def test_the_daemon_publishes_fresh_scans_with_their_age(
+    walk: dict, dwell: dict[str, float], summary: list[str]
+) -> None:
+    """The walk's daemon run, as a scanner: rows, their freshness and age, the bus."""
+    lines, log, engine_ms = walk["lines"], walk["log"], walk["engine_ms"]
+    fresh = scan_freshness(lines, SITE, skip=10)
+    sent, got = while_listening(lines, walk["csv"])
+    published = scans_freshness(sent, SITE)
+    summary.append(fresh.line("channels 1/6/11, daemon (default engine) over Zenoh"))
+    summary.append(
+        f"daemon: {published.rows} rows at {published.rate_hz:.1f} Hz written while the listener "
+        f"listened, {got:.1%} of them received; default grid engine per scan in "
+        f"this guest: median {engine_ms['median_ms']:.0f} ms, p90 {engine_ms['p90_ms']:.0f} ms"
+    )
+    assert fresh.rows >= DAEMON_SCANS, log[-500:]
+    assert DAEMON_MIN_ROWS_HZ <= published.rate_hz <= 11.0, "the daemon's rows: ~10 Hz"
+    assert DAEMON_MIN_ROWS_HZ <= fresh.rate_hz <= 11.0, "... and reach the listener so"
+    # a row waiting out one of the radio's 1 s timeouts (a lost reply, a blocked put) would
+    # leave a gap of a second or more
+    stamps = [scan.timestamp for scan in sent]
+    assert max(b - a for a, b in itertools.pairwise(stamps)) < 1.0
+    assert got >= RECEIVED_SHARE
+    assert any(m.get("kind") == "position" for m in lines)
+    closed = CLOSED.search(log)
+    assert closed, log[-800:]
+    seconds, completed = float(closed[1]), int(closed[2])
+    scans_per_s, scanning = float(closed[3]), int(closed[4]) / 100
+    idle_limit = 1.0 / dwell["three"]  # fresh readings per AP per second: one per scan cycle
+    visits = {name: share * fresh.rate_hz for name, share in fresh.per_ap.items()}
+    summary.append(
+        f"daemon radio: {scans_per_s:.2f} scans/s, scanning {scanning:.0%} of the time, a scan "
+        f"{scanning * seconds / max(completed, 1) * 1000:.0f} ms as seen (idle dwell "
+        f"{dwell['three'] * 1000:.0f} ms); fresh readings per second per AP "
+        + ", ".join(f"{name} {v:.2f}" for name, v in visits.items())
+        + f": worst {min(visits.values()) / scans_per_s:.0%} of the scans, "
+        f"{min(visits.values()) / idle_limit:.0%} of the idle limit {idle_limit:.2f}/s"
+    )
+    assert scanning >= DAEMON_SCANNING_SHARE
+    for name, per_s in visits.items():
+        assert per_s >= DAEMON_VISITS_OF_SCANS * scans_per_s, f"{name}: {per_s:.2f}/s"
+        assert per_s >= DAEMON_VISITS_OF_IDLE_LIMIT * idle_limit, f"{name}: {per_s:.2f}/s"
+    # a reading is new since the previous row, so it was taken during the scan that ended
+    # since then: at most one scan (as seen in the daemon) plus the gap to its row old
+    scan_s = scanning * seconds / max(completed, 1)
+    row_gap = 1.0 / fresh.rate_hz
+    assert fresh.age_p90_s is not None and fresh.age_p90_s <= scan_s + row_gap
+    assert "0 errors" in log
