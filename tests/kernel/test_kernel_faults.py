@@ -27,12 +27,13 @@ from driverwom.scan import Scan
 SPREAD = [Ap("wlan0", 1, 0, 0), Ap("wlan1", 6, 10, 0), Ap("wlan2", 11, 5, 8)]
 SCANNER = "wlan3"
 KILLED = SPREAD[1]
-# hostapd up again (1-2 s under TCG) plus a scan cycle and a row, with room for a loaded host
+# hostapd beaconing again (seconds under TCG), a scan cycle and a row, with room for a loaded host
 AP_BACK_S = 4.0
 # the daemon retries its radio once per RECOVER_WAIT_S (1 s); then a scan cycle and a row
 RECOVER_S = 4.0
-# each fault is stamped once its command returned; a reading noted just before still goes out
-# with the next row, which a loaded guest may write a few periods late
+# a fault is stamped once its command returned, the repair just before its command starts; a
+# reading noted just before the fault still goes out with the next row, which a loaded guest
+# may write a few periods late
 STALE_GRACE_S = 0.5
 
 
@@ -90,12 +91,14 @@ sleep {AP_BACK_S + 1}
 ip link set {SCANNER} down
 mark down
 sleep 3
+mark up_start
 ip link set {SCANNER} up
 mark up
 sleep {RECOVER_S + 1}
 iw dev {SCANNER} del
 mark del
 sleep 3
+mark add_start
 iw phy "$phy" interface add {SCANNER} type managed && ip link set {SCANNER} up
 mark add
 sleep {RECOVER_S + 1}
@@ -143,7 +146,7 @@ def test_the_interface_going_away_is_one_warning_and_recovers(
     faults: dict[str, Any], summary: list[str], fault: str, back_mark: str
 ) -> None:
     marks, rows, log = faults["marks"], faults["rows"], faults["log"]
-    away = _between(rows, marks[fault] + STALE_GRACE_S, marks[back_mark])
+    away = _between(rows, marks[fault] + STALE_GRACE_S, marks[f"{back_mark}_start"])
     assert away, "the daemon kept writing rows while its radio was away"
     assert not [s for s in away if s.readings]
     recovered = _first_any(rows, marks[back_mark])
@@ -216,8 +219,8 @@ def _find(tree: Any, key: str) -> Any:
 # -- short CLI runs ------------------------------------------------------------------------------
 
 NOFREQ_ROWS = 100
-# a full scan of every channel hwsim offers (2.4 and 5 GHz) takes ~4 s in this guest; after
-# 6 s the radio has long been on the three channels it learnt
+# a full scan of every channel hwsim offers (2.4 and 5 GHz) takes seconds in this guest (see
+# docs/kernel.md); from here on the radio has long been on the three channels it learnt
 RESTRICTED_FROM_ROW = 60
 NOBODY = "setpriv --reuid=nobody --regid=nogroup --clear-groups"
 AMBIENT = f"{NOBODY} --inh-caps=+net_admin --ambient-caps=+net_admin"
@@ -280,7 +283,7 @@ def test_ambient_cap_net_admin_scans_like_root(
     summary.append(fresh.line("nobody + ambient CAP_NET_ADMIN CLI"))
     assert run["rc"] == 0, run["err"]
     assert "CAP_NET_ADMIN" not in run["err"]
-    # it triggers its own scans: each AP fresh in about period/cycle (~44 %) of the rows, not
+    # it triggers its own scans: each AP fresh in about period / cycle of the rows, not
     # only when someone else scans (nobody else does here)
     assert min(fresh.per_ap.values()) >= 0.3
 
@@ -306,5 +309,5 @@ def test_a_config_without_freq_scans_all_once_then_restricts(
     )
     assert max(early) <= 1
     # a radio that kept scanning every channel would refresh each AP in a few % of the rows;
-    # restricted to the three channels it learnt, in about period / cycle (~44 %)
+    # restricted to the three channels it learnt, in about period / cycle
     assert min(later.values()) >= 0.3

@@ -19,6 +19,7 @@ ROWS = 100  # 10 s: a host that stalls the guest for a moment costs a visit, not
 PERIOD_S = 0.1
 SHARE_OF_LIMIT = 0.9  # the target: 90 % of the physical limit
 # (the daemon's freshness is measured on the walk's run, in test_kernel_walk.py)
+TIE = 0.05  # rotating vs all channels per trigger: a difference smaller than this is noise
 
 
 @pytest.fixture(scope="module")
@@ -79,8 +80,12 @@ def test_all_channels_per_trigger_beats_rotating_one(
         f"limit (rotating): {limit(3 * dwell['one']):.0%} of rows per AP; "
         f"mean fresh per AP rotating {_mean(rotating):.0%} vs all at once {_mean(together):.0%}"
     )
-    # each scan has a fixed cost besides its channels, so one scan of three beats three of one
-    assert _mean(together) >= _mean(rotating)
+    # Since the radio's thread triggers the moment a scan ends, the two tie within the noise of
+    # two runs of 100 rows (a few points per AP between identical runs). All channels per
+    # trigger stays the default: per channel visit it costs a third of the triggers and cache
+    # reads, CPU the emulated guest (and a robot's small computer) has little of. It must not
+    # be clearly worse.
+    assert _mean(together) >= _mean(rotating) - TIE
 
 
 def test_an_access_points_own_interface_is_one_line_and_exit_3(

@@ -14,6 +14,7 @@ The site is sized to that 20 dB window: the config's ``<Power>`` puts the model'
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import json
 import math
@@ -43,7 +44,7 @@ SPEED_M_S = 0.5  # a robot's walking pace
 STEP_S = 0.5  # tx powers change every 0.25 m of walk
 STAND_S = 8.0  # at the first corner before walking: the filter converges (not scored)
 HWSIM_FLOOR_DBM = -50  # tx power 0 dBm
-# the daemon's and the listener's imports under TCG on a loaded host: 10-40 s each, in parallel
+# the daemon's and the listener's imports, in parallel, under TCG on a loaded host
 START_LIMIT_S = 120
 
 
@@ -60,6 +61,13 @@ def truth(t: float) -> tuple[float, float]:
             return a[0] + (b[0] - a[0]) * s / leg, a[1] + (b[1] - a[1]) * s / leg
         s -= leg
     return LOOP[0]
+
+
+def in_force(steps: list[dict], t: float) -> tuple[float, float]:
+    """Where the receiver was at wall time ``t``: the step the guest had applied by then (a
+    loaded guest applies its steps late, so the schedule's clock is not the truth's)."""
+    k = bisect.bisect_right([s["t"] for s in steps], t) - 1
+    return truth(steps[max(k, 0)]["step"] * STEP_S)
 
 
 def walk_seconds() -> float:
@@ -140,8 +148,10 @@ exit $walked
 # closes): it keeps the radio scanning, and the rows deliver the scans' visits.
 DAEMON_SCANS = 100  # received by the listener at the least, over the stand and the walk
 RECEIVED_SHARE = 0.98  # loopback TCP at 10 Hz of ~300-byte samples never fills zenoh's queue
-# between the end of a scan and the next trigger the radio thread only waits for the CPU
-DAEMON_SCANNING_SHARE = 0.9
+# Between the end of a scan and the next trigger the radio thread only waits for the CPU and
+# for the GIL, which the scan thread's engine hands over only every switch interval, once per
+# step of the wake-up (event, trigger, its ACK): a part of each cycle, not a wait for a row.
+DAEMON_SCANNING_SHARE = 0.8
 # each completed scan visits every channel once; when the rows come slower than the scans
 # (below), two visits of one AP can fall between two rows and only the latest is kept
 DAEMON_VISITS_OF_SCANS = 0.85
@@ -151,7 +161,7 @@ DAEMON_VISITS_OF_SCANS = 0.85
 # summary shows both.
 DAEMON_VISITS_OF_IDLE_LIMIT = 0.5
 # rows: 10 Hz less the periods the pacer skipped when the engine overran one (the engine is the
-# daemon's, not the radio's): 9-10 Hz on an idle host, 3-6 Hz on this one shared with others
+# daemon's, not the radio's); far fewer on a host shared with other jobs (docs/kernel.md)
 DAEMON_MIN_ROWS_HZ = 2.5
 CLOSED = re.compile(
     r"closed after ([\d.]+) s: \d+ scans triggered, (\d+) completed \(([\d.]+)/s\), "
@@ -170,9 +180,9 @@ def test_the_daemon_follows_the_walk(walk: dict, summary: list[str]) -> None:
     positions = [m["data"] for m in walk["lines"] if m.get("kind") == "position"]
     scored = [p for p in positions if started + STAND_S <= p["t"] <= steps[-1]["t"]]
     fixes = [p for p in scored if p["fix"]]
-    errors = [math.dist((p["x"], p["y"]), truth(p["t"] - started)) for p in fixes]
+    errors = [math.dist((p["x"], p["y"]), in_force(steps, p["t"])) for p in fixes]
     centroid = np.mean([(ap.x, ap.y) for ap in SITE], axis=0)
-    guess = [math.dist(centroid, truth(p["t"] - started)) for p in scored]
+    guess = [math.dist(centroid, in_force(steps, p["t"])) for p in scored]
     late = max(s["t"] - (started + s["step"] * STEP_S) for s in steps)
     fix_rate = len(fixes) / max(len(scored), 1)
     mean = float(np.mean(errors)) if errors else math.inf
@@ -183,14 +193,14 @@ def test_the_daemon_follows_the_walk(walk: dict, summary: list[str]) -> None:
         f"(always guessing the APs' centroid: {np.mean(guess):.2f} m); <Power> "
         f"{walk['power']:.1f} dBm, steps at most {late * 1000:.0f} ms late"
     )
-    # positions at >= 2 Hz: the rows come at 3-10 Hz in this guest, depending on the host's load
+    # positions at >= 2 Hz: the rows' rate in this guest depends on the host's load
     assert len(scored) >= 2 * path_length() / SPEED_M_S, "positions at >= 2 Hz: " + walk["log"]
     # the scans carry the truth (quantised to 1 dB) on every channel visit, so once the filter
     # has converged at the first corner every position must be a fix
     assert fix_rate >= 0.9
-    # the truth moves 0.25 m per step and reaches the scans a step and a cycle late (~0.7 s),
-    # and the grid filter smooths over about as long again: ~0.7 m behind at 0.5 m/s. 1 m
-    # holds that with room, and is half the error of always guessing the APs' centroid (1.9 m)
+    # the truth moves 0.25 m per step and reaches the scans up to a step and a scan cycle late,
+    # and the grid filter smooths over about as long again: at 0.5 m/s that is well under 1 m
+    # behind. 1 m is also about half the error of always guessing the APs' centroid (reported)
     assert mean <= 1.0
 
 

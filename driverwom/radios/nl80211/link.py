@@ -56,6 +56,7 @@ MAX_EVENT_DATAGRAMS = 64  # per poll: an event storm must not stall the scan per
 
 
 _NLA_U32 = struct.Struct("=HHI")
+_SEQ_PID = struct.Struct("=II")  # nlmsghdr bytes 8..16
 
 
 class LinkTimeout(Exception):
@@ -90,6 +91,7 @@ class Nl80211Link:
         self.reply_timeout = reply_timeout
         self.events: list[ScanEvent] = []
         self._seq = 0
+        self._encodings: dict[tuple[int, int, str], bytes] = {}
 
     def close(self) -> None:
         self.sock.close()
@@ -99,7 +101,7 @@ class Nl80211Link:
     def interfaces(self) -> dict[str, int]:
         """Wireless interfaces the kernel knows: name -> ifindex (GET_INTERFACE dump)."""
         found = {}
-        for buf, messages in self._request(self._message(CMD_GET_INTERFACE, []), NLM_F_DUMP):
+        for buf, messages in self._request(CMD_GET_INTERFACE, [], NLM_F_DUMP):
             for msg in messages:
                 reply = nl80211cmd(buf[msg.offset : msg.end])
                 reply.decode()
@@ -121,13 +123,14 @@ class Nl80211Link:
         ]
         if freqs_mhz:
             attrs.append(["NL80211_ATTR_SCAN_FREQUENCIES", nested_u32s(freqs_mhz)])
-        self._request(self._message(CMD_TRIGGER_SCAN, attrs), NLM_F_ACK)
+        self._request(CMD_TRIGGER_SCAN, attrs, NLM_F_ACK)
 
     def dump_scan(self, ifindex: int, wanted: frozenset[bytes] | None) -> list[Bss]:
         """The kernel's BSS cache for ``ifindex`` (GET_SCAN dump), only ``wanted`` BSSIDs if set."""
-        message = self._message(CMD_GET_SCAN, [["NL80211_ATTR_IFINDEX", ifindex]])
         found: list[Bss] = []
-        for buf, messages in self._request(message, NLM_F_DUMP):
+        for buf, messages in self._request(
+            CMD_GET_SCAN, [["NL80211_ATTR_IFINDEX", ifindex]], NLM_F_DUMP
+        ):
             found.extend(decode_bss_messages(buf, messages, wanted))
         return found
 
@@ -146,29 +149,38 @@ class Nl80211Link:
 
     # -- plumbing -------------------------------------------------------------------------------
 
-    def _message(self, cmd: int, attrs: list[list[Any]]) -> nl80211cmd:
-        msg = nl80211cmd()
-        msg["cmd"] = cmd
-        msg["version"] = 1
-        msg["attrs"] = attrs
-        return msg
+    def _encoded(self, cmd: int, attrs: list[list[Any]], flags: int) -> bytearray:
+        """The request's bytes, encoded by pyroute2 once per distinct request: the radio's
+        thread sends the same few again and again, and the encoding is the dearest part of a
+        trigger on a slow CPU. Sequence number and port id are patched in per send."""
+        key = (cmd, flags, repr(attrs))
+        data = self._encodings.get(key)
+        if data is None:
+            msg = nl80211cmd()
+            msg["cmd"] = cmd
+            msg["version"] = 1
+            msg["attrs"] = attrs
+            msg["header"]["type"] = self.family
+            msg["header"]["flags"] = NLM_F_REQUEST | flags
+            msg.encode()
+            data = self._encodings[key] = bytes(msg.data)
+        return bytearray(data)
 
-    def _request(self, msg: nl80211cmd, flags: int) -> list[tuple[bytes, list[Message]]]:
-        """Send ``msg``; the reply messages, grouped by datagram, until ACK or DONE."""
+    def _request(
+        self, cmd: int, attrs: list[list[Any]], flags: int
+    ) -> list[tuple[bytes, list[Message]]]:
+        """Send a request; the reply messages, grouped by datagram, until ACK or DONE."""
         self._seq = self._seq % 0xFFFFFFFF + 1  # never 0: sequence 0 marks multicast events
         seq = self._seq
-        msg["header"]["type"] = self.family
-        msg["header"]["flags"] = NLM_F_REQUEST | flags
-        msg["header"]["sequence_number"] = seq
-        msg["header"]["pid"] = self._epid
-        msg.encode()
-        self._raw.send(msg.data)
+        data = self._encoded(cmd, attrs, flags)
+        _SEQ_PID.pack_into(data, 8, seq, self._epid)
+        self._raw.send(data)
         replies: list[tuple[bytes, list[Message]]] = []
         deadline = time.monotonic() + self.reply_timeout
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not select.select([self._raw.fileno()], [], [], remaining)[0]:
-                raise LinkTimeout(f"nl80211 command {msg['cmd']}: no reply in time")
+                raise LinkTimeout(f"nl80211 command {cmd}: no reply in time")
             buf = self._raw.recv(RECV_BUFSIZE)
             mine = self._route(buf, expect_seq=seq)
             payload = [m for m in mine if m.type not in (NLMSG_ERROR, NLMSG_DONE)]
