@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bisect
+import itertools
 import json
 import statistics
 from collections.abc import Sequence
@@ -65,6 +66,7 @@ class Freshness:
     age_median_s: float | None = None
     age_p90_s: float | None = None
     rate_hz: float = 0.0
+    gaps_s: tuple[float, ...] = ()  # between consecutive rows
 
     def line(self, label: str) -> str:
         aps = " ".join(f"{k} {v:.0%}" for k, v in self.per_ap.items())
@@ -92,6 +94,7 @@ def _fractions(
         age_median_s=statistics.median(ages) if ages else None,
         age_p90_s=ages[int(0.9 * (len(ages) - 1))] if ages else None,
         rate_hz=(len(stamps) - 1) / span if span > 0 else 0.0,
+        gaps_s=tuple(b - a for a, b in itertools.pairwise(stamps)),
     )
 
 
