@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bisect
+import itertools
 import json
 import statistics
 from collections.abc import Sequence
@@ -26,6 +27,11 @@ class Ap:
     @property
     def name(self) -> str:
         return f"AP-{self.ifname}"
+
+
+# three APs on the three non-overlapping 2.4 GHz channels, scanned from a fourth radio
+SPREAD = (Ap("wlan0", 1, 0, 0), Ap("wlan1", 6, 10, 0), Ap("wlan2", 11, 5, 8))
+SCANNER = "wlan3"
 
 
 def hwsim_mac(ifname: str) -> str:
@@ -60,6 +66,7 @@ class Freshness:
     age_median_s: float | None = None
     age_p90_s: float | None = None
     rate_hz: float = 0.0
+    gaps_s: tuple[float, ...] = ()  # between consecutive rows
 
     def line(self, label: str) -> str:
         aps = " ".join(f"{k} {v:.0%}" for k, v in self.per_ap.items())
@@ -87,6 +94,7 @@ def _fractions(
         age_median_s=statistics.median(ages) if ages else None,
         age_p90_s=ages[int(0.9 * (len(ages) - 1))] if ages else None,
         rate_hz=(len(stamps) - 1) / span if span > 0 else 0.0,
+        gaps_s=tuple(b - a for a, b in itertools.pairwise(stamps)),
     )
 
 
@@ -109,8 +117,8 @@ def scan_freshness(lines: list[dict], aps: Sequence[Ap], skip: int = 0) -> Fresh
     """Freshness of the daemon's published scans (these carry each reading's age)."""
     names = {hwsim_mac(ap.ifname): ap.name for ap in aps}
     scans = [m["data"] for m in lines if m.get("kind") == "scan" and "data" in m][skip:]
-    rows = [{r["mac"] for r in s["readings"]} for s in scans]
-    ages = [float(r["age_s"]) for s in scans for r in s["readings"]]
+    rows = [{r["mac"] for r in s["aps"]} for s in scans]
+    ages = [float(r["age"]) for s in scans for r in s["aps"]]
     return _fractions(rows, names, [float(s["t"]) for s in scans], ages)
 
 

@@ -8,74 +8,57 @@ than the period). The cycle is measured here, on this kernel, before the scanner
 
 from __future__ import annotations
 
-import itertools
-import json
 from collections.abc import Iterator
 from pathlib import Path
 
 import harness
 import pytest
-from kernel_site import (
-    Ap,
-    Freshness,
-    csv_freshness,
-    listen_lines,
-    scan_freshness,
-    scans_freshness,
-    while_listening,
-    write_config,
-)
+from kernel_site import SCANNER, SPREAD, Ap, Freshness, csv_freshness, write_config
 
-SPREAD = [Ap("wlan0", 1, 0, 0), Ap("wlan1", 6, 10, 0), Ap("wlan2", 11, 5, 8)]
-SCANNER = "wlan3"
-ROWS = 60
+ROWS = 100  # 10 s: a host that stalls the guest for a moment costs a visit, not 2 % of them
 PERIOD_S = 0.1
 SHARE_OF_LIMIT = 0.9  # the issue's target: 90 % of the physical limit
+# (the daemon's freshness is measured on the walk's run, in test_kernel_walk.py)
+TIE = 0.05  # rotating vs all channels per trigger: a difference smaller than this is noise
 
 
 @pytest.fixture(scope="module")
 def spread(guest: harness.Guest) -> Iterator[list[Ap]]:
     starts = "\n".join(f"start_ap {ap.ifname} {ap.channel}" for ap in SPREAD)
     guest.run(starts, timeout=60).check()
-    yield SPREAD
+    yield list(SPREAD)
     guest.run("stop_all_aps").check()
-
-
-@pytest.fixture(scope="module")
-def dwell(guest: harness.Guest, spread: list[Ap], summary: list[str]) -> dict[str, float]:
-    """Median seconds from trigger to NEW_SCAN_RESULTS: one channel, and all three."""
-    out = guest.run(f"$PY {harness.HERE / 'guest_dwell.py'} {SCANNER} 15", timeout=120).check()
-    measured = json.loads(out.out)
-    one, three = measured["1"]["median"], measured["3"]["median"]
-    summary.append(
-        f"dwell: one-channel scan {one * 1000:.0f} ms, three-channel scan {three * 1000:.0f} ms "
-        f"(min {measured['3']['min'] * 1000:.0f}, max {measured['3']['max'] * 1000:.0f}); "
-        f"per extra channel {(three - one) / 2 * 1000:.0f} ms, fixed part "
-        f"{(one - (three - one) / 2) * 1000:.0f} ms"
-    )
-    return {"one": one, "three": three}
 
 
 def limit(cycle_s: float) -> float:
     return min(1.0, PERIOD_S / cycle_s)
 
 
-def cli_run(guest: harness.Guest, spread: list[Ap], name: str, per_trigger: int) -> Freshness:
+@pytest.fixture(scope="module")
+def cli(guest: harness.Guest, spread: list[Ap]) -> dict[str, Freshness]:
+    """The classic CLI (-C 12) with all channels per trigger, then rotating one channel per
+    trigger: one guest job, back to back, so both meet the same host load."""
     config = write_config(guest.job / "spread" / "site.xml", spread)
-    out = guest.job / "spread" / name
+    runs = {"together": 0, "rotating": 1}
+    outs = {name: guest.job / "spread" / name for name in runs}
     guest.run(
-        f"DW_CHANNELS_PER_TRIGGER={per_trigger} $PY {harness.HERE / 'guest_cli.py'} "
-        f"-c {guest.guest_path(config)} -w {SCANNER} -C 12 -o {guest.guest_path(out)} -l {ROWS}",
-        timeout=90,
+        "\n".join(
+            f"DW_CHANNELS_PER_TRIGGER={per} $PY {harness.HERE / 'guest_cli.py'} "
+            f"-c {guest.guest_path(config)} -w {SCANNER} -C 12 "
+            f"-o {guest.guest_path(outs[name])} -l {ROWS} || exit 1"
+            for name, per in runs.items()
+        ),
+        timeout=150,
     ).check()
-    assert Path(f"{out}.xml").read_text().rstrip().endswith("</ScanEvent>")
-    return csv_freshness(Path(f"{out}.csv"), spread)
+    for out in outs.values():
+        assert Path(f"{out}.xml").read_text().rstrip().endswith("</ScanEvent>")
+    return {name: csv_freshness(Path(f"{out}.csv"), spread) for name, out in outs.items()}
 
 
 def test_classic_cli_reaches_the_limit(
-    guest: harness.Guest, spread: list[Ap], dwell: dict[str, float], summary: list[str]
+    cli: dict[str, Freshness], dwell: dict[str, float], summary: list[str]
 ) -> None:
-    fresh = cli_run(guest, spread, "cli", per_trigger=0)
+    fresh = cli["together"]
     best = limit(dwell["three"])
     summary.append(fresh.line("channels 1/6/11, CLI -C 12, all channels per trigger"))
     summary.append(
@@ -83,96 +66,31 @@ def test_classic_cli_reaches_the_limit(
         f"reached {min(fresh.per_ap.values()) / best:.0%} of it (worst AP)"
     )
     assert fresh.rows == ROWS
-    assert 9.0 <= fresh.rate_hz <= 11.0, "rows must leave at 10 Hz"
+    # rows leave on the 100 ms grid; a host that stalls the guest for most of a second (seen
+    # on this shared machine) makes the pacer skip those periods, which the mean rate shows
+    # but the typical gap does not
+    gaps = sorted(fresh.gaps_s)
+    assert 0.09 <= gaps[len(gaps) // 2] <= 0.11, "rows must leave at 10 Hz"
+    assert sum(g <= 1.5 * PERIOD_S for g in gaps) >= 0.9 * len(gaps)
     for name, share in fresh.per_ap.items():
         assert share >= SHARE_OF_LIMIT * best, f"{name}: {share:.0%} of rows, limit {best:.0%}"
 
 
 def test_all_channels_per_trigger_beats_rotating_one(
-    guest: harness.Guest, spread: list[Ap], dwell: dict[str, float], summary: list[str]
+    cli: dict[str, Freshness], dwell: dict[str, float], summary: list[str]
 ) -> None:
-    rotating = cli_run(guest, spread, "rotating", per_trigger=1)
-    together = cli_run(guest, spread, "together", per_trigger=0)
+    rotating, together = cli["rotating"], cli["together"]
     summary.append(rotating.line("channels 1/6/11, one channel per trigger (rotating)"))
     summary.append(
         f"limit (rotating): {limit(3 * dwell['one']):.0%} of rows per AP; "
         f"mean fresh per AP rotating {_mean(rotating):.0%} vs all at once {_mean(together):.0%}"
     )
-    # each scan has a fixed cost besides its channels, so one scan of three beats three of one
-    assert _mean(together) >= _mean(rotating)
-
-
-# The daemon's own rate is its scan thread's CPU: each row costs the radio, the engine and the
-# bus in turn. Under TCG the default grid engine alone costs a few tens of ms per scan (measured
-# and reported below), which with the rest overruns the 100 ms period on a busy host; the
-# freshness test therefore positions with the cheap linear engine, so what it measures is the
-# radio and the bus at 10 Hz. The walk runs the default engine.
-CHEAP_ENGINE = "--method linear --filter raw"
-DAEMON_SCANS = 120  # received by the listener: ~12 s of rows once both have started
-RECEIVED_SHARE = 0.98  # loopback TCP at 10 Hz of ~300-byte samples never fills zenoh's queue
-# The scan thread runs the engine and the bus after each row, and a scan that ends meanwhile
-# waits for that work before the next is triggered: with tens of ms per row under TCG (more
-# on a loaded host) against a ~225 ms cycle, the daemon gets 70-76 % of the channel visits per
-# second the cycle allows (the CLI ~100 %). Held to 65 % until the radio triggers on its own.
-DAEMON_VISITS_OF_LIMIT = 0.65
-
-
-def test_daemon_publishes_fresh_scans_with_their_age(
-    guest: harness.Guest, spread: list[Ap], dwell: dict[str, float], summary: list[str]
-) -> None:
-    config = write_config(guest.job / "spread" / "site.xml", spread)
-    listen = guest.job / "spread" / "daemon-listen.jsonl"
-    recorded = guest.job / "spread" / "daemon.csv"
-    cost = guest.run(f"$PY {harness.HERE / 'guest_engine_cost.py'} {guest.guest_path(config)}")
-    engine_ms = json.loads(cost.check().out)
-    # outputs go to the guest's tmpfs first: a flushed write per line over 9p costs the
-    # emulated CPU more than the line itself
-    guest.run(
-        f"""
-$DW daemon -c {guest.guest_path(config)} -w {SCANNER} --robot kern {CHEAP_ENGINE} \\
-    -C 8 -o /tmp/daemon.csv --listen tcp/127.0.0.1:7451 >/tmp/daemon.log 2>&1 &
-daemon=$!
-timeout 170 $DW listen --robot kern --json --no-alive --connect tcp/127.0.0.1:7451 \\
-    >/tmp/listen.jsonl 2>/tmp/listen.err &
-listener=$!
-wait_count /tmp/listen.jsonl '"kind":"scan"' {DAEMON_SCANS} 150
-kill -TERM $daemon; wait $daemon; echo "daemon exit $?"
-sleep 1; kill -TERM $listener; wait $listener
-cp /tmp/daemon.csv {guest.guest_path(recorded)}; cp /tmp/listen.jsonl {guest.guest_path(listen)}
-cp /tmp/daemon.log /tmp/listen.err spread/
-""",
-        timeout=200,
-    ).check()
-    lines = listen_lines(listen)
-    fresh = scan_freshness(lines, spread, skip=10)
-    sent, got = while_listening(lines, recorded)
-    published = scans_freshness(sent, spread)
-    summary.append(fresh.line(f"channels 1/6/11, daemon ({CHEAP_ENGINE}) over Zenoh"))
-    summary.append(
-        f"daemon: {published.rows} rows at {published.rate_hz:.1f} Hz written while the listener "
-        f"listened, {got:.1%} of them received; default grid engine per scan in "
-        f"this guest: median {engine_ms['median_ms']:.0f} ms, p90 {engine_ms['p90_ms']:.0f} ms"
-    )
-    log = (guest.job / "spread" / "daemon.log").read_text()
-    assert fresh.rows >= DAEMON_SCANS - 10, log[-500:]
-    # 10 Hz less the periods the pacer skips when a row's work overran it: on an idle host
-    # 9.4-9.8 Hz, on this 2-core host shared with other jobs down to 8.4 Hz, with single gaps
-    # up to 0.7 s when the host stalls the guest; a row waiting out one of the radio's 1 s
-    # timeouts (a lost reply, a blocked put) would be a gap of a second or more
-    assert 8.0 <= published.rate_hz <= 11.0, "the daemon's rows must leave at ~10 Hz"
-    assert 8.0 <= fresh.rate_hz <= 11.0, "... and reach the listener so"
-    stamps = [scan.timestamp for scan in sent]
-    assert max(b - a for a, b in itertools.pairwise(stamps)) < 1.0
-    assert got >= RECEIVED_SHARE
-    assert any(m.get("kind") == "position" for m in lines)
-    most = 1.0 / dwell["three"]  # fresh readings per AP per second: one per scan cycle
-    for name, share in fresh.per_ap.items():
-        per_s = share * fresh.rate_hz
-        assert per_s >= DAEMON_VISITS_OF_LIMIT * most, f"{name}: {per_s:.1f}/s of {most:.1f}/s"
-    # a reading is new since the previous row, so it was taken during the scan cycle that
-    # ended since then: it is at most one cycle old, plus the period it waited for its row
-    assert fresh.age_p90_s is not None and fresh.age_p90_s <= dwell["three"] + PERIOD_S
-    assert "0 errors" in log
+    # Since the radio's thread triggers the moment a scan ends, the two tie within the noise of
+    # two runs of 100 rows (a few points per AP between identical runs). All channels per
+    # trigger stays the default: per channel visit it costs a third of the triggers and cache
+    # reads, CPU the emulated guest (and a robot's small computer) has little of. It must not
+    # be clearly worse.
+    assert _mean(together) >= _mean(rotating) - TIE
 
 
 def test_an_access_points_own_interface_is_one_line_and_exit_3(
