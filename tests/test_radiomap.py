@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from driverwom.commands.calibrate import calibrate as calibrate_command
 from driverwom.config import load_config, parse_config
-from driverwom.errors import ConfigError, DriverWomError
+from driverwom.errors import ConfigError
 from driverwom.io import CsvWriter
 from driverwom.positioning.dataset import Recording
 from driverwom.positioning.engine import Engine
@@ -115,10 +115,12 @@ def test_csv_round_trip_and_bad_files(parts, tmp_path: Path) -> None:
     cells = np.array([[3.0, 3.0], [6.0, 9.0], [15.0, 2.0]])
     assert np.allclose(back.correction(cells), radio_map.correction(cells), atol=0.02)
     (tmp_path / "bad.csv").write_text("x,y,mac,residual_db\n1,2,00:00:00:00:00:01,abc\n")
-    with pytest.raises(DriverWomError, match=r"bad.csv:2: bad radio map row"):
+    with pytest.raises(
+        ConfigError, match=r"bad.csv:2: radio map: residual_db 'abc' is not a number"
+    ):
         RadioMap.load_csv(tmp_path / "bad.csv", config.macs())
     (tmp_path / "other.csv").write_text("a,b\n")
-    with pytest.raises(DriverWomError, match=r"other.csv:1: not a radio map"):
+    with pytest.raises(ConfigError, match=r"other.csv:1: radio map: not a radio map"):
         RadioMap.load_csv(tmp_path / "other.csv", config.macs())
 
 

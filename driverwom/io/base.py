@@ -53,7 +53,7 @@ class Reader(ABC, Generic[T]):
     def __iter__(self) -> Iterator[T]:
         """The records in file order; sets ``truncated`` when the file ends mid-record."""
 
-    def _fail(self, line: int | None, problem: str) -> RecordingError:
+    def _fail(self, line: int | None, problem: str) -> DriverWomError:
         where = f"{display_name(self.path)}:{line}" if line else display_name(self.path)
         return RecordingError(f"{where}: {one_line(problem)}")
 

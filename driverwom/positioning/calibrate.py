@@ -37,8 +37,9 @@ from pathlib import Path
 import numpy as np
 from lxml import etree
 
-from ..config import PathLossParams, SiteConfig, normalize_mac
-from ..errors import DriverWomError
+from ..config import COORD_LIMIT_M, PL0_RANGE_DB, PathLossParams, SiteConfig, normalize_mac
+from ..config import SIGMA_RANGE_DB as CONFIG_SIGMA_RANGE_DB
+from ..errors import DriverWomError, RecordingError
 from .dataset import Recording
 from .pathloss import NEAR_FIELD_M, link_loss_db
 
@@ -114,6 +115,7 @@ def samples(config: SiteConfig, recordings: Sequence[Recording]) -> Samples:
     anchors = np.array([ap.position for ap in config.aps])
     parts = []
     for k, rec in enumerate(recordings):
+        _check_truth(rec)
         heard = ~np.isnan(rec.rssi)
         scan, ap = np.nonzero(heard)
         dist = np.linalg.norm(rec.truth[scan] - anchors[ap], axis=1)
@@ -133,6 +135,18 @@ def samples(config: SiteConfig, recordings: Sequence[Recording]) -> Samples:
     if not parts or sum(len(p[0]) for p in parts) < 2:
         raise DriverWomError("calibration needs recordings in which APs were heard")
     return Samples(*(np.concatenate(column) for column in zip(*parts, strict=True)))
+
+
+def _check_truth(rec: Recording) -> None:
+    """A truth that no site can hold (NaN, or beyond the config's coordinate limit) makes every
+    distance, and so every fitted parameter, meaningless: refused, not fitted."""
+    bad = ~(np.abs(rec.truth) <= COORD_LIMIT_M).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise RecordingError(
+            f"{rec.path}: ground truth at scan {row + 1} is {rec.truth[row].tolist()}: "
+            f"not a position within ±{COORD_LIMIT_M:g} m"
+        )
 
 
 def _line(
@@ -178,25 +192,63 @@ def _fit(
 
 
 def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibration:
-    """Fit every AP of ``config`` from ``recordings`` (see the module docstring)."""
+    """Fit every AP of ``config`` from ``recordings`` (see the module docstring). What is fitted
+    must be what ``load_config`` accepts back: an AP whose own fit is not (finite, within the
+    config's ranges) gets the global fit, said in its ``source``; a global fit that is not
+    refuses the calibration; an offset spread that is not is left out."""
     s = samples(config, recordings)
     pooled = _fit("global", "*", s, np.ones(len(s.loss), dtype=bool), "global (all APs)")
+    problem = _unwritable(pooled)
+    if problem:
+        raise RecordingError(f"calibration has no usable global fit: {problem}")
     prior = (pooled.exponent, (pooled.sigma / EXPONENT_PRIOR_SD) ** 2)
     counts = np.bincount(s.ap, minlength=len(config.aps))
     fits = tuple(
-        _fit(ap.name, ap.mac, s, s.ap == j, "per-AP", prior)
-        if counts[j] >= MIN_SAMPLES_PER_AP
-        else dataclasses.replace(
-            pooled, mac=ap.mac, name=ap.name, n=int(counts[j]), source="global (too few samples)"
+        _own_or_global(
+            _fit(ap.name, ap.mac, s, s.ap == j, "per-AP", prior)
+            if counts[j] >= MIN_SAMPLES_PER_AP
+            else None,
+            dataclasses.replace(
+                pooled,
+                mac=ap.mac,
+                name=ap.name,
+                n=int(counts[j]),
+                source="global (too few samples)",
+            ),
         )
         for j, ap in enumerate(config.aps)
     )
+    offset = _offset_spread(s, fits, len(recordings))
+    low, high = CONFIG_SIGMA_RANGE_DB
     return Calibration(
         aps=fits,
         pooled=pooled,
         recordings=tuple(rec.path for rec in recordings),
-        offset_sd_db=_offset_spread(s, fits, len(recordings)),
+        offset_sd_db=offset if offset is not None and low <= offset <= high else None,
     )
+
+
+def _own_or_global(own: ApFit | None, common: ApFit) -> ApFit:
+    """``own`` if a config can hold it, else ``common`` saying why in its ``source``."""
+    if own is None:
+        return common
+    problem = _unwritable(own)
+    if problem is None:
+        return own
+    return dataclasses.replace(common, n=own.n, source=f"global (own fit unusable: {problem})")
+
+
+def _unwritable(fit: ApFit) -> str | None:
+    """Why ``load_config`` would refuse ``fit`` written out, or None. Exponent and sigma are
+    clamped within the config's ranges already; pl0 is not, and nothing is when it is NaN."""
+    values = {"exponent": fit.exponent, "pl0": fit.pl0, "sigma": fit.sigma}
+    for name, value in values.items():
+        if not np.isfinite(value):
+            return f"{name} is {value}"
+    low, high = PL0_RANGE_DB
+    if not low <= fit.pl0 <= high:
+        return f"pl0 {fit.pl0:.1f} dB is outside {low:g}..{high:g}"
+    return None
 
 
 def _offset_spread(s: Samples, fits: Sequence[ApFit], count: int) -> float | None:

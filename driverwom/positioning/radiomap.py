@@ -24,15 +24,18 @@ their shadowing, they are not independent evidence). Constants, none fitted to a
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
+import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..config import SiteConfig
-from ..errors import DriverWomError
+from ..config import COORD_LIMIT_M, SiteConfig
+from ..errors import ConfigError, RecordingError
+from ..io.base import Reader, display_name
+from ..runtime.exits import one_line
 from .pathloss import LinkBudget
 
 if TYPE_CHECKING:
@@ -47,6 +50,10 @@ CV_CELL_M = 1.0  # the map test's candidate positions: a comparison of metre-sca
 CV_MAX_CELLS = 1500
 CV_MARGIN_M = 3.0
 _KEY_BITS, _KEY_OFFSET = 24, 2**23  # bin (i, j) -> ((i + offset) << bits) | (j + offset)
+# Bounds of a map row: the config's coordinate limit, and for a residual ten times what any
+# RSSI within the recordings' range against a model within the config's ranges can give.
+RESIDUAL_LIMIT_DB = 1e4
+_BOUNDS = ((0, "x", COORD_LIMIT_M), (1, "y", COORD_LIMIT_M), (3, "residual_db", RESIDUAL_LIMIT_DB))
 
 
 @dataclass(frozen=True)
@@ -118,32 +125,65 @@ class RadioMap:
     def load_csv(
         cls, path: str | Path, macs: Sequence[str], length_m: float = LENGTH_M
     ) -> RadioMap:
-        """Read what ``save_csv`` wrote; rows of APs not in ``macs`` are ignored."""
+        """Read what ``save_csv`` wrote; rows of APs not in ``macs`` are ignored. The map is
+        part of the site's config, so whatever is wrong with it is a ``ConfigError`` naming
+        file and line."""
         column = {mac: j for j, mac in enumerate(macs)}
         cells: dict[tuple[float, float], int] = {}
         entries: list[tuple[int, int, float]] = []
-        try:
-            with open(path, newline="") as f:
-                rows = csv.reader(f)
-                if tuple(next(rows, ())) != CSV_HEADER:
-                    raise DriverWomError(
-                        f"{path}:1: not a radio map (expected header {','.join(CSV_HEADER)})"
-                    )
-                for line, row in enumerate(rows, start=2):
-                    try:
-                        x, y, mac, r = float(row[0]), float(row[1]), row[2].upper(), float(row[3])
-                    except (ValueError, IndexError):
-                        raise DriverWomError(f"{path}:{line}: bad radio map row") from None
-                    if mac in column:
-                        k = cells.setdefault((x, y), len(cells))
-                        entries.append((column[mac], k, r))
-        except OSError as e:
-            raise DriverWomError(f"{path}: {e.strerror or e}") from None
+        for x, y, mac, r in _MapRows(path):
+            if mac in column:
+                k = cells.setdefault((x, y), len(cells))
+                entries.append((column[mac], k, r))
         residual = np.full((len(macs), len(cells)), np.nan)
         for j, k, r in entries:
             residual[j, k] = r
         points = np.array(list(cells), dtype=float).reshape(-1, 2)
         return cls(points, residual, length_m)
+
+
+class _MapRows(Reader[tuple[float, float, str, float]]):
+    """The rows of a radio map CSV, streamed line by line (``Reader._lines``), so a device or
+    a file without line ends given as the map is refused instead of read whole."""
+
+    def _fail(self, line: int | None, problem: str) -> ConfigError:
+        return ConfigError(display_name(self.path), line, "radio map", one_line(problem))
+
+    def __iter__(self) -> Iterator[tuple[float, float, str, float]]:
+        try:
+            lines = iter(self._lines())
+            header = next(lines, None)
+        except RecordingError as err:  # only opening the file raises it: the rest is _fail's
+            cause = err.__cause__
+            problem = getattr(cause, "strerror", None) or str(err)
+            raise self._fail(None, f"cannot read: {problem}") from None
+        if header is None or self._fields(*header) != list(CSV_HEADER):
+            raise self._fail(1, f"not a radio map (expected header {','.join(CSV_HEADER)})")
+        for number, text in lines:
+            fields = self._fields(number, text)
+            if len(fields) != len(CSV_HEADER):
+                raise self._fail(number, f"bad row {text.strip()[:80]!r}")
+            try:
+                x, y, r = (_number(fields[k], what, limit) for k, what, limit in _BOUNDS)
+            except ValueError as err:
+                raise self._fail(number, str(err)) from None
+            yield x, y, fields[2].strip().upper(), r
+
+    def _fields(self, number: int, text: str) -> list[str]:
+        try:
+            return next(csv.reader([text]), [])
+        except csv.Error as err:  # a NUL byte, an unclosed quote
+            raise self._fail(number, f"bad row: {err}") from None
+
+
+def _number(text: str, what: str, limit: float) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{what} {text.strip()[:40]!r} is not a number") from None
+    if not math.isfinite(value) or abs(value) > limit:
+        raise ValueError(f"{what} {text.strip()[:40]!r} is not a finite number within ±{limit:g}")
+    return value
 
 
 def site_map(site: SiteConfig, model: str) -> RadioMap | None:
