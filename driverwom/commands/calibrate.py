@@ -8,6 +8,8 @@ import click
 
 from ..config import load_config
 from ..errors import DriverWomError
+from ..io.base import refuse_overwrite
+from ..io.truth import truth_path
 from ..positioning import DEFAULT_MODEL
 from ..positioning.calibrate import calibrate as fit_site
 from ..positioning.calibrate import format_fits, samples, write_calibrated_config
@@ -55,6 +57,11 @@ def calibrate(
     try:
         config = load_config(config_path)
         paths = expand_paths(recordings)
+        radio_map = Path(output).with_suffix(".radiomap.csv")
+        refuse_overwrite(
+            [output, radio_map],
+            [config_path, *paths, *map(truth_path, paths), *filter(None, [config.radio_map])],
+        )
         with progress_bar("calibrate", len(paths) + 2, "step") as bar:
             loaded = []
             for path in paths:
@@ -62,7 +69,6 @@ def calibrate(
                 bar.update(1)
             result = fit_site(config, loaded)
             bar.update(1)
-            radio_map = Path(output).with_suffix(".radiomap.csv")
             learnt = learn(LinkBudget(result.apply(config), DEFAULT_MODEL), loaded)
             bar.update(1)
         if learnt is not None:

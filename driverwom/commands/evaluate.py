@@ -9,6 +9,8 @@ import click
 
 from ..config import load_config
 from ..errors import DriverWomError
+from ..io.base import refuse_overwrite
+from ..io.truth import truth_path
 from ..plots.selection import DEFAULT_PLOTS_FOR, parse_plots_for
 from ..positioning import evaluate as ev
 from ..positioning import report
@@ -107,6 +109,9 @@ def evaluate(
         config = load_config(config_path)
         recordings = load_recordings(config, paths)
         training = load_recordings(config, calibrate_on) if calibrate_on else []
+        if json_path:
+            read = [r.path for r in (*recordings, *training)]
+            refuse_overwrite([json_path], [config_path, *read, *map(truth_path, read)])
         wanted = ev.combinations()
         scored = len(ev.calibration_plan(recordings, training, cv))
         with progress_bar("evaluate", scored * len(wanted), "combination") as bar:

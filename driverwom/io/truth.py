@@ -13,6 +13,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TextIO
 
+from ..config import COORD_LIMIT_M
 from ..errors import RecordingError
 from .base import Reader
 
@@ -48,6 +49,8 @@ class TruthReader(Reader[TruthRow]):
                     raise self._fail(number, f"not a number in {text[:80]!r}") from None
                 if not all(math.isfinite(v) for v in (t, x, y, z)):
                     raise self._fail(number, f"non-finite value in {text[:80]!r}")
+                if max(abs(x), abs(y), abs(z)) > COORD_LIMIT_M:
+                    raise self._fail(number, f"position beyond ±{COORD_LIMIT_M:g} m: {text[:80]!r}")
                 yield t, x, y, z
         finally:
             lines.close()

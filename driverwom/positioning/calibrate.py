@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from lxml import etree
 
-from ..config import COORD_LIMIT_M, PL0_RANGE_DB, PathLossParams, SiteConfig, normalize_mac
+from ..config import PL0_RANGE_DB, PathLossParams, SiteConfig, normalize_mac
 from ..config import SIGMA_RANGE_DB as CONFIG_SIGMA_RANGE_DB
 from ..errors import DriverWomError, RecordingError
 from .dataset import Recording
@@ -115,7 +115,6 @@ def samples(config: SiteConfig, recordings: Sequence[Recording]) -> Samples:
     anchors = np.array([ap.position for ap in config.aps])
     parts = []
     for k, rec in enumerate(recordings):
-        _check_truth(rec)
         heard = ~np.isnan(rec.rssi)
         scan, ap = np.nonzero(heard)
         dist = np.linalg.norm(rec.truth[scan] - anchors[ap], axis=1)
@@ -133,20 +132,8 @@ def samples(config: SiteConfig, recordings: Sequence[Recording]) -> Samples:
             )
         )
     if not parts or sum(len(p[0]) for p in parts) < 2:
-        raise DriverWomError("calibration needs recordings in which APs were heard")
+        raise RecordingError("calibration needs recordings in which APs were heard")
     return Samples(*(np.concatenate(column) for column in zip(*parts, strict=True)))
-
-
-def _check_truth(rec: Recording) -> None:
-    """A truth that no site can hold (NaN, or beyond the config's coordinate limit) makes every
-    distance, and so every fitted parameter, meaningless: refused, not fitted."""
-    bad = ~(np.abs(rec.truth) <= COORD_LIMIT_M).all(axis=1)
-    if bad.any():
-        row = int(np.argmax(bad))
-        raise RecordingError(
-            f"{rec.path}: ground truth at scan {row + 1} is {rec.truth[row].tolist()}: "
-            f"not a position within ±{COORD_LIMIT_M:g} m"
-        )
 
 
 def _line(

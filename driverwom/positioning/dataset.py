@@ -65,6 +65,8 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
             found.extend(inside)
         elif path.is_file():
             found.append(path)
+        elif path.exists():  # a device or a FIFO: no recording, and never read whole
+            raise RecordingError(f"{path}: not a recording file (a device or a FIFO)")
         else:
             raise RecordingError(f"{path}: no such recording or folder")
     return found
