@@ -17,6 +17,7 @@ from . import __version__
 from .config import load_config
 from .io.base import display_name, refuse_overwrite
 from .io.channels import open_writers, output_paths
+from .io.udp import UdpWriter
 from .radios import DEFAULT_PERIOD_S, open_radio, parse_device
 from .runtime import configure_logging, run_command, stop_on_signals
 from .runtime.options import FiniteFloatRange
@@ -193,9 +194,10 @@ def cli(
             for writer in writers:
                 writer.close()
     files = ", ".join(display_name(p) for p in output_paths(mask, output).values())
+    udp = "".join(f"; {w.summary()}" for w in writers if isinstance(w, UdpWriter))
     click.echo(
         f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s, scan timestamps at "
-        f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}",
+        f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}{udp}",
         err=True,
     )
 

@@ -40,12 +40,14 @@ from .. import __version__, bus, payloads
 from ..config import SiteConfig, load_config
 from ..errors import DriverWomError, ExitCode
 from ..io.base import Listener
+from ..io.udp import UdpWriter
 from ..positioning.blas import one_blas_thread
 from ..positioning.engine import Engine
 from ..radios import open_radio, parse_device
 from ..radios.base import DEFAULT_PERIOD_S, Radio
 from ..runtime import Notifier
 from ..scanner import run_scan_loop
+from .clobber import refuse_clobbering
 from .estimates import EngineStage, EstimateListener, PositionFile
 from .health import FailingInput, Health, ScanSeen, report_error
 from .publisher import Guarded, PositionPublisher, ScanPublisher
@@ -143,9 +145,11 @@ class Daemon:
         self.robot = bus.check_robot(options.robot)
         # fail fast, before any radio or file is touched, on a bad site or zenoh config
         self.site = load_config(options.config_path)
+        refuse_clobbering(options, self.site)
         self.zenoh_config = bus.load_zenoh_config(options.zenoh_config, options.zenoh_overrides())
         self.engine = build_engine(self.site, options)
         self.radio: Radio | None = None
+        self.udp: UdpWriter | None = None  # the -C 2 writer, whose counters status shows
         self.queries = TokenBucket(QUERY_RATE, QUERY_BURST)
 
     # -- status ------------------------------------------------------------------------------
@@ -186,7 +190,12 @@ class Daemon:
                 "listen": list(o.listen),
                 "connect": list(o.connect),
             },
-            "outputs": {"channels": o.mask, "output": o.output, "positions": o.positions},
+            "outputs": {
+                "channels": o.mask,
+                "output": o.output,
+                "positions": o.positions,
+                "udp": self.udp.counts() if self.udp else None,
+            },
             "queries": self.queries.counts(),
             "keys": {
                 "position": bus.position_key(self.robot),
@@ -293,6 +302,7 @@ class Daemon:
             if o.mask
             else []
         )
+        self.udp = next((w for w in writers if isinstance(w, UdpWriter)), None)
         guarded: list[Listener] = [Guarded(w, self.health, "writer") for w in writers]
         files: list[EstimateListener] = []
         try:

@@ -10,22 +10,26 @@ Payload, version 1 (UTF-8 JSON, one object, no newline)::
 time, ``aps`` the configured APs heard, in config order. ``name`` and ``ssid`` are optional: a
 datagram that would exceed ``MAX_PAYLOAD`` (1400 bytes, under a 1500-byte Ethernet MTU minus
 IP/UDP headers and tunnel overhead) is sent without them, and one still too big is sent anyway
-(the IP layer fragments it) and counted in ``oversize``.
+(the IP layer fragments it) and counted in ``oversize``: the first one is a warning, and the
+count is in ``summary()`` (the scanner's end-of-run line) and ``counts()`` (the daemon's status),
+so a site that outgrew the format is seen, not left to a receiver's missing fragments.
 
 The format is ``driverwom.payloads.Datagram``; ``decode_datagram`` reads it back into a Scan.
 
 The socket is non-blocking and send errors are counted, never raised: a network hiccup must not
-stop the scanner or the files it writes.
+stop the scanner or the files it writes. A scan the format cannot carry (a non-finite number:
+JSON has none, and ``NaN`` would break strict receivers) is not sent and counted the same way.
 """
 
 from __future__ import annotations
 
 import ipaddress
+import logging
 import socket
 
 from ..config import SiteConfig
 from ..errors import DriverWomError
-from ..payloads import DatagramError, decode_datagram, encode_datagram
+from ..payloads import DatagramError, PayloadError, decode_datagram, encode_datagram
 from ..scan import Scan
 from .base import Listener
 
@@ -33,6 +37,7 @@ MAX_PAYLOAD = 1400
 DEFAULT_ADDRESS = "127.0.0.1"
 DEFAULT_PORT = 5555
 
+log = logging.getLogger(__name__)
 
 __all__ = ["MAX_PAYLOAD", "DatagramError", "UdpWriter", "decode_datagram", "encode_datagram"]
 
@@ -90,12 +95,26 @@ class UdpWriter(Listener):
             raise DriverWomError(f"cannot send multicast via {interface!r}: {err}") from err
 
     def on_scan(self, scan: Scan) -> None:
-        payload = encode_datagram(self._config, scan, self.seq)
-        if len(payload) > MAX_PAYLOAD:
-            payload = encode_datagram(self._config, scan, self.seq, compact=True)
+        seq, self.seq = self.seq, self.seq + 1
+        try:
+            payload = encode_datagram(self._config, scan, seq)
             if len(payload) > MAX_PAYLOAD:
-                self.oversize += 1
-        self.seq += 1
+                payload = encode_datagram(self._config, scan, seq, compact=True)
+        except PayloadError as err:  # never on the wire: count, keep scanning
+            self.errors += 1
+            self.last_error = str(err)
+            return
+        if len(payload) > MAX_PAYLOAD:
+            if not self.oversize:
+                log.warning(
+                    "UDP datagram %d is %d bytes, over %d even without names and SSIDs "
+                    "(%d APs heard): sent anyway, fragmented by IP; counting them",
+                    seq,
+                    len(payload),
+                    MAX_PAYLOAD,
+                    len(scan.readings),
+                )
+            self.oversize += 1
         try:
             self._sock.sendto(payload, self.destination)
         except OSError as err:  # full buffer, no route, ICMP refusal: count, keep scanning
@@ -103,6 +122,24 @@ class UdpWriter(Listener):
             self.last_error = err.strerror or type(err).__name__
         else:
             self.sent += 1
+
+    def counts(self) -> dict[str, int | str]:
+        """The counters, for the daemon's status."""
+        return {
+            "sent": self.sent,
+            "oversize": self.oversize,
+            "errors": self.errors,
+            "last_error": self.last_error,
+        }
+
+    def summary(self) -> str:
+        """The counters in words, for the scanner's end-of-run line."""
+        text = f"UDP {self.sent} datagrams sent"
+        if self.oversize:
+            text += f", {self.oversize} over {MAX_PAYLOAD} bytes (fragmented)"
+        if self.errors:
+            text += f", {self.errors} not sent (last: {self.last_error})"
+        return text
 
     def close(self) -> None:
         self._sock.close()
