@@ -128,9 +128,9 @@ def test_a_calibration_writes_what_its_loader_takes_back_or_refuses(
     target = tmp_path_factory.mktemp("cal") / "site.xml"
     write_calibrated_config(FLOOR8, result, target)
     back = load_config(target)
-    for ap in (*back.aps, back):
-        assert ap.pathloss is not None
-        values = (ap.pathloss.exponent, ap.pathloss.pl0, ap.pathloss.sigma)
+    for params in [ap.pathloss for ap in back.aps] + [back.pathloss]:
+        assert params is not None
+        values = (params.exponent, params.pl0, params.sigma)
         assert all(v is not None and math.isfinite(v) for v in values)
 
 
