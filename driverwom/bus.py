@@ -18,10 +18,8 @@ Key space, one robot = one ``<robot>`` segment::
 from __future__ import annotations
 
 import json
-import os
 import re
 import socket
-import stat
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -29,6 +27,7 @@ from typing import Any
 import zenoh
 
 from .errors import ConfigError, DriverWomError, ExitCode
+from .runtime.files import read_bounded
 
 ROOT = "driverwom"
 JSON = zenoh.Encoding.APPLICATION_JSON
@@ -94,7 +93,7 @@ def load_zenoh_config(
         _insert_all(config, SAFE_DEFAULTS, where)
     else:
         where = str(config_path)
-        text = _read_bounded(Path(config_path), where)
+        text = _read_text(Path(config_path), where)
         try:
             config = zenoh.Config.from_json5(text)
         except zenoh.ZError as exc:
@@ -108,28 +107,14 @@ def load_zenoh_config(
     return config
 
 
-def _read_bounded(path: Path, where: str) -> str:
-    """The file's text, refusing what is not a regular file or is over the cap: a FIFO would
-    block the start for ever and /dev/zero would eat the memory. Opened non-blocking, so even
-    a FIFO is refused at once (the check is on the descriptor, not on a name that may change)."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-        try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise ConfigError(where, None, "zenoh config", "not a regular file")
-            data = b""
-            while len(data) <= ZENOH_CONFIG_MAX_BYTES:
-                chunk = os.read(fd, ZENOH_CONFIG_MAX_BYTES + 1 - len(data))
-                if not chunk:
-                    break
-                data += chunk
-        finally:
-            os.close(fd)
-    except OSError as exc:
-        raise ConfigError(where, None, "zenoh config", f"cannot read: {exc}") from None
-    if len(data) > ZENOH_CONFIG_MAX_BYTES:
-        limit = f"{ZENOH_CONFIG_MAX_BYTES // 1024} KiB"
-        raise ConfigError(where, None, "zenoh config", f"larger than {limit}")
+def _read_text(path: Path, where: str) -> str:
+    """The file's text; anything but a small regular UTF-8 file is refused in one line."""
+    data = read_bounded(
+        path,
+        ZENOH_CONFIG_MAX_BYTES,
+        lambda problem: ConfigError(where, None, "zenoh config", problem),
+        regular_only=True,
+    )
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:

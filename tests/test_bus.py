@@ -77,7 +77,7 @@ def test_bad_zenoh_config_is_one_line_naming_the_file(tmp_path, text: str, expec
 
 
 def test_missing_zenoh_config_file_is_one_line() -> None:
-    with pytest.raises(ConfigError, match="cannot read"):
+    with pytest.raises(ConfigError, match="zenoh config: No such file or directory"):
         bus.load_zenoh_config("/nonexistent/zenoh.json5")
 
 
@@ -98,7 +98,7 @@ def test_a_zenoh_config_that_is_no_small_text_file_is_refused_at_once(tmp_path, 
         "fifo": "not a regular file",
         "device": "not a regular file",
         "directory": "not a regular file",
-        "huge": "larger than 1024 KiB",
+        "huge": f"larger than {bus.ZENOH_CONFIG_MAX_BYTES} bytes",
         "not utf-8": "not UTF-8",
     }[kind]
     with pytest.raises(ConfigError, match=expected) as caught:

@@ -140,7 +140,7 @@ def test_sd_notify_ready_watchdog_keepalives_then_stopping(tmp_path, port) -> No
     ("args", "expected"),
     [
         (["--zenoh", "{zenoh_bad}"], r"zenoh\.json5:2: zenoh config: expected"),
-        (["--zenoh", "/nonexistent/zenoh.json5"], "cannot read"),
+        (["--zenoh", "/nonexistent/zenoh.json5"], "No such file or directory"),
         (["--zenoh", "/dev/zero"], "zenoh config: not a regular file"),
         (["--robot", "*"], "robot name '\\*'"),
         (["--listen", "tcp/127.0.0.1:99999"], "cannot open zenoh session: invalid port"),

@@ -7,20 +7,35 @@ reader goes through ``read_bounded`` instead of ``open().read()``.
 
 from __future__ import annotations
 
+import os
+import stat
 from collections.abc import Callable
 from pathlib import Path
 
 
-def read_bounded(path: str | Path, limit: int, fail: Callable[[str], Exception]) -> bytes:
+def read_bounded(
+    path: str | Path, limit: int, fail: Callable[[str], Exception], *, regular_only: bool = False
+) -> bytes:
     """The whole of ``path``, holding at most ``limit`` + 1 bytes in memory.
 
     Past ``limit`` bytes the file is refused with ``fail(problem)`` (the caller's one-line
     error: ``ConfigError``, ``BusError``); an unreadable file raises ``fail(strerror)`` too. A
-    FIFO is read like a file (a shell's ``<(...)``), so its writer decides when it ends.
+    FIFO is read like a file (a shell's ``<(...)``), so its writer decides when it ends;
+    ``regular_only`` refuses anything but a regular file instead, at once: for a file read
+    where nobody would write a FIFO (a daemon's Zenoh config), a start that blocks for ever
+    is worse than a refusal. The check is on the opened descriptor (opened non-blocking, so
+    a FIFO cannot block the open), not on a name that may change in between.
     """
+    flags = os.O_RDONLY | os.O_CLOEXEC | (os.O_NONBLOCK if regular_only else 0)
     try:
-        with open(path, "rb") as source:
-            data = source.read(limit + 1)
+        fd = os.open(path, flags)
+        try:
+            if regular_only and not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise fail("not a regular file")
+            with open(fd, "rb", closefd=False) as source:
+                data = source.read(limit + 1)
+        finally:
+            os.close(fd)
     except OSError as err:
         raise fail(err.strerror or str(err)) from None
     if len(data) > limit:
