@@ -150,30 +150,32 @@ class _MapRows(Reader[tuple[float, float, str, float]]):
         return ConfigError(display_name(self.path), line, "radio map", one_line(problem))
 
     def __iter__(self) -> Iterator[tuple[float, float, str, float]]:
+        lines = self._lines()
         try:
-            lines = iter(self._lines())
-            header = next(lines, None)
-        except RecordingError as err:  # only opening the file raises it: the rest is _fail's
-            cause = err.__cause__
-            problem = getattr(cause, "strerror", None) or str(err)
-            raise self._fail(None, f"cannot read: {problem}") from None
-        if header is None or self._fields(*header) != list(CSV_HEADER):
-            raise self._fail(1, f"not a radio map (expected header {','.join(CSV_HEADER)})")
-        for number, text in lines:
-            fields = self._fields(number, text)
-            if len(fields) != len(CSV_HEADER):
-                raise self._fail(number, f"bad row {text.strip()[:80]!r}")
             try:
-                x, y, r = (_number(fields[k], what, limit) for k, what, limit in _BOUNDS)
-            except ValueError as err:
-                raise self._fail(number, str(err)) from None
-            yield x, y, fields[2].strip().upper(), r
+                header = next(lines, None)
+            except RecordingError as err:  # only opening raises it: the rest is our _fail's
+                problem = getattr(err.__cause__, "strerror", None) or str(err)
+                raise self._fail(None, f"cannot read: {problem}") from None
+            if header is None or _fields(header[1]) != list(CSV_HEADER):
+                raise self._fail(1, f"not a radio map (expected header {','.join(CSV_HEADER)})")
+            for number, text in lines:
+                fields = _fields(text)
+                if len(fields) != len(CSV_HEADER):
+                    raise self._fail(number, f"bad row {text.strip()[:80]!r}")
+                try:
+                    x, y, r = (_number(fields[k], what, limit) for k, what, limit in _BOUNDS)
+                except ValueError as err:
+                    raise self._fail(number, str(err)) from None
+                yield x, y, fields[2].upper(), r
+        finally:
+            lines.close()
 
-    def _fields(self, number: int, text: str) -> list[str]:
-        try:
-            return next(csv.reader([text]), [])
-        except csv.Error as err:  # a NUL byte, an unclosed quote
-            raise self._fail(number, f"bad row: {err}") from None
+
+def _fields(text: str) -> list[str]:
+    """A row's fields: ``save_csv`` never quotes (MACs and numbers), so a plain split is the
+    format, and a NUL byte or a quote is just a field that is not a number."""
+    return [field.strip() for field in text.split(",")]
 
 
 def _number(text: str, what: str, limit: float) -> float:
