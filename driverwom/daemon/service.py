@@ -43,6 +43,7 @@ from .. import __version__, bus, payloads
 from ..config import SiteConfig, load_config
 from ..errors import DriverWomError, ExitCode
 from ..io.base import Listener
+from ..io.udp import UdpWriter
 from ..positioning.blas import one_blas_thread
 from ..positioning.engine import Engine
 from ..radios import open_radio, parse_device
@@ -50,6 +51,7 @@ from ..radios.base import DEFAULT_PERIOD_S, Radio
 from ..runtime import Notifier
 from ..scanner import run_scan_loop
 from .engine_thread import EngineThread
+from .clobber import refuse_clobbering
 from .estimates import EngineStage, EstimateListener, PositionFile
 from .health import FailingInput, Health, ScanSeen, report_error
 from .publisher import Guarded, PositionPublisher, ScanPublisher
@@ -149,11 +151,13 @@ class Daemon:
         self.robot = bus.check_robot(options.robot)
         # fail fast, before any radio or file is touched, on a bad site or zenoh config
         self.site = load_config(options.config_path)
+        refuse_clobbering(options, self.site, [options.ros2.mcap])
         self.zenoh_config = bus.load_zenoh_config(options.zenoh_config, options.zenoh_overrides())
         self.ros2_options = options.ros2.check(self.robot)  # ROS names and extras
         self.engine = build_engine(self.site, options)
         self.ros2: Ros2Outputs | None = None
         self.radio: Radio | None = None
+        self.udp: UdpWriter | None = None  # the -C 2 writer, whose counters status shows
         self.queries = TokenBucket(QUERY_RATE, QUERY_BURST)
 
     # -- status ------------------------------------------------------------------------------
@@ -202,6 +206,7 @@ class Daemon:
                     **o.ros2.describe(self.ros2_options),
                     "published": self.ros2.published() if self.ros2 else {},
                 },
+                "udp": self.udp.counts() if self.udp else None,
             },
             "queries": self.queries.counts(),
             "keys": {
@@ -309,6 +314,7 @@ class Daemon:
             if o.mask
             else []
         )
+        self.udp = next((w for w in writers if isinstance(w, UdpWriter)), None)
         guarded: list[Listener] = [Guarded(w, self.health, "writer") for w in writers]
         files: list[EstimateListener] = []
         ros2 = Ros2Outputs()
