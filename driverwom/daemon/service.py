@@ -50,8 +50,8 @@ from ..radios import open_radio, parse_device
 from ..radios.base import DEFAULT_PERIOD_S, Radio
 from ..runtime import Notifier
 from ..scanner import run_scan_loop
-from .engine_thread import EngineThread
 from .clobber import refuse_clobbering
+from .engine_thread import EngineThread
 from .estimates import EngineStage, EstimateListener, PositionFile
 from .health import FailingInput, Health, ScanSeen, report_error
 from .publisher import Guarded, PositionPublisher, ScanPublisher
