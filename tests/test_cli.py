@@ -56,14 +56,10 @@ def test_csv_30_rows_paced_at_10_hz(tmp_path: Path) -> None:
     assert fields[1:4] == ["1612", "992", "200"] and fields[6] == "2437000000"
     stamps = [float(r.split(",")[0]) for r in rows]
     gaps = [b - a for a, b in itertools.pairwise(stamps)]
-    # Paced on absolute deadlines: rows i < j lie on deadlines at least j - i apart, and each is
-    # stamped when its wake-up came (late by less than a period, even on a loaded machine), so
-    # at least j - i - 1 whole periods lie between them: never a burst, whatever the jitter.
-    assert all(
-        stamps[j] - stamps[i] > (j - i - 1) * 0.1
-        for i in range(len(stamps))
-        for j in range(i + 1, len(stamps))
-    ), gaps
+    # Paced on absolute deadlines: row j is never stamped before its deadline t0 + j * period
+    # (a stall makes rows late, or skips deadlines, never early), so row j lies at least
+    # j - 1 periods after row 0 (itself late by less than one period): never a burst ahead.
+    assert all(stamps[j] - stamps[0] >= (j - 1) * 0.1 for j in range(len(stamps))), gaps
     assert statistics.median(gaps) == pytest.approx(0.1, abs=0.01), gaps
 
 

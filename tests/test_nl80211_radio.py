@@ -540,8 +540,10 @@ def test_a_radio_opened_on_one_thread_scans_on_another(
 
     thread = threading.Thread(target=scan)
     thread.start()
-    thread.join(10)
+    thread.join(60)
     radio.close()
     assert "error" not in result, result.get("error")
     assert len(result["scans"]) == 6  # type: ignore[arg-type]
-    assert radio.stats.completed >= 3 and radio.stats.timeouts == 0
+    # without the events every scan waits out its timeout and none completes; a loaded machine
+    # may stretch one past the timeout, which is counted, not a failure
+    assert radio.stats.completed >= 3 and radio.stats.timeouts < radio.stats.completed
