@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]  # the checkout whose .venv the guest runs
 VENV = HERE.parents[1] / ".venv"  # the checkout's own, seen by the guest through the 9p root
 CACHE = Path(os.environ.get("DRIVERWOM_KERNEL_CACHE", Path.home() / ".cache/driverwom-kernel"))
 PACKAGES = ("qemu-system-x86", "hostapd", "iw", "busybox-static", "kmod", "cpio")
@@ -275,6 +276,7 @@ class Guest:
                 "loglevel=4",
                 "rdinit=/init",
                 f"dw.init={HERE / 'guest_init.sh'}",
+                f"dw.repo={REPO}",
                 f"dw.moddir={kernel.moddir}",
                 f"dw.kver={kernel.kver}",
                 f"dw.radios={RADIOS}",
@@ -313,6 +315,8 @@ class Guest:
             "local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap",
             "-virtfs",
             f"local,path={job},mount_tag={JOB_TAG},security_model=none",
+            "-virtfs",  # the checkout again, mounted at its own path over the guest's tmpfs
+            f"local,path={REPO},mount_tag=kwrepo,security_model=none,readonly=on,multidevs=remap",
         ]
         self.started = time.monotonic()
         self.proc = subprocess.Popen(

@@ -9,6 +9,10 @@ mount -t tmpfs -o mode=0755 run /newroot/run
 mount -t tmpfs -o mode=1777 tmp /newroot/tmp
 mkdir -p /newroot/run/kwjob
 mount -t 9p -o $opts kwjob /newroot/run/kwjob || { echo "initrd: no job share"; poweroff -f; }
+# the checkout at its host path, over the tmpfs too (a clone under /tmp would be hidden by it)
+repo=$(sed -n 's/.*dw.repo=\([^ ]*\).*/\1/p' /proc/cmdline)
+mkdir -p "/newroot$repo" 2>/dev/null
+mount -t 9p -o $opts,ro,cache=loose kwrepo "/newroot$repo" || { echo "initrd: no repo share"; poweroff -f; }
 mount --move /proc /newroot/proc; mount --move /sys /newroot/sys; mount --move /dev /newroot/dev
 init=$(sed -n 's/.*dw.init=\([^ ]*\).*/\1/p' /newroot/proc/cmdline)
 exec switch_root /newroot "$init"
