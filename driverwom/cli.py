@@ -8,6 +8,7 @@ zenoh) never slow it down.
 
 from __future__ import annotations
 
+import logging
 import pkgutil
 import threading
 
@@ -180,7 +181,9 @@ def cli(
         raise click.UsageError(
             f"missing {missing}, e.g. -c etc/driverwom/floor8.xml -w sim", ctx=ctx
         )
-    configure_logging("driverwom")  # the radio's and the screen's warnings, in our format
+    # the radio's and the screen's warnings, in our format; their INFO lines (the radio's
+    # counters on close) are for a daemon's journal: the CLI's own last line sums the run up
+    configure_logging("driverwom", level=logging.WARNING)
     config = load_config(config_path)
     backend, arg = parse_device(device)
     if truth_path and backend != "sim":

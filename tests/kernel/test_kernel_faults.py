@@ -300,14 +300,15 @@ def test_a_config_without_freq_scans_all_once_then_restricts(
         macs = {ap.name: hwsim_mac(ap.ifname) for ap in SPREAD}
         return {n: sum(s.get(m) is not None for s in part) / len(part) for n, m in macs.items()}
 
-    # the first scan visits every channel once, over seconds: each AP at most once early on
+    # the first scan visits every channel once: each AP at most once in it, and once more after
     early = [sum(s.get(hwsim_mac(ap.ifname)) is not None for s in rows[:15]) for ap in SPREAD]
     later = share(rows[RESTRICTED_FROM_ROW:])
     summary.append(
         f"no <Freq>: readings per AP in the first 1.5 s {early} (one full scan), then fresh "
         "per AP " + ", ".join(f"{k} {v:.0%}" for k, v in later.items()) + " (restricted)"
     )
-    assert max(early) <= 1
+    # (the full scan of every channel ends within the 1.5 s, so one restricted visit may follow)
+    assert max(early) <= 2
     # a radio that kept scanning every channel would refresh each AP in a few % of the rows;
     # restricted to the three channels it learnt, in about period / cycle
     assert min(later.values()) >= 0.3
