@@ -92,3 +92,10 @@ def test_bad_sweep_options_are_one_line(floor8, spec, message):
     with pytest.raises(RadioError) as info:
         Simulator(floor8, spec)
     assert str(info.value) == message
+
+
+def test_a_negative_zero_option_is_zero(floor8):
+    """Hypothesis found ``sweep_jitter_s=-0`` accepted by the bounds (-0.0 == 0.0) and then
+    refused by numpy's uniform(0.0, -0.0): the parsed value carries no sign on zero."""
+    scans = simulate(floor8, "static,sweep_jitter_s=-0", n_scans=20).scans
+    assert len(scans) == 20

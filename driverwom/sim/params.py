@@ -142,7 +142,7 @@ def _convert(key: str, text: str, current: object) -> object:
     if isinstance(current, str):
         return text
     try:
-        value = float(text)
+        value = float(text) + 0.0  # -0 is 0: numpy's uniform(-j, j) refuses j = -0.0
     except ValueError:
         raise RadioError(f"sim: option {key}={text!r} is not a number") from None
     rayleigh = key.startswith("rician_k") and value == -math.inf  # K = 0: pure scatter
