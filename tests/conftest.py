@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 from helpers.paths import DatasetsMissing, dataset_recordings, shared_datasets
+from hypothesis import settings
+
+# CI (CI=true) draws the same examples every run, so a green run stays green; a developer's runs
+# keep drawing new ones and so keep finding new cases.
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 @pytest.fixture(scope="session")
