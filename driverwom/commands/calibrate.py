@@ -17,19 +17,12 @@ from ..positioning.dataset import expand_paths, load_recording
 from ..positioning.pathloss import LinkBudget
 from ..positioning.radiomap import learn
 from ..runtime import UserError
+from .options import site_config_option
 from .progress import progress_bar
 
 
 @click.command("calibrate")
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    required=True,
-    metavar="FILE",
-    type=click.Path(dir_okay=False),
-    help="Site config (AP-config XML).",
-)
+@site_config_option
 @click.option(
     "-o",
     "--output",

@@ -16,6 +16,7 @@ from ..positioning import evaluate as ev
 from ..positioning import report
 from ..positioning.dataset import load_recordings
 from ..runtime import UserError
+from .options import site_config_option
 from .progress import progress_bar
 
 
@@ -27,15 +28,7 @@ def _plots_for(ctx: click.Context, param: click.Parameter, value: str) -> list[e
 
 
 @click.command("evaluate")
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    required=True,
-    metavar="FILE",
-    type=click.Path(dir_okay=False),
-    help="Site config (AP-config XML).",
-)
+@site_config_option
 @click.argument("paths", nargs=-1, required=True, metavar="PATH...")
 @click.option(
     "--json",
