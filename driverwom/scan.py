@@ -22,11 +22,32 @@ class Reading:
 
 
 @dataclass(frozen=True, slots=True)
+class Range:
+    """One fine timing measurement (802.11mc FTM, "Wi-Fi RTT") burst to one AP.
+
+    ``distance_m`` is what the card or phone reported, biased and with heavy outliers;
+    ``std_m`` is its own spread over the burst (optimistic, None where the source gives none).
+    The rest is what nl80211's peer-measurement result carries, None/0 where unknown.
+    """
+
+    mac: str  # upper-case, colon separated, as Reading.mac
+    distance_m: float
+    std_m: float | None = None
+    rtt_ps: float | None = None  # round-trip time, picoseconds
+    rssi_dbm: float | None = None  # the AP's signal over the FTM frames
+    attempts: int = 0
+    successes: int = 0
+    age_s: float = 0.0  # how old the range was when the scan was taken
+
+
+@dataclass(frozen=True, slots=True)
 class Scan:
-    """The fresh readings of one scan, stamped with wall-clock time (Unix seconds)."""
+    """The fresh readings of one scan, stamped with wall-clock time (Unix seconds), and the
+    ranges measured to some of its APs since the previous scan (none without FTM)."""
 
     timestamp: float
     readings: tuple[Reading, ...] = field(default_factory=tuple)
+    ranges: tuple[Range, ...] = field(default_factory=tuple)
 
     def by_mac(self) -> dict[str, Reading]:
         return {r.mac: r for r in self.readings}

@@ -8,6 +8,7 @@ read and write the ground truth beside a recording.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -16,6 +17,7 @@ from ..scan import Scan
 from .base import Listener, Reader, open_input
 from .channels import CSV, SCREEN, UDP, XML, open_writers, output_paths
 from .csv import CsvReader, CsvWriter
+from .rtt import RttReader, RttWriter, rtt_path
 from .screen import ScreenWriter
 from .truth import TruthReader, TruthWriter, truth_path, write_truth_csv
 from .udp import DatagramError, UdpWriter, decode_datagram
@@ -34,6 +36,8 @@ __all__ = [
     "DatagramError",
     "Listener",
     "Reader",
+    "RttReader",
+    "RttWriter",
     "ScreenWriter",
     "TruthReader",
     "TruthWriter",
@@ -45,6 +49,7 @@ __all__ = [
     "open_writers",
     "output_paths",
     "read_scans",
+    "rtt_path",
     "truth_path",
     "write_truth_csv",
 ]
@@ -67,4 +72,11 @@ def open_recording(path: str | Path) -> CsvReader | XmlReader | McapScanReader:
 
 
 def read_scans(path: str | Path) -> Iterator[Scan]:
-    return iter(open_recording(path))
+    """The recording's scans, each with the ranges its RTT sidecar holds for its timestamp
+    (``io.rtt``; a recording without a sidecar has no ranges)."""
+    scans = iter(open_recording(path))
+    sidecar = rtt_path(path)
+    if sidecar is None:
+        return scans
+    ranges = RttReader(sidecar).by_timestamp()
+    return (replace(s, ranges=ranges.get(s.timestamp, s.ranges)) for s in scans)

@@ -34,6 +34,13 @@ class Recording:
     truth: np.ndarray  # (m, 3) metres, interpolated at the scan timestamps
     static: bool  # the truth file held a single point
     age: np.ndarray | None = None  # (m, n) s, each reading's age as the radio gave it; None: 0
+    # Wi-Fi RTT ranges (m, n) metres, NaN = not ranged in that scan; None: no ranges at all
+    rtt: np.ndarray | None = None
+    rtt_std: np.ndarray | None = None  # (m, n) the source's own spread, NaN where none given
+
+    @property
+    def has_rtt(self) -> bool:
+        return self.rtt is not None and bool(np.isfinite(self.rtt).any())
 
     @property
     def name(self) -> str:
@@ -103,8 +110,21 @@ def load_recording(config: SiteConfig, path: str | Path) -> Recording:
     rssi_rows: list[np.ndarray] = []
     freq_rows: list[np.ndarray] = []
     age_rows: list[np.ndarray] = []
+    rtt_rows: list[np.ndarray] = []
+    std_rows: list[np.ndarray] = []
     unknown: set[str] = set()
     for scan in read_scans(path):
+        rtt = np.full(len(column), np.nan)
+        std = np.full(len(column), np.nan)
+        for r in scan.ranges:
+            j = column.get(r.mac)
+            if j is None:
+                unknown.add(r.mac)
+                continue
+            rtt[j] = r.distance_m
+            std[j] = np.nan if r.std_m is None else r.std_m
+        rtt_rows.append(rtt)
+        std_rows.append(std)
         rssi = np.full(len(column), np.nan)
         freq = nominal.copy()
         age = np.zeros(len(column))
@@ -136,6 +156,8 @@ def load_recording(config: SiteConfig, path: str | Path) -> Recording:
         truth=interpolate_truth(truth_times, truth_xyz, stamps),
         static=len(truth_times) == 1,
         age=np.array(age_rows),
+        rtt=np.array(rtt_rows) if any(np.isfinite(r).any() for r in rtt_rows) else None,
+        rtt_std=np.array(std_rows),
     )
 
 
