@@ -12,7 +12,9 @@ stages need beyond it is optional and additive:
   ITU model's tables.
 * per AP: ``<Freq>`` (channel centre, Hz, as in listing B.1), ``<Floors>`` (floors/walls between
   AP and the usual receiver area, ITU n), ``<PathLoss model=... exponent=... d0=... pl0=...
-  sigma=.../>`` (fitted by ``driverwom calibrate``).
+  sigma=.../>`` (fitted by ``driverwom calibrate``), ``<FTM bias=... sd=.../>`` (the AP answers
+  802.11mc fine timing measurement; its range bias and spread in metres, fitted by
+  ``calibrate``, both optional).
 * site level: ``<PathLoss model="log-distance" .../>`` (one fit for every AP, written by
   ``calibrate`` next to the per-AP ones: the ``log-distance-global`` model),
   ``<Receiver gain="2" offset_sd="4"/>`` (GainRx, dBi; how much whole recordings'
@@ -60,6 +62,8 @@ PL0_RANGE_DB = (-100.0, 300.0)
 SIGMA_RANGE_DB = (0.0, 100.0)
 D0_RANGE_M = (1e-3, 1e3)
 WALL_LOSS_RANGE_DB = (0.0, 200.0)
+FTM_BIAS_RANGE_M = (-100.0, 100.0)
+FTM_SD_RANGE_M = (1e-3, 1e3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,6 +75,15 @@ class PathLossParams:
     d0: float | None = None  # reference distance, metres
     pl0: float | None = None  # loss at d0, dB
     sigma: float | None = None  # shadowing standard deviation, dB
+
+
+@dataclass(frozen=True, slots=True)
+class FtmParams:
+    """An AP that answers fine timing measurement, and its calibrated range model (metres):
+    measured range = true distance + ``bias``, spread ``sd``; None = the model's default."""
+
+    bias: float | None = None
+    sd: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +99,7 @@ class AccessPoint:
     freq_hz: int | None = None
     floors: int = 0
     pathloss: PathLossParams = field(default_factory=PathLossParams)
+    ftm: FtmParams | None = None  # None: not known to answer FTM ranging
     line: int | None = None  # where it was defined, for messages
 
     @property
@@ -339,6 +353,7 @@ class _Parser:
             freq_hz=freq,
             floors=int(floors_value),
             pathloss=self.pathloss(node.find("PathLoss"), label),
+            ftm=self.ftm(node.find("FTM"), label),
             line=node.sourceline,
         )
 
@@ -373,6 +388,15 @@ class _Parser:
             d0=self.attr_number(node, "d0", where, D0_RANGE_M),
             pl0=self.attr_number(node, "pl0", where, PL0_RANGE_DB),
             sigma=self.attr_number(node, "sigma", where, SIGMA_RANGE_DB),
+        )
+
+    def ftm(self, node: etree._Element | None, label: str) -> FtmParams | None:
+        if node is None:
+            return None
+        where = f"{label} <FTM>"
+        return FtmParams(
+            bias=self.attr_number(node, "bias", where, FTM_BIAS_RANGE_M),
+            sd=self.attr_number(node, "sd", where, FTM_SD_RANGE_M),
         )
 
     def wall(self, node: etree._Element) -> Wall:
