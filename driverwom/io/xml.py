@@ -131,14 +131,14 @@ class XmlWriter(Listener):
             self._file.close()
 
 
-def _drop_if_top(node: etree._Element) -> None:
-    """Free a finished child of the document element and everything before it (the pull
-    parser would otherwise keep the whole file as a tree); deeper elements belong to a
-    parent still being read."""
-    parent = node.getparent()
-    if parent is None or parent.getparent() is not None:
-        return
+def _release(node: etree._Element) -> None:
+    """Free a finished element and the siblings before it, at any depth: every value the
+    reader needs was taken at its end event, and the pull parser would otherwise keep the
+    whole file as a tree (one huge element with millions of children included)."""
     node.clear()
+    parent = node.getparent()
+    if parent is None:
+        return
     while node.getprevious() is not None:
         del parent[0]
 
@@ -170,6 +170,29 @@ def _template(
     return measurement, rssi, freq
 
 
+# The children whose text the reader uses, by parent tag.
+_WANTED: dict[object, tuple[str, ...]] = {
+    "ScanOptions": ("Time", "FileName", "Comment"),
+    "AP": ("RSSI", "Freq"),
+}
+
+
+class _Fields:
+    """The text of the first ``<Time>``, ``<RSSI>``, ... child of each open element that
+    needs them, taken as each child ends, so the children can be freed at once."""
+
+    def __init__(self) -> None:
+        self._texts: dict[etree._Element, dict[str, str]] = {}
+
+    def end(self, node: etree._Element) -> dict[str, str]:
+        """Keep ``node``'s text for its parent if wanted there; give (and forget) the texts
+        kept for ``node`` itself."""
+        parent = node.getparent()
+        if parent is not None and node.tag in _WANTED.get(parent.tag, ()):
+            self._texts.setdefault(parent, {}).setdefault(node.tag, node.text or "")
+        return self._texts.pop(node, {}) if self._texts else {}
+
+
 class XmlReader(Reader[Scan]):
     """Iterates the scans of a listing-B.2 file.
 
@@ -182,20 +205,21 @@ class XmlReader(Reader[Scan]):
 
     def __init__(self, path: str | Path) -> None:
         super().__init__(path)
-        self.created = ""
-        self.filename = ""
-        self.comment = ""
         self._macs: list[str] | None = None
+        options: dict[str, str] = {}
+        fields = _Fields()
         for event, node in self._events():
-            if event == "end" and node.tag == "ScanOptions":
-                self.created = (node.findtext("Time") or "").strip()
-                self.filename = (node.findtext("FileName") or "").strip()
-                self.comment = (node.findtext("Comment") or "").strip()
-                break
-            if event == "end" and node.tag == "Measurement":
-                break
             if event == "end":
-                _drop_if_top(node)
+                own = fields.end(node)
+                if node.tag == "ScanOptions":
+                    options = own
+                    break
+                if node.tag == "Measurement":
+                    break
+            _release(node)
+        self.created = options.get("Time", "").strip()
+        self.filename = options.get("FileName", "").strip()
+        self.comment = options.get("Comment", "").strip()
 
     @property
     def macs(self) -> list[str]:
@@ -233,36 +257,41 @@ class XmlReader(Reader[Scan]):
         stamp_text: str | None = None
         readings: list[Reading] = []
         timestamp = 0.0
+        fields = _Fields()
+        pending: dict[etree._Element, list[Reading]] = {}  # APs of each open <Measurement>
         for event, node in self._events():
             if event == "comment":
                 if node.text == NEXT_COMMENT and stamp_text is not None:
                     yield Scan(timestamp, tuple(readings))
                     stamp_text, readings = None, []
+                _release(node)
                 continue
-            if node.tag != "Measurement":
-                _drop_if_top(node)  # foreign elements must not pile up in memory either
-                continue
-            text = node.get("timestamp")
-            if text is None:
-                raise self._fail(node.sourceline, "<Measurement> without timestamp")
-            if text != stamp_text:
-                if stamp_text is not None:
-                    yield Scan(timestamp, tuple(readings))
-                stamp_text, readings = text, []
-                timestamp = self._number(text, node, values.timestamp)
-            readings.extend(self._reading(entry) for entry in node.iterchildren("AP"))
-            _drop_if_top(node)  # drop what is parsed: memory stays flat on long recordings
+            own = fields.end(node)
+            if node.tag == "AP" and (parent := node.getparent()) is not None:
+                if parent.tag == "Measurement":
+                    pending.setdefault(parent, []).append(self._reading(node, own))
+            elif node.tag == "Measurement":
+                text = node.get("timestamp")
+                if text is None:
+                    raise self._fail(node.sourceline, "<Measurement> without timestamp")
+                if text != stamp_text:
+                    if stamp_text is not None:
+                        yield Scan(timestamp, tuple(readings))
+                    stamp_text, readings = text, []
+                    timestamp = self._number(text, node, values.timestamp)
+                readings.extend(pending.pop(node, ()))
+            _release(node)  # drop what is parsed: memory stays flat whatever the file's shape
         if stamp_text is not None:
             yield Scan(timestamp, tuple(readings))
 
-    def _reading(self, entry: etree._Element) -> Reading:
+    def _reading(self, entry: etree._Element, fields: dict[str, str]) -> Reading:
         mac = normalize_mac(entry.get("ID", ""))
         if mac is None:
             raise self._fail(entry.sourceline, f"<AP ID={entry.get('ID')!r}> is not a MAC")
-        rssi = entry.findtext("RSSI")
+        rssi = fields.get("RSSI")
         if rssi is None:
             raise self._fail(entry.sourceline, f"<AP ID={mac!r}> without <RSSI>")
-        freq = entry.findtext("Freq")
+        freq = fields.get("Freq")
         return Reading(
             mac,
             self._number(rssi, entry, values.rssi),
