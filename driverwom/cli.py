@@ -16,12 +16,14 @@ import click
 
 from . import __version__
 from .config import load_config
-from .io.base import display_name, refuse_overwrite
+from .io.base import Listener, display_name, refuse_overwrite
 from .io.channels import open_writers, output_paths
+from .io.screen import ScreenWriter
 from .io.udp import UdpWriter
 from .radios import DEFAULT_PERIOD_S, open_radio, parse_device
 from .runtime import configure_logging, run_command, stop_on_signals
 from .runtime.options import FiniteFloatRange
+from .scan import Scan
 from .scanner import run_scan_loop
 
 # subcommand name -> "module:attribute" of its click command
@@ -204,6 +206,9 @@ def cli(
                 from .io.mcap import scan_recorder  # the mcap library only when recording
 
                 writers.append(scan_recorder(mcap_path, config))
+            only = writers[0] if len(writers) == 1 and not truth_path else None
+            if isinstance(only, ScreenWriter):
+                writers.append(StopWhenScreenGone(only, stop))
             with stop_on_signals(stop):
                 stats = run_scan_loop(radio, writers, stop, loops=loops)
         finally:
@@ -219,6 +224,19 @@ def cli(
         f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}{udp}",
         err=True,
     )
+
+
+class StopWhenScreenGone(Listener):
+    """Ends the run once the reader of a screen that is the only output has gone away
+    (``driverwom -C 1 | head -1``): scanning on would write nowhere until Ctrl-C."""
+
+    def __init__(self, screen: ScreenWriter, stop: threading.Event) -> None:
+        self._screen = screen
+        self._stop = stop
+
+    def on_scan(self, scan: Scan) -> None:
+        if self._screen.broken:
+            self._stop.set()
 
 
 def radio_options(backend: str, **given: object) -> dict[str, object]:

@@ -239,6 +239,33 @@ def test_a_reader_that_goes_away_silences_the_screen_and_keeps_the_files(tmp_pat
     assert len(list(CsvReader(out))) == 15
 
 
+def test_head_1_ends_a_run_whose_only_output_is_the_screen() -> None:
+    """``driverwom -C 1 | head -1`` without ``-l``: nothing is left to write to once head has
+    gone, so the run ends by itself (exit 0) instead of scanning until Ctrl-C."""
+    head_path = shutil.which("head")
+    if head_path is None:
+        pytest.skip("no head(1) on this machine")
+    scanner = subprocess.Popen(
+        [DRIVERWOM, "-c", str(FLOOR8), "-w", "sim", "-C", "1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    head = subprocess.Popen([head_path, "-1"], stdin=scanner.stdout, stdout=subprocess.PIPE)
+    assert scanner.stdout is not None
+    scanner.stdout.close()  # head holds the only reading end, as in a shell pipeline
+    try:
+        first, _ = head.communicate(timeout=30)
+        _, err = scanner.communicate(timeout=15)  # ten scans a second: it must end, not run on
+    finally:
+        scanner.kill()
+        head.kill()
+    assert first.decode().count("\n") == 1 and "AP-8242" in first.decode()
+    assert scanner.returncode == 0, err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    assert err.strip().splitlines()[-1].startswith("driverwom: "), err
+
+
 def test_a_missing_output_directory_is_one_line_exit_1(tmp_path: Path) -> None:
     result = run(
         "-c", str(FLOOR8), "-w", "sim", "-C", "12", "-o", str(tmp_path / "no/walk"), "-l", "1"
