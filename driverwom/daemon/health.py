@@ -12,6 +12,7 @@ import logging
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 from typing import Any
 
 from ..io.base import Listener
@@ -152,12 +153,17 @@ class Health:
             "engine_died": self.engine_died,
         }
 
-    def summary(self) -> str:
-        """One line for systemd's STATUS= (shown by ``systemctl status``)."""
+    def summary(self, radio: RadioErrors | None = None) -> str:
+        """One line for systemd's STATUS= (shown by ``systemctl status``) and the stop log;
+        ``radio`` adds the errors the radios counted themselves."""
+        errors, last = self.errors, self.last_error
+        if radio is not None:
+            errors += radio.count
+            last = last or radio.last
         return (
             f"{self.stats.scans} scans, {self.recent_rate_hz():.1f} Hz, "
-            f"{len(self._aps_seen)} APs seen, {self.errors} errors"
-            + (f" (last: {self.last_error})" if self.last_error else "")
+            f"{len(self._aps_seen)} APs seen, {errors} errors"
+            + (f" (last: {last})" if last else "")
             + self._engine_summary()
         )
 
@@ -168,6 +174,44 @@ class Health:
         skipped = self.scans_skipped_by_engine
         return (f"; engine {state}" if state == "stuck" else "") + (
             f"; {skipped} scans skipped by engine" if skipped else ""
+        )
+
+
+@dataclass(frozen=True)
+class RadioErrors:
+    """What the radios counted themselves (nl80211 rides out an outage without raising):
+    ``count`` over the whole run, the radios already closed included, and the ``last``."""
+
+    count: int = 0
+    last: str | None = None
+
+
+class RadioTally:
+    """The counters of the radios a daemon has closed (it reopens a failing one), kept so the
+    status and the stop summary, built after the last radio is closed, still carry them."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._closed = RadioErrors()
+
+    def closed(self, stats: dict[str, Any] | None) -> None:
+        """Fold in the final counters of a radio just closed (None: it keeps none)."""
+        if not stats:
+            return
+        with self._lock:
+            self._closed = RadioErrors(
+                self._closed.count + stats.get("errors", 0),
+                stats.get("last_error") or self._closed.last,
+            )
+
+    def total(self, open_stats: dict[str, Any] | None) -> RadioErrors:
+        """The run's radio errors: the closed radios' and those of the open one."""
+        with self._lock:
+            closed = self._closed
+        if not open_stats:
+            return closed
+        return RadioErrors(
+            closed.count + open_stats.get("errors", 0), open_stats.get("last_error") or closed.last
         )
 
 

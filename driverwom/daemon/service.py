@@ -33,6 +33,7 @@ import logging
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,7 +54,7 @@ from ..scanner import run_scan_loop
 from .clobber import refuse_clobbering
 from .engine_thread import EngineThread
 from .estimates import EngineStage, EstimateListener, PositionFile
-from .health import FailingInput, Health, ScanSeen, report_error
+from .health import FailingInput, Health, RadioErrors, RadioTally, ScanSeen, report_error
 from .publisher import Guarded, PositionPublisher, ScanPublisher
 from .ratelimit import TokenBucket
 from .ros2 import Ros2Outputs, Ros2Settings, open_ros2_outputs
@@ -120,6 +121,12 @@ def open_daemon_radio(options: DaemonOptions, site: SiteConfig) -> Radio:
     return open_radio(options.device, site, period=options.period, **extra)
 
 
+def radio_counters(radio: Radio | None) -> dict[str, Any] | None:
+    """The radio's own counters (nl80211: triggers, aborts, outages), if it keeps any."""
+    as_dict = getattr(getattr(radio, "stats", None), "as_dict", None)
+    return as_dict() if callable(as_dict) else None
+
+
 def build_engine(site: SiteConfig, options: DaemonOptions) -> Engine:
     """An engine choice the engine refuses is a one-line user error, not a traceback."""
     chosen = options.engine
@@ -143,7 +150,9 @@ class Daemon:
         options: DaemonOptions,
         notifier: Notifier | None = None,
         stop: threading.Event | None = None,
+        open_radio: Callable[[DaemonOptions, SiteConfig], Radio] = open_daemon_radio,
     ) -> None:
+        """``open_radio`` opens (and, after a failure, reopens) the radio ``options`` name."""
         self.options = options
         self.notifier = notifier or Notifier()
         self.stop = stop or threading.Event()
@@ -156,24 +165,31 @@ class Daemon:
         self.ros2_options = options.ros2.check(self.robot)  # ROS names and extras
         self.engine = build_engine(self.site, options)
         self.ros2: Ros2Outputs | None = None
+        self._open_radio = open_radio
         self.radio: Radio | None = None
+        self.closed_radios = RadioTally()
         self.udp: UdpWriter | None = None  # the -C 2 writer, whose counters status shows
         self.queries = TokenBucket(QUERY_RATE, QUERY_BURST)
 
     # -- status ------------------------------------------------------------------------------
 
     def radio_stats(self) -> dict[str, Any] | None:
-        """The radio's own counters (nl80211: triggers, aborts, outages), if it keeps any."""
-        as_dict = getattr(getattr(self.radio, "stats", None), "as_dict", None)
-        return as_dict() if callable(as_dict) else None
+        return radio_counters(self.radio)
+
+    def radio_errors(self) -> RadioErrors:
+        """What the radios of this run counted themselves, closed ones included."""
+        return self.closed_radios.total(self.radio_stats())
+
+    def summary(self) -> str:
+        return self.health.summary(self.radio_errors())
 
     def status(self) -> dict[str, Any]:
         o = self.options
         health = self.health.snapshot()
         radio = self.radio_stats()
-        if radio:  # one error count and last error for the whole service
-            health["errors"] += radio.get("errors", 0)
-            health["last_error"] = health["last_error"] or radio.get("last_error") or None
+        radio_errors = self.radio_errors()  # one error count and last error for the service
+        health["errors"] += radio_errors.count
+        health["last_error"] = health["last_error"] or radio_errors.last
         return {
             **health,
             "pid": os.getpid(),
@@ -237,7 +253,7 @@ class Daemon:
             while not self.stop.is_set():
                 try:
                     if self.radio is None:
-                        self.radio = open_daemon_radio(self.options, self.site)
+                        self.radio = self._open_radio(self.options, self.site)
                     scans_before = self.health.stats.scans
                     run_scan_loop(
                         self.radio,
@@ -260,11 +276,13 @@ class Daemon:
 
     def _close_radio(self) -> None:
         radio, self.radio = self.radio, None
-        if radio is not None:
-            try:
-                radio.close()
-            except Exception as exc:
-                report_error(self.health, "radio close", exc)
+        if radio is None:
+            return
+        try:
+            radio.close()
+        except Exception as exc:
+            report_error(self.health, "radio close", exc)
+        self.closed_radios.closed(radio_counters(radio))
 
     # -- main thread -------------------------------------------------------------------------
 
@@ -276,12 +294,12 @@ class Daemon:
         try:
             with bus.open_session_from(self.zenoh_config, o.zenoh_config) as session:
                 self._claim_robot(session)  # before any radio or output file is touched
-                self.radio = open_daemon_radio(o, self.site)
+                self.radio = self._open_radio(o, self.site)
                 self._run_outputs(session)
         finally:
             self._close_radio()
             self.notifier.close()
-        log.info("stopped: %s", self.health.summary())
+        log.info("stopped: %s", self.summary())
         return 0
 
     def _claim_robot(self, session: zenoh.Session) -> None:
@@ -359,7 +377,7 @@ class Daemon:
             log.info("publishing %s from %s", bus.all_keys(self.robot), self.options.device)
             self._supervise()
         finally:
-            self.notifier.stopping(self.health.summary())
+            self.notifier.stopping(self.summary())
             self.stop.set()
             thread.join(JOIN_TIMEOUT_S)
             if thread.is_alive():  # wedged in a driver call: closing the radio unblocks it
@@ -387,7 +405,7 @@ class Daemon:
         last_ping = last_status = time.monotonic()
         while not self.stop.wait(min(TICK_S, interval or TICK_S)):
             now = time.monotonic()
-            failures = self.health.input_failures + (self.radio_stats() or {}).get("errors", 0)
+            failures = self.health.input_failures + self.radio_errors().count
             failing_s = failing.update(self.health.stats.scans, failures, now)
             if failing_s >= give_up:
                 raise self._gave_up(failing_s)
@@ -397,16 +415,16 @@ class Daemon:
                 last_ping = now
             if now - last_status >= STATUS_EVERY_S:
                 last_status = now
-                self.notifier.status(self.health.summary())
+                self.notifier.status(self.summary())
 
     def _gave_up(self, failing_s: float) -> GaveUp:
         health = self.health
         cause = health.last_input_error
-        radio = self.radio_stats() or {}
-        last = f"{type(cause).__name__}: {cause}" if cause is not None else radio.get("last_error")
+        radio = self.radio_errors()
+        last = f"{type(cause).__name__}: {cause}" if cause is not None else radio.last
         return GaveUp(
             f"giving up: the input failed for {failing_s:.0f} s "
             f"(--give-up-after {self.options.give_up_after_s:g}; "
-            f"{health.input_failures + radio.get('errors', 0)} failures, last: {last})",
+            f"{health.input_failures + radio.count} failures, last: {last})",
             cause,
         )
