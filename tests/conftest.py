@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 from helpers.paths import DatasetsMissing, dataset_recordings, shared_datasets
 from hypothesis import settings
+
+if TYPE_CHECKING:
+    from driverwom.positioning.evaluate import Evaluation
 
 # CI (CI=true) draws the same examples every run, so a green run stays green; a developer's runs
 # keep drawing new ones and so keep finding new cases.
@@ -24,6 +28,22 @@ def datasets() -> Path:
         return shared_datasets()
     except DatasetsMissing as missing:
         pytest.skip(str(missing))
+
+
+@pytest.fixture(scope="session")
+def plots_sim_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small simulated site the plot tests draw; written once per test process."""
+    from helpers.plotting import write_sim_site  # the positioning imports only when drawn
+
+    return write_sim_site(tmp_path_factory.mktemp("plots_sim"))
+
+
+@pytest.fixture(scope="session")
+def plots_evaluation(plots_sim_dir: Path) -> Evaluation:
+    """Its evaluation, shared by every plot test module (evaluating it is their slowest step)."""
+    from helpers.plotting import evaluate_sim_site
+
+    return evaluate_sim_site(plots_sim_dir)
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
+from click.testing import CliRunner, Result
 from helpers.paths import FLOOR8, ROOT
-from helpers.plotting import WANTED, evaluate_sim_site, write_sim_site
+from helpers.plotting import WANTED
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
@@ -29,6 +29,7 @@ from driverwom.commands.calibrate import calibrate as calibrate_command
 from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
 from driverwom.plots.calibration import ap_fit_figure
+from driverwom.plots.common import slug
 from driverwom.plots.plotset import calibration_plots, evaluation_plots
 from driverwom.plots.recording import recording_figure
 from driverwom.plots.selection import parse_plots_for
@@ -37,16 +38,6 @@ from driverwom.positioning import evaluate as ev
 from driverwom.positioning import report
 from driverwom.positioning.calibrate import calibrate, samples
 from driverwom.positioning.dataset import load_recordings
-
-
-@pytest.fixture(scope="module")
-def sim_dir(tmp_path_factory) -> Path:
-    return write_sim_site(tmp_path_factory.mktemp("plots_sim"))
-
-
-@pytest.fixture(scope="module")
-def evaluation(sim_dir) -> ev.Evaluation:
-    return evaluate_sim_site(sim_dir)
 
 
 def texts(fig: Figure) -> list[str]:
@@ -58,8 +49,8 @@ def assert_no_nan(fig: Figure) -> None:
     assert not bad, bad
 
 
-def test_every_figure_is_drawn_and_no_label_says_nan(evaluation):
-    plots = evaluation_plots(load_config(FLOOR8), evaluation, WANTED)
+def test_every_figure_is_drawn_and_no_label_says_nan(plots_evaluation):
+    plots = evaluation_plots(load_config(FLOOR8), plots_evaluation, WANTED)
     names = [name for name, _ in plots.figures]
     assert names[:2] == ["summary_cdf.png", "summary_bars.png"]
     assert sum(n.startswith("map_") for n in names) == 1  # one folder: one recording set
@@ -80,9 +71,9 @@ def _no_position(result: ev.RecordingResult, combination: ev.Combination) -> ev.
 
 
 @pytest.mark.parametrize("combination", WANTED, ids=lambda c: c.label)
-def test_a_row_without_any_position_is_labelled_so_not_nan(evaluation, combination):
+def test_a_row_without_any_position_is_labelled_so_not_nan(plots_evaluation, combination):
     config = load_config(FLOOR8)
-    empty = _no_position(evaluation.results[0], combination)
+    empty = _no_position(plots_evaluation.results[0], combination)
     fig = recording_figure(config, empty, combination)
     assert_no_nan(fig)
     n = len(empty.recording)
@@ -95,9 +86,9 @@ def test_a_row_without_any_position_is_labelled_so_not_nan(evaluation, combinati
     assert_no_nan(cdf_figure(pooled_errors([empty])))
 
 
-def test_each_filter_says_what_it_can_fail_at(evaluation):
+def test_each_filter_says_what_it_can_fail_at(plots_evaluation):
     config = load_config(FLOOR8)
-    result = evaluation.results[0]
+    result = plots_evaluation.results[0]
     titles = {c: "\n".join(texts(recording_figure(config, result, c))) for c in WANTED}
     grid = titles[ev.DEFAULT]
     assert "trilateration" in grid and "no trilateration" in grid and "failed" not in grid
@@ -108,10 +99,10 @@ def test_each_filter_says_what_it_can_fail_at(evaluation):
         assert "trilateration failed" in titles[c] and f"{c.filter} on" in titles[c]
 
 
-def test_cdf_lines_are_the_json_numbers(evaluation):
-    fig = cdf_figure(pooled_errors(evaluation.results))
+def test_cdf_lines_are_the_json_numbers(plots_evaluation):
+    fig = cdf_figure(pooled_errors(plots_evaluation.results))
     lines = {line.get_gid(): line for line in fig.axes[0].get_lines() if line.get_gid()}
-    rows = report.evaluation_json(evaluation)["aggregate"]
+    rows = report.evaluation_json(plots_evaluation)["aggregate"]
     assert len(lines) == len(rows) == len(WANTED)
     for row in rows:
         label = f"{row['model']} / {row['method']} / {row['filter']}"
@@ -124,9 +115,9 @@ def test_cdf_lines_are_the_json_numbers(evaluation):
         assert float(np.percentile(x, 90)) == pytest.approx(row["p90_m"], abs=1e-4)
 
 
-def test_fit_figures_draw_the_fitted_line_and_its_band(sim_dir):
+def test_fit_figures_draw_the_fitted_line_and_its_band(plots_sim_dir):
     config = load_config(FLOOR8)
-    recordings = load_recordings(config, [sim_dir])
+    recordings = load_recordings(config, [plots_sim_dir])
     calibration = calibrate(config, recordings)
     s = samples(config, recordings)
     plots = calibration_plots(config, calibration, s)
@@ -164,50 +155,59 @@ def _pngs(directory: Path) -> list[str]:
     return sorted(p.name for p in directory.glob("*.png"))
 
 
-def test_evaluate_cli_writes_summary_limited_per_recording_figures_and_index(sim_dir, tmp_path):
-    out = tmp_path / "plots"
-    result = CliRunner().invoke(
+def _evaluate_point(plots_sim_dir: Path, out: Path, *extra: str) -> Result:
+    """``evaluate --plots`` scoring one short recording, calibrated on the other: what is
+    checked here is what the command writes, so the evaluation is kept small."""
+    return CliRunner().invoke(
         evaluate_command,
-        ["-c", str(FLOOR8), str(sim_dir), "--plots", str(out), "--no-recordings"],
+        [
+            "-c",
+            str(FLOOR8),
+            str(plots_sim_dir / "point.csv"),
+            "--calibrate-on",
+            str(plots_sim_dir / "hall.csv"),
+            "--plots",
+            str(out),
+            "--no-recordings",
+            "-j",
+            "1",
+            *extra,
+        ],
     )
+
+
+def test_evaluate_cli_writes_summary_limited_per_recording_figures_and_index(
+    plots_sim_dir, tmp_path
+):
+    out = tmp_path / "plots"
+    result = _evaluate_point(plots_sim_dir, out)
     assert result.exit_code == 0, result.output
     names = _pngs(out)
     per_recording = [n for n in names if not n.startswith(("summary_", "map_"))]
     # by default only the default and the baseline get a figure per recording
-    assert len(per_recording) == 2 * 2, names
+    assert per_recording == sorted(
+        f"point_{slug(c.model)}_{slug(c.method)}_{slug(c.filter)}.png"
+        for c in (ev.DEFAULT, ev.BASELINE)
+    ), names
     assert {"summary_cdf.png", "summary_bars.png"} <= set(names)
     index = (out / "index.html").read_text()
     assert set(re.findall(r'<img src="([^"]+)"', index)) == set(names)
     assert "<table>" in index and "default" in index and "nan" not in index.lower()
     assert f"wrote {len(names)} figures" in result.output
     only = tmp_path / "only"
-    result = CliRunner().invoke(
-        evaluate_command,
-        [
-            "-c",
-            str(FLOOR8),
-            str(sim_dir / "point.csv"),
-            "--plots",
-            str(only),
-            "--no-recordings",
-            "--cv",
-            "none",
-            "--plots-for",
-            "none",
-        ],
-    )
+    result = _evaluate_point(plots_sim_dir, only, "--plots-for", "none")
     assert result.exit_code == 0, result.output
     assert [n for n in _pngs(only) if not n.startswith(("summary_", "map_"))] == []
 
 
-def test_bad_plots_for_is_one_line_and_exit_2(sim_dir, tmp_path):
+def test_bad_plots_for_is_one_line_and_exit_2(plots_sim_dir, tmp_path):
     proc = subprocess.run(
         [
             str(ROOT / ".venv" / "bin" / "driverwom"),
             "evaluate",
             "-c",
             str(FLOOR8),
-            str(sim_dir / "point.csv"),
+            str(plots_sim_dir / "point.csv"),
             "--plots",
             str(tmp_path),
             "--plots-for",
@@ -221,11 +221,19 @@ def test_bad_plots_for_is_one_line_and_exit_2(sim_dir, tmp_path):
     assert proc.stderr.strip().count("\n") == 0 and "'sideways'" in proc.stderr
 
 
-def test_calibrate_cli_writes_fit_figures_and_index(sim_dir, tmp_path):
+def test_calibrate_cli_writes_fit_figures_and_index(plots_sim_dir, tmp_path):
     out = tmp_path / "fits"
     result = CliRunner().invoke(
         calibrate_command,
-        ["-c", str(FLOOR8), str(sim_dir), "-o", str(tmp_path / "cal.xml"), "--plots", str(out)],
+        [
+            "-c",
+            str(FLOOR8),
+            str(plots_sim_dir),
+            "-o",
+            str(tmp_path / "cal.xml"),
+            "--plots",
+            str(out),
+        ],
     )
     assert result.exit_code == 0, result.output
     names = _pngs(out)

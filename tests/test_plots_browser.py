@@ -1,5 +1,8 @@
 """The plots folder's ``index.html`` opened from the file system in a real browser (headless
-Chromium, Debian's ``chromium``): every image loads and the page renders to a screenshot."""
+Chromium, Debian's ``chromium``): every image loads and the page renders to a screenshot.
+
+Starting Chromium is most of these tests' time, so one launch serves them all: it loads the
+page, waits out its loading in virtual time, then dumps the DOM and takes the screenshot."""
 
 from __future__ import annotations
 
@@ -7,11 +10,12 @@ import os
 import re
 import shutil
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 from helpers.paths import FLOOR8
-from helpers.plotting import WANTED, evaluate_sim_site, write_sim_site
+from helpers.plotting import WANTED
 
 from driverwom.config import load_config
 from driverwom.plots.plotset import evaluation_plots
@@ -25,11 +29,6 @@ window.addEventListener("load", () => {
   document.body.setAttribute("data-images", loaded + "/" + images.length);
 });
 </script>"""
-
-
-@pytest.fixture(scope="module")
-def evaluation(tmp_path_factory) -> Evaluation:
-    return evaluate_sim_site(write_sim_site(tmp_path_factory.mktemp("plots_sim")))
 
 
 @pytest.fixture(scope="module")
@@ -73,33 +72,47 @@ def run_chromium(chromium: str, profile: Path, *args: str) -> subprocess.Complet
     )
 
 
-def test_index_opens_from_the_file_system_with_every_image(chromium, evaluation, tmp_path):
-    plots = evaluation_plots(load_config(FLOOR8), evaluation, WANTED)
-    index = plots.write(tmp_path / "plots")
-    pngs = list((tmp_path / "plots").glob("*.png"))
+@dataclass(frozen=True)
+class Rendered:
+    """What one Chromium launch made of the plots folder's index page."""
+
+    pngs: list[Path]  # the figures written beside the index
+    dom: str  # the DOM after every image loaded (or failed to)
+    shot: Path  # the screenshot of the page
+
+
+@pytest.fixture(scope="module")
+def rendered(chromium: str, plots_evaluation: Evaluation, tmp_path_factory) -> Rendered:
+    directory = tmp_path_factory.mktemp("plots_browser")
+    plots = evaluation_plots(load_config(FLOOR8), plots_evaluation, WANTED)
+    index = plots.write(directory / "plots")
+    pngs = list((directory / "plots").glob("*.png"))
     assert len(pngs) == len(plots.figures)
+    # the probe only sets an attribute: the page looks the same with it
     probe = index.with_name("probe.html")
     probe.write_text(index.read_text().replace("</body>", PROBE + "</body>"))
+    shot = directory / "index.png"
     proc = run_chromium(
         chromium,
-        tmp_path / "profile",
+        directory / "profile",
         "--virtual-time-budget=10000",
+        "--window-size=1280,2400",
+        "--hide-scrollbars",
         "--dump-dom",
+        f"--screenshot={shot}",
         probe.as_uri(),
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    marker = re.search(r'data-images="(\d+)/(\d+)"', proc.stdout)
-    assert marker, proc.stdout[-2000:]
-    assert marker.group(1) == marker.group(2) == str(len(pngs))
-    assert "<table>" in proc.stdout and "default" in proc.stdout
-    shot = tmp_path / "index.png"
-    proc = run_chromium(
-        chromium,
-        tmp_path / "profile",
-        "--window-size=1280,2400",
-        "--hide-scrollbars",
-        f"--screenshot={shot}",
-        index.as_uri(),
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 50_000
+    return Rendered(pngs, proc.stdout, shot)
+
+
+def test_index_opens_from_the_file_system_with_every_image(rendered: Rendered) -> None:
+    marker = re.search(r'data-images="(\d+)/(\d+)"', rendered.dom)
+    assert marker, rendered.dom[-2000:]
+    assert marker.group(1) == marker.group(2) == str(len(rendered.pngs))
+    assert "<table>" in rendered.dom and "default" in rendered.dom
+
+
+def test_index_renders_to_a_screenshot(rendered: Rendered) -> None:
+    shot = rendered.shot.read_bytes()
+    assert shot[:8] == b"\x89PNG\r\n\x1a\n" and len(shot) > 50_000
