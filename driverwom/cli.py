@@ -15,14 +15,26 @@ import threading
 import click
 
 from . import __version__
+from .clobber import refuse_clobbering
+from .commands.options import (
+    address_option,
+    channels_option,
+    comment_option,
+    config_option,
+    device_option,
+    loops_option,
+    mcap_option,
+    output_option,
+    period_option,
+    port_option,
+)
 from .config import load_config
-from .io.base import Listener, display_name, refuse_overwrite
+from .io.base import Listener, display_name
 from .io.channels import open_writers, output_paths
 from .io.screen import ScreenWriter
 from .io.udp import UdpWriter
-from .radios import DEFAULT_PERIOD_S, open_radio, parse_device
+from .radios import open_radio, parse_device
 from .runtime import configure_logging, run_command, stop_on_signals
-from .runtime.options import FiniteFloatRange
 from .scan import Scan
 from .scanner import run_scan_loop
 
@@ -34,7 +46,6 @@ SUBCOMMANDS: dict[str, str] = {
     "listen": "driverwom.commands.listen:listen",
 }
 
-MAX_PERIOD_S = 3600.0  # a scan an hour; beyond it a typo, not a survey
 CHANNEL_HELP = "Output channel bit mask: 1 screen, 2 network (UDP), 4 XML file, 8 CSV file."
 
 
@@ -62,70 +73,18 @@ class DriverWomGroup(click.Group):
     "  driverwom -c floor8.xml -w sim:hallway -C 2 -a 239.1.2.3 -p 5555\n"
     "  driverwom -c floor8.xml -w replay:walk.csv --fast -C 8 -o again.csv\n",
 )
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    metavar="FILE",
-    type=click.Path(dir_okay=False),
-    help="Site config (AP-config XML, listing 3.1).",
-)
-@click.option(
-    "-w",
-    "--device",
-    metavar="DEVICE",
-    help="WLAN interface (wlan0), 'sim[:scenario[,key=value...]]' or 'replay:FILE'.",
-)
-@click.option(
-    "-C",
-    "--channels",
-    "mask",
-    type=click.IntRange(1, 15),
-    default=1,
-    show_default=True,
-    metavar="MASK",
-    help=CHANNEL_HELP,
-)
-@click.option(
-    "-o",
-    "--output",
-    metavar="FILE",
-    help="Output file; with both XML and CSV on, the base name of FILE.xml and FILE.csv.",
-)
-@click.option(
-    "-p",
-    "--port",
-    type=click.IntRange(1, 65535),
-    metavar="PORT",
-    help="UDP port for the network channel [default: 5555].",
-)
-@click.option(
-    "-a",
-    "--address",
-    metavar="ADDR",
-    help="UDP address (unicast or multicast) [default: 127.0.0.1].",
-)
-@click.option(
-    "-l",
-    "--loops",
+@config_option(required=False, help="Site config (AP-config XML, listing 3.1).")
+@device_option()
+@channels_option(type=click.IntRange(1, 15), default=1, show_default=True, help=CHANNEL_HELP)
+@output_option()
+@port_option()
+@address_option()
+@loops_option(
     type=click.IntRange(min=0),
-    metavar="N",
     help="Number of scans, then exit [default: run until Ctrl-C / SIGTERM].",
 )
-@click.option(
-    "--comment",
-    default="",
-    metavar="TEXT",
-    help="Comment written into the CSV header and XML options.",
-)
-@click.option(
-    "--period",
-    type=FiniteFloatRange(min=0.001, max=MAX_PERIOD_S),
-    default=DEFAULT_PERIOD_S,
-    show_default=True,
-    metavar="SECONDS",
-    help="Scan period of live radios.",
-)
+@comment_option()
+@period_option()
 @click.option(
     "--fast", is_flag=True, help="Replay as fast as possible instead of at the recorded pace."
 )
@@ -143,13 +102,9 @@ class DriverWomGroup(click.Group):
     help="Simulated radio only: write the receiver's true position per scan "
     "(<rec>.truth.csv, for calibrate/evaluate).",
 )
-@click.option(
-    "--mcap",
-    "mcap_path",
-    metavar="FILE",
-    type=click.Path(dir_okay=False),
+@mcap_option(
     help="Also record every scan into FILE (MCAP, for Foxglove and ros2 bag; replay with "
-    "-w replay:FILE).",
+    "-w replay:FILE)."
 )
 @click.version_option(__version__, "-V", "--version")
 @click.pass_context
@@ -187,14 +142,12 @@ def cli(
     # counters on close) are for a daemon's journal: the CLI's own last line sums the run up
     configure_logging("driverwom", level=logging.WARNING)
     config = load_config(config_path)
-    backend, arg = parse_device(device)
+    backend, _ = parse_device(device)
     if truth_path and backend != "sim":
         raise click.UsageError("--truth needs the simulated radio (-w sim...)", ctx=ctx)
-    inputs = [config_path, *([arg] if backend == "replay" and arg else [])]
-    if config.radio_map:
-        inputs.append(config.radio_map)
-    outputs = [*output_paths(mask, output).values(), *([truth_path] if truth_path else [])]
-    refuse_overwrite(outputs, inputs)
+    refuse_clobbering(
+        config_path, device, config, mask=mask, output=output, outputs=[truth_path, mcap_path]
+    )
     options = radio_options(backend, fast=fast, loop=replay_loop, truth_path=truth_path)
     stop = threading.Event()
     with open_radio(device, config, period=period, **options) as radio:

@@ -365,3 +365,21 @@ def test_truth_naming_the_output_or_config_is_refused(tmp_path: Path) -> None:
             "-c", str(FLOOR8), "-w", "sim", "-C", "8", "-o", str(out), "--truth", truth, "-l", "1"
         )
         one_line(result, 2, "refusing to write")
+
+
+def test_mcap_naming_the_config_or_an_output_is_refused(tmp_path: Path) -> None:
+    site = tmp_path / "site.xml"
+    shutil.copy(FLOOR8, site)
+    out = tmp_path / "walk.csv"
+    for mcap in (site, out):
+        result = run(
+            "-c", str(site), "-w", "sim", "-C", "8", "-o", str(out), "--mcap", str(mcap), "-l", "1"
+        )
+        one_line(result, 2, "refusing to write")
+    assert site.read_bytes() == FLOOR8.read_bytes()
+
+
+@pytest.mark.parametrize("value", ["inf", "nan", "1e400", "3601", "0"])
+def test_the_daemon_takes_the_scanners_period_check(value: str) -> None:
+    result = run("daemon", "-c", str(FLOOR8), "-w", "sim", "--period", value)
+    one_line(result, 2, "--period")

@@ -7,7 +7,6 @@ Every option can also come from the environment (``DRIVERWOM_CONFIG``, ``DRIVERW
 
 from __future__ import annotations
 
-import math
 import threading
 
 import click
@@ -16,22 +15,27 @@ from ..bus import default_robot_name
 from ..daemon.ros2 import DDS_LOOPBACK, Ros2Settings
 from ..daemon.service import DEFAULT_GIVE_UP_S, Daemon, DaemonOptions
 from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
-from ..radios.base import DEFAULT_PERIOD_S
 from ..ros2.names import DEFAULT_FRAME_ID, MAX_DOMAIN_ID
 from ..runtime import configure_logging, stop_on_signals
+from ..runtime.options import FiniteFloatRange
+from .options import (
+    address_option,
+    channels_option,
+    comment_option,
+    config_option,
+    device_option,
+    loops_option,
+    mcap_option,
+    output_option,
+    period_option,
+    port_option,
+)
 
 CHANNEL_HELP = "Extra outputs, as the scanner's -C: 1 screen, 2 UDP, 4 XML, 8 CSV [default: 0]."
 
 
 def _env(name: str) -> str:
     return f"DRIVERWOM_{name}"
-
-
-def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
-    """click's FloatRange lets NaN through (every comparison with it is false)."""
-    if not math.isfinite(value):
-        raise click.BadParameter(f"{value} is not a finite number", ctx, param)
-    return value
 
 
 @click.command(
@@ -47,24 +51,8 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
     "--zenoh /etc/driverwom/zenoh-ros2.json5\n"
     "  driverwom daemon -c site.xml -w wlan0 --robot r1 --ros2-dds --mcap /var/log/r1.mcap\n",
 )
-@click.option(
-    "-c",
-    "--config",
-    "config_path",
-    required=True,
-    envvar=_env("CONFIG"),
-    type=click.Path(dir_okay=False),
-    metavar="FILE",
-    help="Site config (AP-config XML).",
-)
-@click.option(
-    "-w",
-    "--device",
-    required=True,
-    envvar=_env("DEVICE"),
-    metavar="DEVICE",
-    help="WLAN interface (wlan0), 'sim[:scenario]' or 'replay:FILE'.",
-)
+@config_option(envvar=_env("CONFIG"))
+@device_option(required=True, envvar=_env("DEVICE"))
 @click.option(
     "--robot",
     envvar=_env("ROBOT"),
@@ -95,14 +83,7 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
     metavar="ENDPOINT",
     help="Connect here (a router, another peer) instead of the config's (repeatable).",
 )
-@click.option(
-    "--period",
-    type=click.FloatRange(min=0.001),
-    default=DEFAULT_PERIOD_S,
-    envvar=_env("PERIOD"),
-    metavar="SECONDS",
-    help="Scan period of live radios.",
-)
+@period_option(envvar=_env("PERIOD"))
 @click.option(
     "--model",
     type=click.Choice(sorted(MODELS)),
@@ -125,24 +106,14 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
     envvar=_env("FILTER"),
     help="Position filter.",
 )
-@click.option(
-    "-C",
-    "--channels",
-    "mask",
+@channels_option(
     type=click.IntRange(0, 15),
     default=0,
     envvar=_env("CHANNELS"),
-    metavar="MASK",
-    help=CHANNEL_HELP,
     show_default=False,
+    help=CHANNEL_HELP,
 )
-@click.option(
-    "-o",
-    "--output",
-    envvar=_env("OUTPUT"),
-    metavar="FILE",
-    help="Output file (base name when both XML and CSV are on).",
-)
+@output_option(envvar=_env("OUTPUT"))
 @click.option(
     "--positions",
     envvar=_env("POSITIONS"),
@@ -151,22 +122,9 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
     help="Also append every position payload to FILE, one JSON line each, exactly as "
     "published on the bus (flushed per line).",
 )
-@click.option(
-    "-p",
-    "--port",
-    type=click.IntRange(1, 65535),
-    metavar="PORT",
-    help="UDP port of the network channel [default: 5555].",
-    show_default=False,
-)
-@click.option(
-    "-a",
-    "--address",
-    metavar="ADDR",
-    help="UDP address of the network channel [default: 127.0.0.1].",
-    show_default=False,
-)
-@click.option("--comment", default="", metavar="TEXT", help="Comment for CSV/XML outputs.")
+@port_option()
+@address_option()
+@comment_option()
 @click.option(
     "--take-over",
     is_flag=True,
@@ -177,9 +135,8 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
 @click.option(
     "--give-up-after",
     "give_up_after",
-    type=click.FloatRange(min=0.1, max=86400),
+    type=FiniteFloatRange(min=0.1, max=86400),
     default=DEFAULT_GIVE_UP_S,
-    callback=_finite,
     envvar=_env("GIVE_UP_AFTER"),
     metavar="SECONDS",
     help="Exit (with the input's exit code) when the radio or recording has failed for this "
@@ -243,22 +200,12 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
     metavar="ADDR",
     help="Unicast DDS discovery peer (repeatable) [default: the --ros2-dds-interface address].",
 )
-@click.option(
-    "--mcap",
+@mcap_option(
     envvar=_env("MCAP"),
-    type=click.Path(dir_okay=False),
-    metavar="FILE",
     help="Also record scans and poses into FILE (MCAP, for Foxglove and ros2 bag; replay "
     "with -w replay:FILE). The robot name must be a ROS name.",
 )
-@click.option(
-    "-l",
-    "--loops",
-    type=click.IntRange(min=1),
-    metavar="N",
-    help="Stop after N scans [default: run until SIGTERM].",
-    show_default=False,
-)
+@loops_option(type=click.IntRange(min=1), help="Stop after N scans [default: run until SIGTERM].")
 def daemon(
     config_path: str,
     device: str,
@@ -286,7 +233,7 @@ def daemon(
     ros2_initialpose: bool,
     ros2_dds_interface: str,
     ros2_dds_peers: tuple[str, ...],
-    mcap: str | None,
+    mcap_path: str | None,
     loops: int | None,
 ) -> None:
     """Scan, estimate the position and publish it on Zenoh, until SIGTERM.
@@ -324,7 +271,7 @@ def daemon(
             initialpose=ros2_initialpose,
             dds_interface=ros2_dds_interface,
             dds_peers=ros2_dds_peers,
-            mcap=mcap,
+            mcap=mcap_path,
         ),
     )
     stop = threading.Event()

@@ -41,6 +41,7 @@ from typing import Any
 import zenoh
 
 from .. import __version__, bus, payloads
+from ..clobber import refuse_clobbering
 from ..config import SiteConfig, load_config
 from ..errors import DriverWomError, ExitCode
 from ..io.base import Listener
@@ -51,7 +52,6 @@ from ..radios import open_radio, parse_device
 from ..radios.base import DEFAULT_PERIOD_S, Radio
 from ..runtime import Notifier
 from ..scanner import run_scan_loop
-from .clobber import refuse_clobbering
 from .engine_thread import EngineThread
 from .estimates import EngineStage, EstimateListener, PositionFile
 from .health import FailingInput, Health, RadioErrors, RadioTally, ScanSeen, report_error
@@ -160,7 +160,15 @@ class Daemon:
         self.robot = bus.check_robot(options.robot)
         # fail fast, before any radio or file is touched, on a bad site or zenoh config
         self.site = load_config(options.config_path)
-        refuse_clobbering(options, self.site, [options.ros2.mcap])
+        refuse_clobbering(
+            options.config_path,
+            options.device,
+            self.site,
+            mask=options.mask,
+            output=options.output,
+            outputs=[options.positions, options.ros2.mcap],
+            inputs=[options.zenoh_config],
+        )
         self.zenoh_config = bus.load_zenoh_config(options.zenoh_config, options.zenoh_overrides())
         self.ros2_options = options.ros2.check(self.robot)  # ROS names and extras
         self.engine = build_engine(self.site, options)

@@ -1,0 +1,35 @@
+"""A scan run's output files may not be its inputs.
+
+An ``-o``, ``--truth``, ``--mcap`` or ``--positions`` naming the site config, its radio map,
+the replayed recording (or the daemon's Zenoh config) would truncate it at start; the classic
+scanner and the daemon both refuse that in one line (exit 2) before anything is opened.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from .config import SiteConfig
+from .io.base import refuse_overwrite
+from .io.channels import output_paths
+from .radios import parse_device
+
+
+def refuse_clobbering(
+    config_path: str,
+    device: str,
+    site: SiteConfig,
+    *,
+    mask: int,
+    output: str | None,
+    outputs: Iterable[str | Path | None] = (),
+    inputs: Iterable[str | Path | None] = (),
+) -> None:
+    """Raise ``OverwriteError`` when a file the run writes (the ``-C``/``-o`` channel files
+    plus ``outputs``) is one it reads (the config, its radio map, a replayed recording, plus
+    ``inputs``)."""
+    backend, arg = parse_device(device)
+    read = [config_path, site.radio_map, *inputs, *([arg] if backend == "replay" else [])]
+    written = [*outputs, *(output_paths(mask, output).values() if mask else [])]
+    refuse_overwrite([p for p in written if p], [p for p in read if p])
