@@ -16,18 +16,7 @@ import click
 
 from . import __version__
 from .clobber import refuse_clobbering
-from .commands.options import (
-    address_option,
-    channels_option,
-    comment_option,
-    config_option,
-    device_option,
-    loops_option,
-    mcap_option,
-    output_option,
-    period_option,
-    port_option,
-)
+from .commands import options as opts
 from .config import load_config
 from .io.base import Listener, display_name
 from .io.channels import open_writers, output_paths
@@ -73,18 +62,18 @@ class DriverWomGroup(click.Group):
     "  driverwom -c floor8.xml -w sim:hallway -C 2 -a 239.1.2.3 -p 5555\n"
     "  driverwom -c floor8.xml -w replay:walk.csv --fast -C 8 -o again.csv\n",
 )
-@config_option(required=False, help="Site config (AP-config XML, listing 3.1).")
-@device_option()
-@channels_option(type=click.IntRange(1, 15), default=1, show_default=True, help=CHANNEL_HELP)
-@output_option()
-@port_option()
-@address_option()
-@loops_option(
+@opts.config_option(required=False, help="Site config (AP-config XML, listing 3.1).")
+@opts.device_option()
+@opts.channels_option(type=click.IntRange(1, 15), default=1, show_default=True, help=CHANNEL_HELP)
+@opts.output_option()
+@opts.port_option()
+@opts.address_option()
+@opts.loops_option(
     type=click.IntRange(min=0),
     help="Number of scans, then exit [default: run until Ctrl-C / SIGTERM].",
 )
-@comment_option()
-@period_option()
+@opts.comment_option()
+@opts.period_option()
 @click.option(
     "--fast", is_flag=True, help="Replay as fast as possible instead of at the recorded pace."
 )
@@ -102,7 +91,7 @@ class DriverWomGroup(click.Group):
     help="Simulated radio only: write the receiver's true position per scan "
     "(<rec>.truth.csv, for calibrate/evaluate).",
 )
-@mcap_option(
+@opts.mcap_option(
     help="Also record every scan into FILE (MCAP, for Foxglove and ros2 bag; replay with "
     "-w replay:FILE)."
 )

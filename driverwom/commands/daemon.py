@@ -18,18 +18,7 @@ from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS
 from ..ros2.names import DEFAULT_FRAME_ID, MAX_DOMAIN_ID
 from ..runtime import configure_logging, stop_on_signals
 from ..runtime.options import FiniteFloatRange
-from .options import (
-    address_option,
-    channels_option,
-    comment_option,
-    config_option,
-    device_option,
-    loops_option,
-    mcap_option,
-    output_option,
-    period_option,
-    port_option,
-)
+from . import options as opts
 
 CHANNEL_HELP = "Extra outputs, as the scanner's -C: 1 screen, 2 UDP, 4 XML, 8 CSV [default: 0]."
 
@@ -51,8 +40,8 @@ def _env(name: str) -> str:
     "--zenoh /etc/driverwom/zenoh-ros2.json5\n"
     "  driverwom daemon -c site.xml -w wlan0 --robot r1 --ros2-dds --mcap /var/log/r1.mcap\n",
 )
-@config_option(envvar=_env("CONFIG"))
-@device_option(required=True, envvar=_env("DEVICE"))
+@opts.config_option(envvar=_env("CONFIG"))
+@opts.device_option(required=True, envvar=_env("DEVICE"))
 @click.option(
     "--robot",
     envvar=_env("ROBOT"),
@@ -83,7 +72,7 @@ def _env(name: str) -> str:
     metavar="ENDPOINT",
     help="Connect here (a router, another peer) instead of the config's (repeatable).",
 )
-@period_option(envvar=_env("PERIOD"))
+@opts.period_option(envvar=_env("PERIOD"))
 @click.option(
     "--model",
     type=click.Choice(sorted(MODELS)),
@@ -106,14 +95,14 @@ def _env(name: str) -> str:
     envvar=_env("FILTER"),
     help="Position filter.",
 )
-@channels_option(
+@opts.channels_option(
     type=click.IntRange(0, 15),
     default=0,
     envvar=_env("CHANNELS"),
     show_default=False,
     help=CHANNEL_HELP,
 )
-@output_option(envvar=_env("OUTPUT"))
+@opts.output_option(envvar=_env("OUTPUT"))
 @click.option(
     "--positions",
     envvar=_env("POSITIONS"),
@@ -122,9 +111,9 @@ def _env(name: str) -> str:
     help="Also append every position payload to FILE, one JSON line each, exactly as "
     "published on the bus (flushed per line).",
 )
-@port_option()
-@address_option()
-@comment_option()
+@opts.port_option()
+@opts.address_option()
+@opts.comment_option()
 @click.option(
     "--take-over",
     is_flag=True,
@@ -200,12 +189,14 @@ def _env(name: str) -> str:
     metavar="ADDR",
     help="Unicast DDS discovery peer (repeatable) [default: the --ros2-dds-interface address].",
 )
-@mcap_option(
+@opts.mcap_option(
     envvar=_env("MCAP"),
     help="Also record scans and poses into FILE (MCAP, for Foxglove and ros2 bag; replay "
     "with -w replay:FILE). The robot name must be a ROS name.",
 )
-@loops_option(type=click.IntRange(min=1), help="Stop after N scans [default: run until SIGTERM].")
+@opts.loops_option(
+    type=click.IntRange(min=1), help="Stop after N scans [default: run until SIGTERM]."
+)
 def daemon(
     config_path: str,
     device: str,
