@@ -22,10 +22,10 @@ from .io.base import Listener, display_name
 from .io.channels import open_writers, output_paths
 from .io.screen import ScreenWriter
 from .io.udp import UdpWriter
-from .radios import open_radio, parse_device
+from .radios import Radio, open_radio, parse_device
 from .runtime import configure_logging, run_command, stop_on_signals
 from .scan import Scan
-from .scanner import run_scan_loop
+from .scanner import ScanStats, run_scan_loop
 
 # subcommand name -> "module:attribute" of its click command
 SUBCOMMANDS: dict[str, str] = {
@@ -120,13 +120,7 @@ def cli(
     """
     if ctx.invoked_subcommand is not None:
         return
-    if config_path is None or device is None:
-        if config_path is None and device is None:
-            click.echo(ctx.get_help())  # a bare ``driverwom``: show what it takes
-        missing = "-c <config file>" if config_path is None else "-w <WLAN device>"
-        raise click.UsageError(
-            f"missing {missing}, e.g. -c etc/driverwom/floor8.xml -w sim", ctx=ctx
-        )
+    config_path, device = required_site_and_device(ctx, config_path, device)
     # the radio's and the screen's warnings, in our format; their INFO lines (the radio's
     # counters on close) are for a daemon's journal: the CLI's own last line sums the run up
     configure_logging("driverwom", level=logging.WARNING)
@@ -138,7 +132,6 @@ def cli(
         config_path, device, config, mask=mask, output=output, outputs=[truth_path, mcap_path]
     )
     options = radio_options(backend, fast=fast, loop=replay_loop, truth_path=truth_path)
-    stop = threading.Event()
     with open_radio(device, config, period=period, **options) as radio:
         writers = open_writers(
             mask, config, output=output, address=address, port=port, comment=comment
@@ -148,23 +141,49 @@ def cli(
                 from .io.mcap import scan_recorder  # the mcap library only when recording
 
                 writers.append(scan_recorder(mcap_path, config))
-            only = writers[0] if len(writers) == 1 and not truth_path else None
-            if isinstance(only, ScreenWriter):
-                writers.append(StopWhenScreenGone(only, stop))
-            with stop_on_signals(stop):
-                stats = run_scan_loop(radio, writers, stop, loops=loops)
+            stats = run_scans(
+                radio, writers, loops, screen_alone=len(writers) == 1 and not truth_path
+            )
         finally:
             for writer in writers:
                 writer.close()
-    files = ", ".join(
-        display_name(p)
-        for p in [*output_paths(mask, output).values(), *([mcap_path] if mcap_path else [])]
-    )
+    files = [*output_paths(mask, output).values(), *([mcap_path] if mcap_path else [])]
+    click.echo(summary_line(stats, files, writers), err=True)
+
+
+def required_site_and_device(
+    ctx: click.Context, config_path: str | None, device: str | None
+) -> tuple[str, str]:
+    """``-c`` and ``-w`` are needed for a scan, not for ``-h`` or a subcommand, so click
+    cannot require them; a bare ``driverwom`` shows the help before the one line."""
+    if config_path is not None and device is not None:
+        return config_path, device
+    if config_path is None and device is None:
+        click.echo(ctx.get_help())
+    missing = "-c <config file>" if config_path is None else "-w <WLAN device>"
+    raise click.UsageError(f"missing {missing}, e.g. -c etc/driverwom/floor8.xml -w sim", ctx=ctx)
+
+
+def run_scans(
+    radio: Radio, writers: list[Listener], loops: int | None, screen_alone: bool
+) -> ScanStats:
+    """Run the scan loop until ``loops``, SIGINT/SIGTERM, the end of a replay or, when the
+    screen is the only output (``screen_alone``), its reader going away."""
+    stop = threading.Event()
+    listeners = list(writers)
+    if screen_alone and isinstance(writers[0], ScreenWriter):
+        listeners.append(StopWhenScreenGone(writers[0], stop))
+    with stop_on_signals(stop):
+        return run_scan_loop(radio, listeners, stop, loops=loops)
+
+
+def summary_line(stats: ScanStats, files: list[str], writers: list[Listener]) -> str:
+    """The run's last line: scans, rate, the files written, the UDP counters."""
+    written = ", ".join(display_name(p) for p in files)
     udp = "".join(f"; {w.summary()}" for w in writers if isinstance(w, UdpWriter))
-    click.echo(
+    return (
         f"driverwom: {stats.scans} scans in {stats.elapsed:.1f} s, scan timestamps at "
-        f"{stats.rate_hz:.1f} Hz{' -> ' + files if files else ''}{udp}",
-        err=True,
+        f"{stats.rate_hz:.1f} Hz{' -> ' + written if written else ''}{udp}"
     )
 
 

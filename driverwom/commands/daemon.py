@@ -8,6 +8,7 @@ Every option can also come from the environment (``DRIVERWOM_CONFIG``, ``DRIVERW
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 import click
 
@@ -25,6 +26,11 @@ CHANNEL_HELP = "Extra outputs, as the scanner's -C: 1 screen, 2 UDP, 4 XML, 8 CS
 
 def _env(name: str) -> str:
     return f"DRIVERWOM_{name}"
+
+
+def ros2_settings(given: dict[str, Any], mcap: str | None) -> Ros2Settings:
+    """The ``--ros2...`` options, which click names ``ros2_<Ros2Settings field>``."""
+    return Ros2Settings(mcap=mcap, **{name.removeprefix("ros2_"): v for name, v in given.items()})
 
 
 @click.command(
@@ -163,6 +169,7 @@ def _env(name: str) -> str:
 )
 @click.option(
     "--ros2-frame",
+    "ros2_frame_id",
     default=DEFAULT_FRAME_ID,
     envvar=_env("ROS2_FRAME"),
     metavar="FRAME",
@@ -216,16 +223,9 @@ def daemon(
     comment: str,
     take_over: bool,
     give_up_after: float,
-    ros2_zenoh: bool,
-    ros2_dds: bool,
-    ros2_domain: int | None,
-    ros2_topic: str | None,
-    ros2_frame: str,
-    ros2_initialpose: bool,
-    ros2_dds_interface: str,
-    ros2_dds_peers: tuple[str, ...],
     mcap_path: str | None,
     loops: int | None,
+    **ros2: Any,
 ) -> None:
     """Scan, estimate the position and publish it on Zenoh, until SIGTERM.
 
@@ -253,17 +253,7 @@ def daemon(
         take_over=take_over,
         give_up_after_s=give_up_after,
         engine={"model": model, "method": method, "filter": filter_},
-        ros2=Ros2Settings(
-            zenoh=ros2_zenoh,
-            dds=ros2_dds,
-            domain=ros2_domain,
-            topic=ros2_topic,
-            frame_id=ros2_frame,
-            initialpose=ros2_initialpose,
-            dds_interface=ros2_dds_interface,
-            dds_peers=ros2_dds_peers,
-            mcap=mcap_path,
-        ),
+        ros2=ros2_settings(ros2, mcap_path),
     )
     stop = threading.Event()
     with stop_on_signals(stop):  # before anything opens, so SIGTERM always closes cleanly

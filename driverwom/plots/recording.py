@@ -10,9 +10,11 @@ trilateration at all, only scans before it has an estimate. The titles say which
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ..config import SiteConfig
+from ..positioning.dataset import Recording
 from ..positioning.evaluate import Combination, RecordingResult, Track, horizontal_errors
 from ..positioning.filters import Consumes, filter_class
 from .common import draw_site, finite_mean, metres, standing
@@ -52,59 +54,50 @@ def recording_figure(
     if track is None:
         raise KeyError(f"{combination.label} was not evaluated on {result.recording.name}")
     rec = result.recording
-    cls = filter_class(combination.filter)
-    has_fixes = cls.consumes is not Consumes.RSSI
     fig = Figure(figsize=(12, 5.2), layout="constrained")
     ax_xy, ax_err = fig.subplots(1, 2, width_ratios=(1, 1.15))
-    draw_site(ax_xy, config, rec.truth)
-    if has_fixes:
-        ax_xy.plot(
-            *track.raw_positions.T,
-            "+",
-            color=FIX_COLOR,
-            ms=5,
-            alpha=0.5,
-            label=f"{combination.method} fixes",
-        )
-    if not cls.unfiltered:
-        ax_xy.plot(
-            *track.positions.T,
-            "+",
-            color=ESTIMATE_COLOR,
-            ms=5,
-            label=f"{combination.filter} estimates",
-        )
-    if standing(rec.truth):
-        ax_xy.plot(*rec.truth[0, :2], "ks", ms=9, mfc="none", mew=2, label="real position")
-    else:
-        ax_xy.plot(rec.truth[:, 0], rec.truth[:, 1], "k-", lw=1.5, label="real path")
-    ax_xy.set_title(_map_title(track, len(rec)), fontsize=9)
-    ax_xy.legend(fontsize=7, loc="best")
-
-    t = rec.timestamps - rec.timestamps[0]
-    parts = []
-    if has_fixes:
-        raw_errors = horizontal_errors(track.raw_positions, rec.truth)
-        ax_err.plot(
-            t, raw_errors, "-", color=FIX_COLOR, lw=0.8, label=f"{combination.method} fixes"
-        )
-        parts.append(f"mean {combination.method} error {metres(finite_mean(raw_errors))}")
-    if not cls.unfiltered:
-        ax_err.plot(
-            t,
-            track.errors,
-            "-",
-            color=ESTIMATE_COLOR,
-            lw=1.3,
-            label=f"{combination.filter} estimates",
-        )
-        parts.append(f"mean {combination.filter} error {metres(finite_mean(track.errors))}")
-    ax_err.set_xlabel("time [s]")
-    ax_err.set_ylabel("horizontal error [m]")
-    ax_err.set_ylim(bottom=0)
-    title = ", ".join(parts)
-    ax_err.set_title(title[:1].upper() + title[1:], fontsize=9)
-    ax_err.legend(fontsize=7)
-    ax_err.grid(alpha=0.3)
+    _draw_estimates(ax_xy, config, rec, track)
+    _draw_errors(ax_err, rec, track)
     fig.suptitle(f"{rec.name}: {combination.label}", fontsize=10)
     return fig
+
+
+def _draw_estimates(ax: Axes, config: SiteConfig, rec: Recording, track: Track) -> None:
+    """(a): the fixes and the filter's estimates over the AP layout and the truth."""
+    c = track.combination
+    cls = filter_class(c.filter)
+    draw_site(ax, config, rec.truth)
+    if cls.consumes is not Consumes.RSSI:
+        ax.plot(
+            *track.raw_positions.T, "+", color=FIX_COLOR, ms=5, alpha=0.5, label=f"{c.method} fixes"
+        )
+    if not cls.unfiltered:
+        ax.plot(*track.positions.T, "+", color=ESTIMATE_COLOR, ms=5, label=f"{c.filter} estimates")
+    if standing(rec.truth):
+        ax.plot(*rec.truth[0, :2], "ks", ms=9, mfc="none", mew=2, label="real position")
+    else:
+        ax.plot(rec.truth[:, 0], rec.truth[:, 1], "k-", lw=1.5, label="real path")
+    ax.set_title(_map_title(track, len(rec)), fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+
+
+def _draw_errors(ax: Axes, rec: Recording, track: Track) -> None:
+    """(b): the error of the fixes and of the estimates over time, their means in the title."""
+    c = track.combination
+    cls = filter_class(c.filter)
+    t = rec.timestamps - rec.timestamps[0]
+    parts = []
+    if cls.consumes is not Consumes.RSSI:
+        raw_errors = horizontal_errors(track.raw_positions, rec.truth)
+        ax.plot(t, raw_errors, "-", color=FIX_COLOR, lw=0.8, label=f"{c.method} fixes")
+        parts.append(f"mean {c.method} error {metres(finite_mean(raw_errors))}")
+    if not cls.unfiltered:
+        ax.plot(t, track.errors, "-", color=ESTIMATE_COLOR, lw=1.3, label=f"{c.filter} estimates")
+        parts.append(f"mean {c.filter} error {metres(finite_mean(track.errors))}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("horizontal error [m]")
+    ax.set_ylim(bottom=0)
+    title = ", ".join(parts)
+    ax.set_title(title[:1].upper() + title[1:], fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)

@@ -7,14 +7,17 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from ..config import SiteConfig
-from ..positioning.evaluate import BASELINE, DEFAULT, Combination, RecordingResult, Row
+from ..positioning.dataset import Recording
+from ..positioning.evaluate import BASELINE, DEFAULT, Combination, RecordingResult, Row, Track
 from .common import draw_site, map_size, metres, standing
 
 HIGHLIGHT = {DEFAULT: ("tab:red", "-", "default"), BASELINE: ("black", "--", "baseline")}
@@ -48,46 +51,46 @@ def cdf_figure(errors: Mapping[Combination, np.ndarray]) -> Figure:
     scored = {c: np.sort(e[np.isfinite(e)]) for c, e in errors.items()}
     others = [c for c, e in scored.items() if c not in HIGHLIGHT and len(e)]
     best = min(others, key=lambda c: float(np.median(scored[c])), default=None)
-    grey_labelled = False
     first = [c for c in (*HIGHLIGHT, best) if c is not None and c in scored]
+    grey_label: str | None = f"the other {len(others) - (best is not None)}"
     for c in [*first, *(c for c in scored if c not in first)]:
         values = scored[c]
         if not len(values):
             continue
         y = np.arange(1, len(values) + 1) / len(values)
+        line: dict[str, Any]
         if c in HIGHLIGHT or c == best:
             color, style, _ = HIGHLIGHT.get(c, ("tab:blue", "-", ""))
-            ax.step(
-                values,
-                y,
-                where="post",
-                color=color,
-                ls=style,
-                lw=2.2,
-                zorder=4,
-                label=_label(c, errors[c]),
-                gid=c.label,
-            )
+            line = {
+                "color": color,
+                "ls": style,
+                "lw": 2.2,
+                "zorder": 4,
+                "label": _label(c, errors[c]),
+            }
         else:
-            label = None if grey_labelled else f"the other {len(others) - (best is not None)}"
-            grey_labelled = True
-            ax.step(
-                values,
-                y,
-                where="post",
-                color=OTHER_COLOR,
-                lw=0.8,
-                zorder=2,
-                label=label,
-                gid=c.label,
-            )
+            line = {"color": OTHER_COLOR, "lw": 0.8, "zorder": 2, "label": grey_label}
+            grey_label = None  # one legend entry for all of them
+        ax.step(values, y, where="post", gid=c.label, **line)
     shown = [scored[c] for c in (*HIGHLIGHT, best) if c is not None and c in scored]
     shown = [v for v in shown if len(v)] or [v for v in scored.values() if len(v)]
     if shown:
         right = max(float(np.percentile(v, 97)) for v in shown)
         ax.set_xlim(0, max(right * 1.1, 1.0))
     ax.set_ylim(0, 1.01)
-    for level in (0.5, 0.9):
+    _mark_levels(ax, (0.5, 0.9))
+    ax.set_xlabel("horizontal error [m]")
+    ax.set_ylabel("share of the scans with a position")
+    n = max((len(e) for e in errors.values()), default=0)
+    ax.set_title(f"Error CDF of {len(scored)} combinations over {n} scans", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _mark_levels(ax: Axes, levels: Sequence[float]) -> None:
+    """Dotted lines at the shares the tables quote (median, p90), named at the right edge."""
+    for level in levels:
         ax.axhline(level, color="0.4", lw=0.6, ls=":")
         ax.annotate(
             f"{level:.0%}",
@@ -98,13 +101,6 @@ def cdf_figure(errors: Mapping[Combination, np.ndarray]) -> Figure:
             va="center",
             fontsize=8,
         )
-    ax.set_xlabel("horizontal error [m]")
-    ax.set_ylabel("share of the scans with a position")
-    n = max((len(e) for e in errors.values()), default=0)
-    ax.set_title(f"Error CDF of {len(scored)} combinations over {n} scans", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
-    ax.grid(alpha=0.3)
-    return fig
 
 
 def bars_figure(rows: Sequence[Row]) -> Figure:
@@ -170,68 +166,22 @@ def site_map_figure(
     fig = Figure(figsize=map_size(config, truth, 10.0), layout="constrained")
     ax = fig.subplots()
     draw_site(ax, config, truth)
-    tracks = [(r.recording, r.track(combination)) for r in results]
-    every = np.concatenate([t.errors for _, t in tracks if t is not None] or [np.empty(0)])
+    tracks = [(r.recording, t) for r in results if (t := r.track(combination)) is not None]
+    every = np.concatenate([t.errors for _, t in tracks] or [np.empty(0)])
     scored = every[np.isfinite(every)]
     vmax = float(np.percentile(scored, 95)) if len(scored) else 1.0
     norm = Normalize(0.0, max(vmax, 0.1))
-    arrows, lost = [], []
+    points = StaticPoints()
     walked = False
     for rec, track in tracks:
-        if track is None:
-            continue
         if standing(rec.truth):
-            mean = np.nanmean(track.positions, axis=0) if np.isfinite(track.errors).any() else None
-            if mean is None:
-                lost.append(rec.truth[0, :2])
-                continue
-            err = float(np.nanmean(track.errors))
-            arrows.append((*rec.truth[0, :2], *(mean - rec.truth[0, :2]), err))
-            continue
-        ax.plot(
-            rec.truth[:, 0],
-            rec.truth[:, 1],
-            "-",
-            color="black",
-            lw=1.0,
-            zorder=3,
-            label=None if walked else "real paths",
-        )
-        walked = True
-        ok = np.isfinite(track.errors)
-        ax.scatter(
-            track.positions[ok, 0],
-            track.positions[ok, 1],
-            c=track.errors[ok],
-            cmap=ERROR_CMAP,
-            norm=norm,
-            s=10,
-            alpha=0.7,
-            linewidths=0,
-            zorder=2,
-        )
-    if arrows:
-        a = np.array(arrows)
-        ax.plot(a[:, 0], a[:, 1], "o", color="black", ms=4, zorder=4, label="real positions")
-        ax.quiver(
-            a[:, 0],
-            a[:, 1],
-            a[:, 2],
-            a[:, 3],
-            a[:, 4],
-            cmap=ERROR_CMAP,
-            norm=norm,
-            angles="xy",
-            scale_units="xy",
-            scale=1,
-            width=0.004,
-            zorder=5,
-        )
-    if lost:
-        p = np.array(lost)
-        ax.plot(p[:, 0], p[:, 1], "x", color="black", ms=8, mew=2, label="no position")
-    what = "mean estimate per point (arrows)" if arrows else "estimates"
-    if arrows and walked:
+            points.add(rec, track)
+        else:
+            _draw_walk(ax, rec, track, norm, label=None if walked else "real paths")
+            walked = True
+    points.draw(ax, norm)
+    what = "mean estimate per point (arrows)" if points.arrows else "estimates"
+    if points.arrows and walked:
         what = "estimates and mean estimate per static point"
     finite = metres(float(scored.mean())) if len(scored) else "no position"
     ax.set_title(
@@ -248,3 +198,60 @@ def site_map_figure(
     )
     ax.legend(fontsize=8, loc="best")
     return fig
+
+
+def _draw_walk(ax: Axes, rec: Recording, track: Track, norm: Normalize, label: str | None) -> None:
+    """A walked recording: its true path, and its estimates coloured by their error."""
+    ax.plot(rec.truth[:, 0], rec.truth[:, 1], "-", color="black", lw=1.0, zorder=3, label=label)
+    ok = np.isfinite(track.errors)
+    ax.scatter(
+        track.positions[ok, 0],
+        track.positions[ok, 1],
+        c=track.errors[ok],
+        cmap=ERROR_CMAP,
+        norm=norm,
+        s=10,
+        alpha=0.7,
+        linewidths=0,
+        zorder=2,
+    )
+
+
+class StaticPoints:
+    """The static recordings of a map, drawn together after the walks: one arrow per point
+    from the truth to its mean estimate, an x where it never had a position."""
+
+    def __init__(self) -> None:
+        self.arrows: list[tuple[float, float, float, float, float]] = []  # x, y, dx, dy, error
+        self.lost: list[np.ndarray] = []
+
+    def add(self, rec: Recording, track: Track) -> None:
+        start = rec.truth[0, :2]
+        if not np.isfinite(track.errors).any():
+            self.lost.append(start)
+            return
+        mean = np.nanmean(track.positions, axis=0)
+        err = float(np.nanmean(track.errors))
+        self.arrows.append((*start, *(mean - start), err))
+
+    def draw(self, ax: Axes, norm: Normalize) -> None:
+        if self.arrows:
+            a = np.array(self.arrows)
+            ax.plot(a[:, 0], a[:, 1], "o", color="black", ms=4, zorder=4, label="real positions")
+            ax.quiver(
+                a[:, 0],
+                a[:, 1],
+                a[:, 2],
+                a[:, 3],
+                a[:, 4],
+                cmap=ERROR_CMAP,
+                norm=norm,
+                angles="xy",
+                scale_units="xy",
+                scale=1,
+                width=0.004,
+                zorder=5,
+            )
+        if self.lost:
+            p = np.array(self.lost)
+            ax.plot(p[:, 0], p[:, 1], "x", color="black", ms=8, mew=2, label="no position")
