@@ -11,13 +11,15 @@ from __future__ import annotations
 import logging
 import pkgutil
 import threading
+from pathlib import Path
 
 import click
 
 from . import __version__
 from .config import load_config
 from .io.base import display_name, refuse_overwrite
-from .io.channels import open_writers, output_paths
+from .io.channels import open_writers, output_paths, recording_outputs
+from .io.rtt import rtt_path
 from .io.udp import UdpWriter
 from .radios import DEFAULT_PERIOD_S, open_radio, parse_device
 from .runtime import configure_logging, run_command, stop_on_signals
@@ -188,10 +190,12 @@ def cli(
     backend, arg = parse_device(device)
     if truth_path and backend != "sim":
         raise click.UsageError("--truth needs the simulated radio (-w sim...)", ctx=ctx)
-    inputs = [config_path, *([arg] if backend == "replay" and arg else [])]
+    inputs: list[str | Path] = [config_path]
+    if backend == "replay" and arg:
+        inputs += [arg, *filter(None, [rtt_path(arg)])]
     if config.radio_map:
         inputs.append(config.radio_map)
-    outputs = [*output_paths(mask, output).values(), *([truth_path] if truth_path else [])]
+    outputs = [*recording_outputs(mask, output), *([truth_path] if truth_path else [])]
     refuse_overwrite(outputs, inputs)
     options = radio_options(backend, fast=fast, loop=replay_loop, truth_path=truth_path)
     stop = threading.Event()

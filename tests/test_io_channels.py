@@ -18,6 +18,7 @@ from driverwom.io import (
     XML,
     CsvReader,
     CsvWriter,
+    RttSidecar,
     ScreenWriter,
     UdpWriter,
     XmlReader,
@@ -73,7 +74,7 @@ def test_mask_15_feeds_one_scan_to_all_four(tmp_path: Path) -> None:
         15, CONFIG, output=str(tmp_path / "all"), port=receiver.getsockname()[1],
         comment="all four", stream=screen,
     )  # fmt: skip
-    assert [type(w) for w in writers] == [ScreenWriter, UdpWriter, XmlWriter, CsvWriter]
+    assert [type(w) for w in writers] == [ScreenWriter, UdpWriter, XmlWriter, CsvWriter, RttSidecar]
     scan = Scan(1210228150.5, (Reading(CONFIG.macs()[1], -27, 2462000000),))
     for writer in writers:
         writer.on_scan(scan)

@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING
 
 from ..config import SiteConfig
 from ..io.base import refuse_overwrite
-from ..io.channels import output_paths
+from ..io.channels import recording_outputs
+from ..io.rtt import rtt_path
 from ..radios import parse_device
 
 if TYPE_CHECKING:
@@ -23,10 +24,10 @@ def refuse_clobbering(
     """Raise ``OverwriteError`` when an output of ``options`` (plus ``more_outputs``, the
     outputs other stages add) is one of the files the daemon reads."""
     backend, arg = parse_device(options.device)
-    inputs = [options.config_path, site.radio_map, options.zenoh_config]
+    inputs: list[str | Path | None] = [options.config_path, site.radio_map, options.zenoh_config]
     if backend == "replay":
-        inputs.append(arg)
+        inputs += [arg, rtt_path(arg) if arg else None]
     outputs = [options.positions, *more_outputs]
     if options.mask:
-        outputs.extend(output_paths(options.mask, options.output).values())
+        outputs.extend(recording_outputs(options.mask, options.output))
     refuse_overwrite([p for p in outputs if p], [p for p in inputs if p])

@@ -5,16 +5,22 @@ XML and CSV. ``-o`` names the file of the one file channel that is on (default `
 ``export.xml``). With XML and CSV both on, ``-o`` is a base name: a ``.csv`` or ``.xml`` suffix is
 stripped and ``<base>.xml`` and ``<base>.csv`` are written (``-o walk.csv`` -> ``walk.xml`` +
 ``walk.csv``; default ``export.xml`` + ``export.csv``).
+
+The file channels' ranges go to one RTT sidecar per base name (``walk.xml`` and ``walk.csv``
+share ``walk.rtt.csv``), written after the recordings' rows of each scan: a killed scanner
+leaves no range whose scan is not in the recording.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TextIO
 
 from ..config import SiteConfig
 from ..errors import DriverWomError
 from .base import Listener
 from .csv import CsvWriter
+from .rtt import RttSidecar, sidecar_for
 from .screen import ScreenWriter
 from .udp import DEFAULT_ADDRESS, DEFAULT_PORT, UdpWriter
 from .xml import XmlWriter
@@ -49,6 +55,14 @@ def output_paths(mask: int, output: str | None = None) -> dict[int, str]:
     return {channel: base + SUFFIX[channel] for channel in files}
 
 
+def recording_outputs(mask: int, output: str | None = None) -> list[str]:
+    """Every file the ``-C`` mask may write: the recordings and their RTT sidecar, for the
+    check that no output is an input."""
+    paths = list(output_paths(mask, output).values())
+    sidecars = dict.fromkeys(str(sidecar_for(p)) for p in paths)
+    return [*paths, *sidecars]
+
+
 def open_writers(
     mask: int,
     config: SiteConfig,
@@ -79,6 +93,11 @@ def open_writers(
         for channel, opener in openers.items():
             if mask & channel:
                 writers.append(opener())
+        sidecars: set[Path] = set()
+        for recording in paths.values():  # after the recordings: is each a regular file?
+            if sidecar_for(recording) not in sidecars:
+                sidecars.add(sidecar_for(recording))
+                writers.append(RttSidecar(recording))
     except BaseException:
         for writer in writers:
             writer.close()

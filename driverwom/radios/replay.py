@@ -3,6 +3,7 @@
 Like gpsfake or python-can's ``can.player``: every recorded scan comes out again with its
 original timestamp, so ``-w replay:out.csv -C 8 -o again.csv`` writes the same scans, and
 everything downstream (positioning, daemon, network channel) can re-process any recording.
+The ranges of the recording's RTT sidecar (``io.rtt``) come out with their scans.
 
 Pacing: by default scan k is released at start + (t_k - t_0) on an absolute schedule (no drift
 over long files, and a stall is caught up rather than stretching the run); ``fast=True`` yields
@@ -20,7 +21,7 @@ from dataclasses import replace
 
 from ..config import SiteConfig
 from ..errors import RadioError
-from ..io import open_recording
+from ..io import RangedRecording
 from ..scan import Scan
 from .base import DEFAULT_PERIOD_S, Radio
 
@@ -44,7 +45,8 @@ class ReplayRadio(Radio):
         self.path = arg
         self.fast = fast
         self.loop = loop
-        self.reader = open_recording(arg)  # a missing or unreadable file fails here, in one line
+        # a missing or unreadable recording or sidecar fails here, in one line
+        self.reader = RangedRecording(arg)
 
     def scans(self, stop: threading.Event) -> Iterator[Scan]:
         pace = RecordedPace(stop)

@@ -1,0 +1,93 @@
+"""A recording on disk as the scans it holds, its RTT sidecar's ranges attached.
+
+The format is chosen by content, not by name (a recording's name need not say what it holds):
+MCAP's magic bytes, else a first non-blank ``<`` for XML, else CSV. The sidecar (``io.rtt``) is
+read once, up front, and its ranges are attached to the scans with exactly their timestamps;
+rows of the sidecar that match no scan are counted and said once, not an error: a sidecar
+from a longer run, or a recording cut short by a kill, still replays.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import RecordingError
+from ..scan import Range, Scan
+from .base import display_name, open_input
+from .csv import CsvReader
+from .rtt import RttReader, rtt_path
+from .xml import XmlReader
+
+if TYPE_CHECKING:
+    from .mcap import McapScanReader
+
+log = logging.getLogger(__name__)
+
+
+def open_recording(path: str | Path) -> CsvReader | XmlReader | McapScanReader:
+    """The reader for a recording, chosen by content (MCAP's magic bytes, else first
+    non-blank character ``<`` = XML, else CSV)."""
+    with open_input(path, binary=True) as source:
+        raw = source.read(4096)
+    head = raw.lstrip(b"\xef\xbb\xbf \t\r\n")
+    if not head:
+        raise RecordingError(f"{path}: empty recording")
+    from .mcap import MAGIC, McapScanReader  # the mcap library, only when replaying
+
+    if raw.startswith(MAGIC):
+        return McapScanReader(path)
+    return XmlReader(path) if head.startswith(b"<") else CsvReader(path)
+
+
+class RangedRecording:
+    """The scans of a recording with their ranges, read afresh by every iteration (a looping
+    replay iterates again); a bad recording or sidecar fails at construction or while
+    iterating with a ``RecordingError`` naming file and line.
+
+    ``unmatched`` is the number of sidecar rows whose timestamp no scan had, known after a
+    complete pass (None before); the first complete pass with some logs it as a warning."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = str(path)
+        self.reader = open_recording(path)
+        self.sidecar = rtt_path(path)
+        self._ranges: dict[float, tuple[Range, ...]] = (
+            {} if self.sidecar is None else RttReader(self.sidecar).by_timestamp()
+        )
+        self.unmatched: int | None = None
+
+    @property
+    def truncated(self) -> bool:
+        return self.reader.truncated
+
+    def __iter__(self) -> Iterator[Scan]:
+        ranges = self._ranges
+        if not ranges:
+            yield from self.reader
+            return
+        matched: set[float] = set()
+        for scan in self.reader:
+            found = ranges.get(scan.timestamp)
+            if found is not None:
+                matched.add(scan.timestamp)
+                scan = replace(scan, ranges=found)
+            yield scan
+        unmatched = sum(len(rs) for t, rs in ranges.items() if t not in matched)
+        if self.unmatched is None and unmatched and self.sidecar is not None:
+            log.warning(
+                "%s: %d ranges at timestamps no scan of %s has; ignored",
+                display_name(self.sidecar),
+                unmatched,
+                display_name(self.path),
+            )
+        self.unmatched = unmatched
+
+
+def read_scans(path: str | Path) -> Iterator[Scan]:
+    """The recording's scans, each with the ranges its RTT sidecar holds for its timestamp
+    (a recording without a sidecar has no ranges)."""
+    return iter(RangedRecording(path))
