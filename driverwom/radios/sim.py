@@ -2,8 +2,9 @@
 
 Downstream nothing can tell it from nl80211: one ``Scan`` per period on absolute deadlines,
 wall-clock timestamps, the configured APs' MACs, SSIDs, channel frequencies and small cache
-ages. The receiver's true position at each scan can be written alongside (``truth_path``) in
-the ``<rec>.truth.csv`` format, so a live simulated run is scored like a real recording.
+ages, and FTM ranges to the APs that answer it (``driverwom.sim.ranging``). The receiver's
+true position at each scan can be written alongside (``truth_path``) in the
+``<rec>.truth.csv`` format, so a live simulated run is scored like a real recording.
 The text after ``sim:`` is described in ``driverwom.sim.spec`` (e.g. ``sim:hallway,seed=3``).
 """
 
@@ -18,6 +19,7 @@ import numpy as np
 from ..config import SiteConfig
 from ..io.truth import TruthWriter
 from ..scan import Scan
+from ..sim.ranging import RangeDraws
 from ..sim.simulator import Simulator
 from .base import DEFAULT_PERIOD_S, Pacer, Radio
 
@@ -50,10 +52,13 @@ class SimRadio(Radio):
         self._rx = np.empty((0, 3))
         self._rssi = np.empty((0, len(config.aps)))
         self._age: np.ndarray | None = None  # the sweep's reading ages, like _rssi
+        self._ranges: RangeDraws | None = None  # the FTM ranges, like _rssi
 
-    def _row(self, tick: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Position (3,), RSSI (1, m) and ages (1, m) (None: the simulator draws them) at
-        deadline ``tick``, simulating ahead when needed."""
+    def _row(
+        self, tick: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, RangeDraws | None]:
+        """Position (3,), RSSI (1, m), ages (1, m) (None: the simulator draws them) and
+        ranges (one row; None: no FTM AP) at deadline ``tick``, simulating ahead when needed."""
         end = self._first + len(self._rx)
         if tick >= end:
             # deadlines skipped in a stall are simulated too, so the scans are exactly those
@@ -62,10 +67,12 @@ class SimRadio(Radio):
             start = end if tick - end < CATCH_UP_S / self.period else tick
             ticks = np.arange(start, tick + self._size)
             self._rx, self._rssi, self._age = self.simulator.sample(ticks * self.period)
+            self._ranges = self.simulator.ranges(self._rx)
             self._first = start
         i = tick - self._first
         age = None if self._age is None else self._age[i : i + 1]
-        return self._rx[i], self._rssi[i : i + 1], age
+        ranges = None if self._ranges is None else self._ranges[i : i + 1]
+        return self._rx[i], self._rssi[i : i + 1], age, ranges
 
     def scans(self, stop: threading.Event) -> Iterator[Scan]:
         pacer = Pacer(self.period, stop)
@@ -76,10 +83,10 @@ class SimRadio(Radio):
             self.missed += skipped
             self._tick += 1 + skipped  # skipped deadlines move the receiver on all the same
             self.simulator.skip_scans(skipped)
-            rx, rssi, age = self._row(self._tick)
+            rx, rssi, age, ranges = self._row(self._tick)
             if self.truth is not None:
                 self.truth.write([(stamp, *rx.tolist())])
-            yield self.simulator.scans(np.array([stamp]), rssi, age)[0]
+            yield self.simulator.scans(np.array([stamp]), rssi, age, ranges)[0]
 
     def close(self) -> None:
         if self.truth is not None:

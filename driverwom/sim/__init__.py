@@ -15,7 +15,9 @@ Model (see ``params.SimParams`` for every default and its source): eq. 3.1 link 
 the log-distance path loss of eq. 3.3 (PL(d0) free space at the AP's frequency, N = 3 in an
 office), wall losses for every ``<Wall>`` the direct ray crosses, ITU floor losses, Gudmundson
 shadowing correlated along the walk, Rician fast fading per scan, integer dBm, a -92 dBm
-sensitivity floor and random dropouts that grow as the signal weakens.
+sensitivity floor and random dropouts that grow as the signal weakens. The APs that answer
+fine timing measurement (``<FTM/>``, or all with ``ftm=all``) are ranged as real cards range
+them: biased, noisy, with long outliers, not in every scan (``ranging``).
 """
 
 from ..io.truth import TruthWriter, write_truth_csv

@@ -21,6 +21,9 @@ DEFAULT_CHANNELS_HZ = (2_437_000_000, 2_412_000_000, 2_462_000_000)
 # how the radio hears the APs (``driverwom.sim.sweep``): "kernel" as a real radio sweeping its
 # channels delivers them, "ideal" every AP in every scan
 SWEEPS = ("kernel", "ideal")
+# which APs answer fine timing measurement (``driverwom.sim.ranging``): those the config marks
+# with <FTM/>, every one, or none
+FTM_MODES = ("config", "all", "none")
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,6 +58,17 @@ class SimParams:
     scan_fixed_s: float = 0.040  # per scan besides its channels: set-up, results
     dwell_s: float = 0.062  # per channel in one active scan
     sweep_jitter_s: float = 0.008  # each scan lasts its nominal time +- up to this
+    # --- Wi-Fi RTT, 802.11mc FTM (driverwom.sim.ranging); an AP's <FTM bias= sd=/> wins ---
+    ftm: str = "config"  # which APs are ranged: "config" (<FTM/>), "all" or "none"
+    ftm_rate: float = 0.5  # share of the scans an AP in reach is ranged in (bursts are slow)
+    ftm_bias_min_m: float = 0.5  # per-AP bias drawn from this span: antenna and processing
+    ftm_bias_max_m: float = 2.5  # delays, a first path weaker than a later one
+    ftm_noise_m: float = 1.0  # spread of a line-of-sight burst about true distance + bias
+    ftm_outlier: float = 0.2  # share of multipath outliers, always long
+    ftm_outlier_m: float = 5.0  # their mean excess length (exponential)
+    ftm_absurd: float = 0.002  # share of absurd ranges (a burst gone wrong) ...
+    ftm_absurd_max_m: float = 2000.0  # ... spread up to this
+    ftm_std_m: float = 0.1  # median of the reported spread: the card's own, optimistic
     # --- scenarios ---
     place: str = ""  # static: the <Place> to stand at (name); empty: the first place
     hallway_speed: float = 1.0  # m/s, walking pace of the report's hallway walk
@@ -65,6 +79,8 @@ class SimParams:
     def __post_init__(self) -> None:
         if self.sweep not in SWEEPS:
             raise RadioError(f"sim: sweep={self.sweep!r}: expected one of {', '.join(SWEEPS)}")
+        if self.ftm not in FTM_MODES:
+            raise RadioError(f"sim: ftm={self.ftm!r}: expected one of {', '.join(FTM_MODES)}")
         for name, (low, high) in _BOUNDS.items():
             value = getattr(self, name)
             if value is None:
@@ -76,6 +92,16 @@ class SimParams:
             raise RadioError(
                 f"sim: walk_speed_min={self.walk_speed_min} is above "
                 f"walk_speed_max={self.walk_speed_max}"
+            )
+        if self.ftm_bias_min_m > self.ftm_bias_max_m:
+            raise RadioError(
+                f"sim: ftm_bias_min_m={self.ftm_bias_min_m} is above "
+                f"ftm_bias_max_m={self.ftm_bias_max_m}"
+            )
+        if self.ftm_outlier + self.ftm_absurd > 1:
+            raise RadioError(
+                f"sim: ftm_outlier={self.ftm_outlier} and ftm_absurd={self.ftm_absurd} add up "
+                "to more than 1"
             )
         if self.sweep_jitter_s > self.dwell_s:
             raise RadioError(
@@ -120,6 +146,16 @@ _BOUNDS: dict[str, tuple[float, float]] = {
     "scan_fixed_s": (0.0, 10.0),
     "dwell_s": (0.001, 10.0),
     "sweep_jitter_s": (0.0, 10.0),
+    "ftm_rate": (0.0, 1.0),
+    "ftm_bias_min_m": (-100.0, 100.0),
+    "ftm_bias_max_m": (-100.0, 100.0),
+    "ftm_noise_m": (0.0, 100.0),
+    "ftm_outlier": (0.0, 1.0),
+    "ftm_outlier_m": (0.0, 1e3),
+    "ftm_absurd": (0.0, 1.0),
+    # the RTT sidecar holds ranges up to 1e6 m (io.rtt.MAX_RANGE_M)
+    "ftm_absurd_max_m": (0.0, 1e5),
+    "ftm_std_m": (0.0, 100.0),
 }
 _CLOSED_BELOW = frozenset(
     {
@@ -134,6 +170,13 @@ _CLOSED_BELOW = frozenset(
         "scan_fixed_s",
         "dwell_s",
         "sweep_jitter_s",
+        "ftm_rate",
+        "ftm_bias_min_m",
+        "ftm_bias_max_m",
+        "ftm_noise_m",
+        "ftm_outlier",
+        "ftm_absurd",
+        "ftm_std_m",
     }
 )
 

@@ -16,6 +16,7 @@ from ..scan import Reading, Scan
 from .channel import Channel
 from .environment import RadioEnvironment
 from .params import SimParams
+from .ranging import RangeDraws, Ranging, ranged_aps
 from .scenarios import SCENARIOS
 from .spec import SimSpec, parse_spec
 from .sweep import ChannelSweep
@@ -33,7 +34,8 @@ class Simulator:
     ``seed=`` inside it wins over the ``seed`` argument. ``period`` only bounds the readings'
     ages of the ideal sweep (a live card's cache is at most one scan old); the kernel sweep
     (``driverwom.sim.sweep``, the default) reports each AP only in the rows after its channel
-    was visited, aged since the visit.
+    was visited, aged since the visit. The APs that answer FTM (``params.ftm``) are ranged
+    too (``driverwom.sim.ranging``); ``ranging`` is None when none does.
     """
 
     def __init__(
@@ -53,7 +55,8 @@ class Simulator:
             raise RadioError(f"sim: the scan period must be > 0 s, not {period}")
         self.period = period
         self.env = RadioEnvironment(config, self.spec.params)
-        motion, radio, ages, sweep = np.random.SeedSequence(self.seed).spawn(4)
+        # a fifth child for ranging leaves the first four, and so the RSSI, as they were
+        motion, radio, ages, sweep, ftm = np.random.SeedSequence(self.seed).spawn(5)
         self.scenario = SCENARIOS[self.spec.scenario](
             config, self.spec.params, np.random.default_rng(motion)
         )
@@ -64,6 +67,9 @@ class Simulator:
             ChannelSweep(self.env.freq_hz, self.spec.params, np.random.default_rng(sweep))
             if self.spec.params.sweep == "kernel"
             else None
+        )
+        self.ranging = (
+            Ranging(self.env, ftm, period) if ranged_aps(config, self.spec.params).any() else None
         )
 
     def _ages(self, rows: int) -> np.ndarray:
@@ -94,25 +100,35 @@ class Simulator:
         rssi[~new] = np.nan
         return rx, rssi, age
 
+    def ranges(self, rx: np.ndarray) -> RangeDraws | None:
+        """The ranges at the positions ``sample`` gave (None without FTM APs); called for the
+        same rows as ``sample``, in the same order."""
+        return None if self.ranging is None else self.ranging.sample(rx)
+
     def scans(
-        self, timestamps: np.ndarray, rssi: np.ndarray, ages: np.ndarray | None = None
+        self,
+        timestamps: np.ndarray,
+        rssi: np.ndarray,
+        ages: np.ndarray | None = None,
+        ranges: RangeDraws | None = None,
     ) -> list[Scan]:
         """Wrap RSSI rows into ``Scan`` objects exactly like a real radio's; ``ages`` from
-        ``sample`` (None: drawn as a card's cache ages)."""
+        ``sample`` (None: drawn as a card's cache ages), ``ranges`` from ``ranges``."""
         if ages is None:
             ages = self._ages(rssi.shape[0])
         ages = np.round(np.nan_to_num(ages), 3).tolist()
         macs, freqs, ssid = self.env.macs, self._freqs, self.spec.params.ssid
+        ranged = [()] * len(ages) if ranges is None else ranges.ranges(macs)
         out = []
-        for stamp, row, row_ages in zip(
-            np.asarray(timestamps).tolist(), rssi.tolist(), ages, strict=True
+        for stamp, row, row_ages, row_ranges in zip(
+            np.asarray(timestamps).tolist(), rssi.tolist(), ages, ranged, strict=True
         ):
             readings = tuple(
                 Reading(macs[j], value, freqs[j], ssid, row_ages[j])
                 for j, value in enumerate(row)
                 if value == value  # not NaN
             )
-            out.append(Scan(stamp, readings))
+            out.append(Scan(stamp, readings, row_ranges))
         return out
 
 
@@ -146,7 +162,7 @@ def simulate(
     rx, rssi, ages = sim.sample(elapsed)
     timestamps = t0 + elapsed
     return SimulatedRecording(
-        scans=sim.scans(timestamps, rssi, ages),
+        scans=sim.scans(timestamps, rssi, ages, sim.ranges(rx)),
         truth=np.column_stack([timestamps, rx]),
         rssi=rssi,
         macs=list(sim.env.macs),
