@@ -14,7 +14,10 @@ exhaust the recursion limit. Encoders never write NaN or Infinity: a nullable fi
 ``null``, any other non-finite number is refused with ``PayloadError``.
 
 Both scan payloads carry one reading shape, ``{"mac","name"?,"rssi","freq","ssid"?,"age"}``;
-the Zenoh scan moved to it in its version 2 (docs/daemon.md says what changed).
+the Zenoh scan moved to it in its version 2 (docs/daemon.md says what changed). Both may carry
+``ranges`` too, the FTM ranges of the scan, ``{"mac","distance_m","std_m"?,"rtt_ps"?,"rssi"?,
+"attempts"?,"successes"?,"age"}``: a key added within the versions, left out when a scan has
+none, so receivers that predate it read the same bytes as before and skip it when present.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from msgspec import UNSET, Meta, Struct, UnsetType
 
 from .config import SiteConfig, normalize_mac
 from .errors import DriverWomError, ExitCode
-from .scan import Reading, Scan
+from .scan import MAX_RANGE_M, Range, Reading, Scan
 
 PAYLOAD_VERSION = 1  # position, room, status, jiwy status
 SCAN_VERSION = 2  # the Zenoh scan: the datagram's reading shape since v2
@@ -40,6 +43,8 @@ _INT_MAX = 2**63 - 1
 
 Finite = Annotated[float, Meta(ge=-_BIG, le=_BIG)]
 Count = Annotated[int, Meta(ge=0, le=_INT_MAX)]
+Distance = Annotated[float, Meta(ge=-MAX_RANGE_M, le=MAX_RANGE_M)]  # ranges may be negative
+Spread = Annotated[float, Meta(ge=0, le=MAX_RANGE_M)]
 
 
 class PayloadError(DriverWomError):
@@ -67,6 +72,20 @@ class ApReading(Struct, kw_only=True):
     age: Finite = 0.0
 
 
+class ApRange(Struct, kw_only=True):
+    """One FTM range, as both scan payloads carry it; an unknown number is left out (or
+    null), ``distance_m`` and ``age`` are always there."""
+
+    mac: str
+    distance_m: Distance
+    std_m: Spread | UnsetType | None = UNSET  # the card's own spread: optimistic
+    rtt_ps: Finite | UnsetType | None = UNSET
+    rssi: Finite | UnsetType | None = UNSET
+    attempts: Count | UnsetType = UNSET
+    successes: Count | UnsetType = UNSET
+    age: Finite = 0.0
+
+
 class Datagram(Struct, kw_only=True):
     """The UDP scan datagram; ``seq`` counts the sender's scans, a gap means losses."""
 
@@ -75,6 +94,7 @@ class Datagram(Struct, kw_only=True):
     seq: Count = 0
     t: Finite
     aps: list[ApReading]
+    ranges: list[ApRange] | UnsetType = UNSET  # only when the scan has some
 
 
 class ScanMessage(Struct, kw_only=True):
@@ -84,6 +104,7 @@ class ScanMessage(Struct, kw_only=True):
     robot: str
     t: Finite
     aps: list[ApReading]
+    ranges: list[ApRange] | UnsetType = UNSET  # only when the scan has some
 
 
 Cov = tuple[tuple[Finite | None, Finite | None], tuple[Finite | None, Finite | None]]
@@ -290,7 +311,28 @@ def to_scan(message: Datagram | ScanMessage) -> Scan:
             raise PayloadError(f"{type(message).__name__}: mac {ap.mac!r} is not a MAC address")
         ssid = "" if isinstance(ap.ssid, UnsetType) else ap.ssid
         readings.append(Reading(mac, ap.rssi, ap.freq, ssid, ap.age))
-    return Scan(message.t, tuple(readings))
+    ranges = []
+    for r in [] if isinstance(message.ranges, UnsetType) else message.ranges:
+        mac = normalize_mac(r.mac)
+        if mac is None:
+            raise PayloadError(f"{type(message).__name__}: mac {r.mac!r} is not a MAC address")
+        ranges.append(
+            Range(
+                mac,
+                r.distance_m,
+                _known(r.std_m),
+                _known(r.rtt_ps),
+                _known(r.rssi),
+                0 if isinstance(r.attempts, UnsetType) else r.attempts,
+                0 if isinstance(r.successes, UnsetType) else r.successes,
+                r.age,
+            )
+        )
+    return Scan(message.t, tuple(readings), tuple(ranges))
+
+
+def _known(value: float | UnsetType | None) -> float | None:
+    return None if isinstance(value, UnsetType) else value
 
 
 # ---------------------------------------------------------------------------------------------
@@ -361,15 +403,54 @@ def _readings(readings: Iterable[Reading]) -> list[ApReading]:
     ]
 
 
+def _optional(value: float | None, digits: int | None = None) -> float | int | UnsetType:
+    """A number a range may lack: left out when unknown or not finite."""
+    if value is None or not math.isfinite(value):
+        return UNSET
+    return _integral(float(value) if digits is None else round(value, digits))
+
+
+def _ranges(ranges: Iterable[Range], rounded: bool, compact: bool = False) -> list[ApRange]:
+    """The ranges the format can carry, ``compact`` with only what positioning needs; one
+    whose distance is not finite or beyond ``MAX_RANGE_M`` (or whose age is not finite) is no
+    measurement and left out, rather than costing the scan its RSSI."""
+    digits = 3 if rounded else None
+    out = []
+    for r in ranges:
+        if not (math.isfinite(r.distance_m) and abs(r.distance_m) <= MAX_RANGE_M):
+            continue
+        if not math.isfinite(r.age_s):
+            continue
+        std = r.std_m if r.std_m is not None and 0 <= r.std_m <= MAX_RANGE_M else None
+        out.append(
+            ApRange(
+                mac=r.mac,
+                distance_m=_integral(round(r.distance_m, 3) if rounded else r.distance_m),
+                std_m=_optional(std, digits),
+                rtt_ps=UNSET if compact else _optional(r.rtt_ps, 0 if rounded else None),
+                rssi=UNSET if compact else _optional(r.rssi_dbm, 2 if rounded else None),
+                attempts=UNSET if compact else int(r.attempts),
+                successes=UNSET if compact else int(r.successes),
+                age=_integral(round(r.age_s, 3) if rounded else r.age_s),
+            )
+        )
+    return out
+
+
 def encode_scan(robot: str, scan: Scan) -> bytes:
     message = ScanMessage(
         robot=robot, t=_finite(scan.timestamp, "scan time"), aps=_readings(scan.readings)
     )
+    ranges = _ranges(scan.ranges, rounded=False)
+    if ranges:
+        message.ranges = ranges
     return _encode(message)
 
 
 def encode_datagram(config: SiteConfig, scan: Scan, seq: int, compact: bool = False) -> bytes:
-    """The configured APs heard, in config order; ``compact`` leaves out names and SSIDs.
+    """The configured APs heard, in config order, and their ranges (the key only when there
+    are some); ``compact`` leaves out names, SSIDs and what positioning does not need of a
+    range (round-trip time, RSSI, attempts, successes).
 
     Written with the standard library's json, not msgspec: receivers of the README's format
     exist, and this keeps their bytes exactly as before (msgspec spells exponents differently).
@@ -392,6 +473,13 @@ def encode_datagram(config: SiteConfig, scan: Scan, seq: int, compact: bool = Fa
         )
     t = round(_finite(scan.timestamp, "scan time"), 6)
     message = Datagram(seq=seq, t=t, aps=aps)
+    configured = {ap.mac: k for k, ap in enumerate(config.aps)}
+    ranged = sorted(
+        (r for r in scan.ranges if r.mac in configured), key=lambda r: configured[r.mac]
+    )
+    ranges = _ranges(ranged, rounded=True, compact=compact)
+    if ranges:
+        message.ranges = ranges
     try:
         text = json.dumps(msgspec.to_builtins(message), separators=(",", ":"), ensure_ascii=False)
         return text.encode()

@@ -21,6 +21,12 @@ class Reading:
     age_s: float = 0.0  # how old the reading was when the scan was taken (nl80211 cache age)
 
 
+# A range beyond this is no measurement of a building (real sources report a few of
+# kilometres: those are kept, as outliers the engine must survive, but not 1e300 or inf);
+# the sidecar reader and the payload decoders refuse it, the writers leave it out.
+MAX_RANGE_M = 1e6
+
+
 @dataclass(frozen=True, slots=True)
 class Range:
     """One fine timing measurement (802.11mc FTM, "Wi-Fi RTT") burst to one AP.

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 
 from driverwom.config import load_config
 from driverwom.io.udp import MAX_PAYLOAD, UdpWriter, decode_datagram
-from driverwom.scan import Reading, Scan
+from driverwom.scan import MAX_RANGE_M, Range, Reading, Scan
 
 BIG_SITE_APS = 40  # ~65 bytes each in the compact form: well over MAX_PAYLOAD
 
@@ -112,6 +112,41 @@ def test_the_writer_never_sends_a_non_finite_number(
                 finite = [t, *(v for pair in values[: len(readings)] for v in pair)]
                 assert not all(map(math.isfinite, finite)), writer.last_error
                 assert writer.last_error.endswith("not a finite number"), writer.last_error
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    distances=st.lists(
+        st.tuples(reading_number, st.one_of(st.none(), reading_number), reading_number),
+        min_size=1,
+        max_size=4,
+    ),
+)
+def test_hostile_ranges_never_cost_the_scan_nor_reach_the_wire_unreadable(
+    distances: list[tuple[float, float | None, float]],
+) -> None:
+    """Ranges the datagram cannot carry (NaN, inf, beyond MAX_RANGE_M) are left out; the scan
+    is still sent, as strict JSON the decoder reads back."""
+    site = load_config(FLOOR8)
+    macs = site.macs()
+    ranges = tuple(
+        Range(macs[k % len(macs)], d, std, d, std, 8, 8, age)
+        for k, (d, std, age) in enumerate(distances)
+    )
+    scan = Scan(1.0, (Reading(macs[0], -50.0, 2437000000),), ranges)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(5)
+        with UdpWriter(site, "127.0.0.1", sock.getsockname()[1]) as writer:
+            writer.on_scan(scan)
+            assert writer.sent == 1, writer.last_error
+            data = sock.recv(65535)
+    strict_json(data)
+    back = decode_datagram(data)
+    assert back.readings and len(back.ranges) <= len(ranges)
+    for r in back.ranges:
+        assert math.isfinite(r.distance_m) and abs(r.distance_m) <= MAX_RANGE_M
+        assert r.std_m is None or 0 <= r.std_m <= MAX_RANGE_M
 
 
 def test_the_scanner_reports_oversize_datagrams_in_its_end_line(

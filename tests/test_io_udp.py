@@ -16,7 +16,7 @@ import pytest
 from driverwom.config import AccessPoint, SiteConfig, load_config
 from driverwom.errors import DriverWomError
 from driverwom.io.udp import MAX_PAYLOAD, DatagramError, UdpWriter, decode_datagram, encode_datagram
-from driverwom.scan import Reading, Scan
+from driverwom.scan import Range, Reading, Scan
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = load_config(ROOT / "etc/driverwom/floor8.xml")
@@ -187,3 +187,29 @@ def test_documented_receiver_snippet_works(tmp_path: Path) -> None:
     seqs = [int(line.split()[0]) for line in lines]
     assert seqs == sorted(seqs)
     assert lines[0].split(" ", 1)[1] == "1210228150.536509 AP-8242 -54 dBm, AP-Lab -52.5 dBm\n"
+
+
+def test_ranges_travel_in_the_datagram_after_the_aps(receiver: socket.socket) -> None:
+    ranged = Scan(
+        SCAN.timestamp,
+        SCAN.readings,
+        (
+            Range(LAB, 3.1, 0.05, 20679.8, -60.0, 8, 8, 0.0204),
+            Range(A4_90, 7.836, None, None, None, 8, 5),
+            Range("02:DE:AD:BE:EF:00", 1.0),  # not configured: not sent, as its readings
+        ),
+    )
+    with UdpWriter(CONFIG, "127.0.0.1", receiver.getsockname()[1]) as writer:
+        writer.on_scan(SCAN)
+        writer.on_scan(ranged)
+        plain, with_ranges = (receiver.recv(65535) for _ in range(2))
+    assert with_ranges.startswith(plain[:-1].replace(b'"seq":0', b'"seq":1'))
+    assert json.loads(with_ranges)["ranges"] == [
+        {"mac": A4_90, "distance_m": 7.836, "attempts": 8, "successes": 5, "age": 0},
+        {"mac": LAB, "distance_m": 3.1, "std_m": 0.05, "rtt_ps": 20680, "rssi": -60,
+         "attempts": 8, "successes": 8, "age": 0.02},
+    ]  # fmt: skip
+    assert decode_datagram(with_ranges).ranges == (
+        Range(A4_90, 7.836, None, None, None, 8, 5),
+        Range(LAB, 3.1, 0.05, 20680, -60, 8, 8, 0.02),
+    )

@@ -25,7 +25,7 @@ from helpers.zenoh_peers import driverwom_cmd, endpoint, free_port, listener_ove
 from driverwom import bus, payloads
 from driverwom.commands.listen import CLEAR, Printer, Table, event, summary
 from driverwom.commands.listen import Arrival as ListenArrival
-from driverwom.scan import Reading, Scan
+from driverwom.scan import Range, Reading, Scan
 
 ROBOT = "r7"
 
@@ -174,6 +174,29 @@ def test_table_rows_summarise_each_kind() -> None:
     assert "GONE" in text
     assert summary({"kind": "room", "error": "room: not JSON"}).startswith("!")
     assert text.splitlines()[2].startswith(bus.alive_key("a"))  # rows sorted by key
+
+
+def test_scans_with_ranges_show_them_in_json_and_on_a_line_of_their_own() -> None:
+    now = time.time()
+    scan = Scan(
+        now,
+        (Reading("00:07:0E:15:A4:90", -50.0, 2437000000),),
+        (
+            Range("00:07:0E:15:A4:90", 7.836, 0.072, attempts=8, successes=7),
+            Range("02:00:00:00:00:0B", 3.5),
+        ),
+    )
+    line = event(ListenArrival(bus.scan_key("a"), "sample", payloads.encode_scan("a", scan), now))
+    assert [r["distance_m"] for r in line["data"]["ranges"]] == [7.836, 3.5]
+    assert line["data"]["ranges"][0]["successes"] == 7
+    table = Table()
+    table.add(line)
+    rows = table.render(now).splitlines()
+    assert rows[2].startswith(bus.scan_key("a")) and rows[2].endswith("1 APs A4:90:-50")
+    assert rows[3].strip() == "2 ranges A4:90 7.84±0.07 m  00:0B 3.50 m"
+    plain = payloads.encode_scan("a", Scan(now, scan.readings))
+    table.add(event(ListenArrival(bus.scan_key("a"), "sample", plain, now)))
+    assert len(table.render(now).splitlines()) == 3  # no ranges, no ranges line
 
 
 def strict_json(text: str) -> dict:

@@ -17,7 +17,13 @@ from mcap_ros2.decoder import DecoderFactory
 
 from driverwom.config import load_config
 from driverwom.errors import RecordingError
-from driverwom.io.mcap import SCAN_SCHEMA_NAME, McapRecorder, McapScanReader, read_mcap_scans
+from driverwom.io.mcap import (
+    SCAN_SCHEMA,
+    SCAN_SCHEMA_NAME,
+    McapRecorder,
+    McapScanReader,
+    read_mcap_scans,
+)
 from driverwom.payloads import decode_datagram, encode_datagram
 from driverwom.positioning.engine import Engine
 from driverwom.radios import open_radio
@@ -152,3 +158,26 @@ def test_not_an_mcap_file_is_one_line(tmp_path: Path) -> None:
         McapScanReader(bad)
     with pytest.raises(RecordingError, match="No such file"):
         McapScanReader(tmp_path / "missing.mcap")
+
+
+def test_ranges_are_recorded_and_read_back(tmp_path: Path) -> None:
+    """The simulated FTM ranges go into the scan messages (keys the schema names) and come
+    back with their scans from McapScanReader and from -w replay:."""
+    site = load_config(FLOOR8)
+    path = tmp_path / "ranged.mcap"
+    recorder = McapRecorder(path, site, Ros2Options.for_robot("robot1", domain=0))
+    with open_radio("sim:hallway,seed=5,ftm=all", site, period=0.002) as radio:
+        scans = [s for s, _ in zip(radio.scans(threading.Event()), range(40), strict=False)]
+    for scan in scans:
+        recorder.on_scan(scan)
+    recorder.close()
+    assert sum(len(s.ranges) for s in scans) > 20
+    expected = [decode_datagram(encode_datagram(site, s, 0)) for s in scans]
+    assert list(McapScanReader(path)) == expected
+    schema = SCAN_SCHEMA["properties"]["ranges"]["items"]
+    with open(path, "rb") as f:
+        for _, _, message in make_reader(f).iter_messages(topics=["/robot1/driverwom/scan"]):
+            for entry in json.loads(message.data).get("ranges", []):
+                assert set(schema["required"]) <= set(entry) <= set(schema["properties"])
+    with open_radio(f"replay:{path}", site, fast=True) as replay:
+        assert [s.ranges for s in replay.scans(threading.Event())] == [e.ranges for e in expected]

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from driverwom import payloads
 from driverwom.config import AccessPoint, SiteConfig
 from driverwom.payloads import PayloadError
-from driverwom.scan import Reading, Scan
+from driverwom.scan import MAX_RANGE_M, Range, Reading, Scan
 
 DECODERS = [
     payloads.decode_position,
@@ -290,6 +290,7 @@ FIELDS = [
     "previous",
     "scans",
     "loop",
+    "ranges",
 ]
 
 
@@ -374,3 +375,138 @@ def test_other_versions_are_refused_by_their_version() -> None:
         ]
         == 0
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# FTM ranges in both scan payloads
+
+
+distances = st.floats(-MAX_RANGE_M, MAX_RANGE_M)
+spreads = st.one_of(st.none(), st.floats(0, MAX_RANGE_M))
+optional = st.one_of(st.none(), finite)
+counts = st.integers(0, 2**63 - 1)
+ranges = st.builds(Range, macs, distances, spreads, optional, optional, counts, counts, finite)
+ranged_scans = st.builds(
+    Scan,
+    finite,
+    st.lists(readings, max_size=3).map(tuple),
+    st.lists(ranges, min_size=1, max_size=4).map(tuple),
+)
+
+
+@given(ranged_scans, plain_text)
+def test_zenoh_scan_with_ranges_round_trips_exactly(scan: Scan, robot: str) -> None:
+    assert payloads.decode_scan(payloads.encode_scan(robot, scan)) == scan
+
+
+def test_a_scan_without_ranges_has_no_ranges_key() -> None:
+    scan = Scan(5.0, (Reading(SITE.aps[1].mac, -50.0, 2412000000),))
+    assert b"ranges" not in payloads.encode_scan("r", scan)
+    assert b"ranges" not in payloads.encode_datagram(SITE, scan, 0)
+
+
+site_ranges = st.builds(
+    Range,
+    st.sampled_from([ap.mac for ap in SITE.aps] + ["02:DE:AD:BE:EF:00"]),
+    distances,
+    spreads,
+    optional,
+    optional,
+    counts,
+    counts,
+    finite,
+)
+
+
+@given(
+    finite.map(abs),
+    st.lists(site_readings, max_size=3, unique_by=lambda r: r.mac).map(tuple),
+    st.lists(site_ranges, min_size=1, max_size=4).map(tuple),
+    st.booleans(),
+)
+def test_datagram_ranges_follow_the_aps_and_read_back(
+    t: float, heard: tuple[Reading, ...], ranged: tuple[Range, ...], compact: bool
+) -> None:
+    scan = Scan(t, heard, ranged)
+    raw = payloads.encode_datagram(SITE, scan, 7, compact)
+    doc = strict(raw)
+    # the v1 datagram with a "ranges" key after "aps": what came before is byte for byte
+    # the datagram of the scan without ranges
+    before = reference_datagram(SITE, Scan(t, heard), 7, compact)
+    order = [ap.mac for ap in SITE.aps]
+    kept = sorted((r for r in ranged if r.mac in order), key=lambda r: order.index(r.mac))
+    assert raw.startswith(before[:-1]) and doc["v"] == 1
+    assert list(doc)[-1] == "ranges" if kept else raw == before
+    back = payloads.decode_datagram(raw).ranges
+    assert [r.mac for r in back] == [r.mac for r in kept]  # configured APs, config order
+    for got, sent in zip(back, kept, strict=True):
+        assert got.distance_m == round(sent.distance_m, 3)
+        assert got.std_m == (None if sent.std_m is None else round(sent.std_m, 3))
+        assert got.age_s == round(sent.age_s, 3)
+        if compact:
+            assert (got.rtt_ps, got.rssi_dbm, got.attempts) == (None, None, 0)
+        else:
+            assert got.attempts == sent.attempts and got.successes == sent.successes
+            assert got.rtt_ps == (None if sent.rtt_ps is None else round(sent.rtt_ps))
+
+
+def test_a_range_the_format_cannot_carry_is_left_out_not_the_scan() -> None:
+    mac = SITE.aps[1].mac
+    good = Range(mac, 4.25, 0.1)
+    scan = Scan(
+        1.0,
+        (Reading(mac, -50.0, 2412000000),),
+        (
+            Range(mac, math.nan),
+            Range(mac, math.inf),
+            Range(mac, 2 * MAX_RANGE_M),
+            Range(mac, 3.0, age_s=math.nan),
+            good,
+            Range(mac, 5.0, math.nan, math.inf, math.nan),
+        ),
+    )
+    for back in (
+        payloads.decode_datagram(payloads.encode_datagram(SITE, scan, 0)),
+        payloads.decode_scan(payloads.encode_scan("r", scan)),
+    ):
+        assert back.readings and back.ranges == (good, Range(mac, 5.0))
+
+
+RANGED = b'{"v":1,"type":"scan","seq":0,"t":1,"aps":[],"ranges":[%s]}'
+
+
+@pytest.mark.parametrize(
+    "entry",
+    [
+        b'{"mac":"00:00:00:00:00:01","distance_m":NaN,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":1e400,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":1e7,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":-1e7,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":' + HUGE_INT + b',"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":"3","age":0}',
+        b'{"mac":"00:00:00:00:00:01","age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":3,"std_m":-0.1,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":3,"std_m":Infinity,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":3,"rtt_ps":1e999,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":3,"rssi":-Infinity,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":3,"attempts":-1,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":3,"successes":' + HUGE_INT + b',"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":3,"age":1e400}',
+        b'{"mac":"not a mac","distance_m":3,"age":0}',
+        b'{"mac":"00:00:00:00:00:01","distance_m":3,"age":0,"x":' + DEEP + b"}",
+        b'"a range"',
+    ],
+)
+def test_hostile_ranges_are_refused_by_both_scan_decoders(entry: bytes) -> None:
+    datagram = RANGED % entry
+    scan = datagram.replace(b'"v":1,"type":"scan","seq":0', b'"v":2,"robot":"r"')
+    with pytest.raises(payloads.DatagramError):
+        payloads.decode_datagram(datagram)
+    with pytest.raises(PayloadError):
+        payloads.decode_scan(scan)
+
+
+def test_null_and_missing_optional_range_numbers_are_unknown() -> None:
+    entry = b'{"mac":"00-00-00-00-00-0a","distance_m":-0.5,"std_m":null,"rtt_ps":null,"age":0}'
+    (r,) = payloads.decode_datagram(RANGED % entry).ranges
+    assert r == Range("00:00:00:00:00:0A", -0.5)

@@ -91,6 +91,19 @@ def summary(line: dict[str, Any]) -> str:
     return _json(data)
 
 
+def ranges_summary(line: dict[str, Any]) -> str | None:
+    """The FTM ranges of a scan, ``A4:90 7.84±0.07 m``, for a line of their own under the
+    scan's (None: not a scan, or one without ranges)."""
+    data = line.get("data")
+    if line["kind"] != "scan" or not data or not data.get("ranges"):
+        return None
+    cells = []
+    for r in data["ranges"]:
+        std = "" if r.get("std_m") is None else f"±{r['std_m']:.2f}"
+        cells.append(f"{r['mac'][-5:]} {r['distance_m']:.2f}{std} m")
+    return f"{len(data['ranges'])} ranges " + "  ".join(cells)
+
+
 @dataclass
 class Table:
     """The latest message per key, with its arrival rate, redrawn in place."""
@@ -113,6 +126,8 @@ class Table:
             rate = (self.counts[key] - 1) / span if span > 0 else 0.0
             text = f"{key:<34} {now - line['received']:>6.1f} {rate:>5.1f}  {summary(line)}"
             lines.append(text[:width])
+            if (ranged := ranges_summary(line)) is not None:
+                lines.append(f"{'':<47}  {ranged}"[:width])
         if not self.rows:
             lines.append("(waiting for driverwom daemons...)")
         return "\n".join(lines)

@@ -5,7 +5,8 @@ with ``ros2msg`` schema + ``cdr`` messages and the ``offered_qos_profiles`` / ``
 channel metadata rosbag2 writes):
 
 - ``/<robot>/driverwom/scan``: each scan as the JSON v1 scan object of the network channel
-  (``payloads.encode_datagram``), with its JSON schema, so any MCAP tool shows the readings;
+  (``payloads.encode_datagram``), with its JSON schema, so any MCAP tool shows the readings
+  and the FTM ranges (read back with the scans by ``McapScanReader``);
 - ``/<robot>/driverwom/pose``: each position as ``geometry_msgs/msg/PoseWithCovarianceStamped``,
   byte for byte what the ROS 2 routes publish.
 
@@ -64,6 +65,24 @@ SCAN_SCHEMA = {
                     "age": {"type": "number", "description": "age of the reading, s"},
                 },
                 "required": ["mac", "rssi", "freq", "age"],
+            },
+        },
+        "ranges": {
+            "type": "array",
+            "description": "FTM (Wi-Fi RTT) ranges of this scan; absent when none",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "mac": {"type": "string"},
+                    "distance_m": {"type": "number", "description": "reported range, m"},
+                    "std_m": {"type": "number", "description": "the card's own spread, m"},
+                    "rtt_ps": {"type": "number", "description": "round-trip time, ps"},
+                    "rssi": {"type": "number", "description": "dBm of the FTM frames"},
+                    "attempts": {"type": "integer", "description": "FTM frames asked for"},
+                    "successes": {"type": "integer", "description": "FTM frames timed"},
+                    "age": {"type": "number", "description": "age of the range, s"},
+                },
+                "required": ["mac", "distance_m", "age"],
             },
         },
     },

@@ -27,17 +27,16 @@ from typing import TextIO
 
 from ..config import normalize_mac
 from ..errors import DriverWomError
-from ..scan import Range, Scan
+from ..scan import MAX_RANGE_M, Range, Scan
 from . import values
 from .base import Listener, Reader, display_name, write_error
 
 RTT_HEADER = "timestamp,mac,distance_m,std_m"
 RTT_SUFFIX = ".rtt.csv"
 RTT_FOLDER = "rtt"
-# A range beyond this is no measurement of a building (the datasets hold a few of kilometres:
-# they are kept, as outliers the engine must survive, but not 1e300 or inf).
-MAX_RANGE_M = 1e6
 RttRow = tuple[float, Range]
+
+__all__ = ["MAX_RANGE_M", "RttReader", "RttSidecar", "RttWriter", "rtt_path", "sidecar_for"]
 
 
 def rtt_path(recording: str | Path) -> Path | None:

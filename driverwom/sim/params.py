@@ -153,7 +153,7 @@ _BOUNDS: dict[str, tuple[float, float]] = {
     "ftm_outlier": (0.0, 1.0),
     "ftm_outlier_m": (0.0, 1e3),
     "ftm_absurd": (0.0, 1.0),
-    # the RTT sidecar holds ranges up to 1e6 m (io.rtt.MAX_RANGE_M)
+    # the RTT sidecar holds ranges up to 1e6 m (scan.MAX_RANGE_M)
     "ftm_absurd_max_m": (0.0, 1e5),
     "ftm_std_m": (0.0, 100.0),
 }
