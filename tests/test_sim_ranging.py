@@ -14,7 +14,7 @@ import pytest
 
 from driverwom.config import FtmParams, SiteConfig, load_config
 from driverwom.errors import RadioError
-from driverwom.io import read_scans
+from driverwom.io import CsvWriter, read_scans, write_rtt_csv
 from driverwom.radios.sim import SimRadio
 from driverwom.scan import Scan
 from driverwom.sim import Simulator, simulate
@@ -206,3 +206,20 @@ def test_the_scanner_writes_the_simulated_ranges_beside_the_recording(tmp_path: 
     assert len(scans) == 40 and sum(len(s.ranges) for s in scans) > 20
     rows = (tmp_path / "walk.rtt.csv").read_text().splitlines()
     assert rows[0] == "timestamp,mac,distance_m,std_m" and len(rows) > 20
+
+
+def test_a_simulated_recording_and_its_sidecar_read_back(
+    floor8: SiteConfig, tmp_path: Path
+) -> None:
+    sim = simulate(floor8, "hallway,ftm=all", n_scans=100, seed=3)
+    with CsvWriter(floor8, tmp_path / "walk.csv") as writer:
+        for scan in sim.scans:
+            writer.on_scan(scan)
+    assert write_rtt_csv(tmp_path / "walk.rtt.csv", sim.scans)
+    back = list(read_scans(tmp_path / "walk.csv"))
+    assert [[(r.mac, r.distance_m, r.std_m) for r in s.ranges] for s in back] == [
+        [(r.mac, r.distance_m, r.std_m) for r in s.ranges] for s in sim.scans
+    ]
+    plain = simulate(floor8, "hallway", n_scans=10, seed=3)
+    assert not write_rtt_csv(tmp_path / "none.rtt.csv", plain.scans)
+    assert not (tmp_path / "none.rtt.csv").exists()

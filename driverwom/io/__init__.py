@@ -12,7 +12,7 @@ from .base import Listener, Reader
 from .channels import CSV, SCREEN, UDP, XML, open_writers, output_paths
 from .csv import CsvReader, CsvWriter
 from .recording import RangedRecording, open_recording, read_scans
-from .rtt import RttReader, RttSidecar, RttWriter, rtt_path, sidecar_for
+from .rtt import RttReader, RttSidecar, RttWriter, rtt_path, sidecar_for, write_rtt_csv
 from .screen import ScreenWriter
 from .truth import TruthReader, TruthWriter, truth_path, write_truth_csv
 from .udp import DatagramError, UdpWriter, decode_datagram
@@ -46,5 +46,6 @@ __all__ = [
     "rtt_path",
     "sidecar_for",
     "truth_path",
+    "write_rtt_csv",
     "write_truth_csv",
 ]

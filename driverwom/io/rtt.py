@@ -36,7 +36,15 @@ RTT_SUFFIX = ".rtt.csv"
 RTT_FOLDER = "rtt"
 RttRow = tuple[float, Range]
 
-__all__ = ["MAX_RANGE_M", "RttReader", "RttSidecar", "RttWriter", "rtt_path", "sidecar_for"]
+__all__ = [
+    "MAX_RANGE_M",
+    "RttReader",
+    "RttSidecar",
+    "RttWriter",
+    "rtt_path",
+    "sidecar_for",
+    "write_rtt_csv",
+]
 
 
 def rtt_path(recording: str | Path) -> Path | None:
@@ -155,6 +163,21 @@ class RttWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def write_rtt_csv(path: str | Path, scans: Iterable[Scan]) -> bool:
+    """Write the ranges of ``scans`` (say ``simulate(...).scans``) as a sidecar; none is
+    written, and False returned, when no scan has ranges (the writers' rule)."""
+    writer: RttWriter | None = None
+    try:
+        for scan in scans:
+            if scan.ranges:
+                writer = writer or RttWriter(path)
+                writer.write(scan.timestamp, scan.ranges)
+    finally:
+        if writer is not None:
+            writer.close()
+    return writer is not None
 
 
 class RttSidecar(Listener):

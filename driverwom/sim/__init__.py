@@ -20,6 +20,7 @@ fine timing measurement (``<FTM/>``, or all with ``ftm=all``) are ranged as real
 them: biased, noisy, with long outliers, not in every scan (``ranging``).
 """
 
+from ..io.rtt import write_rtt_csv
 from ..io.truth import TruthWriter, write_truth_csv
 from .params import SimParams
 from .scenarios import SCENARIOS
@@ -36,5 +37,6 @@ __all__ = [
     "TruthWriter",
     "parse_spec",
     "simulate",
+    "write_rtt_csv",
     "write_truth_csv",
 ]

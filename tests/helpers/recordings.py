@@ -10,7 +10,7 @@ from pathlib import Path
 from driverwom.config import load_config
 from driverwom.io.csv import CsvWriter
 from driverwom.radios import open_radio
-from driverwom.sim import SimParams, simulate, write_truth_csv
+from driverwom.sim import SimParams, simulate, write_rtt_csv, write_truth_csv
 
 from .paths import FLOOR8
 
@@ -25,7 +25,8 @@ def write_sim_recording(
     params: SimParams | None = None,
     walls: bool = True,
 ) -> Path:
-    """A simulated recording (listing B.1 CSV) with its truth file beside it."""
+    """A simulated recording (listing B.1 CSV) with its truth file beside it, and its ranges
+    when the scenario ranges (``ftm=all`` or APs with ``<FTM/>``)."""
     config = load_config(config_path)
     if not walls:
         config = dataclasses.replace(config, walls=())
@@ -36,6 +37,7 @@ def write_sim_recording(
         writer.on_scan(scan)
     writer.close()
     write_truth_csv(directory / f"{name}.truth.csv", sim.truth)
+    write_rtt_csv(directory / f"{name}.rtt.csv", sim.scans)
     return path
 
 
