@@ -17,11 +17,19 @@ from lxml import etree
 
 from driverwom.config import FREQ_RANGE_HZ, load_config
 from driverwom.errors import RecordingError
-from driverwom.io import CsvWriter, ScreenWriter, TruthReader, XmlWriter, open_recording
+from driverwom.io import (
+    CsvWriter,
+    RangedRecording,
+    RttSidecar,
+    ScreenWriter,
+    TruthReader,
+    XmlWriter,
+    open_recording,
+)
 from driverwom.io.base import MAX_LINE_CHARS
 from driverwom.io.values import RSSI_RANGE_DBM, TIMESTAMP_LIMIT_S
 from driverwom.radios.replay import ReplayRadio
-from driverwom.scan import Reading, Scan
+from driverwom.scan import Range, Reading, Scan
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = load_config(ROOT / "etc/driverwom/floor8.xml")
@@ -262,3 +270,28 @@ def test_a_fifo_without_newlines_is_refused_not_read_into_memory(tmp_path: Path)
     assert not reader.is_alive(), "the reader hung on an endless FIFO"
     assert len(result) == 1 and isinstance(result[0], RecordingError), result
     assert f"line longer than {MAX_LINE_CHARS}" in str(result[0])
+
+
+def test_every_truncation_offset_of_a_sidecar_keeps_exactly_its_complete_rows(
+    tmp_path: Path,
+) -> None:
+    """A killed scanner leaves the sidecar cut anywhere: the replay still works, with the
+    ranges of the complete rows only (never a value cut short, ``0.07`` for ``0.072``)."""
+    ranged = [
+        Scan(s.timestamp, s.readings, (Range(MACS[k % 3], 4.567 + k, 0.072), Range(MACS[2], 12.5)))
+        for k, s in enumerate(SCANS)
+    ]
+    rec = tmp_path / "r.csv"
+    with CsvWriter(CONFIG, rec, created=0.0) as out, RttSidecar(rec) as sidecar:
+        for scan in ranged:
+            out.on_scan(scan)
+            sidecar.on_scan(scan)
+    data = (tmp_path / "r.rtt.csv").read_bytes()
+    rows = [(s.timestamp, r) for s in ranged for r in s.ranges]
+    for offset in range(len(data)):
+        (tmp_path / "r.rtt.csv").write_bytes(data[:offset])
+        recording = RangedRecording(rec)
+        got = [(s.timestamp, r) for s in recording for r in s.ranges]
+        complete = data[:offset].count(b"\n") - 1  # the header is a line too
+        assert got == rows[: max(complete, 0)], offset
+        assert recording.truncated == (offset > 0 and not data[:offset].endswith(b"\n"))

@@ -55,14 +55,18 @@ class RangedRecording:
         self.path = str(path)
         self.reader = open_recording(path)
         self.sidecar = rtt_path(path)
-        self._ranges: dict[float, tuple[Range, ...]] = (
-            {} if self.sidecar is None else RttReader(self.sidecar).by_timestamp()
-        )
+        self._ranges: dict[float, tuple[Range, ...]] = {}
+        self._sidecar_truncated = False
+        if self.sidecar is not None:
+            sidecar = RttReader(self.sidecar)
+            self._ranges = sidecar.by_timestamp()
+            self._sidecar_truncated = sidecar.truncated
         self.unmatched: int | None = None
 
     @property
     def truncated(self) -> bool:
-        return self.reader.truncated
+        """The recording or its sidecar ends mid-record (a killed writer)."""
+        return self.reader.truncated or self._sidecar_truncated
 
     def __iter__(self) -> Iterator[Scan]:
         ranges = self._ranges

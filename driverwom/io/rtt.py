@@ -68,12 +68,18 @@ def sidecar_for(recording: str | Path) -> Path:
 
 class RttReader(Reader[RttRow]):
     """``(timestamp, Range)`` rows in file order; blank, ``#`` and header lines are skipped,
-    anything else malformed is a ``RecordingError`` naming file and line."""
+    anything else malformed is a ``RecordingError`` naming file and line. A last line without
+    its newline is what a killed writer leaves (rows are written whole, newline included):
+    it is skipped and ``truncated`` set, since a cut-off ``0.072`` would read as ``0.0``."""
 
     def __iter__(self) -> Iterator[RttRow]:
+        self.truncated = False
         lines = self._lines()
         try:
             for number, line in lines:
+                if not line.endswith("\n"):
+                    self.truncated = bool(line.strip())
+                    break
                 text = line.strip()
                 if not text or text.startswith("#") or text.lower().startswith("timestamp"):
                     continue
