@@ -10,7 +10,7 @@ import pytest
 
 from driverwom.config import load_config
 from driverwom.io.screen import CLEAR_SCREEN, HOME, ScreenWriter, bar
-from driverwom.scan import Reading, Scan
+from driverwom.scan import Range, Reading, Scan
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = load_config(ROOT / "etc/driverwom/floor8.xml")
@@ -91,3 +91,23 @@ def test_reader_gone_silences_the_screen_without_stopping_the_scan() -> None:
     for i in range(3):
         writer.on_scan(Scan(float(i), ()))
     assert (writer.broken, writer.count, writer.draws) == (True, 3, 0)
+
+
+class FakeTty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_ranges_show_beside_the_rssi_once_a_radio_ranges() -> None:
+    out = io.StringIO()
+    writer = ScreenWriter(CONFIG, out)
+    reading = Reading(A4_90, -54, 2437000000)
+    writer.on_scan(Scan(1.0, (reading,), (Range(A4_90, 7.836, 0.07),)))
+    assert out.getvalue().splitlines() == ["1.000000  AP-8242 -54 7.84m  AP-8252 -  AP-Lab -"]
+    table = ScreenWriter(CONFIG, FakeTty(), max_rate_hz=1e9)
+    assert "range m" not in table.table(1.0)  # a radio that does not range: the usual table
+    table.on_scan(Scan(1.0, (reading,), (Range(A4_90, 7.836, 0.07),)))
+    rows = table.table(1.0).split("\n")
+    assert "range m" in rows[2]
+    assert rows[3].split()[:6] == ["AP-8242", A4_90, "-54", "2437", "0.0", "7.84"]
+    assert rows[4].split()[:6] == ["AP-8252", A0_00, "-", "-", "-", "-\x1b[K"]  # no range either

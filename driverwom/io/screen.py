@@ -3,7 +3,9 @@
 On a terminal the table is redrawn in place (cursor home, clear to end of line) at most
 ``max_rate_hz`` times a second, whatever the scan rate: a replay run as fast as possible must
 not spend its time painting. Piped output is data for another program, so there every scan is
-one line and none is skipped.
+one line and none is skipped. FTM ranges, when a radio delivers them, are shown beside the
+RSSI: a ``range m`` column in the table (only once a range has arrived, so a radio that does
+not range keeps the table it always had), the range after the RSSI in a piped line.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import TextIO
 
 from ..config import SiteConfig
 from ..errors import DriverWomError
-from ..scan import Reading, Scan
+from ..scan import Range, Reading, Scan
 from .base import Listener
 
 HOME, CLEAR_SCREEN, CLEAR_LINE, CLEAR_BELOW = "\x1b[H", "\x1b[2J", "\x1b[K", "\x1b[J"
@@ -56,6 +58,7 @@ class ScreenWriter(Listener):
         self._last_draw: float | None = None
         self._arrivals: deque[float] = deque(maxlen=_RATE_WINDOW)
         self._latest: dict[str, tuple[Reading, float]] = {}  # mac -> (reading, scan time)
+        self._ranges: dict[str, Range] = {}  # mac -> latest range
         self.count = 0
         self.draws = 0
         self.broken = False  # the reader went away (| head): stop writing, keep scanning
@@ -74,6 +77,7 @@ class ScreenWriter(Listener):
         if self.tty:
             for reading in scan.readings:
                 self._latest[reading.mac] = (reading, scan.timestamp)
+            self._ranges.update((r.mac, r) for r in scan.ranges)
             if self._last_draw is None or now - self._last_draw >= self._min_interval:
                 self._last_draw = now
                 self._emit(self.table(scan.timestamp))
@@ -81,13 +85,17 @@ class ScreenWriter(Listener):
             self._emit(self.line(scan) + "\n")
 
     def line(self, scan: Scan) -> str:
-        """``<stamp>  AP-8242 -54  AP-8252 -27  AP-Lab -``: every configured AP, '-' if unheard."""
+        """``<stamp>  AP-8242 -54  AP-8252 -27  AP-Lab -``: every configured AP, '-' if unheard;
+        a ranged AP's range follows its RSSI (``AP-8242 -54 7.84m``)."""
         heard = scan.by_mac()
+        ranged = {r.mac: r for r in scan.ranges}
         cells = []
         for ap in self._aps:
             reading = heard.get(ap.mac)
             rssi = "-" if reading is None else f"{reading.rssi_dbm:g}"
-            cells.append(f"{ap.name or ap.mac} {rssi}")
+            distance = ranged.get(ap.mac)
+            far = "" if distance is None else f" {distance.distance_m:.2f}m"
+            cells.append(f"{ap.name or ap.mac} {rssi}{far}")
         return f"{scan.timestamp:.6f}  " + "  ".join(cells)
 
     def table(self, now: float) -> str:
@@ -96,19 +104,27 @@ class ScreenWriter(Listener):
             f"driverwom  scans {self.count}  rate {self.rate_hz:5.1f} Hz  "
             f"{time.strftime('%H:%M:%S', time.localtime(now))}",
             "",
-            f"{'AP':<14} {'MAC':<17} {'RSSI':>6} {'MHz':>6} {'age s':>6}  strength",
+            f"{'AP':<14} {'MAC':<17} {'RSSI':>6} {'MHz':>6} {'age s':>6}"
+            + (f" {'range m':>8}" if self._ranges else "")
+            + "  strength",
         ]
         for ap in self._aps:
+            distance = ""
+            if self._ranges:
+                latest_range = self._ranges.get(ap.mac)
+                distance = (
+                    f" {'-' if latest_range is None else f'{latest_range.distance_m:.2f}':>8}"
+                )
             latest = self._latest.get(ap.mac)
             if latest is None:
-                rows.append(f"{ap.name[:14]:<14} {ap.mac:<17} {'-':>6} {'-':>6} {'-':>6}")
+                rows.append(f"{ap.name[:14]:<14} {ap.mac:<17} {'-':>6} {'-':>6} {'-':>6}{distance}")
                 continue
             reading, seen = latest
             mhz = f"{reading.freq_hz / 1e6:.0f}" if reading.freq_hz else "-"
             age = now - seen + reading.age_s
             rows.append(
-                f"{ap.name[:14]:<14} {ap.mac:<17} {reading.rssi_dbm:6.0f} {mhz:>6} {age:6.1f}  "
-                f"{bar(reading.rssi_dbm)}"
+                f"{ap.name[:14]:<14} {ap.mac:<17} {reading.rssi_dbm:6.0f} {mhz:>6} {age:6.1f}"
+                f"{distance}  {bar(reading.rssi_dbm)}"
             )
         first = CLEAR_SCREEN if self.draws == 0 else ""
         return first + HOME + "".join(row + CLEAR_LINE + "\n" for row in rows) + CLEAR_BELOW
