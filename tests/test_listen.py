@@ -109,6 +109,22 @@ def test_key_filter_and_no_alive() -> None:
     assert {line["key"] for line in lines} == {bus.position_key(ROBOT)}
 
 
+def test_a_ranging_daemons_scans_reach_listen_with_their_ranges(tmp_path) -> None:
+    """A real daemon on the simulated radio ranging every AP: its scans carry the ranges over
+    Zenoh, and listen's JSON lines show them, as decoded and validated."""
+    port = free_port()
+    daemon = Daemon(tmp_path, port, "-w", "sim:hallway,ftm=all,ftm_rate=1").start()
+    try:
+        key = bus.scan_key(DAEMON_ROBOT)
+        lines = run_listen(port, "--key", key, "--no-alive", "-n", "10")
+    finally:
+        daemon.stop()
+    assert len(lines) == 10 and all("data" in line for line in lines), lines
+    ranges = [r for line in lines for r in line["data"].get("ranges", [])]
+    assert len(ranges) >= 10, daemon.output()
+    assert all(r["attempts"] == 8 and 0 < r["std_m"] < 1 for r in ranges)
+
+
 def test_listen_started_first_picks_up_the_daemon_when_it_comes() -> None:
     port = free_port()
     proc = subprocess.Popen(
