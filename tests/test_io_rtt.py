@@ -294,3 +294,14 @@ def test_an_output_whose_sidecar_is_the_replayed_one_is_refused(tmp_path: Path) 
     assert refused.returncode == 2 and "Traceback" not in refused.stderr
     assert refused.stderr.count("\n") == 1 and "walk.rtt.csv: it is the input" in refused.stderr
     assert (tmp_path / "walk.rtt.csv").read_bytes() == before
+
+
+def test_the_writer_leaves_out_what_the_reader_would_refuse(tmp_path: Path) -> None:
+    path = tmp_path / "w.rtt.csv"
+    mac = MACS[0]
+    with RttWriter(path) as w:
+        w.write(1.0, [Range(mac, math.nan), Range(mac, 2e6), Range(mac, 3.0, math.inf)])
+        w.write(math.nan, [Range(mac, 1.0)])
+        w.write(1e11, [Range(mac, 1.0)])
+        w.write(2.0, [Range(mac, -0.25, -1.0)])
+    assert list(RttReader(path)) == [(1.0, Range(mac, 3.0)), (2.0, Range(mac, -0.25))]

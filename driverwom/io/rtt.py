@@ -146,7 +146,10 @@ class RttWriter:
 
     def write(self, timestamp: float, ranges: Iterable[Range]) -> None:
         """One scan's rows, flushed together; a distance or spread the format cannot hold
-        (not finite, beyond ``MAX_RANGE_M``) is left out rather than written unreadable."""
+        (not finite, beyond ``MAX_RANGE_M``; a timestamp the reader refuses) is left out rather
+        than written unreadable."""
+        if not (math.isfinite(timestamp) and abs(timestamp) <= values.TIMESTAMP_LIMIT_S):
+            return
         rows = []
         for r in ranges:
             if not (math.isfinite(r.distance_m) and abs(r.distance_m) <= MAX_RANGE_M):
