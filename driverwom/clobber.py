@@ -1,7 +1,7 @@
 """A scan run's output files may not be its inputs.
 
 An ``-o``, ``--truth``, ``--mcap`` or ``--positions`` naming the site config, its radio map,
-the replayed recording (or the daemon's Zenoh config) would truncate it at start; the classic
+the replayed recording or its RTT sidecar (or the daemon's Zenoh config) would truncate it at start; the classic
 scanner and the daemon both refuse that in one line (exit 2) before anything is opened.
 """
 
@@ -12,7 +12,8 @@ from pathlib import Path
 
 from .config import SiteConfig
 from .io.base import refuse_overwrite
-from .io.channels import output_paths
+from .io.channels import recording_outputs
+from .io.rtt import rtt_path
 from .radios import parse_device
 
 
@@ -30,6 +31,7 @@ def refuse_clobbering(
     plus ``outputs``) is one it reads (the config, its radio map, a replayed recording, plus
     ``inputs``)."""
     backend, arg = parse_device(device)
-    read = [config_path, site.radio_map, *inputs, *([arg] if backend == "replay" else [])]
-    written = [*outputs, *(output_paths(mask, output).values() if mask else [])]
+    replayed = [arg, rtt_path(arg) if arg else None] if backend == "replay" else []
+    read = [config_path, site.radio_map, *inputs, *replayed]
+    written = [*outputs, *(recording_outputs(mask, output) if mask else [])]
     refuse_overwrite([p for p in written if p], [p for p in read if p])
