@@ -118,7 +118,7 @@ def genl_cmd(buf: bytes, msg: Message) -> int:
     return buf[msg.offset + NLMSG_HDRLEN]
 
 
-def _attrs(buf: bytes, offset: int, end: int) -> Iterator[tuple[int, int, int]]:
+def attributes(buf: bytes, offset: int, end: int) -> Iterator[tuple[int, int, int]]:
     """(type, payload offset, payload end) of each attribute in [offset, end)."""
     while offset < end:
         if end - offset < 4:
@@ -134,7 +134,7 @@ def _attrs(buf: bytes, offset: int, end: int) -> Iterator[tuple[int, int, int]]:
 def u32_attr(buf: bytes, msg: Message, wanted_type: int) -> int | None:
     """A top-level u32 attribute of a generic netlink message (e.g. the ifindex of an event)."""
     genl_cmd(buf, msg)
-    for atype, start, stop in _attrs(buf, msg.offset + NLMSG_HDRLEN + GENL_HDRLEN, msg.end):
+    for atype, start, stop in attributes(buf, msg.offset + NLMSG_HDRLEN + GENL_HDRLEN, msg.end):
         if atype == wanted_type:
             return _fixed(buf, start, stop, _U32, atype)
     return None
@@ -164,7 +164,7 @@ def ssid_from_ies(buf: bytes, start: int, stop: int) -> bytes | None:
 def decode_bss(buf: bytes, msg: Message, wanted: frozenset[bytes] | None = None) -> Bss | None:
     """The BSS of one NEW_SCAN_RESULTS message; None if it has none or its BSSID is unwanted."""
     genl_cmd(buf, msg)
-    for atype, start, stop in _attrs(buf, msg.offset + NLMSG_HDRLEN + GENL_HDRLEN, msg.end):
+    for atype, start, stop in attributes(buf, msg.offset + NLMSG_HDRLEN + GENL_HDRLEN, msg.end):
         if atype == NL80211_ATTR_BSS:
             return _decode_bss_attrs(buf, start, stop, wanted)
     return None
@@ -176,7 +176,7 @@ def _decode_bss_attrs(
     bssid = None
     freq = signal = seen_ms = last_seen = status = None
     ies = beacon_ies = None
-    for atype, start, stop in _attrs(buf, offset, end):
+    for atype, start, stop in attributes(buf, offset, end):
         if atype == NL80211_BSS_BSSID:
             if stop - start != 6:
                 raise MalformedMessage(f"BSSID of {stop - start} bytes")

@@ -6,6 +6,8 @@ replies are read here rather than through pyroute2's request path because that p
 forever (a lost reply or a SCAN_ABORTED hangs ``IW.scan()``) and fully decodes every BSS: this
 class waits with ``select`` and a deadline, routes messages by sequence number, hands GET_SCAN
 replies to the raw decoder and keeps the multicast scan events (sequence 0) for the radio.
+Peer-measurement results arrive the same way (sequence 0, unicast to this socket) and are kept
+beside them, decoded by ``pmsr.py``.
 
 Errors arrive as pyroute2's ``NetlinkError(code)``; a missing reply as ``LinkTimeout``.
 
@@ -42,6 +44,21 @@ from .decode import (
     status_code,
     u32_attr,
 )
+from .pmsr import (
+    CMD_GET_WIPHY,
+    CMD_PEER_MEASUREMENT_COMPLETE,
+    CMD_PEER_MEASUREMENT_RESULT,
+    CMD_PEER_MEASUREMENT_START,
+    FtmPeer,
+    FtmSettings,
+    MeasurementComplete,
+    PeerResult,
+    PmsrCapability,
+    decode_capability,
+    decode_event,
+    pmsr_msg,
+    start_attrs,
+)
 
 CMD_GET_INTERFACE = NL80211_NAMES["NL80211_CMD_GET_INTERFACE"]
 CMD_GET_SCAN = NL80211_NAMES["NL80211_CMD_GET_SCAN"]
@@ -49,6 +66,7 @@ CMD_TRIGGER_SCAN = NL80211_NAMES["NL80211_CMD_TRIGGER_SCAN"]
 CMD_NEW_SCAN_RESULTS = NL80211_NAMES["NL80211_CMD_NEW_SCAN_RESULTS"]
 CMD_SCAN_ABORTED = NL80211_NAMES["NL80211_CMD_SCAN_ABORTED"]
 SCAN_EVENTS = frozenset((CMD_TRIGGER_SCAN, CMD_NEW_SCAN_RESULTS, CMD_SCAN_ABORTED))
+MEASUREMENT_EVENTS = frozenset((CMD_PEER_MEASUREMENT_RESULT, CMD_PEER_MEASUREMENT_COMPLETE))
 
 RECV_BUFSIZE = 65536  # the kernel sizes dump datagrams to the reader's buffer, up to 32 KiB
 REPLY_TIMEOUT_S = 1.0  # the kernel answers in microseconds; a second means it never will
@@ -90,8 +108,10 @@ class Nl80211Link:
         self.family = sock.prid
         self.reply_timeout = reply_timeout
         self.events: list[ScanEvent] = []
+        self.measurements: list[PeerResult | MeasurementComplete] = []
+        self.malformed_measurements = 0  # measurement events whose bytes did not add up
         self._seq = 0
-        self._encodings: dict[tuple[int, int, str], bytes] = {}
+        self._encodings: dict[tuple[int, int, str, str], bytes] = {}
 
     def close(self) -> None:
         self.sock.close()
@@ -134,9 +154,28 @@ class Nl80211Link:
             found.extend(decode_bss_messages(buf, messages, wanted))
         return found
 
+    def pmsr_capability(self, ifindex: int) -> PmsrCapability | None:
+        """The interface's wiphy's peer-measurement capabilities; None: it has none.
+
+        Only a split GET_WIPHY dump carries them; the interface index filters it to one wiphy.
+        """
+        attrs = [["NL80211_ATTR_IFINDEX", ifindex], ["NL80211_ATTR_SPLIT_WIPHY_DUMP", True]]
+        found = None
+        for buf, messages in self._request(CMD_GET_WIPHY, attrs, NLM_F_DUMP, pmsr_msg):
+            for msg in messages:
+                found = decode_capability(buf, msg) or found
+        return found
+
+    def start_ranging(self, ifindex: int, peers: list[FtmPeer], settings: FtmSettings) -> None:
+        """PEER_MEASUREMENT_START: the results come later, in ``take_measurements``."""
+        attrs = start_attrs(ifindex, peers, settings)
+        self._request(CMD_PEER_MEASUREMENT_START, attrs, NLM_F_ACK, pmsr_msg, cache=False)
+
     def wait_readable(self, timeout: float) -> bool:
-        """Block until the kernel sends something (a scan event) or ``timeout`` s pass."""
-        return bool(self.events) or bool(select.select([self._raw.fileno()], [], [], timeout)[0])
+        """Block until the kernel sends something (an event) or ``timeout`` s pass."""
+        if self.events or self.measurements:
+            return True
+        return bool(select.select([self._raw.fileno()], [], [], timeout)[0])
 
     def poll_events(self) -> list[ScanEvent]:
         """Scan events received so far, including any waiting in the socket; clears the list."""
@@ -147,32 +186,47 @@ class Nl80211Link:
         events, self.events = self.events, []
         return events
 
+    def take_measurements(self) -> list[PeerResult | MeasurementComplete]:
+        """Measurement events received so far (``poll_events`` reads the socket); clears them."""
+        taken, self.measurements = self.measurements, []
+        return taken
+
     # -- plumbing -------------------------------------------------------------------------------
 
-    def _encoded(self, cmd: int, attrs: list[list[Any]], flags: int) -> bytearray:
+    def _encoded(
+        self, cmd: int, attrs: list[list[Any]], flags: int, cls: type, cache: bool
+    ) -> bytearray:
         """The request's bytes, encoded by pyroute2 once per distinct request: the radio's
         thread sends the same few again and again, and the encoding is the dearest part of a
-        trigger on a slow CPU. Sequence number and port id are patched in per send."""
-        key = (cmd, flags, repr(attrs))
+        trigger on a slow CPU. Sequence number and port id are patched in per send. Requests
+        that vary without bound (the peers of a measurement) are not kept."""
+        key = (cmd, flags, cls.__name__, repr(attrs))
         data = self._encodings.get(key)
         if data is None:
-            msg = nl80211cmd()
+            msg = cls()
             msg["cmd"] = cmd
             msg["version"] = 1
             msg["attrs"] = attrs
             msg["header"]["type"] = self.family
             msg["header"]["flags"] = NLM_F_REQUEST | flags
             msg.encode()
-            data = self._encodings[key] = bytes(msg.data)
+            data = bytes(msg.data)
+            if cache:
+                self._encodings[key] = data
         return bytearray(data)
 
     def _request(
-        self, cmd: int, attrs: list[list[Any]], flags: int
+        self,
+        cmd: int,
+        attrs: list[list[Any]],
+        flags: int,
+        cls: type = nl80211cmd,
+        cache: bool = True,
     ) -> list[tuple[bytes, list[Message]]]:
         """Send a request; the reply messages, grouped by datagram, until ACK or DONE."""
         self._seq = self._seq % 0xFFFFFFFF + 1  # never 0: sequence 0 marks multicast events
         seq = self._seq
-        data = self._encoded(cmd, attrs, flags)
+        data = self._encoded(cmd, attrs, flags, cls, cache)
         _SEQ_PID.pack_into(data, 8, seq, self._epid)
         self._raw.send(data)
         replies: list[tuple[bytes, list[Message]]] = []
@@ -205,9 +259,19 @@ class Nl80211Link:
         return mine
 
     def _note_event(self, buf: bytes, msg: Message) -> None:
+        # a garbled event must not cost the reply it arrived with; timeouts cover it
         try:
             cmd = genl_cmd(buf, msg)
             if cmd in SCAN_EVENTS:
                 self.events.append(ScanEvent(cmd, u32_attr(buf, msg, NL80211_ATTR_IFINDEX)))
+                return
         except MalformedMessage:
-            pass  # a garbled event must not cost the reply it arrived with; timeouts cover it
+            return
+        if cmd in MEASUREMENT_EVENTS:
+            try:
+                event = decode_event(buf, msg)
+            except MalformedMessage:
+                self.malformed_measurements += 1
+                return
+            if event is not None:
+                self.measurements.append(event)
