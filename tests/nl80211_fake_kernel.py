@@ -7,6 +7,11 @@ the captured BSS messages (with their address, signal and observation time rewri
 kernel would), NLMSG_ERROR replies in the kernel's layout, NLMSG_DONE, and ``scan`` multicast
 events. The kernel answers synchronously inside ``send``; a triggered scan ends by itself
 ``scan_s`` later, on a timer thread, as a real one does while the radio waits or reads the cache.
+
+Peer measurement (Wi-Fi RTT) too, when ``pmsr_capa`` is set: GET_WIPHY's split dump carries the
+capabilities, PEER_MEASUREMENT_START is parsed with the radio's own ``pmsr_msg`` class and
+answered ``ftm_s`` later with one RESULT per peer (from ``ftm_distance_mm`` or ``ftm_failing``)
+and a COMPLETE, unicast to the requesting socket as net/wireless/pmsr.c does.
 """
 
 from __future__ import annotations
@@ -37,6 +42,15 @@ from pyroute2.netlink import (
 from pyroute2.netlink.nl80211 import NL80211, NL80211_NAMES, nl80211cmd
 
 from driverwom.radios.nl80211 import Nl80211Radio
+from driverwom.radios.nl80211.pmsr import (
+    CMD_GET_WIPHY,
+    CMD_PEER_MEASUREMENT_COMPLETE,
+    CMD_PEER_MEASUREMENT_RESULT,
+    CMD_PEER_MEASUREMENT_START,
+    STATUS_FAILURE,
+    STATUS_SUCCESS,
+    pmsr_msg,
+)
 
 FIXTURES = Path(__file__).parent / "fixtures" / "nl80211"
 FAMILY = 0x1C  # the nl80211 family id of the iw_* captures
@@ -177,6 +191,63 @@ def nested_u32s(hexdump: str) -> list[int]:
     return [struct.unpack_from("=I", raw, start)[0] for _, start, _ in spans]
 
 
+def pmsr_message(cmd: int, attrs: list, seq: int = 0, pid: int = 0, flags: int = 0) -> bytes:
+    msg = pmsr_msg()
+    msg["cmd"] = cmd
+    msg["version"] = 1
+    msg["attrs"] = attrs
+    msg["header"] = {"type": FAMILY, "flags": flags, "sequence_number": seq, "pid": pid}
+    msg.encode()
+    return bytes(msg.data)
+
+
+def ftm_capability(max_peers: int = 5, **ftm: int | bool) -> list:
+    """PEER_MEASUREMENTS' capability attributes; ``ftm`` overrides an iwlwifi-like FTM capa."""
+    values: dict[str, int | bool] = {
+        "ASAP": True,
+        "NON_ASAP": True,
+        "PREAMBLES": 0b10111,
+        "BANDWIDTHS": 0b111111,
+        "MAX_BURSTS_EXPONENT": 0,
+        **ftm,
+    }
+    capa = [
+        [f"NL80211_PMSR_FTM_CAPA_ATTR_{name}", value]
+        for name, value in values.items()
+        if value is not False
+    ]
+    return [
+        ["NL80211_PMSR_ATTR_MAX_PEERS", max_peers],
+        ["NL80211_PMSR_ATTR_TYPE_CAPA", {"attrs": [["NL80211_PMSR_TYPE_FTM", {"attrs": capa}]]}],
+    ]
+
+
+def ftm_result(bssid: bytes, status: int, ftm: list, cookie: int) -> bytes:
+    resp = {
+        "attrs": [
+            ["NL80211_PMSR_RESP_ATTR_STATUS", status],
+            ["NL80211_PMSR_RESP_ATTR_HOST_TIME", boottime_ns()],
+            ["NL80211_PMSR_RESP_ATTR_FINAL", True],
+            ["NL80211_PMSR_RESP_ATTR_DATA", {"attrs": [["NL80211_PMSR_TYPE_FTM", {"attrs": ftm}]]}],
+        ]
+    }
+    peer = {
+        "attrs": [
+            ["NL80211_PMSR_PEER_ATTR_ADDR", bssid.hex(":")],
+            ["NL80211_PMSR_PEER_ATTR_RESP", resp],
+        ]
+    }
+    return pmsr_message(
+        CMD_PEER_MEASUREMENT_RESULT,
+        [
+            ["NL80211_ATTR_WIPHY", 0],
+            ["NL80211_ATTR_WDEV", 1],
+            ["NL80211_ATTR_COOKIE", cookie],
+            ["NL80211_ATTR_PEER_MEASUREMENTS", {"attrs": [["NL80211_PMSR_ATTR_PEERS", [peer]]]}],
+        ],
+    )
+
+
 def boottime_ns() -> int:
     return time.clock_gettime_ns(time.CLOCK_BOOTTIME)
 
@@ -251,6 +322,18 @@ class FakeKernel:
         self.memberships: list[object] = []
         self.running_scan: list[int] | None = None  # MHz of the running scan, [] = all channels
         self.ends: list[tuple[FakeNetlinkEnd, socket.socket]] = []
+        # peer measurement: None = a wiphy without it (GET_WIPHY has no PEER_MEASUREMENTS)
+        self.pmsr_capa: list | None = None
+        self.wiphy_errors: deque[int] = deque()  # errno per coming GET_WIPHY
+        self.pmsr_errors: deque[int] = deque()  # errno per coming START; empty = accept
+        self.always_refuse_pmsr = 0
+        self.ftm_s = 0.01  # results this long after the START
+        self.ftm_outcome = "complete"  # or "hang": no result, no COMPLETE, later STARTs EBUSY
+        self.ftm_distance_mm: dict[str, int] = {}  # mac -> what a success reports
+        self.ftm_failing: dict[str, tuple[int, int | None]] = {}  # mac -> (status, reason)
+        self.pmsr_running = False
+        self.pmsr_starts: list[list[str]] = []  # the peers (macs) of each accepted START
+        self.cookie = 0
 
     # test controls
 
@@ -349,7 +432,94 @@ class FakeKernel:
             return [reply] if refused or flags & NLM_F_ACK else []  # ACK only when asked for
         if cmd == CMD["NL80211_CMD_GET_SCAN"]:
             return self.dump(request, seq, pid)
+        if cmd == CMD_GET_WIPHY and dump:
+            return self.wiphy_dump(request, seq, pid)
+        if cmd == CMD_PEER_MEASUREMENT_START:
+            return [self.start_pmsr(request, far)]
         return [error_reply(request, errno.EOPNOTSUPP)]
+
+    def wiphy_dump(self, request: bytes, seq: int, pid: int) -> list[bytes]:
+        """A split dump: the wiphy's name in one message, its peer measurement in another."""
+        if self.wiphy_errors:
+            return [error_reply(request, self.wiphy_errors.popleft())]
+        msg = pmsr_msg(request)
+        msg.decode()
+        assert msg.get_attr("NL80211_ATTR_SPLIT_WIPHY_DUMP"), "only a split dump has PMSR capa"
+        name = nl80211cmd()
+        name["cmd"] = CMD["NL80211_CMD_NEW_WIPHY"]
+        name["version"] = 1
+        name["attrs"] = [["NL80211_ATTR_WIPHY", 0], ["NL80211_ATTR_WIPHY_NAME", "phy0"]]
+        name["header"] = {"type": FAMILY, "flags": NLM_F_MULTI, "sequence_number": seq, "pid": pid}
+        name.encode()
+        replies = [bytes(name.data)]
+        if self.pmsr_capa is not None:
+            capa = [
+                ["NL80211_ATTR_WIPHY", 0],
+                ["NL80211_ATTR_PEER_MEASUREMENTS", {"attrs": self.pmsr_capa}],
+            ]
+            replies.append(pmsr_message(CMD["NL80211_CMD_NEW_WIPHY"], capa, seq, pid, NLM_F_MULTI))
+        return [*replies, done_reply(seq, pid)]
+
+    def start_pmsr(self, request: bytes, far: socket.socket) -> bytes:
+        if self.pmsr_capa is None:
+            return error_reply(request, errno.EOPNOTSUPP)
+        code = self.pmsr_errors.popleft() if self.pmsr_errors else self.always_refuse_pmsr
+        if code == 0 and self.pmsr_running:
+            code = errno.EBUSY
+        msg = pmsr_msg(request)
+        msg.decode()
+        peers = msg.get_attr("NL80211_ATTR_PEER_MEASUREMENTS").get_attr("NL80211_PMSR_ATTR_PEERS")
+        max_peers = dict(self.pmsr_capa)["NL80211_PMSR_ATTR_MAX_PEERS"]
+        if code == 0 and not 0 < len(peers) <= max_peers:
+            code = errno.EINVAL
+        if code:
+            return error_reply(request, code)
+        macs = [p.get_attr("NL80211_PMSR_PEER_ATTR_ADDR").upper() for p in peers]
+        self.pmsr_starts.append(macs)
+        self.pmsr_running = True
+        self.cookie += 1
+        if self.ftm_outcome != "hang":
+            timer = threading.Timer(self.ftm_s, self.finish_pmsr, (far, macs, self.cookie))
+            timer.daemon = True
+            timer.start()
+            self.timers.append(timer)
+        return error_reply(request, 0)  # the ACK (the cookie rides in extack, not asked for)
+
+    def finish_pmsr(self, far: socket.socket, macs: list[str], cookie: int) -> None:
+        with self.lock:
+            messages = []
+            for mac in macs:
+                bssid = bytes.fromhex(mac.replace(":", ""))
+                if mac in self.ftm_failing:
+                    status, reason = self.ftm_failing[mac]
+                    ftm = (
+                        []
+                        if reason is None
+                        else [["NL80211_PMSR_FTM_RESP_ATTR_FAIL_REASON", reason]]
+                    )
+                    messages.append(ftm_result(bssid, status, ftm, cookie))
+                elif mac in self.ftm_distance_mm:
+                    ftm = [
+                        ["NL80211_PMSR_FTM_RESP_ATTR_NUM_FTMR_ATTEMPTS", 8],
+                        ["NL80211_PMSR_FTM_RESP_ATTR_NUM_FTMR_SUCCESSES", 8],
+                        ["NL80211_PMSR_FTM_RESP_ATTR_RSSI_AVG", -120],
+                        ["NL80211_PMSR_FTM_RESP_ATTR_DIST_AVG", self.ftm_distance_mm[mac]],
+                        ["NL80211_PMSR_FTM_RESP_ATTR_DIST_VARIANCE", 90_000],
+                    ]
+                    messages.append(ftm_result(bssid, STATUS_SUCCESS, ftm, cookie))
+                else:  # not there: the card's frames go unanswered
+                    ftm = [["NL80211_PMSR_FTM_RESP_ATTR_FAIL_REASON", 1]]
+                    messages.append(ftm_result(bssid, STATUS_FAILURE, ftm, cookie))
+            done = [
+                ["NL80211_ATTR_WIPHY", 0],
+                ["NL80211_ATTR_WDEV", 1],
+                ["NL80211_ATTR_COOKIE", cookie],
+            ]
+            messages.append(pmsr_message(CMD_PEER_MEASUREMENT_COMPLETE, done))
+            self.pmsr_running = False
+            with contextlib.suppress(OSError):  # the radio closed its socket: nobody to tell
+                for message in messages:
+                    far.send(message)
 
     def family_reply(self, request: bytes) -> bytes:
         _length, _type, _flags, seq, pid = _HDR.unpack_from(request)

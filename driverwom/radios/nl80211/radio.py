@@ -19,6 +19,12 @@ of the kernel, when we may not trigger) still reach the rows.
 A config without ``<Freq>`` costs one full scan first; the channels heard there are used from
 then on, and any AP unheard for ``RESCAN_ALL_S`` triggers another full scan (it may have moved).
 
+APs configured with ``<FTM/>`` are also ranged (Wi-Fi RTT, ``ranging.py`` decides which and
+when): a peer measurement is started whenever none is running and a period has passed, beside
+the scans rather than instead of them, and each burst's range goes into the next row's
+``ranges``. A card or driver without FTM ranging, or a refusal to start one, costs one warning
+and leaves the radio as it was: RSSI only.
+
 The constructor triggers the first scan, so that a radio that can never scan (interface down,
 an access point's own interface: EOPNOTSUPP) fails there, in one line, before any output file
 is created. At run time, EBUSY (someone else is scanning: their results land in the same cache),
@@ -37,7 +43,7 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, NamedTuple
 
 from pyroute2.netlink.exceptions import NetlinkError
@@ -45,7 +51,7 @@ from pyroute2.netlink.nl80211 import NL80211
 
 from ...config import SiteConfig
 from ...errors import RadioError
-from ...scan import Reading, Scan
+from ...scan import Range, Reading, Scan
 from ..base import DEFAULT_PERIOD_S, Pacer, Radio
 from .decode import Bss, MalformedMessage
 from .fresh import FreshnessFilter, boottime_ns
@@ -57,6 +63,8 @@ from .link import (
     Nl80211Link,
     ScanEvent,
 )
+from .pmsr import FtmPeer, FtmSettings, MeasurementComplete, PeerResult
+from .ranging import RangingScheduler
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +97,18 @@ class Nl80211Stats:
     scanning_s: float = 0.0
     errors: int = 0  # everything else that went wrong (netlink errors, outages, bad bytes)
     last_error: str = ""
+    # Wi-Fi RTT: off (no <FTM/> AP configured) | unsupported (card, driver) | denied (no
+    # CAP_NET_ADMIN) | ranging. Its trouble is counted here, never in ``errors``: an AP that
+    # does not answer must not make the daemon give up its radio.
+    ranging: str = "off"
+    ranging_requests: int = 0  # PEER_MEASUREMENT_STARTs the kernel accepted
+    ranging_completed: int = 0  # ... that ended with PEER_MEASUREMENT_COMPLETE
+    ranging_timeouts: int = 0  # ... given up without it
+    ranging_busy: int = 0  # starts refused with EBUSY (retried)
+    ranging_errors: int = 0  # other failed starts and garbled results
+    ranges: int = 0  # bursts that gave a range
+    range_failures: int = 0  # bursts that did not (refused, timeout, failure, no result)
+    ranging_aps: dict[str, dict[str, Any]] = field(default_factory=dict)  # the same, per AP
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -101,6 +121,11 @@ class _Noted(NamedTuple):
     rssi_dbm: float
     freq_hz: int
     ssid: str
+    observed_ns: int  # CLOCK_BOOTTIME
+
+
+class _NotedRange(NamedTuple):
+    range: Range
     observed_ns: int  # CLOCK_BOOTTIME
 
 
@@ -123,6 +148,9 @@ class Nl80211Radio(Radio):
     # All at once wins on the kernel harness (fewer per-scan overheads per channel visit).
     CHANNELS_PER_TRIGGER = 0
     REPLY_TIMEOUT_S = REPLY_TIMEOUT_S  # a kernel answers in microseconds: this means never
+    RANGING_TIMEOUT_S = 2.0  # a measurement asks the driver to end within 1 s
+    RANGING_BACKOFF_S = 1.0  # a failing AP waits this, doubled per further failure ...
+    RANGING_BACKOFF_MAX_S = 60.0  # ... up to this
 
     def __init__(
         self,
@@ -154,6 +182,13 @@ class Nl80211Radio(Radio):
         # shared with the radio thread: the latest fresh reading of each AP since the last row
         self._lock = threading.Lock()
         self._latest: dict[bytes, _Noted] = {}
+        self._ranges: list[_NotedRange] = []
+        # ranging: the FTM APs, what the card accepts, and the scheduler once it can range
+        self._ftm_aps = [_bssid(ap.mac) for ap in config if ap.ftm is not None]
+        self._ftm_settings: FtmSettings | None = None
+        self._ranging: RangingScheduler | None = None
+        for bssid in self._ftm_aps:  # every key now: the daemon reads this dict meanwhile
+            self.stats.ranging_aps[_mac(bssid)] = {"ranges": 0, "failures": 0, "last_failure": ""}
         self._halt = threading.Event()  # set by close(), or when the radio thread ends
         self._failure: BaseException | None = None  # what ended the radio thread, for the rows
         self._first_read = threading.Event()
@@ -235,7 +270,7 @@ class Nl80211Radio(Radio):
         log.info(
             "%s: closed after %.1f s: %d scans triggered, %d completed (%.2f/s), scanning "
             "%.0f %% of the time, %d aborted, %d timed out, %d refused busy, %d cache reads, "
-            "%d errors",
+            "%d errors; %d ranges, %d failed bursts",
             self.ifname,
             seconds,
             st.triggered,
@@ -247,6 +282,8 @@ class Nl80211Radio(Radio):
             st.busy,
             st.dumps,
             st.errors,
+            st.ranges,
+            st.range_failures,
         )
 
     # -- the rows (the consumer's thread) ----------------------------------------------------------
@@ -265,12 +302,14 @@ class Nl80211Radio(Radio):
         stamp = time.time()
         with self._lock:
             latest, self._latest = self._latest, {}
+            ranges, self._ranges = self._ranges, []
         return Scan(
             stamp,
             tuple(
                 Reading(n.mac, n.rssi_dbm, n.freq_hz, n.ssid, max(0, read_ns - n.observed_ns) / 1e9)
                 for n in latest.values()
             ),
+            tuple(replace(r.range, age_s=max(0, read_ns - r.observed_ns) / 1e9) for r in ranges),
         )
 
     # -- the radio thread: owns the link, triggers, reads the cache ------------------------------
@@ -350,10 +389,12 @@ class Nl80211Radio(Radio):
 
     def _serve(self, link: Nl80211Link, ifindex: int) -> None:
         """Trigger as soon as a scan ends, read the cache when it changed or a period passed."""
+        self._setup_ranging(link, ifindex)
         next_read = time.monotonic()
         while not self._halt.is_set():
             ended = self._take_events(link, ifindex)
             now = time.monotonic()
+            self._range(link, ifindex, now)
             if not self._dump_only:
                 self._maybe_trigger(link, ifindex, now)
             if ended or now >= next_read:
@@ -514,6 +555,125 @@ class Nl80211Radio(Radio):
             self.ifname,
         )
 
+    # -- ranging (the radio thread) ---------------------------------------------------------------
+
+    def _setup_ranging(self, link: Nl80211Link, ifindex: int) -> None:
+        """Learn, once per session, whether and how the card ranges to the FTM APs."""
+        if self._ranging is not None:
+            self._ranging.abandon()  # a new socket: the kernel dropped the old one's request
+        if not self._ftm_aps or self.stats.ranging in ("unsupported", "denied"):
+            return
+        try:
+            capability = link.pmsr_capability(ifindex)
+        except NetlinkError as exc:
+            self._check_gone(exc)
+            self._ranging_off("unsupported", f"cannot read its capabilities ({exc})")
+            return
+        except (LinkTimeout, MalformedMessage, OSError) as exc:
+            self._ranging_off("unsupported", f"cannot read its capabilities ({exc})")
+            return
+        if capability is None:
+            self._ranging_off("unsupported", "the card or its driver has no peer measurement")
+            return
+        settings = FtmSettings.for_card(capability)
+        if isinstance(settings, str):
+            self._ranging_off("unsupported", f"the card cannot range here: {settings}")
+            return
+        self._ftm_settings = settings
+        if self._ranging is None:
+            self._ranging = RangingScheduler(
+                self._ftm_aps,
+                capability.max_peers,
+                interval_s=self.period,
+                timeout_s=self.RANGING_TIMEOUT_S,
+                backoff_base_s=self.RANGING_BACKOFF_S,
+                backoff_max_s=self.RANGING_BACKOFF_MAX_S,
+            )
+        self._ranging.max_peers = capability.max_peers
+        self.stats.ranging = "ranging"
+        log.info(
+            "%s: ranging to %d FTM APs, up to %d per request",
+            self.ifname,
+            len(self._ftm_aps),
+            capability.max_peers,
+        )
+
+    def _ranging_off(self, mode: str, reason: str) -> None:
+        self.stats.ranging = mode
+        log.warning(
+            "%s: no Wi-Fi RTT ranging to the %d APs configured with <FTM/>: %s; RSSI only",
+            self.ifname,
+            len(self._ftm_aps),
+            reason,
+        )
+
+    def _range(self, link: Nl80211Link, ifindex: int, now: float) -> None:
+        """Book the results that arrived; start the next measurement if one is due."""
+        scheduler, settings = self._ranging, self._ftm_settings
+        if scheduler is None or settings is None or self.stats.ranging != "ranging":
+            return
+        for event in link.take_measurements():
+            if isinstance(event, MeasurementComplete):
+                if scheduler.in_flight is not None:
+                    self.stats.ranging_completed += 1
+                scheduler.complete(now)
+            else:
+                self._book(scheduler, event, now)
+        self.stats.ranging_errors += link.malformed_measurements
+        link.malformed_measurements = 0
+        if scheduler.expired(now):
+            self.stats.ranging_timeouts += 1
+        peers = scheduler.due(now, self._freq_mhz)
+        if peers:
+            self._start_ranging(link, ifindex, scheduler, settings, peers, now)
+        self._ranging_stats(scheduler)
+
+    def _start_ranging(
+        self,
+        link: Nl80211Link,
+        ifindex: int,
+        scheduler: RangingScheduler,
+        settings: FtmSettings,
+        peers: list[FtmPeer],
+        now: float,
+    ) -> None:
+        try:
+            link.start_ranging(ifindex, peers, settings)
+        except NetlinkError as exc:
+            if exc.code == errno.EBUSY:
+                self.stats.ranging_busy += 1
+            elif exc.code in TRIGGER_DENIED:
+                self._ranging_off("denied", "no permission to range (needs CAP_NET_ADMIN)")
+            elif exc.code in (errno.EOPNOTSUPP, errno.EINVAL):
+                self._ranging_off("unsupported", f"the driver refused it ({os.strerror(exc.code)})")
+            else:
+                self._check_gone(exc)
+                self.stats.ranging_errors += 1
+            scheduler.refused(now)
+            return
+        except (LinkTimeout, MalformedMessage, OSError):
+            self.stats.ranging_errors += 1
+            scheduler.refused(now)
+            return
+        scheduler.started(now, peers)
+        self.stats.ranging_requests += 1
+
+    def _book(self, scheduler: RangingScheduler, result: PeerResult, now: float) -> None:
+        if scheduler.result(now, result) and result.range is not None:
+            observed = result.host_time_ns or boottime_ns()
+            with self._lock:
+                self._ranges.append(_NotedRange(result.range, observed))
+
+    def _ranging_stats(self, scheduler: RangingScheduler) -> None:
+        self.stats.ranges = sum(ap.ranges for ap in scheduler.aps.values())
+        self.stats.range_failures = sum(ap.failures for ap in scheduler.aps.values())
+        for bssid, ap in scheduler.aps.items():
+            self.stats.ranging_aps[_mac(bssid)] = {
+                "ranges": ap.ranges,
+                "failures": ap.failures,
+                "last_failure": ap.last_failure,
+            }
+
     def _check_gone(self, exc: BaseException) -> None:
         if isinstance(exc, NetlinkError) and exc.code in DEVICE_GONE:
             raise _DeviceGone(DEVICE_GONE[exc.code])
@@ -521,6 +681,10 @@ class Nl80211Radio(Radio):
 
 def _bssid(mac: str) -> bytes:
     return bytes.fromhex(mac.replace(":", ""))
+
+
+def _mac(bssid: bytes) -> str:
+    return bssid.hex(":").upper()
 
 
 def _ssid(bss: Bss) -> str:
