@@ -71,6 +71,7 @@ MEASUREMENT_EVENTS = frozenset((CMD_PEER_MEASUREMENT_RESULT, CMD_PEER_MEASUREMEN
 RECV_BUFSIZE = 65536  # the kernel sizes dump datagrams to the reader's buffer, up to 32 KiB
 REPLY_TIMEOUT_S = 1.0  # the kernel answers in microseconds; a second means it never will
 MAX_EVENT_DATAGRAMS = 64  # per poll: an event storm must not stall the scan period
+MAX_ENCODINGS = 64  # distinct requests kept encoded (scans: a few; measurements: peer sets)
 
 
 _NLA_U32 = struct.Struct("=HHI")
@@ -169,7 +170,7 @@ class Nl80211Link:
     def start_ranging(self, ifindex: int, peers: list[FtmPeer], settings: FtmSettings) -> None:
         """PEER_MEASUREMENT_START: the results come later, in ``take_measurements``."""
         attrs = start_attrs(ifindex, peers, settings)
-        self._request(CMD_PEER_MEASUREMENT_START, attrs, NLM_F_ACK, pmsr_msg, cache=False)
+        self._request(CMD_PEER_MEASUREMENT_START, attrs, NLM_F_ACK, pmsr_msg)
 
     def wait_readable(self, timeout: float) -> bool:
         """Block until the kernel sends something (an event) or ``timeout`` s pass."""
@@ -193,13 +194,12 @@ class Nl80211Link:
 
     # -- plumbing -------------------------------------------------------------------------------
 
-    def _encoded(
-        self, cmd: int, attrs: list[list[Any]], flags: int, cls: type, cache: bool
-    ) -> bytearray:
+    def _encoded(self, cmd: int, attrs: list[list[Any]], flags: int, cls: type) -> bytearray:
         """The request's bytes, encoded by pyroute2 once per distinct request: the radio's
         thread sends the same few again and again, and the encoding is the dearest part of a
-        trigger on a slow CPU. Sequence number and port id are patched in per send. Requests
-        that vary without bound (the peers of a measurement) are not kept."""
+        trigger on a slow CPU (of a measurement request, with its nests per peer, more so).
+        Sequence number and port id are patched in per send. The oldest encoding goes when
+        MAX_ENCODINGS are kept: the peer sets of measurements could otherwise grow it."""
         key = (cmd, flags, cls.__name__, repr(attrs))
         data = self._encodings.get(key)
         if data is None:
@@ -211,8 +211,9 @@ class Nl80211Link:
             msg["header"]["flags"] = NLM_F_REQUEST | flags
             msg.encode()
             data = bytes(msg.data)
-            if cache:
-                self._encodings[key] = data
+            if len(self._encodings) >= MAX_ENCODINGS:
+                del self._encodings[next(iter(self._encodings))]
+            self._encodings[key] = data
         return bytearray(data)
 
     def _request(
@@ -221,12 +222,11 @@ class Nl80211Link:
         attrs: list[list[Any]],
         flags: int,
         cls: type = nl80211cmd,
-        cache: bool = True,
     ) -> list[tuple[bytes, list[Message]]]:
         """Send a request; the reply messages, grouped by datagram, until ACK or DONE."""
         self._seq = self._seq % 0xFFFFFFFF + 1  # never 0: sequence 0 marks multicast events
         seq = self._seq
-        data = self._encoded(cmd, attrs, flags, cls, cache)
+        data = self._encoded(cmd, attrs, flags, cls)
         _SEQ_PID.pack_into(data, 8, seq, self._epid)
         self._raw.send(data)
         replies: list[tuple[bytes, list[Message]]] = []
