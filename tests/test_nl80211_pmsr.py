@@ -472,3 +472,76 @@ def test_random_attribute_bytes_raise_only_malformed(payload: bytes, cmd: int, w
     body = bytes([cmd, 1, 0, 0]) + payload
     buf = struct.pack("=IHHII", 16 + len(body), FAMILY, 0, 0, 0) + body
     decode_or_malformed(buf)
+
+
+# -- a result laid out byte by byte as net/wireless/pmsr.c writes it --------------------------
+
+
+class KernelWriter:
+    """nla_put* into one message, with nla_put_u64_64bit's PAD before an unaligned u64."""
+
+    def __init__(self, cmd: int) -> None:
+        self.buf = bytearray(struct.pack("=IHHII", 0, FAMILY, 0, 0, 0) + bytes([cmd, 1, 0, 0]))
+        self.open: list[int] = []
+
+    def put(self, atype: int, payload: bytes) -> None:
+        self.buf += struct.pack("=HH", 4 + len(payload), atype) + payload
+        self.buf += bytes(-len(self.buf) % 4)
+
+    def put_u64(self, atype: int, value: int, pad: int, signed: bool = False) -> None:
+        if (len(self.buf) + 4) % 8:  # the payload would not be 8-aligned
+            self.put(pad, b"")
+        self.put(atype, struct.pack("=q" if signed else "=Q", value))
+
+    def start(self, atype: int) -> None:
+        self.open.append(len(self.buf))
+        self.buf += struct.pack("=HH", 0, atype)
+
+    def end(self) -> None:
+        at = self.open.pop()
+        struct.pack_into("=H", self.buf, at, len(self.buf) - at)
+
+    def done(self) -> bytes:
+        struct.pack_into("=I", self.buf, 0, len(self.buf))
+        return bytes(self.buf)
+
+
+def kernel_result(bssid: bytes) -> bytes:
+    w = KernelWriter(pmsr.CMD_PEER_MEASUREMENT_RESULT)
+    w.put(1, struct.pack("=I", 2))  # NL80211_ATTR_WIPHY
+    w.put_u64(0x99, 0x100000001, pad=0xE5)  # NL80211_ATTR_WDEV, NL80211_ATTR_PAD
+    w.put_u64(0x58, 31337, pad=0xE5)  # NL80211_ATTR_COOKIE
+    w.start(0x111)  # PEER_MEASUREMENTS
+    w.start(5)  # PEERS
+    w.start(1)  # the peer
+    w.put(1, bssid)  # ADDR
+    w.start(4)  # RESP
+    w.put(2, struct.pack("=I", 0))  # STATUS success
+    w.put_u64(3, 987_654_321, pad=6)  # HOST_TIME, RESP_ATTR_PAD
+    w.put(5, b"")  # FINAL
+    w.start(1)  # DATA
+    w.start(1)  # FTM
+    w.put(3, struct.pack("=I", 10))  # NUM_FTMR_ATTEMPTS
+    w.put(4, struct.pack("=I", 9))  # NUM_FTMR_SUCCESSES
+    w.put(6, b"\x00")  # NUM_BURSTS_EXP u8
+    w.put(7, b"\x0f")  # BURST_DURATION u8
+    w.put(8, b"\x08")  # FTMS_PER_BURST u8
+    w.put(9, struct.pack("=i", -131))  # RSSI_AVG, 1/2 dBm
+    w.put(10, struct.pack("=i", 6))  # RSSI_SPREAD
+    w.put_u64(13, 26_685, pad=21, signed=True)  # RTT_AVG ps
+    w.put_u64(14, 400**2, pad=21)  # RTT_VARIANCE
+    w.put_u64(16, 4_000, pad=21, signed=True)  # DIST_AVG mm
+    w.put_u64(17, 60**2, pad=21)  # DIST_VARIANCE
+    for _ in range(6):
+        w.end()
+    return w.done()
+
+
+def test_a_result_in_the_kernels_own_layout_with_its_padding() -> None:
+    buf = kernel_result(AP2)
+    result = decode_event(buf, only(buf))
+    assert (result.cookie, result.host_time_ns, result.final) == (31337, 987_654_321, True)
+    r = result.range
+    assert r.mac == "00:17:31:D6:94:F5" and r.distance_m == pytest.approx(4.0)
+    assert r.std_m == pytest.approx(0.06) and r.rtt_ps == 26_685
+    assert r.rssi_dbm == -65.5 and (r.attempts, r.successes) == (10, 9)
