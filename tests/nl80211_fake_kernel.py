@@ -464,6 +464,8 @@ class FakeKernel:
         if self.pmsr_capa is None:
             return error_reply(request, errno.EOPNOTSUPP)
         code = self.pmsr_errors.popleft() if self.pmsr_errors else self.always_refuse_pmsr
+        if code == 0 and not self.interface_present:
+            code = errno.ENODEV
         if code == 0 and self.pmsr_running:
             code = errno.EBUSY
         msg = pmsr_msg(request)

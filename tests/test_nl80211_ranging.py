@@ -371,3 +371,20 @@ def test_a_measurement_that_never_ends_does_not_stall_the_scans(kernel: FakeKern
         assert sum(1 for row in rows if row.readings) > len(rows) / 2
     finally:
         radio.close()
+
+
+def test_ranging_resumes_when_the_device_comes_back(kernel: FakeKernel) -> None:
+    kernel.pmsr_capa = ftm_capability()
+    kernel.ftm_distance_mm = {AP_8242: 7_000}
+    radio = radio_on(kernel, ftm_site(AP_8242), period=0.02, recover=True)
+    try:
+        rows_until(radio, lambda rows: len(ranged(rows)) >= 1)
+        kernel.interface_present = False
+        rows_until(radio, lambda _: radio.stats.mode == "down")
+        kernel.interface_present = True
+        before = radio.stats.ranges
+        rows_until(radio, lambda rows: len(ranged(rows)) >= 2 and radio.stats.ranges > before + 1)
+    finally:
+        radio.close()
+    assert radio.stats.ranging == "ranging"
+    assert len(kernel.commands("NL80211_CMD_GET_WIPHY")) >= 2  # asked again in the new session
