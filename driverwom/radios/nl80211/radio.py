@@ -609,10 +609,11 @@ class Nl80211Radio(Radio):
 
     def _range(self, link: Nl80211Link, ifindex: int, now: float) -> None:
         """Book the results that arrived; start the next measurement if one is due."""
+        events = link.take_measurements()  # taken even when not ranging: none may pile up
         scheduler, settings = self._ranging, self._ftm_settings
         if scheduler is None or settings is None or self.stats.ranging != "ranging":
             return
-        for event in link.take_measurements():
+        for event in events:
             if isinstance(event, MeasurementComplete):
                 if scheduler.in_flight is not None:
                     self.stats.ranging_completed += 1
