@@ -52,9 +52,11 @@ def scheduler(max_peers: int = 3, **options: float) -> RangingScheduler:
     return RangingScheduler([A, B, C], max_peers, interval_s=0.1, **options)
 
 
-def result(bssid: bytes, status: int = STATUS_SUCCESS, retry_s: int | None = None) -> PeerResult:
+def result(
+    bssid: bytes, status: int = STATUS_SUCCESS, retry_s: int | None = None, final: bool = True
+) -> PeerResult:
     measured = Range(bssid.hex(":").upper(), 3.0) if status == STATUS_SUCCESS else None
-    return PeerResult(bssid, status, True, None, None, measured, None, retry_s)
+    return PeerResult(bssid, status, final, None, None, measured, None, retry_s)
 
 
 def test_one_request_at_a_time_and_an_interval_between_them() -> None:
@@ -128,6 +130,15 @@ def test_a_request_that_never_completes_expires_and_its_peers_count_as_failed() 
     assert (s.aps[A].failures, s.aps[B].failures) == (0, 1)
     assert s.aps[B].last_failure == "no result"
     assert s.due(2.0, FREQS) != []
+
+
+def test_a_result_without_final_still_answers_its_peer() -> None:
+    """iwlwifi reports every burst with NL80211_PMSR_RESP_ATTR_FINAL clear."""
+    s = scheduler()
+    s.started(0.0, [FtmPeer(A, 2412)])
+    assert s.result(0.1, result(A, final=False))
+    s.complete(0.2)
+    assert s.aps[A].failures == 0 and s.aps[A].ranges == 1
 
 
 def test_a_refused_start_is_retried_after_an_interval() -> None:
@@ -355,7 +366,9 @@ def test_a_failing_ap_is_backed_off_while_the_other_is_ranged(kernel: FakeKernel
     bad = sum(AP_8252 in peers for peers in kernel.pmsr_starts)
     assert 1 <= bad < good / 2  # still tried now and then, far less often
     aps = radio.stats.ranging_aps
-    assert aps[AP_8252]["failures"] == bad and aps[AP_8252]["last_failure"] == "failure: rejected"
+    # each request with it failed it, but the last one's answer may have come after the close
+    assert bad - 1 <= aps[AP_8252]["failures"] <= bad
+    assert aps[AP_8252]["last_failure"] == "failure: rejected"
     assert radio.stats.errors == 0
 
 

@@ -475,7 +475,7 @@ class PeerResult(NamedTuple):
 
     bssid: bytes
     status: int  # STATUS_*
-    final: bool  # the peer's last result of this request
+    final: bool  # the peer's last result of this request, if the driver says (iwlwifi does not)
     host_time_ns: int | None  # CLOCK_BOOTTIME of the measurement
     cookie: int | None
     range: Range | None  # SUCCESS with a distance or RTT

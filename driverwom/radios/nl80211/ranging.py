@@ -77,7 +77,8 @@ class RangingScheduler:
         ap = self.aps.get(result.bssid)
         if ap is None:
             return False  # not an AP we asked for (another program's request on this socket?)
-        if self.in_flight is not None and result.final and result.bssid in self.in_flight:
+        # any result answers the peer: iwlwifi leaves FINAL clear on every one of them
+        if self.in_flight is not None and result.bssid in self.in_flight:
             self.in_flight[result.bssid] = True
         if result.status == STATUS_SUCCESS and result.range is not None:
             ap.ranges += 1
