@@ -7,11 +7,14 @@ not only as a round trip that agrees with itself.
 
 from __future__ import annotations
 
+import json
 import struct
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pyroute2.common import load_dump
 
 from driverwom.radios.nl80211 import pmsr
 from driverwom.radios.nl80211.decode import MalformedMessage, split_messages
@@ -545,3 +548,80 @@ def test_a_result_in_the_kernels_own_layout_with_its_padding() -> None:
     assert r.mac == "00:17:31:D6:94:F5" and r.distance_m == pytest.approx(4.0)
     assert r.std_m == pytest.approx(0.06) and r.rtt_ps == 26_685
     assert r.rssi_dbm == -65.5 and (r.attempts, r.successes) == (10, 9)
+
+
+# -- real kernel bytes: Debian's 6.12 with a mac80211_hwsim ranging radio (fixtures/pmsr) -----
+
+PMSR_FIXTURES = Path(__file__).parent / "fixtures" / "pmsr"
+EXPECTED = json.loads((PMSR_FIXTURES / "expected.json").read_text())
+
+
+def captured(name: str) -> bytes:
+    with open(PMSR_FIXTURES / name) as f:
+        return load_dump(f)
+
+
+def test_the_captured_wiphy_dump_has_its_capabilities_in_one_message() -> None:
+    buf = captured("wiphy_pmsr.dump")
+    messages = [m for m in split_messages(buf) if m.type == EXPECTED["nl80211_family"]]
+    assert len(messages) == 190
+    found = [c for c in (decode_capability(buf, m) for m in messages) if c is not None]
+    want = EXPECTED["capabilities"]
+    assert found == [
+        PmsrCapability(
+            max_peers=want["max_peers"],
+            ftm=FtmCapability(
+                asap=True,
+                non_asap=True,
+                preambles=want["ftm"]["preambles"],
+                bandwidths=want["ftm"]["bandwidths"],
+                max_bursts_exponent=want["ftm"]["max_bursts_exponent"],
+                max_ftms_per_burst=None,  # 0 = no limit: the kernel does not send it
+            ),
+        )
+    ]
+    assert FtmSettings.for_card(found[0]) == FtmSettings(
+        width=pmsr.CHAN_WIDTH_20_NOHT, preamble=pmsr.PREAMBLE_LEGACY, ftms_per_burst=8
+    )
+
+
+def test_the_captured_results_decode_to_the_mediums_ranges() -> None:
+    buf = captured("pmsr_events.dump")
+    messages = split_messages(buf)
+    assert messages[0].type == 2  # the ACK: no reply message, no cookie
+    events = [decode_event(buf, m) for m in messages[1:]]
+    *results, complete = events
+    assert complete == MeasurementComplete(EXPECTED["cookie"])
+    assert len(results) == len(EXPECTED["results"])
+    for got, want in zip(results, EXPECTED["results"], strict=True):
+        assert got.bssid.hex(":") == want["peer"]
+        assert got.status == want["status"] and got.cookie == EXPECTED["cookie"]
+        assert got.host_time_ns and got.final
+        if want["status"] == pmsr.STATUS_SUCCESS:
+            r = got.range
+            assert r.distance_m == want["dist_avg_mm"] / 1000
+            assert r.rssi_dbm == want["rssi_avg_half_dbm"] / 2
+            assert (r.attempts, r.successes) == (
+                want["num_ftmr_attempts"],
+                want["num_ftmr_successes"],
+            )
+            assert abs(r.distance_m - want["true_m"]) < 1.5  # truth + 0.5 m bias + noise
+            assert r.std_m is not None and r.rtt_ps is not None
+        else:
+            assert got.range is None and got.fail_reason == want["fail_reason"]
+            assert got.why == "failure: no response"
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.data())
+def test_cut_off_or_flipped_captured_bytes_raise_only_malformed(data: st.DataObject) -> None:
+    buf = captured("pmsr_events.dump")
+    messages = split_messages(buf)
+    msg = data.draw(st.sampled_from(messages[1:]))
+    base = bytearray(buf[msg.offset : msg.end])
+    for _ in range(data.draw(st.integers(1, 4))):
+        at = data.draw(st.integers(20, len(base) - 1))
+        base[at] = data.draw(st.integers(0, 255))
+    cut = data.draw(st.integers(20, len(base)))
+    one = bytes(base[:cut])
+    decode_or_malformed(struct.pack("=I", len(one)) + one[4:])
