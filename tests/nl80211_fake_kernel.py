@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 import socket
 import struct
@@ -53,6 +54,7 @@ from driverwom.radios.nl80211.pmsr import (
 )
 
 FIXTURES = Path(__file__).parent / "fixtures" / "nl80211"
+PMSR_FIXTURES = Path(__file__).parent / "fixtures" / "pmsr"  # real 6.12 kernel bytes
 FAMILY = 0x1C  # the nl80211 family id of the iw_* captures
 SCAN_GROUP = 7
 CMD = NL80211_NAMES
@@ -114,6 +116,17 @@ def interface_message() -> bytes:
         return load_dump(f)
 
 
+def pmsr_capture(name: str) -> bytes:
+    """A captured peer-measurement dump of fixtures/pmsr: whole messages, back to back."""
+    with open(PMSR_FIXTURES / name) as f:
+        return load_dump(f)
+
+
+def pmsr_expected() -> dict:
+    """What the captures must decode to (fixtures/pmsr/README.md)."""
+    return json.loads((PMSR_FIXTURES / "expected.json").read_text())
+
+
 def all_scan_messages() -> list[bytes]:
     return [*iw_scan_messages(), wl_scan_message()]
 
@@ -152,6 +165,11 @@ def rewrite_bss(message: bytes, **values: int | bytes) -> bytes:
         start, stop = spans[atype]
         out[start:stop] = value if fmt is None else struct.pack(fmt, value)
     return bytes(out)
+
+
+def ours(message: bytes, seq: int, pid: int, flags: int = 0) -> bytes:
+    """A captured nl80211 message as this fake kernel's: its family id, sequence, port id."""
+    return _HDR.pack(len(message), FAMILY, flags, seq, pid) + message[16:]
 
 
 def with_header(message: bytes, seq: int, pid: int, flags: int = NLM_F_MULTI) -> bytes:
@@ -334,6 +352,10 @@ class FakeKernel:
         self.pmsr_running = False
         self.pmsr_starts: list[list[str]] = []  # the peers (macs) of each accepted START
         self.cookie = 0
+        # captured kernel messages to answer with instead of built ones (their family id and
+        # sequence rewritten): the GET_WIPHY dump, and the events that follow a START
+        self.wiphy_replay: list[bytes] | None = None
+        self.ftm_replay: list[bytes] | None = None
 
     # test controls
 
@@ -445,6 +467,11 @@ class FakeKernel:
         msg = pmsr_msg(request)
         msg.decode()
         assert msg.get_attr("NL80211_ATTR_SPLIT_WIPHY_DUMP"), "only a split dump has PMSR capa"
+        if self.wiphy_replay is not None:
+            return [
+                *(ours(m, seq, pid, NLM_F_MULTI) for m in self.wiphy_replay),
+                done_reply(seq, pid),
+            ]
         name = nl80211cmd()
         name["cmd"] = CMD["NL80211_CMD_NEW_WIPHY"]
         name["version"] = 1
@@ -461,7 +488,7 @@ class FakeKernel:
         return [*replies, done_reply(seq, pid)]
 
     def start_pmsr(self, request: bytes, far: socket.socket) -> bytes:
-        if self.pmsr_capa is None:
+        if self.pmsr_capa is None and self.wiphy_replay is None:
             return error_reply(request, errno.EOPNOTSUPP)
         code = self.pmsr_errors.popleft() if self.pmsr_errors else self.always_refuse_pmsr
         if code == 0 and not self.interface_present:
@@ -471,7 +498,7 @@ class FakeKernel:
         msg = pmsr_msg(request)
         msg.decode()
         peers = msg.get_attr("NL80211_ATTR_PEER_MEASUREMENTS").get_attr("NL80211_PMSR_ATTR_PEERS")
-        max_peers = dict(self.pmsr_capa)["NL80211_PMSR_ATTR_MAX_PEERS"]
+        max_peers = dict(self.pmsr_capa or []).get("NL80211_PMSR_ATTR_MAX_PEERS", 8)
         if code == 0 and not 0 < len(peers) <= max_peers:
             code = errno.EINVAL
         if code:
@@ -490,6 +517,8 @@ class FakeKernel:
     def finish_pmsr(self, far: socket.socket, macs: list[str], cookie: int) -> None:
         with self.lock:
             messages = []
+            if self.ftm_replay is not None:
+                messages, macs = [ours(m, 0, 0) for m in self.ftm_replay], []
             for mac in macs:
                 bssid = bytes.fromhex(mac.replace(":", ""))
                 if mac in self.ftm_failing:

@@ -7,14 +7,12 @@ not only as a round trip that agrees with itself.
 
 from __future__ import annotations
 
-import json
 import struct
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pyroute2.common import load_dump
+from nl80211_fake_kernel import pmsr_capture, pmsr_expected
 
 from driverwom.radios.nl80211 import pmsr
 from driverwom.radios.nl80211.decode import MalformedMessage, split_messages
@@ -552,17 +550,11 @@ def test_a_result_in_the_kernels_own_layout_with_its_padding() -> None:
 
 # -- real kernel bytes: Debian's 6.12 with a mac80211_hwsim ranging radio (fixtures/pmsr) -----
 
-PMSR_FIXTURES = Path(__file__).parent / "fixtures" / "pmsr"
-EXPECTED = json.loads((PMSR_FIXTURES / "expected.json").read_text())
-
-
-def captured(name: str) -> bytes:
-    with open(PMSR_FIXTURES / name) as f:
-        return load_dump(f)
+EXPECTED = pmsr_expected()
 
 
 def test_the_captured_wiphy_dump_has_its_capabilities_in_one_message() -> None:
-    buf = captured("wiphy_pmsr.dump")
+    buf = pmsr_capture("wiphy_pmsr.dump")
     messages = [m for m in split_messages(buf) if m.type == EXPECTED["nl80211_family"]]
     assert len(messages) == 190
     found = [c for c in (decode_capability(buf, m) for m in messages) if c is not None]
@@ -586,7 +578,7 @@ def test_the_captured_wiphy_dump_has_its_capabilities_in_one_message() -> None:
 
 
 def test_the_captured_results_decode_to_the_mediums_ranges() -> None:
-    buf = captured("pmsr_events.dump")
+    buf = pmsr_capture("pmsr_events.dump")
     messages = split_messages(buf)
     assert messages[0].type == 2  # the ACK: no reply message, no cookie
     events = [decode_event(buf, m) for m in messages[1:]]
@@ -615,7 +607,7 @@ def test_the_captured_results_decode_to_the_mediums_ranges() -> None:
 @settings(max_examples=200, deadline=None)
 @given(st.data())
 def test_cut_off_or_flipped_captured_bytes_raise_only_malformed(data: st.DataObject) -> None:
-    buf = captured("pmsr_events.dump")
+    buf = pmsr_capture("pmsr_events.dump")
     messages = split_messages(buf)
     msg = data.draw(st.sampled_from(messages[1:]))
     base = bytearray(buf[msg.offset : msg.end])

@@ -22,7 +22,10 @@ from nl80211_fake_kernel import (
     FakeKernelRadio,
     ftm_capability,
     iw_scan_messages,
+    pmsr_capture,
+    pmsr_expected,
     radio_on,
+    split,
     wl_scan_message,
 )
 
@@ -401,3 +404,35 @@ def test_ranging_resumes_when_the_device_comes_back(kernel: FakeKernel) -> None:
         radio.close()
     assert radio.stats.ranging == "ranging"
     assert len(kernel.commands("NL80211_CMD_GET_WIPHY")) >= 2  # asked again in the new session
+
+
+CAPTURED_SITE = b"""<?xml version="1.0" ?>
+<AP-config>
+  <AP><ID>02:00:00:00:00:00</ID><X>0</X><Y>0</Y><Z>0</Z><AntenneGain>0</AntenneGain>
+    <Power>20</Power><Freq>2412</Freq><FTM/></AP>
+  <AP><ID>02:00:00:00:01:00</ID><X>10</X><Y>0</Y><Z>0</Z><AntenneGain>0</AntenneGain>
+    <Power>20</Power><Freq>2437</Freq><FTM/></AP>
+  <AP><ID>02:00:00:00:02:00</ID><X>5</X><Y>8</Y><Z>0</Z><AntenneGain>0</AntenneGain>
+    <Power>20</Power><Freq>2462</Freq><FTM/></AP>
+  <AP><ID>02:00:00:00:03:00</ID><X>9</X><Y>9</Y><Z>0</Z><AntenneGain>0</AntenneGain>
+    <Power>20</Power><Freq>2437</Freq><FTM/></AP>
+</AP-config>
+"""
+
+
+def test_the_captured_kernel_messages_make_rows_with_ranges(kernel: FakeKernel) -> None:
+    """The capabilities and results are the 6.12 kernel's own bytes (fixtures/pmsr)."""
+    wiphy, events = (split(pmsr_capture(n)) for n in ("wiphy_pmsr.dump", "pmsr_events.dump"))
+    kernel.wiphy_replay = [m for m in wiphy if m[4:6] != b"\x03\x00"]  # without its DONE
+    kernel.ftm_replay = events[1:]  # without the ACK: the fake kernel acks by itself
+    radio = radio_on(kernel, parse_config(CAPTURED_SITE, "captured.xml"))
+    try:
+        rows = rows_until(radio, lambda rows: len(ranged(rows)) >= 3)
+    finally:
+        radio.close()
+    got = {r.mac: r.distance_m for r in ranged(rows)[:3]}
+    expected = pmsr_expected()["results"]
+    assert got == {e["peer"].upper(): e["dist_avg_mm"] / 1000 for e in expected[:3]}
+    assert kernel.pmsr_starts[0] == [e["peer"].upper() for e in expected]
+    failing = radio.stats.ranging_aps["02:00:00:00:03:00"]
+    assert failing["failures"] >= 1 and failing["last_failure"] == "failure: no response"
