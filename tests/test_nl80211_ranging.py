@@ -182,8 +182,10 @@ def test_never_more_than_one_request_or_max_peers(events: list, max_peers: int) 
         else:
             assert s.due(now, FREQS) == []
             s.result(now, result(bssid, status))
-            if s.expired(now) is False and step > 2:
+            if step > 2:  # a long gap: the request ended, or is given up
                 s.complete(now)
+            else:
+                s.expired(now)
         for ap in s.aps.values():
             assert ap.next_try <= now + 4.0 + 1e-9
 
