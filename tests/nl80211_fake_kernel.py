@@ -7,12 +7,18 @@ the captured BSS messages (with their address, signal and observation time rewri
 kernel would), NLMSG_ERROR replies in the kernel's layout, NLMSG_DONE, and ``scan`` multicast
 events. The kernel answers synchronously inside ``send``; a triggered scan ends by itself
 ``scan_s`` later, on a timer thread, as a real one does while the radio waits or reads the cache.
+
+Peer measurement (Wi-Fi RTT) too, when ``pmsr_capa`` is set: GET_WIPHY's split dump carries the
+capabilities, PEER_MEASUREMENT_START is parsed with the radio's own ``pmsr_msg`` class and
+answered ``ftm_s`` later with one RESULT per peer (from ``ftm_distance_mm`` or ``ftm_failing``)
+and a COMPLETE, unicast to the requesting socket as net/wireless/pmsr.c does.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 import socket
 import struct
@@ -37,8 +43,18 @@ from pyroute2.netlink import (
 from pyroute2.netlink.nl80211 import NL80211, NL80211_NAMES, nl80211cmd
 
 from driverwom.radios.nl80211 import Nl80211Radio
+from driverwom.radios.nl80211.pmsr import (
+    CMD_GET_WIPHY,
+    CMD_PEER_MEASUREMENT_COMPLETE,
+    CMD_PEER_MEASUREMENT_RESULT,
+    CMD_PEER_MEASUREMENT_START,
+    STATUS_FAILURE,
+    STATUS_SUCCESS,
+    pmsr_msg,
+)
 
 FIXTURES = Path(__file__).parent / "fixtures" / "nl80211"
+PMSR_FIXTURES = Path(__file__).parent / "fixtures" / "pmsr"  # real 6.12 kernel bytes
 FAMILY = 0x1C  # the nl80211 family id of the iw_* captures
 SCAN_GROUP = 7
 CMD = NL80211_NAMES
@@ -100,6 +116,17 @@ def interface_message() -> bytes:
         return load_dump(f)
 
 
+def pmsr_capture(name: str) -> bytes:
+    """A captured peer-measurement dump of fixtures/pmsr: whole messages, back to back."""
+    with open(PMSR_FIXTURES / name) as f:
+        return load_dump(f)
+
+
+def pmsr_expected() -> dict:
+    """What the captures must decode to (fixtures/pmsr/README.md)."""
+    return json.loads((PMSR_FIXTURES / "expected.json").read_text())
+
+
 def all_scan_messages() -> list[bytes]:
     return [*iw_scan_messages(), wl_scan_message()]
 
@@ -140,6 +167,11 @@ def rewrite_bss(message: bytes, **values: int | bytes) -> bytes:
     return bytes(out)
 
 
+def ours(message: bytes, seq: int, pid: int, flags: int = 0) -> bytes:
+    """A captured nl80211 message as this fake kernel's: its family id, sequence, port id."""
+    return _HDR.pack(len(message), FAMILY, flags, seq, pid) + message[16:]
+
+
 def with_header(message: bytes, seq: int, pid: int, flags: int = NLM_F_MULTI) -> bytes:
     length, mtype, _flags, _seq, _pid = _HDR.unpack_from(message)
     return _HDR.pack(length, mtype, flags, seq, pid) + message[16:]
@@ -175,6 +207,63 @@ def nested_u32s(hexdump: str) -> list[int]:
     raw = bytes.fromhex(hexdump.replace(":", ""))
     spans = _attr_spans(raw, 0, len(raw))
     return [struct.unpack_from("=I", raw, start)[0] for _, start, _ in spans]
+
+
+def pmsr_message(cmd: int, attrs: list, seq: int = 0, pid: int = 0, flags: int = 0) -> bytes:
+    msg = pmsr_msg()
+    msg["cmd"] = cmd
+    msg["version"] = 1
+    msg["attrs"] = attrs
+    msg["header"] = {"type": FAMILY, "flags": flags, "sequence_number": seq, "pid": pid}
+    msg.encode()
+    return bytes(msg.data)
+
+
+def ftm_capability(max_peers: int = 5, **ftm: int | bool) -> list:
+    """PEER_MEASUREMENTS' capability attributes; ``ftm`` overrides an iwlwifi-like FTM capa."""
+    values: dict[str, int | bool] = {
+        "ASAP": True,
+        "NON_ASAP": True,
+        "PREAMBLES": 0b10111,
+        "BANDWIDTHS": 0b111111,
+        "MAX_BURSTS_EXPONENT": 0,
+        **ftm,
+    }
+    capa = [
+        [f"NL80211_PMSR_FTM_CAPA_ATTR_{name}", value]
+        for name, value in values.items()
+        if value is not False
+    ]
+    return [
+        ["NL80211_PMSR_ATTR_MAX_PEERS", max_peers],
+        ["NL80211_PMSR_ATTR_TYPE_CAPA", {"attrs": [["NL80211_PMSR_TYPE_FTM", {"attrs": capa}]]}],
+    ]
+
+
+def ftm_result(bssid: bytes, status: int, ftm: list, cookie: int) -> bytes:
+    resp = {
+        "attrs": [
+            ["NL80211_PMSR_RESP_ATTR_STATUS", status],
+            ["NL80211_PMSR_RESP_ATTR_HOST_TIME", boottime_ns()],
+            ["NL80211_PMSR_RESP_ATTR_FINAL", True],
+            ["NL80211_PMSR_RESP_ATTR_DATA", {"attrs": [["NL80211_PMSR_TYPE_FTM", {"attrs": ftm}]]}],
+        ]
+    }
+    peer = {
+        "attrs": [
+            ["NL80211_PMSR_PEER_ATTR_ADDR", bssid.hex(":")],
+            ["NL80211_PMSR_PEER_ATTR_RESP", resp],
+        ]
+    }
+    return pmsr_message(
+        CMD_PEER_MEASUREMENT_RESULT,
+        [
+            ["NL80211_ATTR_WIPHY", 0],
+            ["NL80211_ATTR_WDEV", 1],
+            ["NL80211_ATTR_COOKIE", cookie],
+            ["NL80211_ATTR_PEER_MEASUREMENTS", {"attrs": [["NL80211_PMSR_ATTR_PEERS", [peer]]]}],
+        ],
+    )
 
 
 def boottime_ns() -> int:
@@ -251,6 +340,22 @@ class FakeKernel:
         self.memberships: list[object] = []
         self.running_scan: list[int] | None = None  # MHz of the running scan, [] = all channels
         self.ends: list[tuple[FakeNetlinkEnd, socket.socket]] = []
+        # peer measurement: None = a wiphy without it (GET_WIPHY has no PEER_MEASUREMENTS)
+        self.pmsr_capa: list | None = None
+        self.wiphy_errors: deque[int] = deque()  # errno per coming GET_WIPHY
+        self.pmsr_errors: deque[int] = deque()  # errno per coming START; empty = accept
+        self.always_refuse_pmsr = 0
+        self.ftm_s = 0.01  # results this long after the START
+        self.ftm_outcome = "complete"  # or "hang": no result, no COMPLETE, later STARTs EBUSY
+        self.ftm_distance_mm: dict[str, int] = {}  # mac -> what a success reports
+        self.ftm_failing: dict[str, tuple[int, int | None]] = {}  # mac -> (status, reason)
+        self.pmsr_running = False
+        self.pmsr_starts: list[list[str]] = []  # the peers (macs) of each accepted START
+        self.cookie = 0
+        # captured kernel messages to answer with instead of built ones (their family id and
+        # sequence rewritten): the GET_WIPHY dump, and the events that follow a START
+        self.wiphy_replay: list[bytes] | None = None
+        self.ftm_replay: list[bytes] | None = None
 
     # test controls
 
@@ -349,7 +454,103 @@ class FakeKernel:
             return [reply] if refused or flags & NLM_F_ACK else []  # ACK only when asked for
         if cmd == CMD["NL80211_CMD_GET_SCAN"]:
             return self.dump(request, seq, pid)
+        if cmd == CMD_GET_WIPHY and dump:
+            return self.wiphy_dump(request, seq, pid)
+        if cmd == CMD_PEER_MEASUREMENT_START:
+            return [self.start_pmsr(request, far)]
         return [error_reply(request, errno.EOPNOTSUPP)]
+
+    def wiphy_dump(self, request: bytes, seq: int, pid: int) -> list[bytes]:
+        """A split dump: the wiphy's name in one message, its peer measurement in another."""
+        if self.wiphy_errors:
+            return [error_reply(request, self.wiphy_errors.popleft())]
+        msg = pmsr_msg(request)
+        msg.decode()
+        assert msg.get_attr("NL80211_ATTR_SPLIT_WIPHY_DUMP"), "only a split dump has PMSR capa"
+        if self.wiphy_replay is not None:
+            return [
+                *(ours(m, seq, pid, NLM_F_MULTI) for m in self.wiphy_replay),
+                done_reply(seq, pid),
+            ]
+        name = nl80211cmd()
+        name["cmd"] = CMD["NL80211_CMD_NEW_WIPHY"]
+        name["version"] = 1
+        name["attrs"] = [["NL80211_ATTR_WIPHY", 0], ["NL80211_ATTR_WIPHY_NAME", "phy0"]]
+        name["header"] = {"type": FAMILY, "flags": NLM_F_MULTI, "sequence_number": seq, "pid": pid}
+        name.encode()
+        replies = [bytes(name.data)]
+        if self.pmsr_capa is not None:
+            capa = [
+                ["NL80211_ATTR_WIPHY", 0],
+                ["NL80211_ATTR_PEER_MEASUREMENTS", {"attrs": self.pmsr_capa}],
+            ]
+            replies.append(pmsr_message(CMD["NL80211_CMD_NEW_WIPHY"], capa, seq, pid, NLM_F_MULTI))
+        return [*replies, done_reply(seq, pid)]
+
+    def start_pmsr(self, request: bytes, far: socket.socket) -> bytes:
+        if self.pmsr_capa is None and self.wiphy_replay is None:
+            return error_reply(request, errno.EOPNOTSUPP)
+        code = self.pmsr_errors.popleft() if self.pmsr_errors else self.always_refuse_pmsr
+        if code == 0 and not self.interface_present:
+            code = errno.ENODEV
+        if code == 0 and self.pmsr_running:
+            code = errno.EBUSY
+        msg = pmsr_msg(request)
+        msg.decode()
+        peers = msg.get_attr("NL80211_ATTR_PEER_MEASUREMENTS").get_attr("NL80211_PMSR_ATTR_PEERS")
+        max_peers = dict(self.pmsr_capa or []).get("NL80211_PMSR_ATTR_MAX_PEERS", 8)
+        if code == 0 and not 0 < len(peers) <= max_peers:
+            code = errno.EINVAL
+        if code:
+            return error_reply(request, code)
+        macs = [p.get_attr("NL80211_PMSR_PEER_ATTR_ADDR").upper() for p in peers]
+        self.pmsr_starts.append(macs)
+        self.pmsr_running = True
+        self.cookie += 1
+        if self.ftm_outcome != "hang":
+            timer = threading.Timer(self.ftm_s, self.finish_pmsr, (far, macs, self.cookie))
+            timer.daemon = True
+            timer.start()
+            self.timers.append(timer)
+        return error_reply(request, 0)  # the ACK (the cookie rides in extack, not asked for)
+
+    def finish_pmsr(self, far: socket.socket, macs: list[str], cookie: int) -> None:
+        with self.lock:
+            messages = []
+            if self.ftm_replay is not None:
+                messages, macs = [ours(m, 0, 0) for m in self.ftm_replay], []
+            for mac in macs:
+                bssid = bytes.fromhex(mac.replace(":", ""))
+                if mac in self.ftm_failing:
+                    status, reason = self.ftm_failing[mac]
+                    ftm = (
+                        []
+                        if reason is None
+                        else [["NL80211_PMSR_FTM_RESP_ATTR_FAIL_REASON", reason]]
+                    )
+                    messages.append(ftm_result(bssid, status, ftm, cookie))
+                elif mac in self.ftm_distance_mm:
+                    ftm = [
+                        ["NL80211_PMSR_FTM_RESP_ATTR_NUM_FTMR_ATTEMPTS", 8],
+                        ["NL80211_PMSR_FTM_RESP_ATTR_NUM_FTMR_SUCCESSES", 8],
+                        ["NL80211_PMSR_FTM_RESP_ATTR_RSSI_AVG", -120],
+                        ["NL80211_PMSR_FTM_RESP_ATTR_DIST_AVG", self.ftm_distance_mm[mac]],
+                        ["NL80211_PMSR_FTM_RESP_ATTR_DIST_VARIANCE", 90_000],
+                    ]
+                    messages.append(ftm_result(bssid, STATUS_SUCCESS, ftm, cookie))
+                else:  # not there: the card's frames go unanswered
+                    ftm = [["NL80211_PMSR_FTM_RESP_ATTR_FAIL_REASON", 1]]
+                    messages.append(ftm_result(bssid, STATUS_FAILURE, ftm, cookie))
+            done = [
+                ["NL80211_ATTR_WIPHY", 0],
+                ["NL80211_ATTR_WDEV", 1],
+                ["NL80211_ATTR_COOKIE", cookie],
+            ]
+            messages.append(pmsr_message(CMD_PEER_MEASUREMENT_COMPLETE, done))
+            self.pmsr_running = False
+            with contextlib.suppress(OSError):  # the radio closed its socket: nobody to tell
+                for message in messages:
+                    far.send(message)
 
     def family_reply(self, request: bytes) -> bytes:
         _length, _type, _flags, seq, pid = _HDR.unpack_from(request)
