@@ -17,6 +17,7 @@ stages need beyond it is optional and additive:
   ``calibrate``, both optional).
 * site level: ``<PathLoss model="log-distance" .../>`` (one fit for every AP, written by
   ``calibrate`` next to the per-AP ones: the ``log-distance-global`` model),
+  ``<FTM bias=... sd=.../>`` (the range model of every AP without one of its own),
   ``<Receiver gain="2" offset_sd="4"/>`` (GainRx, dBi; how much whole recordings'
   RSSI levels differ, dB, measured by ``calibrate``), ``<RadioMap file="site.radiomap.csv"/>``
   (the path-loss model's residual map learnt by ``calibrate``, relative to the config),
@@ -140,6 +141,7 @@ class SiteConfig:
     rx_offset_sd_db: float | None = None
     radio_map: str | None = None  # path of the residual radio map (CSV)
     pathloss: PathLossParams | None = None  # the site-wide fit (root <PathLoss>), if any
+    ftm: FtmParams | None = None  # site-wide range model (root <FTM>), for APs without their own
     walls: tuple[Wall, ...] = ()
     zones: tuple[Zone, ...] = ()
     places: tuple[Place, ...] = ()
@@ -288,6 +290,7 @@ class _Parser:
             rx_offset_sd_db=rx_offset_sd,
             radio_map=self.radio_map(root.find("RadioMap")),
             pathloss=self.site_pathloss(root.find("PathLoss")),
+            ftm=self.ftm(root.find("FTM"), "AP-config"),
             walls=tuple(self.wall(w) for w in root.iterfind("Walls/Wall")),
             zones=tuple(self.zone(z) for z in root.iterfind("Zones/Zone")),
             places=tuple(self.place(p) for p in root.iterfind("Places/Place")),
@@ -429,11 +432,17 @@ class _Parser:
 
 def load_config(path: str | Path) -> SiteConfig:
     """Read and check a site config; raises ``ConfigError`` with file, line and field."""
+    return parse_config(config_bytes(path), str(path))
+
+
+def config_bytes(path: str | Path) -> bytes:
+    """A config file's bytes, read once and bounded: a config from a pipe (``-c <(...)``)
+    can be read only once, so whoever needs them again (``calibrate`` copying the file)
+    keeps these."""
     path = str(path)
-    data = read_bounded(
+    return read_bounded(
         path, MAX_CONFIG_BYTES, lambda problem: ConfigError(path, None, "file", problem)
     )
-    return parse_config(data, path)
 
 
 def parse_config(data: bytes, path: str = "<config>") -> SiteConfig:

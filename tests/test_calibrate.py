@@ -134,7 +134,7 @@ def test_written_config_loads_and_keeps_every_original_field(tmp_path):
     rec = load_recording(config, write_sim_recording(tmp_path, "w", n_scans=300))
     result = calibrate(config, [rec])
     out = tmp_path / "calibrated.xml"
-    write_calibrated_config(FLOOR8, result, out)
+    write_calibrated_config(Path(FLOOR8).read_bytes(), result, out)
     again = load_config(out)
     assert again.units == "cm" and again.zones == config.zones and again.places == config.places
     assert again.walls == config.walls and again.rx_gain_dbi == config.rx_gain_dbi
@@ -147,7 +147,7 @@ def test_written_config_loads_and_keeps_every_original_field(tmp_path):
     assert again.pathloss.exponent == pytest.approx(result.pooled.exponent, abs=1e-3)
     assert again.pathloss.sigma == pytest.approx(result.pooled.sigma, abs=1e-3)
     # calibrating the calibrated file replaces <PathLoss>, never duplicates it
-    write_calibrated_config(out, result, tmp_path / "twice.xml")
+    write_calibrated_config(out.read_bytes(), result, tmp_path / "twice.xml")
     assert (tmp_path / "twice.xml").read_text().count("<PathLoss") == len(config.aps) + 1
 
 

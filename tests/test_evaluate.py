@@ -101,7 +101,14 @@ def test_json_schema_and_default_row(sim_dir, tmp_path):
     )
     assert result.exit_code == 0, result.output
     doc = json.loads(out.read_text())
-    assert set(doc) == {"aggregate", "recordings"}
+    assert set(doc) == {"default", "ranges", "aggregate", "recordings"}
+    assert doc["ranges"] is False  # no RTT sidecars: the RSSI default, no RTT rows
+    assert doc["default"] == {
+        "model": DEFAULT_MODEL,
+        "method": DEFAULT_METHOD,
+        "filter": DEFAULT_FILTER,
+    }
+    assert not any(r["model"] == "rtt" for r in doc["aggregate"])
     assert [r["path"] for r in doc["recordings"]] == [
         str(sim_dir / "static.csv"),
         str(sim_dir / "hallway.csv"),

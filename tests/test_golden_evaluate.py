@@ -51,7 +51,16 @@ def deviations(site: str, role: str, want: dict, have: dict) -> list[str]:
 def test_default_and_baseline_rows_match_the_golden_file(site: str, datasets: Path) -> None:
     golden = json.loads(GOLDEN.read_text())[site]
     got = pinned_rows(datasets / site)
-    found = [line for role in ROLES for line in deviations(site, role, golden[role], got[role])]
+    found = [
+        line
+        for role in ROLES
+        if role in golden or role in got
+        for line in (
+            deviations(site, role, golden[role], got[role])
+            if role in golden and role in got
+            else [f"{site} {role}: {'no row now' if role in golden else 'a new row'}"]
+        )
+    ]
     assert not found, "\n".join([*found, "deliberate? regenerate with `make golden`"])
 
 

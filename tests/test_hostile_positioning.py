@@ -126,7 +126,7 @@ def test_a_calibration_writes_what_its_loader_takes_back_or_refuses(
         assert "\n" not in str(err)
         return
     target = tmp_path_factory.mktemp("cal") / "site.xml"
-    write_calibrated_config(FLOOR8, result, target)
+    write_calibrated_config(Path(FLOOR8).read_bytes(), result, target)
     back = load_config(target)
     for params in [ap.pathloss for ap in back.aps] + [back.pathloss]:
         assert params is not None

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ..config import load_config
+from ..config import config_bytes, parse_config
 from ..errors import DriverWomError
 from ..io.base import refuse_overwrite
 from ..io.truth import truth_path
@@ -16,6 +16,7 @@ from ..positioning.calibrate import format_fits, samples, write_calibrated_confi
 from ..positioning.dataset import expand_paths, load_recording
 from ..positioning.pathloss import LinkBudget
 from ..positioning.radiomap import learn
+from ..positioning.ranging import format_range_fits
 from ..runtime import UserError
 from .options import site_config_option
 from .progress import progress_bar
@@ -44,11 +45,13 @@ from .progress import progress_bar
 def calibrate(
     config_path: str, output: str, plots_dir: str | None, recordings: tuple[str, ...]
 ) -> None:
-    """Fit log-distance path loss per AP (pl0 at 1 m, exponent, sigma) from recordings with a
+    """Fit log-distance path loss per AP (pl0 at 1 m, exponent, sigma), and the RTT range
+    bias and spread where the recordings have ranges, from recordings with a
     <rec>.truth.csv beside them (folders: every such recording inside), print the fit quality
     and write a new config."""
     try:
-        config = load_config(config_path)
+        source = config_bytes(config_path)  # once: -c may be a pipe
+        config = parse_config(source, config_path)
         paths = expand_paths(recordings)
         radio_map = Path(output).with_suffix(".radiomap.csv")
         refuse_overwrite(
@@ -67,11 +70,13 @@ def calibrate(
         if learnt is not None:
             learnt.save_csv(radio_map, config.macs())
         write_calibrated_config(
-            config_path, result, output, radio_map.name if learnt is not None else None
+            source, result, output, radio_map.name if learnt is not None else None
         )
     except DriverWomError as error:
         raise UserError(error) from None
     click.echo(format_fits(result))
+    if result.ranging is not None:
+        click.echo(format_range_fits(result.ranging))
     if learnt is not None:
         click.echo(f"wrote {output} and its radio map {radio_map}")
     else:

@@ -105,7 +105,7 @@ def evaluate(
         if json_path:
             read = [r.path for r in (*recordings, *training)]
             refuse_overwrite([json_path], [config_path, *read, *map(truth_path, read)])
-        wanted = ev.combinations()
+        wanted = ev.combinations(ev.has_ranges(recordings))
         scored = len(ev.calibration_plan(recordings, training, cv))
         with progress_bar("evaluate", scored * len(wanted), "combination") as bar:
             evaluation = ev.evaluate(
@@ -120,23 +120,27 @@ def evaluate(
     except DriverWomError as error:
         raise UserError(error) from None
     names = [ap.name for ap in config.aps]
+    default = evaluation.default
     if per_recording:
         for result in evaluation.results:
             click.echo(
                 report.format_table(
-                    report.with_default_first(result.rows()), report.describe(result, names)
+                    report.with_default_first(result.rows(), default),
+                    report.describe(result, names),
+                    default,
                 )
             )
             click.echo()
     aggregate = evaluation.aggregate()
     click.echo(
         report.format_table(
-            report.with_default_first(aggregate),
+            report.with_default_first(aggregate, default),
             f"aggregate over {len(evaluation.results)} recording(s), "
             f"{sum(len(r.recording) for r in evaluation.results)} scans",
+            default,
         )
     )
-    click.echo(report.summary(aggregate))
+    click.echo(report.summary(aggregate, default))
     if json_path:
         try:
             with open(json_path, "w", encoding="utf-8") as out:

@@ -40,8 +40,9 @@ from lxml import etree
 from ..config import PL0_RANGE_DB, PathLossParams, SiteConfig, normalize_mac
 from ..config import SIGMA_RANGE_DB as CONFIG_SIGMA_RANGE_DB
 from ..errors import DriverWomError, RecordingError
-from .dataset import Recording
+from .dataset import Recording, spots
 from .pathloss import NEAR_FIELD_M, link_loss_db
+from .ranging import OWN, RangeCalibration, fit_ranges
 
 D0_M = 1.0
 MIN_SAMPLES_PER_AP = 30  # heard scans below which an AP gets the common fit
@@ -76,13 +77,15 @@ class Calibration:
     pooled: ApFit  # one fit for all APs: the exponent prior, the fallback and the baseline
     recordings: tuple[str, ...]
     offset_sd_db: float | None = None  # receiver offset spread between recordings (dB)
+    ranging: RangeCalibration | None = None  # the RTT range model, when there were ranges
 
     def apply(self, config: SiteConfig) -> SiteConfig:
         """``config`` with every AP's path loss replaced by its fit and the pooled fit as the
-        site-wide one (the ``log-distance-global`` model)."""
+        site-wide one (the ``log-distance-global`` model), and the range model fitted."""
         fits = {f.mac: f for f in self.aps}
         aps = tuple(dataclasses.replace(ap, pathloss=fits[ap.mac].params()) for ap in config.aps)
-        return dataclasses.replace(config, aps=aps, pathloss=self.pooled.params())
+        config = dataclasses.replace(config, aps=aps, pathloss=self.pooled.params())
+        return config if self.ranging is None else self.ranging.apply(config)
 
 
 @dataclass(frozen=True)
@@ -101,16 +104,6 @@ def observed_loss(config: SiteConfig, rssi: np.ndarray) -> np.ndarray:
     )
 
 
-def _spots(truth: np.ndarray) -> np.ndarray:
-    """An integer per row of ``truth`` (m, 3), equal for equal positions."""
-    order = np.lexsort(truth.T)
-    ordered = truth[order]
-    new = np.concatenate([[True], np.any(ordered[1:] != ordered[:-1], axis=1)])
-    spot = np.empty(len(truth), dtype=np.int64)
-    spot[order] = np.cumsum(new) - 1
-    return spot
-
-
 def samples(config: SiteConfig, recordings: Sequence[Recording]) -> Samples:
     anchors = np.array([ap.position for ap in config.aps])
     parts = []
@@ -120,7 +113,7 @@ def samples(config: SiteConfig, recordings: Sequence[Recording]) -> Samples:
         dist = np.linalg.norm(rec.truth[scan] - anchors[ap], axis=1)
         # (spot, AP) pairs as one integer: np.unique on rows (axis=0) sorts them as raw
         # bytes, ten times slower, and calibration runs once per cross-validation fold
-        key = _spots(rec.truth)[scan] * len(anchors) + ap
+        key = spots(rec.truth)[scan] * len(anchors) + ap
         _, inverse, repeats = np.unique(key, return_inverse=True, return_counts=True)
         parts.append(
             (
@@ -212,6 +205,7 @@ def calibrate(config: SiteConfig, recordings: Sequence[Recording]) -> Calibratio
         pooled=pooled,
         recordings=tuple(rec.path for rec in recordings),
         offset_sd_db=offset if offset is not None and low <= offset <= high else None,
+        ranging=fit_ranges(config, recordings),
     )
 
 
@@ -260,27 +254,41 @@ def _format(value: float) -> str:
 
 
 def write_calibrated_config(
-    source: str | Path,
+    source: bytes,
     calibration: Calibration,
     target: str | Path,
     radio_map_file: str | None = None,
 ) -> None:
-    """Copy ``source`` (comments, order, unknown elements and all) with each ``<AP>``'s
+    """Copy the config ``source`` (its bytes as read once, so a config from a pipe can be
+    copied too: comments, order, unknown elements and all) with each ``<AP>``'s
     ``<PathLoss>`` replaced by its fit, the pooled fit as the site's own ``<PathLoss>``, the
-    measured offset spread on ``<Receiver>`` and ``<RadioMap file=...>`` naming
-    ``radio_map_file`` (relative to ``target``; an old one is dropped when None)."""
+    measured offset spread on ``<Receiver>``, ``<RadioMap file=...>`` naming
+    ``radio_map_file`` (relative to ``target``; an old one is dropped when None) and, with
+    ranges, each AP's own ``<FTM bias sd>`` and the site-wide one (an AP without an own fit
+    keeps a bare ``<FTM/>`` if it had one: it answers FTM, on the site-wide model)."""
     parser = etree.XMLParser(remove_blank_text=False, resolve_entities=False, no_network=True)
     try:
-        tree = etree.parse(str(source), parser)
-    except (OSError, etree.XMLSyntaxError) as err:
-        raise DriverWomError(f"cannot re-read config {source}: {err}") from None
+        tree = etree.fromstring(source, parser).getroottree()
+    except etree.XMLSyntaxError as err:
+        raise DriverWomError(f"cannot re-read the config: {err}") from None
     fits = {f.mac: f for f in calibration.aps}
+    ranges = {} if calibration.ranging is None else {f.mac: f for f in calibration.ranging.aps if f}
     root = tree.getroot()
     for node in root.iterfind("AP"):
-        fit = fits.get(normalize_mac(node.findtext("ID") or "") or "")
+        mac = normalize_mac(node.findtext("ID") or "") or ""
+        fit = fits.get(mac)
         if fit is not None:
             _put_pathloss(node, fit)
+        if calibration.ranging is not None:
+            own = ranges.get(mac)
+            if own is not None and own.source == OWN:
+                _put(node, "FTM", {"bias": _format(own.bias), "sd": _format(own.sd)})
+            elif node.find("FTM") is not None:
+                _put(node, "FTM", {})
     _put_pathloss(root, calibration.pooled)
+    if calibration.ranging is not None:
+        site = calibration.ranging.site
+        _put(root, "FTM", {"bias": _format(site.bias), "sd": _format(site.sd)})
     if calibration.offset_sd_db is not None:
         receiver = root.find("Receiver")
         if receiver is None:
@@ -298,8 +306,7 @@ def write_calibrated_config(
 
 
 def _put_pathloss(node: etree._Element, fit: ApFit) -> None:
-    """``node``'s (an ``<AP>``'s or the root's) ``<PathLoss>`` set to ``fit``, in place of an
-    old one so the file keeps its layout."""
+    """``node``'s (an ``<AP>``'s or the root's) ``<PathLoss>`` set to ``fit``."""
     attrs = {
         "model": "log-distance",
         "exponent": _format(fit.exponent),
@@ -307,15 +314,21 @@ def _put_pathloss(node: etree._Element, fit: ApFit) -> None:
         "pl0": _format(fit.pl0),
         "sigma": _format(fit.sigma),
     }
-    previous = node.findall("PathLoss")
+    _put(node, "PathLoss", attrs)
+
+
+def _put(node: etree._Element, tag: str, attrs: dict[str, str]) -> None:
+    """``node``'s one ``<tag>`` child set to ``attrs``, in place of an old one so the file
+    keeps its layout."""
+    previous = node.findall(tag)
     for extra in previous[1:]:
         node.remove(extra)
     if previous:
-        element = etree.Element("PathLoss", attrs)
+        element = etree.Element(tag, attrs)
         element.tail = previous[0].tail
         node.replace(previous[0], element)
     else:
-        _append(node, "PathLoss").attrib.update(attrs)
+        _append(node, tag).attrib.update(attrs)
 
 
 def _append(parent: etree._Element, tag: str) -> etree._Element:

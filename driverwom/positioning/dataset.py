@@ -79,6 +79,17 @@ def expand_paths(paths: Iterable[str | Path]) -> list[Path]:
     return found
 
 
+def spots(truth: np.ndarray) -> np.ndarray:
+    """An integer per row of ``truth`` (m, 3), equal for equal positions: scans repeated at
+    one spot share one shadowing and multipath realisation, so calibration counts them once."""
+    order = np.lexsort(truth.T)
+    ordered = truth[order]
+    new = np.concatenate([[True], np.any(ordered[1:] != ordered[:-1], axis=1)])
+    index = np.empty(len(truth), dtype=np.int64)
+    index[order] = np.cumsum(new) - 1
+    return index
+
+
 def load_truth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read ``timestamp,x,y,z`` rows -> (times (k,), xyz (k, 3)), sorted by time."""
     path = Path(path)

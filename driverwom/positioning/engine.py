@@ -16,7 +16,9 @@ import numpy as np
 from ..config import SiteConfig
 from ..scan import Scan
 from .filters import (
+    FUSED_GRID_METHOD,
     GRID_METHOD,
+    GRID_METHODS,
     Consumes,
     Estimates,
     Filter,
@@ -26,12 +28,28 @@ from .filters import (
 )
 from .pathloss import LinkBudget
 from .radiomap import site_map
+from .ranging import RangeModel
 from .recent import MAX_AGE_S, SPEED_MS, RecentReadings, inflate_sigma
+from .rttfix import FUSED_METHOD, RangeSolver
+from .rttfix import METHODS as RTT_METHODS
 from .trilateration import METHODS as TRILATERATION_METHODS
-from .trilateration import Trilaterator
+from .trilateration import BatchResult, Trilaterator
 from .zones import zone_of
 
-METHODS = (*TRILATERATION_METHODS, GRID_METHOD)  # every method the Engine accepts
+METHODS = (*TRILATERATION_METHODS, *RTT_METHODS, *GRID_METHODS)  # every method Engine accepts
+
+
+def ranges_known(site: SiteConfig) -> bool:
+    """Whether the site says some AP answers FTM ranging (an ``<FTM>`` on an AP or the site)."""
+    return site.ftm is not None or any(ap.ftm is not None for ap in site.aps)
+
+
+def default_method(site: SiteConfig) -> str:
+    """The default method for ``site``: the grid fed the RTT ranges too where the site has
+    APs that answer FTM, the RSSI grid elsewhere."""
+    from . import DEFAULT_METHOD
+
+    return FUSED_GRID_METHOD if ranges_known(site) else DEFAULT_METHOD
 
 
 @dataclass(frozen=True)
@@ -93,19 +111,22 @@ class Engine:
 
         self.site = site
         self.model = model or DEFAULT_MODEL
-        method, filter = method or DEFAULT_METHOD, filter or DEFAULT_FILTER
+        site_default = default_method(site)
+        method, filter = method or site_default, filter or DEFAULT_FILTER
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}, expected one of {METHODS}")
         cls = filter_class(filter)  # imports filterpy only for the Kalman filters
         rssi_fed = cls.consumes is Consumes.RSSI
-        if (method == GRID_METHOD) != rssi_fed:  # one half is the default: it gives way
-            if method == DEFAULT_METHOD and not rssi_fed:
+        if (method in GRID_METHODS) != rssi_fed:  # one half is the default: it gives way
+            if method in (DEFAULT_METHOD, site_default) and not rssi_fed:
                 method = FIX_DEFAULT_METHOD
             elif filter == DEFAULT_FILTER and rssi_fed:
                 filter = FIX_DEFAULT_FILTER
                 cls = filter_class(filter)
         self.method, self.filter_name = method, filter
         check_pair(self.method, self.filter_name)
+        if method in RTT_METHODS and cls.consumes is not Consumes.FIXES:
+            raise ValueError(f"method {method!r} gives fixes: it goes with a fix-fed filter")
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
         if dim not in cls.dims:
@@ -116,13 +137,23 @@ class Engine:
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
         self.trilaterator = Trilaterator(self.anchors, dim)
         self.recent = RecentReadings(len(site.aps), max_age_s, min_aps=dim + 1)
+        self.ranging = RangeModel.of(site)
+        self.range_solver = RangeSolver(self.ranging, dim) if method in RTT_METHODS else None
+        self.recent_ranges = RecentReadings(len(site.aps), max_age_s, min_aps=dim + 1)
         if not speed_ms >= 0:
             raise ValueError(f"speed_ms must be >= 0, got {speed_ms}")
         self.speed_ms = float(speed_ms)
         radio_map = None
         if cls.consumes is Consumes.RSSI and "radio_map" not in filter_params:
             radio_map = site_map(site, self.model)  # what calibration learnt, if the site has it
-        context = FilterContext(self.link, self.model, self.method, site.rx_offset_sd_db, radio_map)
+        context = FilterContext(
+            self.link,
+            self.model,
+            self.method,
+            site.rx_offset_sd_db,
+            radio_map,
+            self.ranging if method == FUSED_GRID_METHOD else None,
+        )
         if cls.consumes is Consumes.RANGES:  # the range filter's start: the same bound
             filter_params.setdefault("max_age_s", max_age_s)
         self.filter: Filter = cls.create(context, **filter_params)
@@ -131,6 +162,8 @@ class Engine:
             if cls.unfiltered
             else self.filter_name
             if self.method == GRID_METHOD
+            else f"{self.filter_name}+rtt"
+            if self.method == FUSED_GRID_METHOD
             else f"{self.method}+{self.filter_name}"
         )
 
@@ -146,19 +179,38 @@ class Engine:
         heard = tuple(self.site.aps[j].mac for j in np.flatnonzero(np.isfinite(rssi[0])))
         return rssi, freq, age, heard
 
+    def _ranges(self, scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The scan's RTT ranges, their reported std and age (n,), NaN = not ranged."""
+        n = len(self.site.aps)
+        d, std, age = np.full((3, n), np.nan)
+        for r in scan.ranges:  # a MAC ranged twice: the later range counts
+            j = self.column.get(r.mac)
+            if j is not None and math.isfinite(r.distance_m):
+                d[j] = r.distance_m
+                std[j] = np.nan if r.std_m is None else r.std_m
+                age[j] = r.age_s
+        return d, std, age
+
     def update(self, scan: Scan) -> Estimate:
         rssi, freq, age, heard = self._row(scan)
         t = scan.timestamp
         consumes = self.filter.consumes
         if consumes is Consumes.RSSI:
-            return self._filtered(t, self.filter.update(t, rssi[0], freq[0]), heard)
+            rtt = None
+            if self.method == FUSED_GRID_METHOD and scan.ranges:
+                d, std, _ = self._ranges(scan)
+                rtt = (d, std)
+            return self._filtered(t, self.filter.update(t, rssi[0], freq[0], rtt), heard)
         if consumes is Consumes.RANGES:
             d, sigma = self.link.distances(rssi, freq)
             return self._filtered(t, self.filter.update(t, d[0], sigma[0]), heard)
-        recent_rssi, recent_freq, recent_age = self.recent.update(t, rssi[0], freq[0], age[0])
-        d, sigma = self.link.distances(recent_rssi[None], recent_freq[None])
-        sigma = inflate_sigma(sigma, recent_age[None], self.speed_ms)
-        res = self.trilaterator.solve(self.method, d, sigma=sigma)
+        if self.range_solver is not None:
+            res = self._range_fix(t, scan, rssi, freq, age)
+        else:
+            recent_rssi, recent_freq, recent_age = self.recent.update(t, rssi[0], freq[0], age[0])
+            d, sigma = self.link.distances(recent_rssi[None], recent_freq[None])
+            sigma = inflate_sigma(sigma, recent_age[None], self.speed_ms)
+            res = self.trilaterator.solve(self.method, d, sigma=sigma)
         ok, why = bool(res.ok[0]), res.reasons[0]
         pos, cov = self.filter.update(
             t, res.positions[0] if ok else None, res.cov[0] if ok else None
@@ -169,6 +221,29 @@ class Engine:
             reason = f"predicted: {why}" if self.filter.initialised else why
         z = res.positions[0, 2] if self.dim == 3 else np.nan
         return self._estimate(t, pos, z, cov, heard, reason)
+
+    def _range_fix(
+        self, t: float, scan: Scan, rssi: np.ndarray, freq: np.ndarray, age: np.ndarray
+    ) -> BatchResult:
+        """An RTT method's fix from the scan's ranges completed from the memory (and, fused,
+        its RSSI the same way)."""
+        assert self.range_solver is not None
+        rssi_d = rssi_sigma = None
+        if self.method == FUSED_METHOD:
+            recent_rssi, recent_freq, recent_age = self.recent.update(t, rssi[0], freq[0], age[0])
+            rssi_d, rssi_sigma = self.link.distances(recent_rssi[None], recent_freq[None])
+            rssi_sigma = inflate_sigma(rssi_sigma, recent_age[None], self.speed_ms)
+        d, std, range_age = self._ranges(scan)
+        d, std, range_age = self.recent_ranges.update(t, d, std, range_age)
+        return self.range_solver.solve(
+            self.method,
+            d[None],
+            std[None],
+            range_age[None],
+            rssi_d=rssi_d,
+            rssi_sigma=rssi_sigma,
+            speed_ms=self.speed_ms,
+        )
 
     def _filtered(self, t: float, out: Estimates, heard: tuple[str, ...]) -> Estimate:
         return self._estimate(t, out[0], np.nan, out[1], heard, self.filter.status)

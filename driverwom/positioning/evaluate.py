@@ -52,9 +52,12 @@ from . import (
 from .blas import one_blas_thread
 from .calibrate import Calibration, calibrate
 from .dataset import Recording
-from .filters import FILTERS, Consumes, Filter, FilterContext, filter_class
+from .filters import FILTERS, FUSED_GRID_METHOD, Consumes, Filter, FilterContext, filter_class
 from .radiomap import RadioMap, learn, site_map
+from .ranging import RangeModel
 from .recent import MAX_AGE_S, SPEED_MS, inflate_sigma, remember
+from .rttfix import FUSED_METHOD, PLAIN_RTT_METHOD, RTT_METHOD, RangeSolver
+from .rttfix import METHODS as RTT_METHODS
 
 BASELINE_MODEL = pathloss.GLOBAL_MODEL
 BASELINE_METHOD = trilateration.PLAIN_GAUSS_NEWTON
@@ -77,6 +80,21 @@ BASELINE = Combination(BASELINE_MODEL, BASELINE_METHOD, "raw")
 # the baseline with this project's weighted, robust Gauss-Newton: what weights from the
 # log-normal model and outlier handling alone gain over the plain method
 ROBUST_BASELINE = Combination(BASELINE_MODEL, FIX_DEFAULT_METHOD, "raw")
+# Where recordings have RTT ranges: the rows positioning from the ranges alone (model "rtt":
+# no path loss involved), the plain RTT solver as their bar, and the fused rows; the fused
+# grid is then the default
+RTT_MODEL = "rtt"
+PLAIN_RTT = Combination(RTT_MODEL, PLAIN_RTT_METHOD, "raw")
+FUSED_DEFAULT = Combination(DEFAULT_MODEL, FUSED_GRID_METHOD, DEFAULT_FILTER)
+RTT_COMBINATIONS = (
+    PLAIN_RTT,
+    FUSED_DEFAULT,
+    Combination(RTT_MODEL, RTT_METHOD, "raw"),
+    Combination(RTT_MODEL, RTT_METHOD, "kalman"),
+    Combination(RTT_MODEL, FUSED_GRID_METHOD, DEFAULT_FILTER),
+    Combination(DEFAULT_MODEL, FUSED_METHOD, "raw"),
+    Combination(DEFAULT_MODEL, FUSED_METHOD, "kalman"),
+)
 # appendix D's four: both models x the report's two methods, Kalman-filtered
 REPORT_COMBINATIONS = tuple(
     Combination(model, method, "kalman")
@@ -140,6 +158,7 @@ class RecordingResult:
 @dataclass
 class Evaluation:
     results: list[RecordingResult]
+    default: Combination = DEFAULT  # the default for what the recordings hold (default_for)
 
     def aggregate(self) -> list[Row]:
         pooled: dict[Combination, list[Track]] = {}
@@ -152,9 +171,20 @@ class Evaluation:
         ]
 
 
-def combinations() -> list[Combination]:
-    """The baseline, the default and the baseline solved by the robust Gauss-Newton first,
-    then appendix D's table for the report's two models (ITU and per-AP log-distance) x every
+def has_ranges(recordings: Sequence[Recording]) -> bool:
+    return any(rec.has_rtt for rec in recordings)
+
+
+def default_for(recordings: Sequence[Recording]) -> Combination:
+    """The default combination for these recordings: the fused grid where any holds RTT
+    ranges, the RSSI grid otherwise (as ``Engine`` picks by the site's ``<FTM>``)."""
+    return FUSED_DEFAULT if has_ranges(recordings) else DEFAULT
+
+
+def combinations(ranges: bool = False) -> list[Combination]:
+    """With ``ranges`` (the recordings hold RTT ranges), ``RTT_COMBINATIONS`` first; then the
+    baseline, the default and the baseline solved by the robust Gauss-Newton, then appendix
+    D's table for the report's two models (ITU and per-AP log-distance) x every
     method x every fix-fed filter (raw, kalman).
 
     A filter that takes the distances rather than the fixes (``ekf-rssi``) uses a method only
@@ -164,6 +194,7 @@ def combinations() -> list[Combination]:
     default model only (``evaluate(wanted=...)`` scores it on the others). The global model
     appears only in these first three rows: repeating the table for it would double the
     cost."""
+    rtt_rows = list(RTT_COMBINATIONS) if ranges else []
     fed = {name: filter_class(name).consumes for name in FILTERS}
     table = [
         Combination(model, method, filt)
@@ -178,7 +209,7 @@ def combinations() -> list[Combination]:
             and model == "log-distance"
         )
     ]
-    return [BASELINE, DEFAULT, ROBUST_BASELINE, *table]
+    return [*rtt_rows, BASELINE, DEFAULT, ROBUST_BASELINE, *table]
 
 
 def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -222,6 +253,8 @@ def evaluate_recording(
     times its age."""
     anchors = np.array([ap.position for ap in config.aps])
     solver = trilateration.Trilaterator(anchors, 2)  # keeps each heard-AP subset's geometry
+    ranging = RangeModel.of(config)
+    ranges = _Ranges(rec, ranging, max_age_s, speed_ms)
     tracks: list[Track] = []
     fix_fed: dict[type[Filter], _FixRows] = {}
     recent: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -231,28 +264,37 @@ def evaluate_recording(
             continue  # uncalibrated: there is no global fit to be the baseline
         by_model.setdefault(c.model, []).append(c)
     for model, combos in by_model.items():
-        link = pathloss.LinkBudget(config, model)
+        rtt_only = model == RTT_MODEL  # no RSSI: the grid's link budget is never consulted
+        link = pathloss.LinkBudget(config, DEFAULT_MODEL if rtt_only else model)
         classes = {c: filter_class(c.filter) for c in combos}
         radio_map = None
-        if any(cls.consumes is Consumes.RSSI for cls in classes.values()):
+        if not rtt_only and any(cls.consumes is Consumes.RSSI for cls in classes.values()):
             radio_map = _radio_map(link, config, model, map_recordings)
         distances: tuple[np.ndarray, np.ndarray] | None = None
         fixes: dict[str, trilateration.BatchResult] = {}
         # the RSSI-fed rows first, as they always came: the rows' order is the JSON's
         for c, cls in sorted(classes.items(), key=lambda kv: kv[1].consumes is not Consumes.RSSI):
-            ctx = FilterContext(link, model, c.method, offset_sd_db, radio_map)
+            fused = c.method == FUSED_GRID_METHOD
+            ctx = FilterContext(
+                link, model, c.method, offset_sd_db, radio_map, ranging if fused else None
+            )
             if cls.consumes is Consumes.RSSI:
-                positions = _one(cls.batch(ctx, rec.timestamps, rec.rssi[None], rec.freq[None]))
+                rssi = np.full_like(rec.rssi, np.nan) if rtt_only else rec.rssi
+                rtt = (ranges.rtt[None], ranges.std[None]) if fused else None
+                positions = _one(cls.batch(ctx, rec.timestamps, rssi[None], rec.freq[None], rtt))
                 tracks.append(_track(c, rec, positions, np.full_like(positions, np.nan)))
                 continue
-            if distances is None:
+            if distances is None and not rtt_only:
                 if recent is None:
                     recent = remember(rec.timestamps, rec.rssi, rec.freq, rec.age, max_age_s)
                 d, sigma = link.distances(recent[0], recent[1])
                 distances = d, inflate_sigma(sigma, recent[2], speed_ms)
-            d, sigma = distances
             if c.method not in fixes:
-                fixes[c.method] = solver.solve(c.method, d, sigma=sigma)
+                if c.method in RTT_METHODS:
+                    fixes[c.method] = ranges.solve(c.method, distances)
+                else:
+                    assert distances is not None
+                    fixes[c.method] = solver.solve(c.method, distances[0], sigma=distances[1])
             batch = fixes[c.method]
             raw = batch.positions[:, :2]
             if cls.consumes is Consumes.RANGES:  # it folds in partial scans itself
@@ -271,6 +313,42 @@ def evaluate_recording(
     for cls, rows in fix_fed.items():
         rows.filter(cls, rec)
     return tracks
+
+
+class _Ranges:
+    """A recording's RTT ranges (all NaN when it has none) and the RTT methods' fixes from
+    them, completed from the readings memory as ``Engine`` does."""
+
+    def __init__(
+        self, rec: Recording, ranging: RangeModel, max_age_s: float, speed_ms: float
+    ) -> None:
+        self.rtt = np.full_like(rec.rssi, np.nan) if rec.rtt is None else rec.rtt
+        self.std = np.full_like(rec.rssi, np.nan) if rec.rtt_std is None else rec.rtt_std
+        self.rec, self.ranging = rec, ranging
+        self.max_age_s, self.speed_ms = max_age_s, speed_ms
+        self._solver: RangeSolver | None = None
+        self._recent: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def solve(
+        self, method: str, rssi: tuple[np.ndarray, np.ndarray] | None
+    ) -> trilateration.BatchResult:
+        """``method``'s fixes; ``rssi``: the RSSI distances and sigmas ``fused`` adds."""
+        if self._solver is None:
+            self._solver = RangeSolver(self.ranging)
+            self._recent = remember(self.rec.timestamps, self.rtt, self.std, None, self.max_age_s)
+        assert self._recent is not None
+        d, std, age = self._recent
+        if method == FUSED_METHOD and rssi is None:
+            raise ValueError("the fused method needs a path-loss model")
+        return self._solver.solve(
+            method,
+            d,
+            std,
+            age,
+            rssi_d=None if rssi is None else rssi[0],
+            rssi_sigma=None if rssi is None else rssi[1],
+            speed_ms=self.speed_ms,
+        )
 
 
 @dataclass
@@ -357,7 +435,8 @@ def evaluate(
     progress: Callable[[int], None] | None = None,
     jobs: int = 1,
 ) -> Evaluation:
-    """Score ``wanted`` (default: every combination) on ``recordings``; ``progress(k)`` is
+    """Score ``wanted`` (default: every combination for what the recordings hold) on
+    ``recordings``; ``progress(k)`` is
     called after each recording's k combinations.
 
     The filters are recursive, one scan after the other, and so are most of the cost; with
@@ -365,7 +444,13 @@ def evaluate(
     in the same order)."""
     with one_blas_thread():
         return _evaluate(
-            config, recordings, calibrate_on, cv, list(wanted or combinations()), progress, jobs
+            config,
+            recordings,
+            calibrate_on,
+            cv,
+            list(wanted or combinations(has_ranges(recordings))),
+            progress,
+            jobs,
         )
 
 
@@ -408,7 +493,8 @@ def _evaluate(
         [
             RecordingResult(rec, _key(train), tracks)
             for (rec, _, train, *_), tracks in zip(tasks, all_tracks, strict=True)
-        ]
+        ],
+        default_for(recordings),
     )
 
 
@@ -437,7 +523,10 @@ def _score(
 __all__ = [
     "BASELINE",
     "DEFAULT",
+    "FUSED_DEFAULT",
+    "PLAIN_RTT",
     "REPORT_COMBINATIONS",
+    "RTT_COMBINATIONS",
     "Combination",
     "Evaluation",
     "RecordingResult",
@@ -445,6 +534,7 @@ __all__ = [
     "Track",
     "calibration_plan",
     "combinations",
+    "default_for",
     "evaluate",
     "evaluate_recording",
 ]

@@ -10,6 +10,12 @@ arrays, so one ``update(t, values, spread)`` serves all:
 * ``Consumes.RANGES``: every AP's distance (n,) in metres and its sigma (n,), NaN = unheard;
 * ``Consumes.RSSI``: every AP's RSSI (n,) in dBm and its frequency (n,) in Hz, NaN = unheard.
 
+A filter that also folds in Wi-Fi RTT ranges says so with ``takes_rtt``; it is then handed,
+beside its own input, each scan's measured ranges and their reported std (``Rtt``: two (n,)
+arrays in metres, NaN = not ranged), and corrects them itself with the context's
+``RangeModel`` (``ranging``). It goes with the pseudo-method ``FUSED_GRID_METHOD``; with
+``GRID_METHOD`` it is fed no ranges, which is the same as a scan without any.
+
 The registry maps a name to ``module:attr`` (resolved by ``pkgutil.resolve_name``): the
 filterpy-based Kalman filters pull in scipy (tens of MB and a second of start-up), the default
 grid filter needs only numpy, and naming a filter costs nothing. RSSI filters need no
@@ -31,8 +37,11 @@ if TYPE_CHECKING:
 
     from .pathloss import LinkBudget
     from .radiomap import RadioMap
+    from .ranging import RangeModel
 
 GRID_METHOD = "grid"
+FUSED_GRID_METHOD = "grid+rtt"  # an RSSI filter fed the RTT ranges too
+GRID_METHODS = (GRID_METHOD, FUSED_GRID_METHOD)
 FILTERS: dict[str, str] = {
     "raw": f"{__name__}:Passthrough",
     "kalman": f"{__package__}.kalman:ConstantVelocityKF",
@@ -41,6 +50,7 @@ FILTERS: dict[str, str] = {
 }
 
 Estimates = tuple[np.ndarray, np.ndarray]  # positions (..., 2) and covariances (..., 2, 2)
+Rtt = tuple[np.ndarray, np.ndarray]  # measured ranges and their reported std (..., n), metres
 
 
 class Consumes(enum.Enum):
@@ -55,13 +65,15 @@ class Consumes(enum.Enum):
 class FilterContext:
     """What a filter may be built from: the site's path-loss models, the path-loss model's
     name, the trilateration method (the fixes' source, or a range filter's start), the
-    receiver offset spread calibration measured, and the radio map learnt for the model."""
+    receiver offset spread calibration measured, the radio map learnt for the model and the
+    site's RTT range model."""
 
     link: LinkBudget
     model: str
     method: str
     offset_sd_db: float | None = None
     radio_map: RadioMap | None = None
+    ranging: RangeModel | None = None
 
 
 class Filter:
@@ -74,6 +86,7 @@ class Filter:
     consumes: ClassVar[Consumes]
     dims: ClassVar[tuple[int, ...]] = (2,)
     unfiltered: ClassVar[bool] = False  # True: the output is the input fix itself
+    takes_rtt: ClassVar[bool] = False  # True: ``update``'s ``rtt`` is used (module docstring)
     status: str = ""
     initialised: bool = False
 
@@ -82,9 +95,15 @@ class Filter:
         """A filter for ``ctx``; ``params`` are the filter's own tuning parameters."""
         return cls(**params)
 
-    def update(self, t: float, values: np.ndarray | None, spread: np.ndarray | None) -> Estimates:
+    def update(
+        self,
+        t: float,
+        values: np.ndarray | None,
+        spread: np.ndarray | None,
+        rtt: Rtt | None = None,
+    ) -> Estimates:
         """One scan at time ``t`` (s): the position (2,) and covariance (2, 2), NaN where
-        there is no estimate."""
+        there is no estimate. ``rtt``: the scan's ranges, for a filter that ``takes_rtt``."""
         raise NotImplementedError
 
     @classmethod
@@ -94,18 +113,24 @@ class Filter:
         times: np.ndarray,
         values: np.ndarray,
         spread: np.ndarray | None,
+        rtt: Rtt | None = None,
         **params: Any,
     ) -> Estimates:
         """B input sequences (B, m, ...) of one recording with ``times`` (m,), one filter
-        each, scan by scan; positions (B, m, 2) and covariances (B, m, 2, 2). A filter with a
+        each, scan by scan; positions (B, m, 2) and covariances (B, m, 2, 2); ``rtt`` the
+        ranges (B, m, n) for a filter that takes them. A filter with a
         vectorised form overrides this. Fix-fed filters see nothing but fixes, so ``evaluate``
         hands them the sequences of every model and method at once, with the first one's
         context: their ``create`` must not depend on it."""
-        return run_each(lambda: cls.create(ctx, **params), times, values, spread)
+        return run_each(lambda: cls.create(ctx, **params), times, values, spread, rtt)
 
 
 def run_each(
-    make: Callable[[], Filter], times: np.ndarray, values: np.ndarray, spread: np.ndarray | None
+    make: Callable[[], Filter],
+    times: np.ndarray,
+    values: np.ndarray,
+    spread: np.ndarray | None,
+    rtt: Rtt | None = None,
 ) -> Estimates:
     """``Filter.batch``'s scan-by-scan form: a new filter from ``make`` per sequence."""
     times = np.asarray(times, dtype=float)
@@ -115,7 +140,10 @@ def run_each(
         f = make()
         for i in range(m):
             out_pos[k, i], out_cov[k, i] = f.update(
-                float(times[i]), values[k, i], None if spread is None else spread[k, i]
+                float(times[i]),
+                values[k, i],
+                None if spread is None else spread[k, i],
+                None if rtt is None else (rtt[0][k, i], rtt[1][k, i]),
             )
     return out_pos, out_cov
 
@@ -127,7 +155,13 @@ class Passthrough(Filter):
     dims = (2, 3)
     unfiltered = True
 
-    def update(self, t: float, values: np.ndarray | None, spread: np.ndarray | None) -> Estimates:
+    def update(
+        self,
+        t: float,
+        values: np.ndarray | None,
+        spread: np.ndarray | None,
+        rtt: Rtt | None = None,
+    ) -> Estimates:
         if values is None:
             return np.full(2, np.nan), np.full((2, 2), np.nan)
         cov = np.full((2, 2), np.nan) if spread is None else np.asarray(spread, float)[:2, :2]
@@ -140,6 +174,7 @@ class Passthrough(Filter):
         times: np.ndarray,
         values: np.ndarray,
         spread: np.ndarray | None,
+        rtt: Rtt | None = None,
         **params: Any,
     ) -> Estimates:
         pos = np.asarray(values, dtype=float)[..., :2]
@@ -164,8 +199,14 @@ def consuming(kind: Consumes) -> tuple[str, ...]:
 
 
 def check_pair(method: str, filter_name: str) -> None:
-    """A trilateration method with a fix/range filter, or the grid with an RSSI filter."""
-    if (method == GRID_METHOD) != (filter_class(filter_name).consumes is Consumes.RSSI):
+    """A trilateration method with a fix/range filter, or the grid with an RSSI filter (fed
+    the ranges too only if it takes them)."""
+    cls = filter_class(filter_name)
+    if method == FUSED_GRID_METHOD and not cls.takes_rtt:
+        raise ValueError(
+            f"method {method!r} needs a filter that folds in RTT ranges, not {filter_name!r}"
+        )
+    if (method in GRID_METHODS) != (cls.consumes is Consumes.RSSI):
         raise ValueError(
             f"method {method!r} and filter {filter_name!r} do not go together: the "
             f"{GRID_METHOD!r} method is the RSSI filters' own "

@@ -72,14 +72,17 @@ would be the fix. It pays where the model's tail is right (tests: a simulated si
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .filters import Consumes, Estimates, Filter, FilterContext
+from .filters import Consumes, Estimates, Filter, FilterContext, Rtt
 from .pathloss import CALIBRATED_MODELS, NEAR_FIELD_M, LinkBudget
 from .radiomap import RadioMap
+
+if TYPE_CHECKING:
+    from .ranging import RangeModel
 
 SPEED_MS = 1.5
 USE_SILENCE = False  # see "Silence" in the module docstring
@@ -188,13 +191,16 @@ class GridFilter(Filter):
     predict from, so it is initialised from the start."""
 
     consumes = Consumes.RSSI
+    takes_rtt = True
     initialised = True
 
     @classmethod
     def create(cls, ctx: FilterContext, **params: Any) -> GridFilter:
-        """With the offset spread and radio map the context learnt, unless told otherwise."""
+        """With the offset spread, radio map and range model the context learnt, unless
+        told otherwise."""
         params.setdefault("offset_sd_db", offset_prior_sd(ctx.offset_sd_db, ctx.model))
         params.setdefault("radio_map", ctx.radio_map)
+        params.setdefault("ranging", ctx.ranging)
         return cls(ctx.link, ctx.link.anchors, **params)
 
     def __init__(
@@ -210,6 +216,7 @@ class GridFilter(Filter):
         offset_sd_db: float = OFFSET_PRIOR_SD_DB,
         sensitivity_dbm: float = math.inf,
         radio_map: RadioMap | None = None,
+        ranging: RangeModel | None = None,
     ) -> None:
         if speed_ms <= 0 or nu <= 0 or not 0 <= p_miss < 1 or offset_sd_db < 0:
             raise ValueError("speed_ms and nu must be > 0, p_miss in [0, 1), offset_sd_db >= 0")
@@ -232,6 +239,9 @@ class GridFilter(Filter):
         self._blur: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
         self.sigma = np.asarray(link.sigma_db, dtype=float)  # (n,)
         self.sensitivity0 = sensitivity_dbm  # a known receiver floor; inf: learn it
+        # RTT ranges: each AP's 3-D distance to every cell, computed on the first range
+        self.ranging = ranging
+        self._range_dist: np.ndarray | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -413,11 +423,28 @@ class GridFilter(Filter):
         ``MISS_PRIOR_SCANS`` scans."""
         return (self.missed + self.p_miss * MISS_PRIOR_SCANS) / (self.scans + MISS_PRIOR_SCANS)
 
+    def range_log_likelihood(self, rtt: Rtt | None, cells: np.ndarray) -> np.ndarray | None:
+        """The Student-t log-likelihood of a scan's RTT ranges at ``cells`` under the range
+        model (``ranging``), None when there is no model or nothing usable was ranged."""
+        if rtt is None or self.ranging is None:
+            return None
+        corrected, sigma = self.ranging.prepare(*rtt)
+        if not np.isfinite(corrected).any():
+            return None
+        if self._range_dist is None:
+            self._range_dist = self.ranging.distances(self.grid.points)
+        return self.ranging.log_likelihood(corrected, sigma, self._range_dist[:, cells])
+
     def update(
-        self, t: float, rssi: ArrayLike | None, freq_hz: ArrayLike | None = None
+        self,
+        t: float,
+        rssi: ArrayLike | None,
+        freq_hz: ArrayLike | None = None,
+        rtt: Rtt | None = None,
     ) -> Estimates:
-        """One scan's RSSI (n,) dBm in config AP order, NaN (or None for all) = unheard, and
-        its frequencies (n,) Hz or None."""
+        """One scan's RSSI (n,) dBm in config AP order, NaN (or None for all) = unheard, its
+        frequencies (n,) Hz or None, and its RTT ranges (measured, reported std; NaN = not
+        ranged), folded in as a second, independent likelihood when a range model is set."""
         if rssi is None:
             rssi = np.full(len(self.sigma), np.nan)
         rssi = np.asarray(rssi, dtype=float)
@@ -428,14 +455,17 @@ class GridFilter(Filter):
             self.scans += 1
             self.missed += ~heard
         self._predict(float(t))
-        if not heard.any():
-            self.status = "predicted: no AP heard"
-            return self.output()
         prior = self.posterior
         alive = np.flatnonzero(prior > PRUNE * prior.max())
+        ranged = self.range_log_likelihood(rtt, alive)
+        if not heard.any() and ranged is None:
+            self.status = "predicted: no AP heard"
+            return self.output()
         with np.errstate(over="ignore", invalid="ignore"):  # checked just below
             ll, b, v = self.log_likelihood(rssi, freq_hz, alive)
         ll = ll.astype(float)
+        if ranged is not None:
+            ll = ll + ranged
         if not np.all(np.isfinite(ll)):  # e.g. a reading of +inf dBm slipped through
             self.status = "predicted: scan not usable"
             return self.output()

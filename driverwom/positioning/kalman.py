@@ -29,7 +29,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 from numpy.typing import ArrayLike
 
-from .filters import Consumes, Estimates, Filter, FilterContext, run_each
+from .filters import Consumes, Estimates, Filter, FilterContext, Rtt, run_each
 from .pathloss import ln_sigma_from
 from .recent import MAX_AGE_S, RecentReadings, inflate_sigma
 from .trilateration import Trilaterator
@@ -173,7 +173,11 @@ class ConstantVelocityKF(_CVBase):
         return R[:2, :2] + self._r_floor
 
     def update(
-        self, t: float, z: np.ndarray | None = None, R: np.ndarray | None = None
+        self,
+        t: float,
+        z: np.ndarray | None = None,
+        R: np.ndarray | None = None,
+        rtt: Rtt | None = None,
     ) -> Estimates:
         """One scan at time t (s): a fix z (2,) with covariance R (2, 2), or None for
         predict-only."""
@@ -203,6 +207,7 @@ class ConstantVelocityKF(_CVBase):
         times: np.ndarray,
         values: np.ndarray,
         spread: np.ndarray | None,
+        rtt: Rtt | None = None,
         **params: Any,
     ) -> Estimates:
         """All fix sequences of a recording in one vectorised pass (``kalman_lockstep``)."""
@@ -279,7 +284,9 @@ class RssiEKF(_CVBase):
         res = self.trilaterator.solve(self.init_method, d[None], sigma=sigma[None])
         return (res.positions[0], res.cov[0]) if res.ok[0] else None
 
-    def update(self, t: float, d: ArrayLike | None, sigma: ArrayLike | None) -> Estimates:
+    def update(
+        self, t: float, d: ArrayLike | None, sigma: ArrayLike | None, rtt: Rtt | None = None
+    ) -> Estimates:
         """One scan: distances d (n,) metres (NaN = unheard) and their sigmas (n,); None for
         either: nothing heard."""
         if d is None or sigma is None:

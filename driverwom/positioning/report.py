@@ -12,11 +12,11 @@ from typing import Any
 import numpy as np
 
 from .dataset import Recording
-from .evaluate import BASELINE, DEFAULT, Evaluation, RecordingResult, Row
+from .evaluate import BASELINE, DEFAULT, PLAIN_RTT, Combination, Evaluation, RecordingResult, Row
 from .filters import filter_class
 
 
-def row_json(row: Row) -> dict[str, Any]:
+def row_json(row: Row, default: Combination = DEFAULT) -> dict[str, Any]:
     """One row; NaN statistics (no scan scored) become null."""
     c = row.combination
     out: dict[str, Any] = {
@@ -30,24 +30,33 @@ def row_json(row: Row) -> dict[str, Any]:
     for key in ("mean_m", "median_m", "p90_m"):
         value = getattr(row, key)
         out[key] = round(value, 4) if np.isfinite(value) else None
-    if c == DEFAULT:
+    if c == default:
         out["default"] = True
+    if c == DEFAULT:
+        out["rssi_default"] = True
+    if c == PLAIN_RTT:
+        out["plain_rtt"] = True
     if c == BASELINE:
         out["baseline"] = True
     return out
 
 
 def evaluation_json(evaluation: Evaluation) -> dict[str, Any]:
-    """The whole evaluation: the aggregate rows, then each recording's."""
+    """The whole evaluation: which default it picked (the fused one where the recordings have
+    RTT ranges), the aggregate rows, then each recording's."""
+    default = evaluation.default
     return {
-        "aggregate": [row_json(row) for row in evaluation.aggregate()],
+        "default": {"model": default.model, "method": default.method, "filter": default.filter},
+        "ranges": any(r.recording.has_rtt for r in evaluation.results),
+        "aggregate": [row_json(row, default) for row in evaluation.aggregate()],
         "recordings": [
             {
                 "path": r.recording.path,
                 "scans": len(r.recording),
                 "static": r.recording.static,
                 "calibrated_on": list(r.calibrated_on),
-                "rows": [row_json(row) for row in r.rows()],
+                "ranges": r.recording.has_rtt,
+                "rows": [row_json(row, default) for row in r.rows()],
             }
             for r in evaluation.results
         ],
@@ -58,7 +67,7 @@ def _cell(value: float) -> str:
     return f"{value:8.2f}" if np.isfinite(value) else f"{'-':>8}"
 
 
-def format_table(rows: Sequence[Row], title: str) -> str:
+def format_table(rows: Sequence[Row], title: str, default: Combination = DEFAULT) -> str:
     """Appendix D's numbers as one table: fixes computed / out of reach out of N, then the
     errors. ``*`` marks the default combination, ``b`` the baseline; the out-of-reach count
     belongs to the unfiltered rows only (a filter coasts through those scans)."""
@@ -69,7 +78,7 @@ def format_table(rows: Sequence[Row], title: str) -> str:
     lines = [title, header]
     for row in rows:
         c = row.combination
-        mark = "*" if c == DEFAULT else "b" if c == BASELINE else " "
+        mark = "*" if c == default else "b" if c == BASELINE else " "
         fixes = f"{row.n - row.failed}/{row.n}"
         reach = str(row.out_of_reach) if filter_class(c.filter).unfiltered else ""
         lines.append(
@@ -79,16 +88,21 @@ def format_table(rows: Sequence[Row], title: str) -> str:
     return "\n".join(lines)
 
 
-def summary(rows: Sequence[Row]) -> str:
-    """The one line that answers "is the default better than the plain baseline?"."""
+def summary(rows: Sequence[Row], default_combination: Combination = DEFAULT) -> str:
+    """The one line that answers "is the default better than the plain baseline?"; with
+    ranges also the RSSI default and the plain RTT solver it has to beat."""
     by = {r.combination: r for r in rows}
-    default, base = by.get(DEFAULT), by.get(BASELINE)
+    default, base = by.get(default_combination), by.get(BASELINE)
     if default is None:
-        return f"default {DEFAULT.label}: not evaluated"
+        return f"default {default_combination.label}: not evaluated"
     text = (
-        f"default {DEFAULT.label}: mean {default.mean_m:.2f} m, median "
+        f"default {default_combination.label}: mean {default.mean_m:.2f} m, median "
         f"{default.median_m:.2f} m, p90 {default.p90_m:.2f} m"
     )
+    for label, other in (("RSSI default", DEFAULT), ("plain RTT", PLAIN_RTT)):
+        row = by.get(other)
+        if other != default_combination and row is not None:
+            text += f" | {label}: mean {row.mean_m:.2f} m, median {row.median_m:.2f} m"
     if base is None:
         return text + " (no baseline: it needs calibration data, --calibrate-on or --cv)"
     return (
@@ -97,9 +111,9 @@ def summary(rows: Sequence[Row]) -> str:
     )
 
 
-def with_default_first(rows: Sequence[Row]) -> list[Row]:
+def with_default_first(rows: Sequence[Row], default: Combination = DEFAULT) -> list[Row]:
     """Rows in a stable reading order: baseline, default, then the rest as evaluated."""
-    return sorted(rows, key=lambda r: (r.combination != BASELINE, r.combination != DEFAULT))
+    return sorted(rows, key=lambda r: (r.combination != BASELINE, r.combination != default))
 
 
 def _heard(rec: Recording, names: Sequence[str]) -> str:

@@ -19,11 +19,13 @@ from helpers.zenoh_peers import driverwom_cmd
 
 GOLDEN = ROOT / "tests" / "golden" / "evaluate.json"
 SITES = ("conference-room", "office-static")
-ROLES = ("default", "baseline")  # the daemon's combination, and the report's method
+# the default for what the site's recordings hold (the fused grid where they have RTT ranges),
+# the RSSI default, the report's method and the plain RTT solver (sites with ranges only)
+ROLES = ("default", "rssi_default", "baseline", "plain_rtt")
 
 
 def pinned_rows(site: Path) -> dict[str, dict[str, Any]]:
-    """The default and baseline aggregate rows of ``driverwom evaluate`` on one site, run as a
+    """The aggregate rows of every role ``driverwom evaluate`` marks on one site, run as a
     user runs it (leave-one-out calibration, the installed command)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "evaluate.json"
@@ -39,7 +41,7 @@ def pinned_rows(site: Path) -> dict[str, dict[str, Any]]:
         if done.returncode != 0:
             raise RuntimeError(f"driverwom evaluate failed on {site}: {done.stderr.strip()}")
         rows = json.loads(out.read_text())["aggregate"]
-    return {role: next(row for row in rows if row.get(role)) for role in ROLES}
+    return {role: row for role in ROLES for row in rows if row.get(role)}
 
 
 def main() -> None:
