@@ -3,7 +3,8 @@
 Report sections 3.5-3.7 as a library used alike by the daemon (``Engine.update`` per scan) and
 by ``driverwom evaluate``/``calibrate`` (the vectorised ``distances``, ``solve_batch`` and
 each filter's ``batch``). ``DEFAULT_*`` name the recommended combination (what ``evaluate`` measured
-best on real recordings); ``Engine`` uses them when not told otherwise.
+best on real recordings); ``Engine`` uses them when not told otherwise, with the grid fed the
+Wi-Fi RTT ranges too (``FUSED_GRID_METHOD``, ``default_method``) where the site's APs answer FTM.
 
 Importing the package stays light (numpy only): the filterpy/scipy-based Kalman filters are
 imported when one is chosen or named here (the registry's classes, ``ConstantVelocityKF``,
@@ -19,9 +20,15 @@ DEFAULT_FILTER = "bayes-grid"
 FIX_DEFAULT_METHOD = "gauss-newton"  # what a filter fed with fixes uses when told no method
 FIX_DEFAULT_FILTER = "kalman"  # what a trilateration method is filtered by when told no filter
 
-from .engine import METHODS, Engine, Estimate  # noqa: E402  (Engine reads the defaults above lazily)
+from .engine import (  # noqa: E402  (Engine reads the defaults above lazily)
+    METHODS,
+    Engine,
+    Estimate,
+    default_method,
+)
 from .filters import (  # noqa: E402
     FILTERS,
+    FUSED_GRID_METHOD,
     GRID_METHOD,
     Consumes,
     Filter,
@@ -65,6 +72,7 @@ __all__ = [
     "FILTERS",
     "FIX_DEFAULT_FILTER",
     "FIX_DEFAULT_METHOD",
+    "FUSED_GRID_METHOD",
     "GRID_METHOD",
     "METHODS",
     "MODELS",
@@ -83,6 +91,7 @@ __all__ = [
     "RssiEKF",
     "Trilaterator",
     "coordinate_free",
+    "default_method",
     "distances",
     "filter_class",
     "gauss_newton",

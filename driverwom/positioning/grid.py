@@ -24,6 +24,11 @@ multiplies it by the likelihood of the whole scan, cell by cell:
   slowly, but it does change). A belief per cell, not one shared: with three APs a shared
   offset estimate drifts to a second, mirror solution and feeds itself there.
 
+**RTT ranges** (``update``'s ``rtt``, with a ``ranging.RangeModel``): a second, independent
+likelihood multiplied in cell by cell, Student-t on each bias-corrected range against the
+cell's 3-D distance to the AP (``RangeModel.log_likelihood``). A scan with ranges and no RSSI
+still updates; a scan without ranges is exactly the RSSI filter.
+
 Motion (the prediction step) is diffusion: a separable Gaussian blur whose standard deviation is
 ``speed_ms * dt`` per axis, dt from the real timestamps, ``speed_ms`` a physical bound on how
 fast the receiver moves (1.5 m/s: a brisk human walk, also a typical indoor robot's top speed),
