@@ -19,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from driverwom.config import FtmParams, SiteConfig, load_config
+from driverwom.io import read_scans
 from driverwom.io.rtt import RttWriter, sidecar_for
 from driverwom.positioning import Engine
 from driverwom.positioning import evaluate as ev
@@ -270,3 +271,52 @@ def test_calibrate_reads_a_config_from_a_fifo_and_writes_the_range_model(
     assert calibrated.ftm is not None and abs(calibrated.ftm.bias - BIAS_M) < 0.3  # type: ignore[operator]
     assert all(ap.ftm is not None and ap.ftm.bias is not None for ap in calibrated.aps)
     assert "<!--" in out.read_text()  # a copy of the piped config, comments and all
+
+
+@pytest.mark.parametrize(
+    "combination",
+    [ev.FUSED_DEFAULT, ev.PLAIN_RTT, ev.Combination("rtt", "rtt", "raw")],
+    ids=lambda c: c.label,
+)
+def test_the_engine_computes_what_evaluate_scored(
+    walks: list[Recording], combination: ev.Combination
+) -> None:
+    """The daemon (one scan at a time, its ranges memory) and ``evaluate`` (the whole
+    recording, ``remember``) give the same positions from the same ranges."""
+    config = dataclasses.replace(site(), ftm=FtmParams(bias=BIAS_M, sd=SPREAD_M))
+    rec = walks[1]
+    (track,) = ev.evaluate_recording(rec, config, [combination])
+    model = None if combination.model == ev.RTT_MODEL else combination.model
+    engine = Engine(config, model, combination.method, combination.filter)
+    for i, scan in enumerate(read_scans(rec.path)):
+        est = engine.update(scan)
+        assert est.fix == bool(np.isfinite(track.positions[i]).all())
+        if est.fix:
+            assert (est.x, est.y) == pytest.approx(tuple(track.positions[i]), abs=1e-6)
+
+
+ranges = st.lists(
+    st.tuples(
+        st.integers(0, 3),  # 3 = a MAC the site does not know
+        st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.nan, math.inf, -math.inf, 1e9])),
+        st.sampled_from([None, 0.0, -1.0, 0.1, math.nan, math.inf]),
+    ),
+    max_size=6,
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    scans=st.lists(st.tuples(st.floats(0, 1e4), ranges), min_size=1, max_size=8),
+    pair=st.sampled_from([("grid+rtt", "bayes-grid"), ("rtt", "raw"), ("fused", "kalman")]),
+)
+def test_any_ranges_give_an_estimate_never_an_exception(
+    scans: list[tuple[float, list[tuple[int, float, float | None]]]], pair: tuple[str, str]
+) -> None:
+    config = dataclasses.replace(site(), ftm=FtmParams(bias=BIAS_M, sd=SPREAD_M))
+    macs = [ap.mac for ap in config.aps] + ["AA:BB:CC:DD:EE:FF"]
+    engine = Engine(config, None, *pair)
+    for t, rows in scans:
+        est = engine.update(Scan(t, (), tuple(Range(macs[i], d, s) for i, d, s in rows)))
+        assert est.fix == (math.isfinite(est.x) and math.isfinite(est.y))
+        assert est.fix or est.reason

@@ -93,7 +93,8 @@ class RangeModel:
         """Bias-corrected 3-D ranges (..., n) as distances in the x-y plane, for the 2-D
         solvers: the AP's height taken off (a range shorter than the height: ``MIN_RANGE_M``)."""
         with np.errstate(invalid="ignore"):
-            flat = np.square(corrected) - np.square(self.anchors[:, 2])
+            positive = np.maximum(corrected, MIN_RANGE_M)  # a range measured short of zero
+            flat = np.square(positive) - np.square(self.anchors[:, 2])
         return np.where(np.isnan(corrected), np.nan, np.sqrt(np.maximum(flat, MIN_RANGE_M**2)))
 
     def log_likelihood(
