@@ -15,7 +15,15 @@ import click
 from ..bus import default_robot_name
 from ..daemon.ros2 import DDS_LOOPBACK, Ros2Settings
 from ..daemon.service import DEFAULT_GIVE_UP_S, Daemon, DaemonOptions
-from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
+from ..positioning import (
+    DEFAULT_FILTER,
+    DEFAULT_METHOD,
+    DEFAULT_MODEL,
+    FILTERS,
+    FUSED_GRID_METHOD,
+    METHODS,
+    MODELS,
+)
 from ..radios.base import DEFAULT_PERIOD_S
 from ..ros2.names import DEFAULT_FRAME_ID, MAX_DOMAIN_ID
 from ..runtime import configure_logging, stop_on_signals
@@ -113,9 +121,10 @@ def _finite(ctx: click.Context, param: click.Parameter, value: float) -> float:
 @click.option(
     "--method",
     type=click.Choice(sorted(METHODS)),
-    default=DEFAULT_METHOD,
+    default=None,
     envvar=_env("METHOD"),
-    help="Position method.",
+    help=f"Position method [default: {FUSED_GRID_METHOD} where the site's APs answer FTM, else "
+    f"{DEFAULT_METHOD}].",
 )
 @click.option(
     "--filter",
@@ -268,7 +277,7 @@ def daemon(
     connect: tuple[str, ...],
     period: float,
     model: str,
-    method: str,
+    method: str | None,
     filter_: str,
     mask: int,
     output: str | None,
