@@ -23,6 +23,7 @@ from driverwom.io import read_scans
 from driverwom.io.rtt import RttWriter, sidecar_for
 from driverwom.positioning import Engine
 from driverwom.positioning import evaluate as ev
+from driverwom.positioning.calibrate import calibrate, write_calibrated_config
 from driverwom.positioning.dataset import Recording, load_recording
 from driverwom.positioning.grid import GridFilter
 from driverwom.positioning.pathloss import LinkBudget
@@ -320,3 +321,32 @@ def test_any_ranges_give_an_estimate_never_an_exception(
         est = engine.update(Scan(t, (), tuple(Range(macs[i], d, s) for i, d, s in rows)))
         assert est.fix == (math.isfinite(est.x) and math.isfinite(est.y))
         assert est.fix or est.reason
+
+
+def test_the_calibrated_config_keeps_a_bare_ftm_for_an_ap_without_its_own_fit(
+    walks: list[Recording], tmp_path: Path
+) -> None:
+    """AP 0 answers FTM (a bare ``<FTM/>``) but was ranged too seldom to fit: it keeps a bare
+    ``<FTM/>`` and so the site-wide model; the others get their own, the root the site's."""
+    text = FLOOR8.read_text().replace("</AP>", "<FTM/></AP>", 1)
+    config = load_config_text(text, tmp_path)
+    rtt = [r.rtt.copy() for r in walks]  # type: ignore[union-attr]
+    for r in rtt:
+        r[3:, 0] = np.nan
+    recs = [dataclasses.replace(w, rtt=r) for w, r in zip(walks, rtt, strict=True)]
+    result = calibrate(config, recs)
+    out = tmp_path / "calibrated.xml"
+    write_calibrated_config(text.encode(), result, out)
+    again = load_config(out)
+    assert again.aps[0].ftm == FtmParams() and again.ftm is not None
+    assert all(ap.ftm is not None and ap.ftm.bias is not None for ap in again.aps[1:])
+    assert RangeModel.of(again).bias[0] == again.ftm.bias
+    written, applied = RangeModel.of(again), RangeModel.of(result.apply(config))
+    np.testing.assert_allclose(written.bias, applied.bias, atol=1e-3)  # written to the mm
+    np.testing.assert_allclose(written.sd, applied.sd, atol=1e-3)
+
+
+def load_config_text(text: str, folder: Path) -> SiteConfig:
+    path = folder / "site.xml"
+    path.write_text(text)
+    return load_config(path)

@@ -29,7 +29,7 @@ from .filters import (
 from .pathloss import LinkBudget
 from .radiomap import site_map
 from .ranging import RangeModel
-from .recent import MAX_AGE_S, SPEED_MS, RecentReadings, inflate_sigma
+from .recent import MAX_AGE_S, SPEED_MS, RecentReadings, clean_ages, inflate_sigma
 from .rttfix import FUSED_METHOD, RangeSolver
 from .rttfix import METHODS as RTT_METHODS
 from .trilateration import METHODS as TRILATERATION_METHODS
@@ -198,8 +198,10 @@ class Engine:
         if consumes is Consumes.RSSI:
             rtt = None
             if self.method == FUSED_GRID_METHOD and scan.ranges:
-                d, std, _ = self._ranges(scan)
-                rtt = (d, std)
+                d, std, range_age = self._ranges(scan)
+                # a range measured before the scan: the receiver may have moved since
+                moved = self.speed_ms * clean_ages(range_age, d.shape)
+                rtt = (d, np.where(moved > 0, np.hypot(np.nan_to_num(std), moved), std))
             return self._filtered(t, self.filter.update(t, rssi[0], freq[0], rtt), heard)
         if consumes is Consumes.RANGES:
             d, sigma = self.link.distances(rssi, freq)

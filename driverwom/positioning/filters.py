@@ -12,7 +12,8 @@ arrays, so one ``update(t, values, spread)`` serves all:
 
 A filter that also folds in Wi-Fi RTT ranges says so with ``takes_rtt``; it is then handed,
 beside its own input, each scan's measured ranges and their reported std (``Rtt``: two (n,)
-arrays in metres, NaN = not ranged), and corrects them itself with the context's
+arrays in metres, NaN = not ranged; the std of a range older than the scan widened by how far
+the receiver may have moved since), and corrects them itself with the context's
 ``RangeModel`` (``ranging``). It goes with the pseudo-method ``FUSED_GRID_METHOD``; with
 ``GRID_METHOD`` it is fed no ranges, which is the same as a scan without any.
 

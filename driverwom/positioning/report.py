@@ -130,4 +130,13 @@ def describe(result: RecordingResult, names: Sequence[str]) -> str:
         if result.calibrated_on
         else "config's own path-loss parameters"
     )
-    return f"{rec.path}: {len(rec)} scans, {kind}, APs heard: {_heard(rec, names)}; {calibration}"
+    ranged = ""
+    if rec.rtt is not None:
+        ranged = " ".join(
+            n for n, r in zip(names, np.isfinite(rec.rtt).any(axis=0), strict=True) if r
+        )
+        ranged = f", ranged: {ranged or 'none'}"
+    return (
+        f"{rec.path}: {len(rec)} scans, {kind}, APs heard: {_heard(rec, names)}{ranged}; "
+        f"{calibration}"
+    )
