@@ -87,6 +87,13 @@ class Engine:
     channels it visited since the last; ``max_age_s=0`` uses each scan alone. The RSSI and
     range filters fold partial scans in themselves (the range filter completes its start
     the same way). ``Estimate.aps`` still names the APs heard in the scan itself.
+
+    Wi-Fi RTT ranges (``Scan.ranges``) are used by the methods made for them: ``grid+rtt``
+    (the grid fed the ranges too: the default where the site's APs answer FTM, see
+    ``default_method``), ``rtt`` / ``plain-rtt`` (trilateration on the ranges alone, completed
+    from a memory of ranges like the RSSI's) and ``fused`` (ranges and RSSI distances in one
+    solve), all with the site's range model (``ranging.RangeModel.of``). Every other method
+    ignores them.
     """
 
     def __init__(
@@ -209,9 +216,7 @@ class Engine:
         if self.range_solver is not None:
             res = self._range_fix(t, scan, rssi, freq, age)
         else:
-            recent_rssi, recent_freq, recent_age = self.recent.update(t, rssi[0], freq[0], age[0])
-            d, sigma = self.link.distances(recent_rssi[None], recent_freq[None])
-            sigma = inflate_sigma(sigma, recent_age[None], self.speed_ms)
+            d, sigma = self._rssi_distances(t, rssi, freq, age)
             res = self.trilaterator.solve(self.method, d, sigma=sigma)
         ok, why = bool(res.ok[0]), res.reasons[0]
         pos, cov = self.filter.update(
@@ -224,6 +229,15 @@ class Engine:
         z = res.positions[0, 2] if self.dim == 3 else np.nan
         return self._estimate(t, pos, z, cov, heard, reason)
 
+    def _rssi_distances(
+        self, t: float, rssi: np.ndarray, freq: np.ndarray, age: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The scan's RSSI completed from the memory as distances (1, n) and their sigmas,
+        widened by each reading's age."""
+        recent_rssi, recent_freq, recent_age = self.recent.update(t, rssi[0], freq[0], age[0])
+        d, sigma = self.link.distances(recent_rssi[None], recent_freq[None])
+        return d, inflate_sigma(sigma, recent_age[None], self.speed_ms)
+
     def _range_fix(
         self, t: float, scan: Scan, rssi: np.ndarray, freq: np.ndarray, age: np.ndarray
     ) -> BatchResult:
@@ -232,9 +246,7 @@ class Engine:
         assert self.range_solver is not None
         rssi_d = rssi_sigma = None
         if self.method == FUSED_METHOD:
-            recent_rssi, recent_freq, recent_age = self.recent.update(t, rssi[0], freq[0], age[0])
-            rssi_d, rssi_sigma = self.link.distances(recent_rssi[None], recent_freq[None])
-            rssi_sigma = inflate_sigma(rssi_sigma, recent_age[None], self.speed_ms)
+            rssi_d, rssi_sigma = self._rssi_distances(t, rssi, freq, age)
         d, std, range_age = self._ranges(scan)
         d, std, range_age = self.recent_ranges.update(t, d, std, range_age)
         return self.range_solver.solve(
