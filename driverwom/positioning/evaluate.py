@@ -25,6 +25,12 @@ unfiltered textbook Gauss-Newton (``plain-gauss-newton``: unweighted, no outlier
 needs calibration data (or a calibrated config). The row after the default is the same model
 with the weighted, robust ``gauss-newton``, so the table shows what the solver alone gains
 and what the filter adds on top.
+
+Recordings with Wi-Fi RTT ranges (``Recording.rtt``) add ``RTT_COMBINATIONS``: the ranges
+alone (model ``rtt``: plain and robust least squares, Kalman-filtered, the grid), and fused
+with RSSI (the grid fed both, one Gauss-Newton on both), each with the range model calibrated
+on the same recordings as the path loss. The default then is the fused grid
+(``default_for``); the plain RTT solver (``PLAIN_RTT``) is the bar it is shown against.
 """
 
 from __future__ import annotations
