@@ -120,14 +120,15 @@ class RangeModel:
 
 def site_reach(anchors: np.ndarray) -> float:
     """The longest range a receiver on the site can plausibly measure: ``REACH_FACTOR`` times
-    the diagonal of the APs' box grown by the grid's margin on every side."""
+    the farthest any point of the grid (the APs' box grown by its margin, at z = 0) is from
+    an AP."""
     if not len(anchors):
         return 0.0
     xy = anchors[:, :2]
     diagonal = float(np.linalg.norm(xy.max(axis=0) - xy.min(axis=0)))
     margin = max(MARGIN_M, MARGIN_FRACTION * diagonal)
-    height = float(np.ptp(anchors[:, 2]))
-    return REACH_FACTOR * float(np.hypot(diagonal + 2.0 * margin, height + margin))
+    height = float(np.max(np.abs(anchors[:, 2])))
+    return REACH_FACTOR * float(np.hypot(diagonal + 2.0 * margin, height))
 
 
 # --- calibration --------------------------------------------------------------------------
