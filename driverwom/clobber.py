@@ -1,8 +1,9 @@
 """A scan run's output files may not be its inputs.
 
 An ``-o``, ``--truth``, ``--mcap`` or ``--positions`` naming the site config, its radio map,
-the replayed recording or its RTT sidecar (or the daemon's Zenoh config) would truncate it at start; the classic
-scanner and the daemon both refuse that in one line (exit 2) before anything is opened.
+the replayed recording or its RTT sidecar (or the daemon's Zenoh config) would truncate it at
+start; the classic scanner and the daemon both refuse that in one line (exit 2) before anything
+is opened.
 """
 
 from __future__ import annotations

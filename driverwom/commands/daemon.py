@@ -15,7 +15,15 @@ import click
 from ..bus import default_robot_name
 from ..daemon.ros2 import DDS_LOOPBACK, Ros2Settings
 from ..daemon.service import DEFAULT_GIVE_UP_S, Daemon, DaemonOptions
-from ..positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, FILTERS, METHODS, MODELS
+from ..positioning import (
+    DEFAULT_FILTER,
+    DEFAULT_METHOD,
+    DEFAULT_MODEL,
+    FILTERS,
+    FUSED_GRID_METHOD,
+    METHODS,
+    MODELS,
+)
 from ..ros2.names import DEFAULT_FRAME_ID, MAX_DOMAIN_ID
 from ..runtime import configure_logging, stop_on_signals
 from ..runtime.options import FiniteFloatRange
@@ -89,9 +97,10 @@ def ros2_settings(given: dict[str, Any], mcap: str | None) -> Ros2Settings:
 @click.option(
     "--method",
     type=click.Choice(sorted(METHODS)),
-    default=DEFAULT_METHOD,
+    default=None,
     envvar=_env("METHOD"),
-    help="Position method.",
+    help=f"Position method [default: {FUSED_GRID_METHOD} where the site's APs answer FTM, else "
+    f"{DEFAULT_METHOD}].",
 )
 @click.option(
     "--filter",
@@ -213,7 +222,7 @@ def daemon(
     connect: tuple[str, ...],
     period: float,
     model: str,
-    method: str,
+    method: str | None,
     filter_: str,
     mask: int,
     output: str | None,
