@@ -11,8 +11,9 @@ export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin HOME=/r
 export DW_MODDIR=$MODDIR DW_KVER=$KVER
 
 mkdir -p /run/hostapd /run/lock /dev/pts /dev/shm
-mount -t devpts devpts /dev/pts
-mount -t tmpfs shm /dev/shm
+# under systemd (systemd_init.sh) these are mounted already
+mountpoint -q /dev/pts || mount -t devpts devpts /dev/pts
+mountpoint -q /dev/shm || mount -t tmpfs shm /dev/shm
 ip link set lo up
 if ! modprobe -d "$MODDIR" -S "$KVER" mac80211_hwsim radios="$RADIOS" >"$JOB/modprobe.log" 2>&1; then
     echo "guest: modprobe mac80211_hwsim failed: $(tail -1 "$JOB/modprobe.log")"

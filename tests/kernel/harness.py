@@ -261,7 +261,9 @@ class Result:
 class Guest:
     """One booted guest: ``run`` a shell script in it, read what it wrote under ``job``."""
 
-    def __init__(self, prepared: Setup, job: Path) -> None:
+    def __init__(self, prepared: Setup, job: Path, init: Path = HERE / "guest_init.sh") -> None:
+        """Boot with ``init`` as PID 1; it must end up running guest_init.sh's job loop
+        (systemd_init.sh does, as a service under systemd)."""
         self.setup = prepared
         self.job = job
         (job / "req").mkdir(parents=True, exist_ok=True)
@@ -275,7 +277,7 @@ class Guest:
                 "panic=-1",
                 "loglevel=4",
                 "rdinit=/init",
-                f"dw.init={HERE / 'guest_init.sh'}",
+                f"dw.init={init}",
                 f"dw.repo={REPO}",
                 f"dw.moddir={kernel.moddir}",
                 f"dw.kver={kernel.kver}",
