@@ -32,38 +32,38 @@ pid=$(main_pid driverwom)
 cp "/proc/$pid/status" "$OUT/driverwom.status"
 id -nu "$(awk '/^Uid:/ {print $2}' "/proc/$pid/status")" >"$OUT/driverwom.user"
 
-# jiwyd's imports overlap the watchdog observation
+# jiwyd's imports overlap the watchdog observation and the daemon's restart
 systemctl start --no-block jiwyd
 snap driverwom watch1
 sleep 17 # the daemon pings every WatchdogSec/2 = 15 s while scans progress
 snap driverwom watch2
-
-wait_state jiwyd SubState=running 200
-jpid=$(main_pid jiwyd)
-for task in /proc/"$jpid"/task/*; do
-    tid=${task##*/}
-    echo "$tid $(tr ' ' _ <"$task/comm") $(chrt -p "$tid" | tr '\n' ' ')"
-done >"$OUT/jiwyd.threads"
-sleep 5 # a few of its 2 s watchdog intervals
-snap jiwyd jiwyd
-systemctl stop jiwyd # its loop spins on one of the guest's two CPUs
 
 # the rows so far (a row cut by the kill below would end the file mid-line)
 head -n -1 /var/log/driverwom/scans.csv >"$OUT/scans.csv"
 
 kill -KILL "$(main_pid driverwom)"
 say "SIGKILL"
-wait_state driverwom SubState=auto-restart 30 && snap driverwom killed
-wait_state driverwom SubState=running 250 && snap driverwom restarted
+wait_state driverwom SubState=auto-restart 30; snap driverwom killed
+wait_state driverwom SubState=running 250; snap driverwom restarted
+
+wait_state jiwyd SubState=running 200
+jpid=$(main_pid jiwyd)
+for task in /proc/"$jpid"/task/*; do # Zenoh's threads come and go
+    line="${task##*/} $(tr ' ' _ <"$task/comm" 2>/dev/null) $(chrt -p "${task##*/}" 2>/dev/null)"
+    echo "$line" | tr '\n' ' '
+    echo
+done >"$OUT/jiwyd.threads"
 
 # scans stop: the daemon stops feeding the watchdog; systemd aborts it after WatchdogSec
 kill -STOP "$(main_pid driverwom)"
 say "SIGSTOP"
-wait_state driverwom SubState=auto-restart 60 && snap driverwom watchdog
+sleep 5 # meanwhile: a few of jiwyd's 2 s watchdog intervals
+snap jiwyd jiwyd
+systemctl stop jiwyd # its summary goes to the journal
+wait_state driverwom SubState=auto-restart 60; snap driverwom watchdog
 
 systemctl stop driverwom
 journalctl -u driverwom -o cat --no-pager >"$OUT/driverwom.journal"
 journalctl -u jiwyd -o cat --no-pager >"$OUT/jiwyd.journal"
 systemd-analyze >"$OUT/analyze.txt" 2>&1
-{ systemd-analyze blame; systemd-analyze critical-chain kw.target; } >"$OUT/blame.txt" 2>&1
 stop_all_aps

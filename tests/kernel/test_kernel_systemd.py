@@ -152,16 +152,29 @@ def test_stalled_scans_trip_the_watchdog(timeline: Path) -> None:
     assert "driverwom.service: Failed with result 'watchdog'." in journal
 
 
-def test_jiwyd_runs_its_loop_at_fifo_priority(timeline: Path) -> None:
+def test_jiwyd_runs_its_loop_at_fifo_priority(timeline: Path, summary: list[str]) -> None:
     jiwyd = _show(timeline / "jiwyd.show")
     assert (jiwyd["ActiveState"], jiwyd["SubState"], jiwyd["NRestarts"]) == (
         "active",
         "running",
         "0",
     ), jiwyd
-    config = json.loads((timeline.parent / "jiwy.json").read_text())["loop"]
+    assert jiwyd["StatusText"].startswith(f"following driverwom/{ROBOT}/position")
+    loop = json.loads((timeline.parent / "jiwy.json").read_text())["loop"]
     threads = (timeline / "jiwyd.threads").read_text().splitlines()
     main = next(t for t in threads if t.split()[0] == jiwyd["MainPID"])
-    assert "SCHED_FIFO" in main and f"priority: {config['priority']}" in main, main
-    journal = (timeline / "jiwyd.journal").read_text()
-    assert "SCHED_FIFO" not in journal, "jiwyd warned about its real-time setup"
+    assert "policy: SCHED_FIFO" in main and f"priority: {loop['priority']}" in main, main
+    helper = f"policy: SCHED_FIFO pid {{}}'s current scheduling priority: {loop['helper_priority']}"
+    assert any(helper.format(t.split()[0]) in t for t in threads), threads
+    # the summary jiwyd logs when stopped
+    journal = (timeline / "jiwyd.journal").read_text().splitlines()
+    done = json.loads(next(line for line in journal if line.startswith("{") and "realtime" in line))
+    realtime = done["realtime"]
+    summary.append(
+        f"systemd: jiwyd.service loop SCHED_FIFO {realtime['fifo_priority']}, memory locked "
+        f"{realtime['memory_locked']}, {done['watchdogs_sent']} watchdog pings; at "
+        f"{JIWY_RATE_HZ:g} Hz it missed {done['loop']['missed_fraction']:.0%} of its deadlines"
+    )
+    assert realtime["fifo_priority"] == loop["priority"] and realtime["helper_fifo"] is True
+    assert realtime["memory_locked"] is True
+    assert done["watchdogs_sent"] > 0 and done["service_error"] is None
