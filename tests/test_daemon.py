@@ -196,7 +196,7 @@ def test_positions_file_without_any_zenoh_consumer(tmp_path, port) -> None:
 
 def test_positions_file_holds_exactly_the_bytes_published(tmp_path, port) -> None:
     """The environment form of --positions; what a subscriber receives is in the file, byte
-    for byte, and the file has one line per position the daemon counted as published."""
+    for byte, and the file has one line per scan the daemon's engine took."""
     path = tmp_path / "positions.jsonl"
     overrides = bus.client_overrides([endpoint(port)])
     overrides["scouting/gossip/enabled"] = False
@@ -215,5 +215,11 @@ def test_positions_file_holds_exactly_the_bytes_published(tmp_path, port) -> Non
     lines = read_position_lines(path)
     assert set(received) <= set(lines)
     assert len(lines) >= len(received) >= 20
-    published = re.findall(r"stopped: (\d+) scans", daemon.output())
-    assert published and len(lines) == int(published[-1])
+    # one position per scan the engine took: under load the engine thread skips a scan that a
+    # newer one replaced before it got to it, and the stop line counts those
+    stopped = re.findall(
+        r"stopped: (\d+) scans.*?(?:; (\d+) scans skipped by engine)?$", daemon.output(), re.M
+    )
+    assert stopped, daemon.output()
+    scans, skipped = stopped[-1]
+    assert len(lines) == int(scans) - int(skipped or 0)
