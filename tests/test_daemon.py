@@ -180,6 +180,17 @@ def read_position_lines(path: Path) -> list[bytes]:
     return data.splitlines()
 
 
+def estimated_scans(output: str) -> tuple[int, int]:
+    """(scans, scans the engine took) from the daemon's stop line: under load the engine
+    thread skips a scan that a newer one replaced before it got to it, and counts it."""
+    stopped = re.findall(
+        r"stopped: (\d+) scans.*?(?:; (\d+) scans skipped by engine)?$", output, re.M
+    )
+    assert stopped, output
+    scans, skipped = stopped[-1]
+    return int(scans), int(scans) - int(skipped or 0)
+
+
 def test_positions_file_without_any_zenoh_consumer(tmp_path, port) -> None:
     """Every scan's estimate is one JSON line, even with nobody subscribed on the bus."""
     path = tmp_path / "positions.jsonl"
@@ -187,7 +198,7 @@ def test_positions_file_without_any_zenoh_consumer(tmp_path, port) -> None:
     assert daemon.proc is not None
     assert daemon.proc.wait(timeout=60) == 0, daemon.output()
     lines = read_position_lines(path)
-    assert len(lines) == 30
+    assert estimated_scans(daemon.output()) == (30, len(lines))  # 30 lines on an idle machine
     positions = [payloads.decode_position(line) for line in lines]
     assert all(p.robot == ROBOT for p in positions)
     assert all(b.t > a.t for a, b in itertools.pairwise(positions))
@@ -215,11 +226,4 @@ def test_positions_file_holds_exactly_the_bytes_published(tmp_path, port) -> Non
     lines = read_position_lines(path)
     assert set(received) <= set(lines)
     assert len(lines) >= len(received) >= 20
-    # one position per scan the engine took: under load the engine thread skips a scan that a
-    # newer one replaced before it got to it, and the stop line counts those
-    stopped = re.findall(
-        r"stopped: (\d+) scans.*?(?:; (\d+) scans skipped by engine)?$", daemon.output(), re.M
-    )
-    assert stopped, daemon.output()
-    scans, skipped = stopped[-1]
-    assert len(lines) == int(scans) - int(skipped or 0)
+    assert len(lines) == estimated_scans(daemon.output())[1]
