@@ -333,6 +333,9 @@ class FakeKernel:
         self.scan_s = 0.01
         self.scans_started = 0
         self.scans_ended = 0  # completed or aborted, with or without an event
+        # monotonic times of each accepted trigger and each scan-end event sent
+        self.trigger_times: list[float] = []
+        self.end_event_times: list[float] = []
         self.lock = threading.RLock()  # the radio's requests and the scan timers
         self.timers: list[threading.Timer] = []
         self.refresh_on_scan = True  # a completed scan re-observes the cached BSS it covered
@@ -590,6 +593,7 @@ class FakeKernel:
         freqs = msg.get_attr("NL80211_ATTR_SCAN_FREQUENCIES")
         self.running_scan = nested_u32s(freqs) if freqs else []
         self.scans_started += 1
+        self.trigger_times.append(time.monotonic())
         if self.scan_outcome != "hang":
             timer = threading.Timer(self.scan_s, self.finish_scan, (far, self.scans_started))
             timer.daemon = True
@@ -640,6 +644,7 @@ class FakeKernel:
                 event = scan_event("NL80211_CMD_NEW_SCAN_RESULTS", self.ifindex)
             with contextlib.suppress(OSError):  # the radio closed its socket: nobody to tell
                 far.send(event)
+                self.end_event_times.append(time.monotonic())
 
 
 class FakeKernelRadio(Nl80211Radio):

@@ -15,6 +15,7 @@ import itertools
 import logging
 import os
 import socket
+import statistics
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -383,12 +384,21 @@ def test_next_scan_starts_when_the_kernel_ends_the_last(
 ) -> None:
     # scans end on their own, 20 ms after they start, well inside a 200 ms period: each end
     # must start the next scan at once, not at the next period
+    # (timed from the kernel's side: how many scans fit in the rows depends on the host's load,
+    # the gap between a scan's end and the next trigger does not, in the median)
     stocked(kernel).scan_s = 0.02
     radio = radio_on(kernel, site, period=0.2)
     take(radio, 3)
     radio.close()
-    assert radio.stats.completed >= 10  # about one per 20 ms over ~0.4-0.6 s
+    assert radio.stats.completed >= 4  # more than the 3 periods' worth a paced trigger gives
     assert radio.stats.triggered >= radio.stats.completed
+    gaps = [
+        min(t for t in kernel.trigger_times if t > end) - end
+        for end in kernel.end_event_times
+        if any(t > end for t in kernel.trigger_times)
+    ]
+    assert len(gaps) >= 3
+    assert statistics.median(gaps) < 0.05  # waiting for the next period would be ~180 ms
 
 
 def test_rotating_one_channel_per_trigger(site: SiteConfig, kernel: FakeKernel) -> None:
