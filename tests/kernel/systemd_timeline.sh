@@ -47,7 +47,10 @@ wait_state driverwom SubState=auto-restart 30; snap driverwom killed
 wait_state driverwom SubState=running 250; snap driverwom restarted
 
 wait_state jiwyd SubState=running 200
+snap jiwyd jiwyd_ready
 jpid=$(main_pid jiwyd)
+echo "$jpid" >"$OUT/jiwyd.pid"
+cp "/proc/$jpid/status" "$OUT/jiwyd.status"
 for task in /proc/"$jpid"/task/*; do # Zenoh's threads come and go
     line="${task##*/} $(tr ' ' _ <"$task/comm" 2>/dev/null) $(chrt -p "${task##*/}" 2>/dev/null)"
     echo "$line" | tr '\n' ' '
@@ -59,7 +62,7 @@ kill -STOP "$(main_pid driverwom)"
 say "SIGSTOP"
 sleep 5 # meanwhile: a few of jiwyd's 2 s watchdog intervals
 snap jiwyd jiwyd
-systemctl stop jiwyd # its summary goes to the journal
+systemctl stop jiwyd
 wait_state driverwom SubState=auto-restart 60; snap driverwom watchdog
 
 systemctl stop driverwom
