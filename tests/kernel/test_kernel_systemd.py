@@ -89,7 +89,7 @@ def timeline(summary: list[str]) -> Iterator[Path]:
     out = job / "out"
     summary.append(
         f"systemd: boot to ready {vm.boot_seconds:.1f} s, guest in all "
-        f"{time.monotonic() - started:.0f} s; {(out / 'analyze.txt').read_text().strip()}; "
+        f"{time.monotonic() - started:.0f} s; {(out / 'analyze.txt').read_text().splitlines()[0]}; "
         f"job folder {job}"
     )
     yield out
