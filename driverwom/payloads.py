@@ -158,6 +158,7 @@ class DaemonStatus(Struct, kw_only=True):
     zone: str | None = None
     engine_updates: Count | None = None
     scans_skipped_by_engine: Count | None = None
+    scans_skipped_engine_busy: Count | None = None
     engine_state: str | None = None
     engine_died: str | None = None
     pid: Count | None = None

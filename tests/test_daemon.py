@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from helpers.daemon import ROBOT, Daemon, Subscriber, sim_daemon_cmd
+from helpers.daemon import ROBOT, Daemon, Subscriber, estimated_scans, sim_daemon_cmd
 from helpers.paths import FLOOR8
 from helpers.zenoh_peers import endpoint, free_port, wait_for
 
@@ -178,17 +178,6 @@ def read_position_lines(path: Path) -> list[bytes]:
     data = path.read_bytes()
     assert data.endswith(b"\n")  # whole lines only, each flushed as it was written
     return data.splitlines()
-
-
-def estimated_scans(output: str) -> tuple[int, int]:
-    """(scans, scans the engine took) from the daemon's stop line: under load the engine
-    thread skips a scan that a newer one replaced before it got to it, and counts it."""
-    stopped = re.findall(
-        r"stopped: (\d+) scans.*?(?:; (\d+) scans skipped by engine)?$", output, re.M
-    )
-    assert stopped, output
-    scans, skipped = stopped[-1]
-    return int(scans), int(scans) - int(skipped or 0)
 
 
 def test_positions_file_without_any_zenoh_consumer(tmp_path, port) -> None:

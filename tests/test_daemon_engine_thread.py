@@ -8,7 +8,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-import re
 import signal
 import socket
 import threading
@@ -16,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from helpers.daemon import Daemon, Subscriber
+from helpers.daemon import Daemon, Subscriber, estimated_scans
 from helpers.paths import FLOOR8
 from helpers.zenoh_peers import endpoint, free_port, listener_overrides, wait_for
 from hypothesis import given, settings
@@ -103,6 +102,7 @@ def test_a_slow_engine_skips_scans_but_every_scan_reaches_the_scan_listeners(sit
     updates, skipped = health.engine_updates, health.scans_skipped_by_engine
     assert updates == len(estimates) and updates + skipped == loops
     assert skipped > 0 and health.errors == 0
+    assert health.scans_skipped_engine_busy > 0  # the engine, not the host, is the reason
     assert updates <= stats.elapsed / SLOW_S + 2  # never more than the engine can do
     assert updates >= 0.3 * stats.elapsed / SLOW_S  # and it keeps coming
     assert all(b.timestamp > a.timestamp for a, b in itertools.pairwise(estimates))
@@ -110,16 +110,20 @@ def test_a_slow_engine_skips_scans_but_every_scan_reaches_the_scan_listeners(sit
     assert close_s < JOIN_S
 
 
-def test_a_fast_engine_at_10_hz_gives_every_scan_an_estimate(site, tmp_path):
+def test_a_fast_engine_at_10_hz_is_never_the_reason_a_scan_is_skipped(site, tmp_path):
     health = Health()
     loops = 30
     stats, estimates, _ = scan_loop(
         site, 0.1, loops, Engine(site, method="linear", filter="raw"), health, tmp_path
     )
-    assert health.scans_skipped_by_engine == 0
-    assert len(estimates) == health.engine_updates == loops == stats.scans
+    # the engine is never the reason for a skip; a host too loaded to run the idle engine thread
+    # within a period can still make the scan thread hand over two scans in a row (counted)
+    assert health.scans_skipped_engine_busy == 0
+    assert len(estimates) == health.engine_updates == loops - health.scans_skipped_by_engine
+    assert stats.scans == loops
     scans = [s.timestamp for s in CsvReader(tmp_path / "run.csv")]
-    assert [e.timestamp for e in estimates] == pytest.approx(scans, abs=1e-3)  # CSV: ms
+    assert {round(e.timestamp, 3) for e in estimates} <= {round(t, 3) for t in scans}
+    assert estimates[-1].timestamp == pytest.approx(scans[-1], abs=1e-3)  # CSV: ms
 
 
 @settings(max_examples=25, deadline=None)
@@ -254,12 +258,13 @@ def test_the_daemon_with_a_fast_engine_writes_one_position_per_scan(tmp_path):
         code = daemon.stop(signal.SIGTERM)
         sub.close()
     assert code == 0, daemon.output()
-    assert status["scans_skipped_by_engine"] == 0 and status["engine_died"] is None
+    assert status["scans_skipped_engine_busy"] == 0 and status["engine_died"] is None
     assert status["engine_state"] in ("idle", "busy")
-    assert status["engine_updates"] >= status["scans"] - 1  # at most the one in hand
+    # at most the one in hand is not yet estimated or counted as skipped
+    taken = status["engine_updates"] + status["scans_skipped_by_engine"]
+    assert taken >= status["scans"] - 1
     lines = path.read_bytes().splitlines()
-    stopped = re.findall(r"stopped: (\d+) scans", daemon.output())
-    assert stopped and len(lines) == int(stopped[-1]) >= 20
+    assert len(lines) == estimated_scans(daemon.output())[1] >= 20
     times = [payloads.decode_position(line).t for line in lines]
     assert all(b > a for a, b in itertools.pairwise(times))
 

@@ -46,6 +46,10 @@ class Health:
         self.last_input_error: BaseException | None = None
         self.engine_updates = 0  # scans the engine thread finished (estimate or counted error)
         self.scans_skipped_by_engine = 0  # replaced by a newer scan before the engine took them
+        # ... of those, replaced while the engine was still on an earlier scan: the engine is too
+        # slow for the scan rate. The rest waited for an idle engine thread that the host did
+        # not schedule in time (a loaded CPU), which no engine can help.
+        self.scans_skipped_engine_busy = 0
         self._engine_busy_since: float | None = None  # monotonic; None while it waits
         self.engine_died: str | None = None  # why the engine thread ended before its close
 
@@ -75,8 +79,10 @@ class Health:
         self._engine_busy_since = None
 
     def engine_skipped(self) -> None:
+        busy = self._engine_busy_since is not None
         with self._lock:
             self.scans_skipped_by_engine += 1
+            self.scans_skipped_engine_busy += busy
 
     def engine_thread_died(self, exc: BaseException) -> None:
         self.engine_died = f"{type(exc).__name__}: {exc}"
@@ -132,6 +138,7 @@ class Health:
             aps = {mac: self._aps_seen[mac] for mac in sorted(self._aps_seen)}
             published, last_published_t = self.published, self.last_published_t
             updates, skipped = self.engine_updates, self.scans_skipped_by_engine
+            skipped_busy = self.scans_skipped_engine_busy
         return {
             "uptime_s": round(time.time() - self.started_wall, 3),
             "started": self.started_wall,
@@ -149,6 +156,7 @@ class Health:
             "zone": self.zone,
             "engine_updates": updates,
             "scans_skipped_by_engine": skipped,
+            "scans_skipped_engine_busy": skipped_busy,
             "engine_state": self.engine_state(),
             "engine_died": self.engine_died,
         }

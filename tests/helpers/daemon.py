@@ -4,6 +4,7 @@ that runs the daemon."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import threading
@@ -110,3 +111,14 @@ class Subscriber:
 
     def close(self) -> None:
         self.session.close()
+
+
+def estimated_scans(output: str) -> tuple[int, int]:
+    """(scans, scans the engine took) from the daemon's stop line: under load the engine
+    thread skips a scan that a newer one replaced before it got to it, and counts it."""
+    stopped = re.findall(
+        r"stopped: (\d+) scans.*?(?:; (\d+) scans skipped by engine)?$", output, re.M
+    )
+    assert stopped, output
+    scans, skipped = stopped[-1]
+    return int(scans), int(scans) - int(skipped or 0)
