@@ -324,12 +324,13 @@ def test_eperm_switches_to_dump_only_with_one_warning(
     stocked(kernel).always_refuse_trigger = errno.EPERM
     radio = radio_on(kernel, site, period=0.01)
     with caplog.at_level(logging.WARNING, logger=LOGGER):
-        scans = take(radio, 6)
+        # the cache keeps being read (how many dumps fit in 6 rows is the host's load to say)
+        scans = rows_until(radio, lambda rows: len(rows) >= 6 and radio.stats.dumps >= 5)
     warnings = [r for r in caplog.records if r.name == LOGGER]
     assert len(warnings) == 1 and "CAP_NET_ADMIN" in warnings[0].getMessage()
     assert "\n" not in warnings[0].getMessage()
     assert len(kernel.commands("NL80211_CMD_TRIGGER_SCAN")) == 1  # never asked again
-    assert radio.stats.mode == "dump-only" and radio.stats.dumps >= 5
+    assert radio.stats.mode == "dump-only"
     assert len(scans[0].readings) == 3
 
 
