@@ -5,8 +5,9 @@ runs the host's hostapd, iw and this checkout's ``.venv`` unchanged, plus one re
 share (the job folder) through which the host sends shell scripts and reads their output.
 
 Everything is cached under ``CACHE`` (the kernel package, the few modules kept, the initramfs),
-so only the first run downloads anything. The kernel is the one ``linux-image-amd64`` depends on
-today: the archive drops old kernel ABI packages, so a pinned version would stop resolving.
+so only the first run downloads anything. The kernel is the one the meta package ``KERNEL_META``
+depends on today (``DRIVERWOM_KERNEL_META`` overrides): the archive drops old kernel ABI
+packages, so a pinned version would stop resolving.
 
 ``setup()`` raises ``Unavailable`` with one line when this machine cannot run the guest (not
 root, no package registry, no qemu); the tests turn that into a skip.
@@ -44,6 +45,8 @@ INITRD_MODULES = ("virtio_pci", "9pnet_virtio", "9p")  # to mount the host's roo
 RADIOS = 6  # wlan0..wlan5: up to four APs, two scanners
 BOOT_TIMEOUT_S = 150.0  # no "ready" from the guest by then: it hung (TCG boots in ~15 s)
 SESSION_LIMIT_S = 900.0  # hard ceiling on the guest's life, whatever the tests do
+# Debian's 6.12 series: its mac80211_hwsim answers peer measurement (FTM ranging) through a medium
+KERNEL_META = os.environ.get("DRIVERWOM_KERNEL_META", "linux-image-6.12-amd64")
 JOB_TAG = "kwjob"
 GUEST_JOB = "/run/kwjob"
 
@@ -90,10 +93,10 @@ def ensure_packages() -> None:
 
 
 def kernel_package() -> str | None:
-    """The kernel image package linux-image-amd64 depends on now; None if apt cannot say."""
+    """The kernel image package ``KERNEL_META`` depends on now; None if apt cannot say."""
     try:
         out = subprocess.run(
-            ["apt-cache", "depends", "linux-image-amd64"],
+            ["apt-cache", "depends", KERNEL_META],
             capture_output=True,
             text=True,
             timeout=60,
@@ -124,7 +127,7 @@ def ensure_kernel() -> Kernel:
         if package is None:
             cached = _cached_kernels()
             if not cached:
-                raise Unavailable("apt cannot resolve linux-image-amd64 (no package registry)")
+                raise Unavailable(f"apt cannot resolve {KERNEL_META} (no package registry)")
             package = cached[-1].parent.name
     root = CACHE / package
     if not (root / "ready").exists():
