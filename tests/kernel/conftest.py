@@ -35,10 +35,9 @@ def summary() -> list[str]:
     return SUMMARY
 
 
-@pytest.fixture(scope="session")
-def guest() -> Iterator[harness.Guest]:
+def _booted(meta: str) -> Iterator[harness.Guest]:
     try:
-        prepared = harness.setup()
+        prepared = harness.setup(meta)
     except harness.Unavailable as why:
         pytest.skip(f"kernel guest unavailable: {why}")
     job = Path(tempfile.mkdtemp(prefix="driverwom-kernel-"))
@@ -53,6 +52,18 @@ def guest() -> Iterator[harness.Guest]:
     finally:
         vm.close()
         (job / "summary.txt").write_text("\n".join(SUMMARY) + "\n")
+
+
+@pytest.fixture(scope="session")
+def guest() -> Iterator[harness.Guest]:
+    yield from _booted(harness.KERNEL_META)
+
+
+@pytest.fixture(scope="module")
+def pmsr_guest() -> Iterator[harness.Guest]:
+    """A guest of the kernel whose hwsim ranges (FTM), for one module's scenarios: booted and
+    gone with it, so at most one more QEMU runs beside the session's."""
+    yield from _booted(harness.PMSR_KERNEL_META)
 
 
 @pytest.fixture(scope="session")

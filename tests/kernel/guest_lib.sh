@@ -3,9 +3,11 @@ set -u
 DW=${DW_VENV:?}/bin/driverwom
 PY=$DW_VENV/bin/python
 
-# start_ap IFACE CHANNEL: hostapd on IFACE, waits until it beacons
+# start_ap IFACE CHANNEL [LINE...]: hostapd on IFACE (each LINE added to its config, e.g.
+# ftm_responder=1), waits until it beacons
 start_ap() {
     local ifc=$1 ch=$2
+    shift 2
     cat >"/tmp/hostapd-$ifc.conf" <<CONF
 interface=$ifc
 driver=nl80211
@@ -15,6 +17,8 @@ channel=$ch
 beacon_int=100
 ctrl_interface=/run/hostapd
 CONF
+    local line
+    for line in "$@"; do echo "$line" >>"/tmp/hostapd-$ifc.conf"; done
     rm -f "/tmp/hostapd-$ifc.log"
     hostapd -B -P "/run/hostapd-$ifc.pid" -f "/tmp/hostapd-$ifc.log" "/tmp/hostapd-$ifc.conf" >/dev/null
     for _ in $(seq 100); do

@@ -13,11 +13,13 @@ peer-measurement capabilities, destroyed with this process), registers as the me
   (HWSIM_CMD_REPORT_PMSR): the true distance from the receiver to the AP plus the site's bias,
   Gaussian noise, occasional multipath outliers and some failed bursts, as real FTM gives.
 
-The receiver is the created radio; it walks the site's path (waypoints in seconds after the
-medium is ready) or stands at its first point. SITE.json holds the APs (MAC, position, per-AP
-range bias and noise), the path-loss model, the failure rates and a seed. OUT_DIR gets
-``ready.json`` (interface, MAC, start time), ``ranges.jsonl`` (each answered peer with the true
-and the reported distance) and ``stats.json`` (counts, at exit).
+The receiver is the created radio; it stands at the first point of the site's path until the
+medium gets SIGUSR1, then walks it (waypoints in seconds after that signal), so a test starts
+the walk once its recorder runs, however long that took to start. SITE.json holds the APs (MAC,
+position, per-AP range bias and noise), the path-loss model, the failure rates and a seed.
+OUT_DIR gets ``ready.json`` (interface, MAC), ``walk.json`` (when the walk started, wall
+clock), ``ranges.jsonl`` (each answered peer with the true and the reported distance) and
+``stats.json`` (counts, at exit).
 
 Only the standard library and pyroute2 (family resolution, socket), so it starts in seconds.
 """
@@ -115,7 +117,7 @@ class Site:
         )
 
     def receiver_at(self, t: float) -> tuple[float, float]:
-        """The receiver's true position ``t`` s after the medium was ready (clamped)."""
+        """The receiver's true position ``t`` s after the walk started (clamped to the path)."""
         if t <= self.path[0][0]:
             return self.path[0][1:]
         for (t0, x0, y0), (t1, x1, y1) in zip(self.path, self.path[1:], strict=False):
@@ -132,7 +134,7 @@ class Medium:
     sock: socket.socket
     family: int
     receiver: bytes  # perm MAC of the ranging radio
-    t0: float = 0.0
+    t0: float | None = None  # wall clock the walk started at; None: standing at the start
     radios: list[bytes] = field(default_factory=list)  # perm MACs
     keys: dict[bytes, bytes] = field(default_factory=dict)  # perm MAC -> hwsim's key
     perms: dict[bytes, bytes] = field(default_factory=dict)  # hwsim's key -> perm MAC
@@ -145,7 +147,7 @@ class Medium:
 
     def position(self, perm: bytes, now: float) -> tuple[float, float] | None:
         if perm == self.receiver:
-            return self.site.receiver_at(now - self.t0)
+            return self.site.receiver_at(0.0 if self.t0 is None else now - self.t0)
         ap = self.site.aps.get(perm)
         return (float(ap["x"]), float(ap["y"])) if ap else None
 
@@ -300,12 +302,15 @@ class Medium:
         except OSError:
             self.count("send_errors")
 
-    def run(self, stop: list[bool]) -> None:
+    def run(self, stop: list[bool], go: list[bool]) -> None:
         self._peer_index: list[bytes] = []
         self._log = open(self.out / "ranges.jsonl", "a", buffering=1)  # noqa: SIM115
         fd = self.sock.fileno()
         while not stop[0]:
             now = time.time()
+            if go[0] and self.t0 is None:
+                self.t0 = now
+                (self.out / "walk.json").write_text(json.dumps({"t0": now}))
             while self.pending and self.pending[0][0] <= now:
                 _, _, report = heapq.heappop(self.pending)
                 self.send(CMD_REPORT_PMSR, report)
@@ -413,21 +418,24 @@ def main() -> int:
     medium.radios = radio_macs()
     medium.keys = {perm: hwsim_key(perm, perm == receiver) for perm in medium.radios}
     medium.perms = {key: perm for perm, key in medium.keys.items()}
-    medium.t0 = time.time()
-    stop = [False]
+    stop, go = [False], [False]
 
     def on_term(_sig: int, _frame: object) -> None:
         stop[0] = True
 
+    def on_go(_sig: int, _frame: object) -> None:
+        go[0] = True
+
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, on_term)
+    signal.signal(signal.SIGUSR1, on_go)
     (out / "ready.json").write_text(
-        json.dumps({"ifname": ifname, "mac": RECEIVER_MAC, "radio_id": radio_id, "t0": medium.t0})
+        json.dumps({"ifname": ifname, "mac": RECEIVER_MAC, "radio_id": radio_id})
     )
     print(
         f"medium: ready, {ifname} ranges, {len(medium.radios)} radios", file=sys.stderr, flush=True
     )
-    medium.run(stop)
+    medium.run(stop, go)
     (out / "stats.json").write_text(json.dumps(medium.counts, sort_keys=True))
     genl.close()
     return 0

@@ -5,9 +5,10 @@ runs the host's hostapd, iw and this checkout's ``.venv`` unchanged, plus one re
 share (the job folder) through which the host sends shell scripts and reads their output.
 
 Everything is cached under ``CACHE`` (the kernel package, the few modules kept, the initramfs),
-so only the first run downloads anything. The kernel is the one the meta package ``KERNEL_META``
-depends on today (``DRIVERWOM_KERNEL_META`` overrides): the archive drops old kernel ABI
-packages, so a pinned version would stop resolving.
+so only the first run downloads anything. The kernel is the one a meta package depends on today
+(``KERNEL_META`` = ``linux-image-amd64`` unless ``DRIVERWOM_KERNEL_META`` says otherwise; the FTM
+scenarios boot ``PMSR_KERNEL_META``): the archive drops old kernel ABI packages, so a pinned
+version would stop resolving.
 
 ``setup()`` raises ``Unavailable`` with one line when this machine cannot run the guest (not
 root, no package registry, no qemu); the tests turn that into a skip.
@@ -45,8 +46,10 @@ INITRD_MODULES = ("virtio_pci", "9pnet_virtio", "9p")  # to mount the host's roo
 RADIOS = 6  # wlan0..wlan5: up to four APs, two scanners
 BOOT_TIMEOUT_S = 150.0  # no "ready" from the guest by then: it hung (TCG boots in ~15 s)
 SESSION_LIMIT_S = 900.0  # hard ceiling on the guest's life, whatever the tests do
-# Debian's 6.12 series: its mac80211_hwsim answers peer measurement (FTM ranging) through a medium
-KERNEL_META = os.environ.get("DRIVERWOM_KERNEL_META", "linux-image-6.12-amd64")
+KERNEL_META = os.environ.get("DRIVERWOM_KERNEL_META", "linux-image-amd64")
+# Debian's 6.12 series: its mac80211_hwsim (6.4+) hands peer measurement (FTM ranging) to a
+# userspace medium; bookworm's default 6.1 has no such path
+PMSR_KERNEL_META = "linux-image-6.12-amd64"
 JOB_TAG = "kwjob"
 GUEST_JOB = "/run/kwjob"
 
@@ -92,11 +95,11 @@ def ensure_packages() -> None:
         _run(cmd, "apt-get install", env=env)
 
 
-def kernel_package() -> str | None:
-    """The kernel image package ``KERNEL_META`` depends on now; None if apt cannot say."""
+def kernel_package(meta: str = KERNEL_META) -> str | None:
+    """The kernel image package ``meta`` depends on now; None if apt cannot say."""
     try:
         out = subprocess.run(
-            ["apt-cache", "depends", KERNEL_META],
+            ["apt-cache", "depends", meta],
             capture_output=True,
             text=True,
             timeout=60,
@@ -114,20 +117,23 @@ class Kernel:
     kver: str
 
 
-def _cached_kernels() -> list[Path]:
-    return sorted(CACHE.glob("linux-image-*/ready"), key=lambda p: p.stat().st_mtime)
+def _cached_kernels(meta: str) -> list[Path]:
+    """Kernels fetched before, of ``meta``'s series if its name has one (6.12 of 6.12)."""
+    series = re.match(r"linux-image-(\d+\.\d+)-", meta)
+    pattern = f"linux-image-{series.group(1)}.*/ready" if series else "linux-image-*/ready"
+    return sorted(CACHE.glob(pattern), key=lambda p: p.stat().st_mtime)
 
 
-def ensure_kernel() -> Kernel:
-    package = kernel_package()
+def ensure_kernel(meta: str = KERNEL_META) -> Kernel:
+    package = kernel_package(meta)
     if package is None:
         if os.geteuid() == 0:
             _run(["apt-get", "update", "-q"], "apt-get update (no package registry?)")
-            package = kernel_package()
+            package = kernel_package(meta)
         if package is None:
-            cached = _cached_kernels()
+            cached = _cached_kernels(meta)
             if not cached:
-                raise Unavailable(f"apt cannot resolve {KERNEL_META} (no package registry)")
+                raise Unavailable(f"apt cannot resolve {meta} (no package registry)")
             package = cached[-1].parent.name
     root = CACHE / package
     if not (root / "ready").exists():
@@ -237,14 +243,15 @@ class Setup:
     seconds: float
 
 
-def setup() -> Setup:
-    """Everything the guest needs, from Debian packages, cached; Unavailable if impossible."""
+def setup(meta: str = KERNEL_META) -> Setup:
+    """Everything a guest of ``meta``'s kernel needs, from Debian packages, cached;
+    Unavailable if impossible."""
     started = time.monotonic()
     if os.geteuid() != 0:
         raise Unavailable("needs root (CI runs as root): packages, 9p export of / and hwsim")
     ensure_packages()
     CACHE.mkdir(parents=True, exist_ok=True)
-    kernel = ensure_kernel()
+    kernel = ensure_kernel(meta)
     initramfs = ensure_initramfs(kernel)
     return Setup(kernel, initramfs, time.monotonic() - started)
 
