@@ -72,6 +72,8 @@ C_M_PER_PS = 299_792_458e-12
 RECEIVER_MAC = "02:00:00:00:40:00"
 RECEIVER_NAME = "dwftm"
 DEFAULT_SIGNAL_DBM = -45  # a link between radios of no known position
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
+RCVBUF_BYTES = 8 << 20
 DOT11_BURST_S = 0.004  # per FTM frame exchange, 8 per burst by default
 
 
@@ -395,6 +397,9 @@ def main() -> int:
     genl.bind("MAC80211_HWSIM", genlmsg)
     family = genl.prid
     sock = genl.asyncore.socket  # bound in this thread (pyroute2 keeps one per thread)
+    # every frame of every radio queues here while the emulated CPU is busy elsewhere: a full
+    # queue drops frames (ENOBUFS), so room for seconds of them (root may exceed rmem_max)
+    sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, RCVBUF_BYTES)
     receiver = mac_bytes(RECEIVER_MAC)
     radio_id = request(
         sock,
