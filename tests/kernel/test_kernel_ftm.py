@@ -12,11 +12,11 @@ would, though hwsim's path needs nothing from them: the medium answers alone.
 These scenarios need Debian's 6.12 kernel (bookworm's default 6.1 has no hwsim PMSR), in a
 guest of their own (``pmsr_guest``): the other scenarios stay on the default kernel, where they
 were measured. One guest job plays it all: the medium's receiver stands at the loop's first
-corner until driverwom records the scans from the receiver's interface, then (SIGUSR1 to the
-medium) stands ``STAND_S`` more, walks ``LOOP`` once and stands at the corner again; ranges are
-taken beside the scans, by driverwom itself when its radio ranges (a ``.rtt.csv`` sidecar beside
-the recording), else by ``iw`` in a loop. Standing at the end, the raw nl80211 bytes are
-captured (``tests/fixtures/pmsr`` came from this capture) and ``iw`` ranges once more.
+corner while driverwom starts recording the scans from the receiver's interface (meanwhile the
+raw nl80211 bytes are captured, as ``tests/fixtures/pmsr`` were, and ``iw`` ranges once), then
+(SIGUSR1 to the medium) stands ``STAND_S`` more, walks ``LOOP`` once and stands at the corner
+again; ranges are taken beside the scans, by driverwom itself when its radio ranges (a
+``.rtt.csv`` sidecar beside the recording), else by ``iw`` in a loop.
 """
 
 from __future__ import annotations
@@ -121,6 +121,18 @@ def ftm(pmsr_guest: harness.Guest, summary: list[str]) -> Iterator[dict]:
 ranger=$!"""
     )
     starts = "\n".join(f"start_ap {ap.ifname} {ap.channel} ftm_responder=1" for ap in SITE)
+    # while driverwom starts (tens of seconds of imports) the receiver stands: capture then, as
+    # long as driverwom does not range itself (one measurement at a time per radio: EBUSY)
+    capture = f"""
+$PY {here / "guest_pmsr_capture.py"} {g(folder)} $ifc {peers} >{g(folder)}/capture.json
+iw dev $ifc measurement ftm_request {g(folder / "ftm.txt")} >{g(folder)}/iw-once.txt 2>&1
+say "captured"
+"""
+    recorder = f"""
+$DW -c {g(config)} -w $ifc -C 8 -o /tmp/ftm-walk.csv >/tmp/ftm-dw.log 2>&1 &
+dw=$!
+say "driverwom starting"
+"""
     started = time.monotonic()
     run = guest.run(
         f"""
@@ -134,10 +146,10 @@ wait_count /tmp/medium/ready.json ifname 1 60 || {{ cat /tmp/medium.err >&2; exi
 ifc=$(sed 's/.*"ifname": "\\([^"]*\\)".*/\\1/' /tmp/medium/ready.json)
 ip link set $ifc up
 say "medium ready, $ifc ranges"
+{capture if DRIVERWOM_RANGES else recorder}
+{recorder if DRIVERWOM_RANGES else capture}
 touch /tmp/ftm-ranging
 {ranging}
-$DW -c {g(config)} -w $ifc -C 8 -o /tmp/ftm-walk.csv >/tmp/ftm-dw.log 2>&1 &
-dw=$!
 wait_count /tmp/ftm-walk.csv '^[0-9]' 10 120 || say "driverwom: no rows in time"
 kill -USR1 $medium
 wait_count /tmp/medium/walk.json t0 1 10
@@ -148,11 +160,6 @@ say "walked"
 stop_pid $dw driverwom 20 >/tmp/ftm-dw.rc
 rm -f /tmp/ftm-ranging
 {"" if DRIVERWOM_RANGES else "wait $ranger"}
-say "ranging stopped; the receiver stands: capture and iw"
-$PY {here / "guest_pmsr_capture.py"} {g(folder)} $ifc {peers} >{g(folder)}/capture.json
-iw dev $ifc measurement ftm_request {g(folder / "ftm.txt")} >{g(folder)}/iw-once.txt 2>&1
-iw dev $ifc scan >{g(folder)}/iw-scan.txt 2>&1
-say "captured"
 stop_pid $medium medium 10
 cp /tmp/ftm-walk.* /tmp/ftm-dw.log /tmp/medium/* /tmp/medium.err {g(folder)}/ 2>/dev/null
 cp /tmp/ftm-iw-walk.txt {g(folder)}/ 2>/dev/null
