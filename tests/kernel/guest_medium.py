@@ -72,6 +72,7 @@ C_M_PER_PS = 299_792_458e-12
 RECEIVER_MAC = "02:00:00:00:40:00"
 RECEIVER_NAME = "dwftm"
 DEFAULT_SIGNAL_DBM = -45  # a link between radios of no known position
+FRAME_SEQ = 0x10000  # + the receiver's index: a refused delivery says whose it was
 SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
 RCVBUF_BYTES = 8 << 20
 DOT11_BURST_S = 0.004  # per FTM frame exchange, 8 per burst by default
@@ -190,7 +191,7 @@ class Medium:
                 + nla.s32(A_SIGNAL, sig)
                 + (nla.attr(A_FREQ, freq) if freq is not None else b"")
             )
-            self.send(CMD_FRAME, body_out, seq=0x10000 + self.radios.index(perm))
+            self.send(CMD_FRAME, body_out, seq=FRAME_SEQ + self.radios.index(perm))
         self.count("frames")
         self.count("deliveries", len(targets))
         if tx_info:  # the first rate worked, first try; the rest unused
@@ -231,19 +232,21 @@ class Medium:
         self.count("pmsr_requests")
         sender = self.perms.get(sender_key, sender_key)
         duration = sum(n for _, n in peers) * DOT11_BURST_S
-        results = [self.result(sender, mac, n, now + duration) for mac, n in peers]
+        results = [
+            self.result(index, sender, mac, n, now + duration)
+            for index, (mac, n) in enumerate(peers, 1)
+        ]
         report = nla.attr(A_ADDR_TRANSMITTER, sender_key) + nla.nest(
             A_PMSR_RESULT, nla.nest(PMSR_ATTR_PEERS, *results)
         )
         heapq.heappush(self.pending, (now + duration, self.counts["pmsr_requests"], report))
 
-    def result(self, sender: bytes, peer: bytes, per_burst: int, at: float) -> bytes:
-        """One peer's report: the true distance, biased and noisy, or a failed burst."""
+    def result(self, index: int, sender: bytes, peer: bytes, per_burst: int, at: float) -> bytes:
+        """One peer's report (nest ``index`` of PEERS): the true distance, biased and noisy, or
+        a failed burst."""
         s = self.site
         ap = s.aps.get(peer)
         here = self.position(sender, at)
-        index = len(self._peer_index)
-        self._peer_index.append(peer)
         host_ns = time.clock_gettime_ns(time.CLOCK_BOOTTIME)
         head = nla.attr(PEER_ADDR, peer)
         record: dict = {"t": at, "peer": mac_text(peer), "pos": here}
@@ -294,9 +297,17 @@ class Medium:
                 ),
             )
         self._log.write(json.dumps(record) + "\n")
-        return nla.nest(index % 0x3FFF + 1, head, resp)
+        return nla.nest(index, head, resp)
 
     # -- plumbing -------------------------------------------------------------------------------
+
+    def refusal(self, seq: int, errno: int) -> str:
+        """What the kernel refused, from the sequence number it was sent with: a delivery to a
+        radio (hwsim refuses frames for a radio off that channel, idle or down: most of them,
+        as each frame goes to every other radio) or a command."""
+        if seq >= FRAME_SEQ:
+            return f"frames_refused_by_{mac_text(self.radios[seq - FRAME_SEQ])}"
+        return f"cmd{seq}_refused_errno{errno}"
 
     def send(self, cmd: int, body: bytes, seq: int = 0) -> None:
         try:
@@ -305,7 +316,6 @@ class Medium:
             self.count("send_errors")
 
     def run(self, stop: list[bool], go: list[bool]) -> None:
-        self._peer_index: list[bytes] = []
         self._log = open(self.out / "ranges.jsonl", "a", buffering=1)  # noqa: SIM115
         fd = self.sock.fileno()
         while not stop[0]:
@@ -330,10 +340,9 @@ class Medium:
                 self.count("recv_errors")
                 continue
             now = time.time()
-            for kind, _seq, cmd, body in nla.messages(buf):
-                if kind == nla.NLMSG_ERROR:
-                    if nla.error_code(body):  # the sequence number is the refused command
-                        self.count(f"refused_cmd{_seq}_errno{-nla.error_code(body)}")
+            for kind, seq, cmd, body in nla.messages(buf):
+                if kind == nla.NLMSG_ERROR and nla.error_code(body):
+                    self.count(self.refusal(seq, -nla.error_code(body)))
                 elif cmd == CMD_FRAME:
                     self.on_frame(body, now)
                 elif cmd == CMD_START_PMSR:
