@@ -46,6 +46,21 @@ def plots_evaluation(plots_sim_dir: Path) -> Evaluation:
     return evaluate_sim_site(plots_sim_dir)
 
 
+@pytest.fixture(scope="session")
+def plots_ranged_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A smaller simulated site whose recordings have RTT ranges: there the default is fused."""
+    from helpers.plotting import write_ranged_site
+
+    return write_ranged_site(tmp_path_factory.mktemp("plots_ranged"))
+
+
+@pytest.fixture(scope="session")
+def plots_ranged_evaluation(plots_ranged_dir: Path) -> Evaluation:
+    from helpers.plotting import RANGED_WANTED, evaluate_sim_site
+
+    return evaluate_sim_site(plots_ranged_dir, RANGED_WANTED)
+
+
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     """A test taking ``dataset_recording`` runs once per recording of the shared datasets, or is
     skipped once with the reason when they are absent (never passes over an empty list)."""

@@ -1,7 +1,9 @@
 """``evaluate --plots`` and ``calibrate --plots``: the figures are written and named in the
 index, no label ever says nan, each filter's figure says what it can fail at, the CDF's data
 are the JSON's numbers, the fit figures draw the fitted line, ``--plots-for`` limits the
-per-recording figures, and the progress bar stays off the log."""
+per-recording figures, and the progress bar stays off the log. Where the recordings have RTT
+ranges, "the default" in every figure, table and ``--plots-for`` is the evaluation's own (the
+fused grid), the RSSI default drawn out beside it."""
 
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ import pytest
 from click.testing import CliRunner, Result
 from helpers.paths import FLOOR8, ROOT
 from helpers.plotting import WANTED
+from matplotlib.colors import same_color
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
@@ -30,10 +33,17 @@ from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
 from driverwom.plots.calibration import ap_fit_figure
 from driverwom.plots.common import slug
-from driverwom.plots.plotset import calibration_plots, evaluation_plots
+from driverwom.plots.plotset import calibration_plots, evaluation_plots, rows_table
 from driverwom.plots.recording import recording_figure
 from driverwom.plots.selection import parse_plots_for
-from driverwom.plots.summary import bars_figure, cdf_figure, pooled_errors
+from driverwom.plots.summary import (
+    BASELINE_STYLE,
+    DEFAULT_STYLE,
+    RSSI_DEFAULT_STYLE,
+    bars_figure,
+    cdf_figure,
+    pooled_errors,
+)
 from driverwom.positioning import evaluate as ev
 from driverwom.positioning import report
 from driverwom.positioning.calibrate import calibrate, samples
@@ -49,7 +59,7 @@ def assert_no_nan(fig: Figure) -> None:
     assert not bad, bad
 
 
-def test_every_figure_is_drawn_and_no_label_says_nan(plots_evaluation):
+def test_every_figure_is_drawn_and_no_label_says_nan(plots_evaluation: ev.Evaluation) -> None:
     plots = evaluation_plots(load_config(FLOOR8), plots_evaluation, WANTED)
     names = [name for name, _ in plots.figures]
     assert names[:2] == ["summary_cdf.png", "summary_bars.png"]
@@ -71,7 +81,9 @@ def _no_position(result: ev.RecordingResult, combination: ev.Combination) -> ev.
 
 
 @pytest.mark.parametrize("combination", WANTED, ids=lambda c: c.label)
-def test_a_row_without_any_position_is_labelled_so_not_nan(plots_evaluation, combination):
+def test_a_row_without_any_position_is_labelled_so_not_nan(
+    plots_evaluation: ev.Evaluation, combination: ev.Combination
+) -> None:
     config = load_config(FLOOR8)
     empty = _no_position(plots_evaluation.results[0], combination)
     fig = recording_figure(config, empty, combination)
@@ -80,13 +92,13 @@ def test_a_row_without_any_position_is_labelled_so_not_nan(plots_evaluation, com
     joined = "\n".join(texts(fig))
     assert f"no position in {n} of {n} scans" in joined or f"failed {n} times out of {n}" in joined
     assert "no position" in joined
-    bars = bars_figure(ev.Evaluation([empty]).aggregate())
+    bars = bars_figure(ev.Evaluation([empty]).aggregate(), ev.DEFAULT)
     assert_no_nan(bars)
     assert "no position in any scan" in "\n".join(texts(bars))
-    assert_no_nan(cdf_figure(pooled_errors([empty])))
+    assert_no_nan(cdf_figure(pooled_errors([empty]), ev.DEFAULT))
 
 
-def test_each_filter_says_what_it_can_fail_at(plots_evaluation):
+def test_each_filter_says_what_it_can_fail_at(plots_evaluation: ev.Evaluation) -> None:
     config = load_config(FLOOR8)
     result = plots_evaluation.results[0]
     titles = {c: "\n".join(texts(recording_figure(config, result, c))) for c in WANTED}
@@ -99,8 +111,10 @@ def test_each_filter_says_what_it_can_fail_at(plots_evaluation):
         assert "trilateration failed" in titles[c] and f"{c.filter} on" in titles[c]
 
 
-def test_cdf_lines_are_the_json_numbers(plots_evaluation):
-    fig = cdf_figure(pooled_errors(plots_evaluation.results))
+def test_cdf_lines_are_the_json_numbers(plots_evaluation: ev.Evaluation) -> None:
+    assert plots_evaluation.default == ev.DEFAULT  # no ranges: the RSSI grid, alone
+    fig = cdf_figure(pooled_errors(plots_evaluation.results), plots_evaluation.default)
+    assert not any("RSSI default" in t for t in texts(fig))
     lines = {line.get_gid(): line for line in fig.axes[0].get_lines() if line.get_gid()}
     rows = report.evaluation_json(plots_evaluation)["aggregate"]
     assert len(lines) == len(rows) == len(WANTED)
@@ -115,7 +129,7 @@ def test_cdf_lines_are_the_json_numbers(plots_evaluation):
         assert float(np.percentile(x, 90)) == pytest.approx(row["p90_m"], abs=1e-4)
 
 
-def test_fit_figures_draw_the_fitted_line_and_its_band(plots_sim_dir):
+def test_fit_figures_draw_the_fitted_line_and_its_band(plots_sim_dir: Path) -> None:
     config = load_config(FLOOR8)
     recordings = load_recordings(config, [plots_sim_dir])
     calibration = calibrate(config, recordings)
@@ -130,7 +144,7 @@ def test_fit_figures_draw_the_fitted_line_and_its_band(plots_sim_dir):
         assert_no_nan(fig)
         ax = fig.axes[0]
         heard, line = ax.get_lines()[:2]
-        assert len(heard.get_xdata()) == int(np.sum(s.ap == j))
+        assert len(np.asarray(heard.get_xdata())) == int(np.sum(s.ap == j))
         d = np.asarray(line.get_xdata(), dtype=float)
         expected = fit.pl0 + 10 * fit.exponent * np.log10(d)
         assert np.allclose(line.get_ydata(), expected)
@@ -138,11 +152,13 @@ def test_fit_figures_draw_the_fitted_line_and_its_band(plots_sim_dir):
         assert f"{fit.sigma:.1f} dB" in "\n".join(texts(fig))
 
 
-def test_plots_for_parses_aliases_and_labels_and_names_a_bad_item():
+def test_plots_for_parses_aliases_and_labels_and_names_a_bad_item() -> None:
     assert parse_plots_for("default,baseline") == [ev.DEFAULT, ev.BASELINE]
     assert parse_plots_for("report") == list(ev.REPORT_COMBINATIONS)
     assert parse_plots_for("none") == []
-    assert parse_plots_for("all") == ev.combinations()
+    assert parse_plots_for("all") == ev.combinations(ranges=True)
+    assert parse_plots_for("default", ev.FUSED_DEFAULT) == [ev.FUSED_DEFAULT]
+    assert parse_plots_for("rtt/plain-rtt/raw, default") == [ev.PLAIN_RTT, ev.DEFAULT]
     assert parse_plots_for(" log-distance / linear / kalman ,default,default") == [
         ev.Combination("log-distance", "linear", "kalman"),
         ev.DEFAULT,
@@ -155,7 +171,7 @@ def _pngs(directory: Path) -> list[str]:
     return sorted(p.name for p in directory.glob("*.png"))
 
 
-def _evaluate_point(plots_sim_dir: Path, out: Path, *extra: str) -> Result:
+def _evaluate_point(site: Path, out: Path, *extra: str) -> Result:
     """``evaluate --plots`` scoring one short recording, calibrated on the other: what is
     checked here is what the command writes, so the evaluation is kept small."""
     return CliRunner().invoke(
@@ -163,9 +179,9 @@ def _evaluate_point(plots_sim_dir: Path, out: Path, *extra: str) -> Result:
         [
             "-c",
             str(FLOOR8),
-            str(plots_sim_dir / "point.csv"),
+            str(site / "point.csv"),
             "--calibrate-on",
-            str(plots_sim_dir / "hall.csv"),
+            str(site / "hall.csv"),
             "--plots",
             str(out),
             "--no-recordings",
@@ -177,8 +193,8 @@ def _evaluate_point(plots_sim_dir: Path, out: Path, *extra: str) -> Result:
 
 
 def test_evaluate_cli_writes_summary_limited_per_recording_figures_and_index(
-    plots_sim_dir, tmp_path
-):
+    plots_sim_dir: Path, tmp_path: Path
+) -> None:
     out = tmp_path / "plots"
     result = _evaluate_point(plots_sim_dir, out)
     assert result.exit_code == 0, result.output
@@ -194,13 +210,82 @@ def test_evaluate_cli_writes_summary_limited_per_recording_figures_and_index(
     assert set(re.findall(r'<img src="([^"]+)"', index)) == set(names)
     assert "<table>" in index and "default" in index and "nan" not in index.lower()
     assert f"wrote {len(names)} figures" in result.output
-    only = tmp_path / "only"
-    result = _evaluate_point(plots_sim_dir, only, "--plots-for", "none")
+
+
+def test_with_ranges_the_figures_draw_out_the_fused_default_and_the_rssi_one(
+    plots_ranged_evaluation: ev.Evaluation,
+) -> None:
+    evaluation = plots_ranged_evaluation
+    assert evaluation.default == ev.FUSED_DEFAULT
+    fig = cdf_figure(pooled_errors(evaluation.results), evaluation.default)
+    assert_no_nan(fig)
+    lines = {line.get_gid(): line for line in fig.axes[0].get_lines() if line.get_gid()}
+    legend = fig.axes[0].get_legend()
+    assert legend is not None
+    entries = {t.get_text() for t in legend.get_texts()}
+    for c, (color, style, name) in (
+        (ev.FUSED_DEFAULT, DEFAULT_STYLE),
+        (ev.DEFAULT, RSSI_DEFAULT_STYLE),
+        (ev.BASELINE, BASELINE_STYLE),
+    ):
+        line = lines[c.label]
+        assert same_color(line.get_color(), color) and line.get_linestyle() == style, c
+        label = str(line.get_label())
+        assert label.startswith(f"{name}: {c.label}") and label in entries
+    bars = bars_figure(evaluation.aggregate(), evaluation.default)
+    assert_no_nan(bars)
+    ticks = {t.get_text(): t for t in bars.axes[0].get_yticklabels()}
+    for c, (color, _, name) in (
+        (ev.FUSED_DEFAULT, DEFAULT_STYLE),
+        (ev.DEFAULT, RSSI_DEFAULT_STYLE),
+        (ev.BASELINE, BASELINE_STYLE),
+    ):
+        assert same_color(ticks[f"{name}: {c.label}"].get_color(), color)
+    assert ev.PLAIN_RTT.label in ticks  # the plain RTT solver is a row like the others
+
+
+def test_with_ranges_maps_table_and_plots_for_follow_the_evaluations_default(
+    plots_ranged_evaluation: ev.Evaluation,
+) -> None:
+    evaluation = plots_ranged_evaluation
+    fused = ev.FUSED_DEFAULT
+    plots = evaluation_plots(
+        load_config(FLOOR8), evaluation, parse_plots_for("default", evaluation.default)
+    )
+    names = [name for name, _ in plots.figures]
+    per_recording = [n for n in names if not n.startswith(("summary_", "map_"))]
+    stem = f"{slug(fused.model)}_{slug(fused.method)}_{slug(fused.filter)}.png"
+    assert per_recording == [f"{r.recording.name}_{stem}" for r in evaluation.results]
+    titles = [s.title for s in plots.sections]
+    assert f"Where the default is off: {fused.label}" in titles
+    (site_map,) = [draw for name, draw in plots.figures if name.startswith("map_")]
+    title = site_map().axes[0].get_title()
+    row = {r.combination: r for r in evaluation.aggregate()}[fused]
+    assert fused.label in title and f"mean error {row.mean_m:.2f} m" in title
+    classes = re.findall(
+        r'<tr class="([^"]+)">(.*?)</tr>', rows_table(evaluation.aggregate(), fused)
+    )
+    assert [cls for cls, _ in classes] == ["baseline", "default", "rssi-default"]
+    assert ">grid+rtt<" in classes[1][1] and ">grid<" in classes[2][1]
+    assert f"default {fused.label}" in plots.sections[0].fragment
+
+
+def test_evaluate_cli_on_ranges_plots_the_fused_default(
+    plots_ranged_dir: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "plots"
+    result = _evaluate_point(plots_ranged_dir, out, "--plots-for", "default")
     assert result.exit_code == 0, result.output
-    assert [n for n in _pngs(only) if not n.startswith(("summary_", "map_"))] == []
+    fused = ev.FUSED_DEFAULT
+    per_recording = [n for n in _pngs(out) if not n.startswith(("summary_", "map_"))]
+    assert per_recording == [
+        f"point_{slug(fused.model)}_{slug(fused.method)}_{slug(fused.filter)}.png"
+    ]
+    index = (out / "index.html").read_text()
+    assert f"Where the default is off: {fused.label}" in index
 
 
-def test_bad_plots_for_is_one_line_and_exit_2(plots_sim_dir, tmp_path):
+def test_bad_plots_for_is_one_line_and_exit_2(plots_sim_dir: Path, tmp_path: Path) -> None:
     proc = subprocess.run(
         [
             str(ROOT / ".venv" / "bin" / "driverwom"),
@@ -221,7 +306,7 @@ def test_bad_plots_for_is_one_line_and_exit_2(plots_sim_dir, tmp_path):
     assert proc.stderr.strip().count("\n") == 0 and "'sideways'" in proc.stderr
 
 
-def test_calibrate_cli_writes_fit_figures_and_index(plots_sim_dir, tmp_path):
+def test_calibrate_cli_writes_fit_figures_and_index(plots_sim_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "fits"
     result = CliRunner().invoke(
         calibrate_command,
@@ -243,7 +328,9 @@ def test_calibrate_cli_writes_fit_figures_and_index(plots_sim_dir, tmp_path):
     assert "global" in index
 
 
-def test_progress_bar_only_on_a_terminal_and_after_a_second(monkeypatch):
+def test_progress_bar_only_on_a_terminal_and_after_a_second(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     import io
 
     quiet = io.StringIO()

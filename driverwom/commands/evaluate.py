@@ -20,11 +20,13 @@ from .options import site_config_option
 from .progress import progress_bar
 
 
-def _plots_for(ctx: click.Context, param: click.Parameter, value: str) -> list[ev.Combination]:
+def _plots_for(ctx: click.Context, param: click.Parameter, value: str) -> str:
+    """Checked here, parsed against the evaluation's default once it is known."""
     try:
-        return parse_plots_for(value)
+        parse_plots_for(value)
     except ValueError as err:
         raise click.BadParameter(str(err), ctx, param) from None
+    return value
 
 
 @click.command("evaluate")
@@ -51,7 +53,8 @@ def _plots_for(ctx: click.Context, param: click.Parameter, value: str) -> list[e
     show_default=True,
     metavar="LIST",
     callback=_plots_for,
-    help="Combinations that get one figure per recording: default, baseline, robust-baseline, "
+    help="Combinations that get one figure per recording: default (the fused one where the "
+    "recordings have RTT ranges), baseline, robust-baseline, "
     "report (appendix D's four), all, none, or model/method/filter labels, comma-separated.",
 )
 @click.option(
@@ -90,7 +93,7 @@ def evaluate(
     paths: tuple[str, ...],
     json_path: str | None,
     plots_dir: str | None,
-    plots_for: list[ev.Combination],
+    plots_for: str,
     calibrate_on: tuple[str, ...],
     cv: str,
     jobs: int | None,
@@ -151,7 +154,7 @@ def evaluate(
     if plots_dir:
         from ..plots.plotset import evaluation_plots
 
-        plots = evaluation_plots(config, evaluation, plots_for)
+        plots = evaluation_plots(config, evaluation, parse_plots_for(plots_for, default))
         with progress_bar("plots", len(plots.figures), "figure") as bar:
             try:
                 index = plots.write(plots_dir, bar.update)

@@ -22,6 +22,7 @@ table { border-collapse: collapse; font-size: 0.85em; }
 th, td { padding: 0.2em 0.6em; border-bottom: 1px solid #e4e4e4; text-align: right; }
 th { background: #f2f2f2; } td.name { text-align: left; }
 tr.default { background: #fde8e8; font-weight: bold; } tr.baseline { background: #ececec; }
+tr.rssi-default { background: #f1e8fa; }
 figure { margin: 1em 0; } img { max-width: 100%; height: auto; border: 1px solid #ddd; }
 figcaption { font-size: 0.8em; color: #555; } pre { font-size: 0.8em; background: #f7f7f7;
 padding: 0.6em; overflow-x: auto; } p.note { color: #555; font-size: 0.9em; }

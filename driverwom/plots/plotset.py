@@ -56,10 +56,18 @@ def _number(value: float) -> str:
     return f"{value:.2f}" if math.isfinite(value) else "–"
 
 
-def rows_table(rows: Sequence[Row]) -> str:
-    """The aggregate table as ``format_table`` prints it, as HTML."""
+def _row_class(c: Combination, default: Combination) -> str:
+    if c == default:
+        return "default"
+    if c == ev.DEFAULT:
+        return "rssi-default"
+    return "baseline" if c == ev.BASELINE else ""
+
+
+def rows_table(rows: Sequence[Row], default: Combination) -> str:
+    """The aggregate table as ``format_table`` prints it for ``default``, as HTML."""
     cells, classes = [], []
-    for row in report.with_default_first(rows):
+    for row in report.with_default_first(rows, default):
         c = row.combination
         reach = str(row.out_of_reach) if filter_class(c.filter).unfiltered else ""
         cells.append(
@@ -74,7 +82,7 @@ def rows_table(rows: Sequence[Row]) -> str:
                 _number(row.p90_m),
             ]
         )
-        classes.append("default" if c == ev.DEFAULT else "baseline" if c == ev.BASELINE else "")
+        classes.append(_row_class(c, default))
     header = ("model", "method", "filter", "fixes", "out of reach", "mean m", "median m", "p90 m")
     return table(header, cells, classes)
 
@@ -82,28 +90,30 @@ def rows_table(rows: Sequence[Row]) -> str:
 def evaluation_plots(
     config: SiteConfig, evaluation: Evaluation, per_recording: Sequence[Combination]
 ) -> PlotSet:
-    """The summary figures (CDF, bars, a site map per recording set for the default), then the
-    figures of ``per_recording`` on every recording they were evaluated on."""
+    """The summary figures (CDF, bars, a site map per recording set for the evaluation's
+    default), then the figures of ``per_recording`` on every recording they were evaluated
+    on."""
     results = evaluation.results
+    default = evaluation.default
     aggregate = evaluation.aggregate()
     scans = sum(len(r.recording) for r in results)
     plots = PlotSet(f"driverwom evaluate: {len(results)} recording(s), {scans} scans")
     errors = pooled_errors(results)
     summary = [
-        plots.add("summary_cdf.png", partial(cdf_figure, errors)),
-        plots.add("summary_bars.png", partial(bars_figure, aggregate)),
+        plots.add("summary_cdf.png", partial(cdf_figure, errors, default)),
+        plots.add("summary_bars.png", partial(bars_figure, aggregate, default)),
     ]
-    fragment = note(report.summary(aggregate)) + rows_table(aggregate)
+    fragment = note(report.summary(aggregate, default)) + rows_table(aggregate, default)
     plots.sections.append(Section("Aggregate: every combination", summary, fragment))
-    if any(r.track(ev.DEFAULT) is not None for r in results):
+    if any(r.track(default) is not None for r in results):
         maps = [
             plots.add(
                 f"map_{k:02d}_{slug(name)}.png",
-                partial(site_map_figure, config, name, members, ev.DEFAULT),
+                partial(site_map_figure, config, name, members, default),
             )
             for k, (name, members) in enumerate(recording_sets(results).items())
         ]
-        plots.sections.append(Section(f"Where the default is off: {ev.DEFAULT.label}", maps))
+        plots.sections.append(Section(f"Where the default is off: {default.label}", maps))
     names = [ap.name for ap in config.aps]
     for result in results:
         shown = [c for c in per_recording if result.track(c) is not None]

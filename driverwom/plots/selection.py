@@ -1,6 +1,9 @@
 """``--plots-for``: which combinations get one figure per recording.
 
-Apart from the figures so that the command line is checked without importing matplotlib.
+Apart from the figures so that the command line is checked without importing matplotlib. The
+command line is checked before the recordings are evaluated, but ``default`` means the
+evaluation's own default (the fused grid where the recordings have RTT ranges), so the list is
+parsed again against it once the evaluation has picked it.
 """
 
 from __future__ import annotations
@@ -10,18 +13,20 @@ from ..positioning.evaluate import Combination
 
 DEFAULT_PLOTS_FOR = "default,baseline"
 ALIASES: dict[str, tuple[Combination, ...]] = {
-    "default": (ev.DEFAULT,),
     "baseline": (ev.BASELINE,),
     "robust-baseline": (ev.ROBUST_BASELINE,),
     "report": ev.REPORT_COMBINATIONS,
 }
 
 
-def parse_plots_for(spec: str) -> list[Combination]:
-    """``--plots-for``: comma-separated aliases (``default``, ``baseline``,
-    ``robust-baseline``, ``report`` = appendix D's four, ``all``, ``none``) or combination
-    labels ``model/method/filter``; ValueError names the first item that is neither."""
-    known = ev.combinations()
+def parse_plots_for(spec: str, default: Combination = ev.DEFAULT) -> list[Combination]:
+    """``--plots-for``: comma-separated aliases (``default``: the ``default`` given, the
+    evaluation's; ``baseline``, ``robust-baseline``, ``report`` = appendix D's four, ``all``,
+    ``none``) or combination labels ``model/method/filter``; ValueError names the first item
+    that is neither. The RTT and fused rows count as known everywhere (``all`` names them too): a
+    figure is drawn only where its combination was evaluated."""
+    known = ev.combinations(ranges=True)
+    aliases = {"default": (default,), **ALIASES}
     by_label = {"".join(c.label.split()): c for c in known}
     chosen: list[Combination] = []
     for raw in spec.split(","):
@@ -30,13 +35,13 @@ def parse_plots_for(spec: str) -> list[Combination]:
             continue
         if item == "all":
             chosen.extend(known)
-        elif item in ALIASES:
-            chosen.extend(ALIASES[item])
+        elif item in aliases:
+            chosen.extend(aliases[item])
         elif "".join(item.split()) in by_label:
             chosen.append(by_label["".join(item.split())])
         else:
             raise ValueError(
-                f"{item!r}: expected {', '.join(ALIASES)}, all, none or a combination "
+                f"{item!r}: expected {', '.join(aliases)}, all, none or a combination "
                 f"model/method/filter, e.g. {ev.DEFAULT.label.replace(' ', '')}"
             )
     return list(dict.fromkeys(chosen))

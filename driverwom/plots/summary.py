@@ -1,6 +1,10 @@
 """The figures that answer a user's first questions about an evaluation: which combination is
 best here (the error CDF of every combination, the mean/median/p90 bars), and where on the
-site the default is bad (a map per recording set)."""
+site the default is bad (a map per recording set).
+
+"The default" is the evaluation's own (``Evaluation.default``: the fused grid where the
+recordings have RTT ranges); where that is not the RSSI grid, the RSSI default stays drawn out
+beside it, as the bar the fused one has to beat."""
 
 from __future__ import annotations
 
@@ -20,7 +24,10 @@ from ..positioning.dataset import Recording
 from ..positioning.evaluate import BASELINE, DEFAULT, Combination, RecordingResult, Row, Track
 from .common import draw_site, map_size, metres, standing
 
-HIGHLIGHT = {DEFAULT: ("tab:red", "-", "default"), BASELINE: ("black", "--", "baseline")}
+Style = tuple[str, str, str]  # colour, line style, the name a legend or tick label gives it
+DEFAULT_STYLE: Style = ("tab:red", "-", "default")
+BASELINE_STYLE: Style = ("black", "--", "baseline")
+RSSI_DEFAULT_STYLE: Style = ("tab:purple", "-.", "RSSI default")
 OTHER_COLOR = "0.65"
 ERROR_CMAP = "turbo"
 
@@ -35,23 +42,34 @@ def pooled_errors(results: Sequence[RecordingResult]) -> dict[Combination, np.nd
     return {c: np.concatenate(parts) for c, parts in pooled.items()}
 
 
-def _label(c: Combination, errors: np.ndarray) -> str:
-    name = HIGHLIGHT[c][2] if c in HIGHLIGHT else "best other"
+def highlights(default: Combination) -> dict[Combination, Style]:
+    """The combinations the figures draw out, in drawing order: ``default`` (the evaluation's),
+    the baseline, and the RSSI default where ``default`` is another one."""
+    marked = {default: DEFAULT_STYLE, BASELINE: BASELINE_STYLE}
+    if default != DEFAULT:
+        marked[DEFAULT] = RSSI_DEFAULT_STYLE
+    return marked
+
+
+def _label(c: Combination, errors: np.ndarray, marked: Mapping[Combination, Style]) -> str:
+    name = marked[c][2] if c in marked else "best other"
     missing = int(np.sum(~np.isfinite(errors)))
     note = f", {missing} of {len(errors)} scans without position" if missing else ""
     return f"{name}: {c.label}{note}"
 
 
-def cdf_figure(errors: Mapping[Combination, np.ndarray]) -> Figure:
+def cdf_figure(errors: Mapping[Combination, np.ndarray], default: Combination) -> Figure:
     """The error CDF of every combination over the scans that have a position (so its median
-    and 90 % points are the tables'); default and baseline drawn out, the best other
-    combination by median named, the rest grey. Each line's gid is its combination's label."""
+    and 90 % points are the tables'); the ``highlights`` of ``default`` drawn out, the best
+    other combination by median named, the rest grey. Each line's gid is its combination's
+    label."""
     fig = Figure(figsize=(9, 5.5), layout="constrained")
     ax = fig.subplots()
+    marked = highlights(default)
     scored = {c: np.sort(e[np.isfinite(e)]) for c, e in errors.items()}
-    others = [c for c, e in scored.items() if c not in HIGHLIGHT and len(e)]
+    others = [c for c, e in scored.items() if c not in marked and len(e)]
     best = min(others, key=lambda c: float(np.median(scored[c])), default=None)
-    first = [c for c in (*HIGHLIGHT, best) if c is not None and c in scored]
+    first = [c for c in (*marked, best) if c is not None and c in scored]
     grey_label: str | None = f"the other {len(others) - (best is not None)}"
     for c in [*first, *(c for c in scored if c not in first)]:
         values = scored[c]
@@ -59,20 +77,20 @@ def cdf_figure(errors: Mapping[Combination, np.ndarray]) -> Figure:
             continue
         y = np.arange(1, len(values) + 1) / len(values)
         line: dict[str, Any]
-        if c in HIGHLIGHT or c == best:
-            color, style, _ = HIGHLIGHT.get(c, ("tab:blue", "-", ""))
+        if c in marked or c == best:
+            color, style, _ = marked.get(c, ("tab:blue", "-", ""))
             line = {
                 "color": color,
                 "ls": style,
                 "lw": 2.2,
                 "zorder": 4,
-                "label": _label(c, errors[c]),
+                "label": _label(c, errors[c], marked),
             }
         else:
             line = {"color": OTHER_COLOR, "lw": 0.8, "zorder": 2, "label": grey_label}
             grey_label = None  # one legend entry for all of them
         ax.step(values, y, where="post", gid=c.label, **line)
-    shown = [scored[c] for c in (*HIGHLIGHT, best) if c is not None and c in scored]
+    shown = [scored[c] for c in (*marked, best) if c is not None and c in scored]
     shown = [v for v in shown if len(v)] or [v for v in scored.values() if len(v)]
     if shown:
         right = max(float(np.percentile(v, 97)) for v in shown)
@@ -103,9 +121,11 @@ def _mark_levels(ax: Axes, levels: Sequence[float]) -> None:
         )
 
 
-def bars_figure(rows: Sequence[Row]) -> Figure:
-    """Mean, median and p90 of every combination, best mean at the top; default and baseline
-    named in their tick labels. A row without any position gets a note instead of bars."""
+def bars_figure(rows: Sequence[Row], default: Combination) -> Figure:
+    """Mean, median and p90 of every combination, best mean at the top; the ``highlights`` of
+    ``default`` named in their tick labels. A row without any position gets a note instead of
+    bars."""
+    marked = highlights(default)
     order = sorted(rows, key=lambda r: (not math.isfinite(r.mean_m), r.mean_m))
     fig = Figure(figsize=(10, 1.2 + 0.42 * len(order)), layout="constrained")
     ax = fig.subplots()
@@ -133,11 +153,11 @@ def bars_figure(rows: Sequence[Row]) -> Figure:
     labels = []
     for r in order:
         c = r.combination
-        labels.append(f"{HIGHLIGHT[c][2]}: {c.label}" if c in HIGHLIGHT else c.label)
+        labels.append(f"{marked[c][2]}: {c.label}" if c in marked else c.label)
     ax.set_yticks(y, labels, fontsize=8)
     for tick, r in zip(ax.get_yticklabels(), order, strict=True):
-        if r.combination in HIGHLIGHT:
-            tick.set_color(HIGHLIGHT[r.combination][0])
+        if r.combination in marked:
+            tick.set_color(marked[r.combination][0])
             tick.set_fontweight("bold")
     ax.set_xlim(0, top * 1.15)
     ax.set_ylim(-0.6, len(order) - 0.4)

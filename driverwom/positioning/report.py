@@ -112,8 +112,11 @@ def summary(rows: Sequence[Row], default_combination: Combination = DEFAULT) -> 
 
 
 def with_default_first(rows: Sequence[Row], default: Combination = DEFAULT) -> list[Row]:
-    """Rows in a stable reading order: baseline, default, then the rest as evaluated."""
-    return sorted(rows, key=lambda r: (r.combination != BASELINE, r.combination != default))
+    """Rows in a stable reading order: baseline, default, the RSSI default (where ``default``
+    is the fused one, the row it is compared with), then the rest as evaluated."""
+    return sorted(
+        rows, key=lambda r: tuple(r.combination != c for c in (BASELINE, default, DEFAULT))
+    )
 
 
 def _heard(rec: Recording, names: Sequence[str]) -> str:

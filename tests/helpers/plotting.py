@@ -1,4 +1,5 @@
-"""What the plot tests share: the combinations they draw and a small simulated evaluation."""
+"""What the plot tests share: the combinations they draw and small simulated evaluations, one
+without RTT ranges and one with them (where the evaluation's default is the fused grid)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,11 @@ WANTED = [
 ]
 
 
+# with ranges: the default (fused), the RSSI default it is compared with, the baseline and
+# the plain RTT solver
+RANGED_WANTED = [ev.BASELINE, ev.DEFAULT, ev.FUSED_DEFAULT, ev.PLAIN_RTT]
+
+
 def write_sim_site(directory: Path) -> Path:
     """Two short simulated recordings of floor 8, so leave-one-out gives a baseline."""
     write_sim_recording(directory, "point", scenario="static", n_scans=40, seed=3)
@@ -27,8 +33,16 @@ def write_sim_site(directory: Path) -> Path:
     return directory
 
 
-def evaluate_sim_site(directory: Path) -> ev.Evaluation:
+def write_ranged_site(directory: Path) -> Path:
+    """The same with every AP ranged (``ftm=all``), shorter: only the default's figures are
+    checked on it."""
+    write_sim_recording(directory, "point", scenario="static,ftm=all", n_scans=20, seed=3)
+    write_sim_recording(directory, "hall", scenario="hallway,ftm=all", n_scans=40, seed=3)
+    return directory
+
+
+def evaluate_sim_site(directory: Path, wanted: list[ev.Combination] = WANTED) -> ev.Evaluation:
     config = load_config(FLOOR8)
     return ev.evaluate(
-        config, load_recordings(config, [directory]), cv="leave-one-out", wanted=WANTED
+        config, load_recordings(config, [directory]), cv="leave-one-out", wanted=wanted
     )
