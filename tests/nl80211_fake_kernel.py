@@ -25,6 +25,7 @@ import struct
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +53,7 @@ from driverwom.radios.nl80211.pmsr import (
     STATUS_SUCCESS,
     pmsr_msg,
 )
+from driverwom.scan import Scan
 
 FIXTURES = Path(__file__).parent / "fixtures" / "nl80211"
 PMSR_FIXTURES = Path(__file__).parent / "fixtures" / "pmsr"  # real 6.12 kernel bytes
@@ -669,3 +671,17 @@ def radio_on(kernel: FakeKernel, config, ifname: str = "wlo1", **options) -> Fak
 
 def fds_open() -> int:
     return len(os.listdir("/proc/self/fd"))
+
+
+def rows_until(
+    radio: Nl80211Radio, done: Callable[[list[Scan]], bool], limit_s: float = 5.0
+) -> list[Scan]:
+    """Rows until ``done(rows)`` holds; fails after ``limit_s``."""
+    rows: list[Scan] = []
+    deadline = time.monotonic() + limit_s
+    for scan in radio.scans(threading.Event()):
+        rows.append(scan)
+        if done(rows):
+            return rows
+        assert time.monotonic() < deadline, f"not after {len(rows)} rows: {radio.stats}"
+    raise AssertionError(f"the rows ended after {len(rows)}: {radio.stats}")

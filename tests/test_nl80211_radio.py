@@ -18,7 +18,7 @@ import socket
 import statistics
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -28,6 +28,7 @@ from nl80211_fake_kernel import (
     iw_scan_messages,
     nested_u32s,
     radio_on,
+    rows_until,
     scan_event,
     wl_scan_message,
 )
@@ -73,20 +74,6 @@ def take(radio: Nl80211Radio, count: int) -> list[Scan]:
         return list(itertools.islice(scans, count))
     finally:
         scans.close()
-
-
-def rows_until(
-    radio: Nl80211Radio, done: Callable[[list[Scan]], bool], limit_s: float = 5.0
-) -> list[Scan]:
-    """Rows until ``done(rows)`` holds; fails after ``limit_s``."""
-    rows: list[Scan] = []
-    deadline = time.monotonic() + limit_s
-    for scan in radio.scans(threading.Event()):
-        rows.append(scan)
-        if done(rows):
-            return rows
-        assert time.monotonic() < deadline, f"not after {len(rows)} rows: {radio.stats}"
-    raise AssertionError(f"the rows ended after {len(rows)}: {radio.stats}")
 
 
 def macs(scans: list[Scan]) -> list[list[str]]:

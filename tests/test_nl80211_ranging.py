@@ -9,9 +9,7 @@ from __future__ import annotations
 import errno
 import itertools
 import logging
-import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -25,6 +23,7 @@ from nl80211_fake_kernel import (
     pmsr_capture,
     pmsr_expected,
     radio_on,
+    rows_until,
     split,
     wl_scan_message,
 )
@@ -218,19 +217,6 @@ def tuned_radio(kernel: FakeKernel, config: SiteConfig, **constants: float) -> N
     """The fake-kernel radio with some of its class constants changed."""
     cls = type("Radio", (FakeKernelRadio,), {"kernel": kernel, **constants})
     return cls(config, "wlo1")
-
-
-def rows_until(
-    radio: Nl80211Radio, done: Callable[[list[Scan]], bool], limit_s: float = 5.0
-) -> list[Scan]:
-    rows: list[Scan] = []
-    deadline = time.monotonic() + limit_s
-    for scan in radio.scans(threading.Event()):
-        rows.append(scan)
-        if done(rows):
-            return rows
-        assert time.monotonic() < deadline, f"not after {len(rows)} rows: {radio.stats}"
-    raise AssertionError(f"the rows ended after {len(rows)}: {radio.stats}")
 
 
 def ranged(rows: list[Scan]) -> list[Range]:
