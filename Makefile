@@ -26,7 +26,7 @@ test: lint typecheck
 
 ## test-kernel: the nl80211 radio against a real Debian kernel under QEMU (root; docs/kernel.md)
 test-kernel: $(STAMP)
-	timeout -k 10 900 $(BIN)/pytest -q -p no:cacheprovider tests/kernel
+	timeout -k 10 1200 $(BIN)/pytest -q -p no:cacheprovider tests/kernel
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

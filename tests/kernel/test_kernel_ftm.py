@@ -38,7 +38,11 @@ import pytest
 from guest_medium import PMSR_ATTR_PEERS, Site
 from kernel_site import CHANNEL_MHZ, SPREAD, hwsim_mac, write_config
 
+from driverwom.config import load_config
+from driverwom.io import read_scans
 from driverwom.io.csv import CsvReader
+from driverwom.positioning import DEFAULT_METHOD, FUSED_GRID_METHOD
+from driverwom.positioning.engine import Engine
 
 SITE = SPREAD
 LOOP = [(2.5, 1.5), (7.5, 1.5), (5.0, 5.5)]  # walked once, closed, from the first corner
@@ -85,10 +89,11 @@ def site_json() -> dict:
 
 
 def ftm_config(path: Path) -> Path:
-    """The site config for driverwom: every AP answers FTM, with the medium's bias and noise."""
+    """The site config for driverwom: every AP answers FTM, with the medium's bias and noise,
+    and stands in the receiver's plane, as in the medium's world (its distances are 2-D)."""
     write_config(path, SITE)
     text = path.read_text().replace("</AP>", f'<FTM bias="{BIAS_M}" sd="{SD_M}"/></AP>')
-    path.write_text(text)
+    path.write_text(text.replace("<Z>2</Z>", "<Z>0</Z>"))
     return path
 
 
@@ -370,3 +375,48 @@ def test_walk_ranges_follow_the_truth(ftm: dict, summary: list[str]) -> None:
     assert abs(statistics.median(errors)) <= 0.3
     assert statistics.median(abs_err) <= 0.5
     assert abs_err[int(0.9 * (len(abs_err) - 1))] <= 1.2
+
+
+def walk_errors(ftm: dict, method: str | None) -> tuple[str, int, list[float]]:
+    """``method``'s horizontal errors (m) on the scans recorded while walking, the engine fed
+    the recording the way the daemon is (scans with the ranges beside them), and how many
+    walking scans there were."""
+    site = Site.load(ftm["folder"] / "site.json")
+    engine = Engine(load_config(ftm["folder"] / "site.xml"), method=method)
+    start, end = ftm["t0"] + STAND_S, ftm["t0"] + waypoints()[-1][0]
+    errors, walking = [], 0
+    for scan in read_scans(ftm["folder"] / "ftm-walk.csv"):
+        estimate = engine.update(scan)
+        if start <= scan.timestamp <= end:
+            walking += 1
+            if estimate.fix:
+                truth = site.receiver_at(scan.timestamp - ftm["t0"])
+                errors.append(math.dist((estimate.x, estimate.y), truth))
+    return engine.method, walking, sorted(errors)
+
+
+def test_walk_fused_positions_follow_the_truth(ftm: dict, summary: list[str]) -> None:
+    """The site's default engine (the grid fed RSSI and ranges, since its APs answer FTM) on
+    the real kernel's scans and ranges, against the medium's truth, side by side with the RSSI
+    grid and the plain RTT solver on the same scans."""
+    method, walking, fused = walk_errors(ftm, None)
+    assert method == FUSED_GRID_METHOD
+    rows = {"fused": fused}
+    for name, other in (("rssi", DEFAULT_METHOD), ("plain-rtt", "plain-rtt")):
+        rows[name] = walk_errors(ftm, other)[2]
+    mean = {name: statistics.mean(e) if e else math.inf for name, e in rows.items()}
+    summary.append(
+        f"ftm walk positions ({walking} scans): "
+        + ", ".join(
+            f"{name} {len(e) / max(walking, 1):.0%} fixes, mean {mean[name]:.2f} m, "
+            f"p90 {e[int(0.9 * (len(e) - 1))]:.2f} m"
+            for name, e in rows.items()
+            if e
+        )
+    )
+    assert walking >= 100
+    assert len(fused) >= 0.95 * walking  # the grid answers every scan that holds anything
+    # ranges with 0.3 m noise from 3 APs, each ranged a few times a second, up to ~0.5 s old
+    # at 0.5 m/s (0.25 m): well under a metre, and better than either half alone
+    assert mean["fused"] <= 0.6
+    assert mean["fused"] < mean["rssi"] and mean["fused"] < mean["plain-rtt"]
