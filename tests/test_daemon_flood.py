@@ -30,8 +30,12 @@ def test_a_status_flood_leaves_positions_at_their_rate_and_is_counted(tmp_path) 
     try:
         assert wait_for(lambda: len(sub.times()) >= 10, 30), daemon.output()
         before = sub.status()["queries"]
+        # a real flood comes over the network from another machine; here its sender shares the
+        # daemon's CPUs, so it runs at the lowest priority, lest the test measure the CPU it
+        # takes on a loaded host rather than what the daemon does with the queries
+        query = [str(FLOODER), endpoint(port), bus.status_selector(), str(FLOOD_S)]
         flooder = subprocess.Popen(
-            [sys.executable, str(FLOODER), endpoint(port), bus.status_selector(), str(FLOOD_S)],
+            ["nice", "-n", "19", sys.executable, *query],
             stdout=subprocess.PIPE,
             text=True,
         )

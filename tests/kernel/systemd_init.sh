@@ -19,18 +19,26 @@ done
 cp -r "$here"/systemd_units/. "$units/"
 sed -i "s|@HERE@|$here|g" "$units"/*.service "$units"/*.d/*.conf
 # The venv's interpreter may live in a home directory (pyenv under /root here), which
-# ProtectHome=yes hides and /root's mode 0700 closes to the dynamic users anyway: the units
-# get an empty /home and /root instead, with only that Python bound into it, read-only.
+# ProtectHome=yes hides and /root's mode 0700 closes to the dynamic users anyway, and the
+# checkout itself may be under /tmp (a CI clone), which PrivateTmp=yes replaces: the units get
+# an empty /home and /root and their private /tmp, with only those paths bound in, read-only.
 python=$(readlink -f "$repo/.venv/bin/python")
-prefix=${python%/bin/*}
-case $prefix in
-/root/* | /home/*)
+binds=() home=
+for path in "${python%/bin/*}" "$repo"; do
+    case $path in
+    /root/* | /home/*) binds+=("$path") home=1 ;;
+    /tmp/*) binds+=("$path") ;;
+    esac
+done
+if [ ${#binds[@]} -gt 0 ]; then
     for unit in driverwom jiwyd; do
-        printf '[Service]\nProtectHome=tmpfs\nBindReadOnlyPaths=%s\n' "$prefix" \
-            >"$units/$unit.service.d/interpreter.conf"
+        {
+            printf '[Service]\n'
+            [ -n "$home" ] && printf 'ProtectHome=tmpfs\n'
+            printf 'BindReadOnlyPaths=%s\n' "${binds[@]}"
+        } >"$units/$unit.service.d/interpreter.conf"
     done
-    ;;
-esac
+fi
 # the host's /.dockerenv would make systemd take the guest for a docker container (options from
 # PID 1's command line instead of the kernel's, the units meant for a real machine skipped): an
 # empty $container tells PID 1 it is not in one
