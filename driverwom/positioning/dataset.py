@@ -124,30 +124,32 @@ def load_recording(config: SiteConfig, path: str | Path) -> Recording:
     rtt_rows: list[np.ndarray] = []
     std_rows: list[np.ndarray] = []
     unknown: set[str] = set()
+
+    def slot(mac: str) -> int | None:
+        """The AP's column; an AP the config lacks is remembered for the one error below."""
+        j = column.get(mac)
+        if j is None:
+            unknown.add(mac)
+        return j
+
     for scan in read_scans(path):
         rtt = np.full(len(column), np.nan)
         std = np.full(len(column), np.nan)
         for r in scan.ranges:
-            j = column.get(r.mac)
-            if j is None:
-                unknown.add(r.mac)
-                continue
-            rtt[j] = r.distance_m
-            std[j] = np.nan if r.std_m is None else r.std_m
+            if (j := slot(r.mac)) is not None:
+                rtt[j] = r.distance_m
+                std[j] = np.nan if r.std_m is None else r.std_m
         rtt_rows.append(rtt)
         std_rows.append(std)
         rssi = np.full(len(column), np.nan)
         freq = nominal.copy()
         age = np.zeros(len(column))
         for reading in scan.readings:
-            j = column.get(reading.mac)
-            if j is None:
-                unknown.add(reading.mac)
-                continue
-            rssi[j] = reading.rssi_dbm
-            age[j] = reading.age_s
-            if reading.freq_hz:
-                freq[j] = reading.freq_hz
+            if (j := slot(reading.mac)) is not None:
+                rssi[j] = reading.rssi_dbm
+                age[j] = reading.age_s
+                if reading.freq_hz:
+                    freq[j] = reading.freq_hz
         timestamps.append(scan.timestamp)
         rssi_rows.append(rssi)
         freq_rows.append(freq)
