@@ -392,7 +392,8 @@ def test_next_scan_starts_when_the_kernel_ends_the_last(
 def test_rotating_one_channel_per_trigger(site: SiteConfig, kernel: FakeKernel) -> None:
     radio = radio_on(stocked(kernel), site, period=0.01)
     radio.CHANNELS_PER_TRIGGER = 1
-    take(radio, 6)
+    # how many triggers a row count brings depends on the host's load: wait for the triggers
+    rows_until(radio, lambda _: len(kernel.commands("NL80211_CMD_TRIGGER_SCAN")) >= 4)
     chunks = [
         nested_u32s(t.get_attr("NL80211_ATTR_SCAN_FREQUENCIES"))
         for t in kernel.commands("NL80211_CMD_TRIGGER_SCAN")[1:]
