@@ -21,6 +21,8 @@ ROS_PACKAGES = ("ros-jazzy-rclpy[fastrtps]", "ros-jazzy-geometry-msgs")
 # the newer of the two Zenoh cores rmw_zenoh ships (Jazzy 0.2.9, Kilted 0.6.6, Rolling 0.10)
 RMW_ZENOH_CORE = ("eclipse-zenoh==1.6.2",)
 INSTALL_TIMEOUT_S = 900
+# a script for the ROS venv's python: a real rclpy node recording the poses it receives
+POSE_LISTENER = Path(__file__).parent / "helpers" / "rclpy_pose_listener.py"
 _failed: dict[str, str] = {}  # venv name -> why it could not be installed, once per run
 
 

@@ -23,7 +23,7 @@ from helpers.daemon import ROBOT, Daemon
 from helpers.paths import FLOOR8, ROOT
 from helpers.rmw_zenoh import RmwSubscriber, router_config
 from helpers.zenoh_peers import driverwom_cmd, endpoint, free_port, wait_for
-from ros_venv import rmw_zenoh_core_python, ros_python
+from ros_venv import POSE_LISTENER, rmw_zenoh_core_python, ros_python
 
 from driverwom.ros2 import cdr
 from driverwom.ros2.message import stamp
@@ -126,30 +126,6 @@ def test_rmw_zenoh_subscriber_gets_every_position_of_the_daemon_and_tokens_vanis
     print(latency_line("rmw_zenoh-core subscriber", [e["recv"] for e in received], published))
 
 
-RCLPY_SUBSCRIBER = r"""
-import ros_wheels_bootstrapper  # noqa: F401  (must come first)
-import json, sys, time
-import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
-from geometry_msgs.msg import PoseWithCovarianceStamped
-out, topic, until = open(sys.argv[1], "w"), sys.argv[2], time.monotonic() + float(sys.argv[3])
-rclpy.init()
-node = rclpy.create_node("listener")
-def on_msg(m):
-    now = time.time_ns()
-    p, o = m.pose.pose.position, m.pose.pose.orientation
-    out.write(json.dumps([now, m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id,
-                          [p.x, p.y, p.z], [o.x, o.y, o.z, o.w], list(m.pose.covariance)]) + "\n")
-    out.flush()
-qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-node.create_subscription(PoseWithCovarianceStamped, topic, on_msg, qos)
-print("ready", flush=True)
-while time.monotonic() < until and rclpy.ok():
-    rclpy.spin_once(node, timeout_sec=0.1)
-"""
-
-
 def run_bounded(cmd: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
     """``cmd`` in a process group of its own, the whole group killed at ``timeout``: a
     grandchild holding the pipes would otherwise keep the test waiting past it."""
@@ -174,8 +150,6 @@ def test_rclpy_fast_dds_node_gets_every_position_of_the_daemon(tmp_path: Path) -
         pytest.skip("needs root and unshare for a private network namespace")
     rclpy_python = ros_python()
     received, positions = tmp_path / "received.jsonl", tmp_path / "positions.jsonl"
-    sub = tmp_path / "sub.py"
-    sub.write_text(RCLPY_SUBSCRIBER)
     daemon = Daemon(
         tmp_path,
         free_port(),
@@ -187,9 +161,10 @@ def test_rclpy_fast_dds_node_gets_every_position_of_the_daemon(tmp_path: Path) -
         "-l",
         "120",
     )
+    listener = f"{rclpy_python} {POSE_LISTENER} {received} {TOPIC}"
     script = (
         "ip link set lo up || exit 90\n"
-        f"ROS_DOMAIN_ID=17 {rclpy_python} {sub} {received} {TOPIC} 90 > {tmp_path}/sub.out &\n"
+        f"ROS_DOMAIN_ID=17 {listener} 90 > {tmp_path}/sub.out &\n"
         f"i=0; until grep -q ready {tmp_path}/sub.out; do sleep 0.1; i=$((i+1)); "
         "[ $i -gt 600 ] && exit 91; done\n"
         f"{' '.join(daemon.args)} 2> {daemon.log}\n"

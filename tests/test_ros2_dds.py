@@ -16,33 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_venv import ros_python
+from helpers.paths import FLOOR8
+from ros_venv import POSE_LISTENER, ros_python
 
-FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
+TOPIC = "/robot1/driverwom/pose"
 DOMAIN = 17
 SCANS = 40
-
-RCLPY_SUBSCRIBER = r"""
-import ros_wheels_bootstrapper  # noqa: F401  (must come first)
-import json, sys, time
-import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
-from geometry_msgs.msg import PoseWithCovarianceStamped
-out, until = open(sys.argv[1], "w"), time.monotonic() + float(sys.argv[2])
-rclpy.init()
-node = rclpy.create_node("listener")
-def on_msg(m):
-    now = time.time_ns()
-    p, o = m.pose.pose.position, m.pose.pose.orientation
-    out.write(json.dumps([now, m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id,
-                          [p.x, p.y, p.z], [o.x, o.y, o.z, o.w], list(m.pose.covariance)]) + "\n")
-    out.flush()
-qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
-node.create_subscription(PoseWithCovarianceStamped, "/robot1/driverwom/pose", on_msg, qos)
-while time.monotonic() < until and rclpy.ok():
-    rclpy.spin_once(node, timeout_sec=0.1)
-"""
 
 DDS_PUBLISHER = r"""
 import json, sys, threading, time
@@ -81,14 +60,13 @@ def test_rclpy_fast_dds_subscriber_receives_every_position(tmp_path: Path) -> No
         pytest.skip("needs root and unshare for a private network namespace")
     rclpy_python = ros_python()
     received = tmp_path / "received.jsonl"
-    sub = tmp_path / "sub.py"
     pub = tmp_path / "pub.py"
-    sub.write_text(RCLPY_SUBSCRIBER)
     pub.write_text(DDS_PUBLISHER)
+    listener = f"{rclpy_python} {POSE_LISTENER} {received} {TOPIC}"
     script = (
         "ip link set lo up || exit 90\n"
         # the ROS node starts after the publisher, as it will on a robot
-        f"(sleep 3; ROS_DOMAIN_ID={DOMAIN} exec {rclpy_python} {sub} {received} 120) &\n"
+        f"(sleep 3; ROS_DOMAIN_ID={DOMAIN} exec {listener} 120) &\n"
         f"{sys.executable} {pub} {FLOOR8} {DOMAIN} {SCANS}\n"
         "status=$?\nkill $! 2>/dev/null\nwait\nexit $status\n"
     )
