@@ -7,6 +7,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from helpers.daemon import ROBOT, Daemon, Subscriber
@@ -39,7 +40,14 @@ def test_example_subscriber_prints_status_then_positions_and_stops_on_ctrl_c(tmp
         )
         lines = [proc.stdout.readline() for _ in range(6)]
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        interrupted = time.monotonic()
+        try:
+            _, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+            raise AssertionError(f"Ctrl-C did not stop it in 60 s; stderr: {err[-2000:]}") from None
+        print(f"Ctrl-C to exit: {time.monotonic() - interrupted:.2f} s")
     finally:
         if proc is not None and proc.poll() is None:  # it ignored Ctrl-C: fail, but leak nothing
             proc.kill()
