@@ -122,14 +122,16 @@ class SimParams:
 
 
 # Physical bounds of every number (low exclusive unless in _CLOSED_BELOW): wide enough for any
-# experiment, narrow enough that no distance, loss or speed overflows or hangs the walk.
+# experiment, narrow enough that no distance, loss or speed overflows or hangs the walk. A length
+# or time that divides (d0, the decorrelations) starts at a millimetre or millisecond: a
+# subnormal one would overflow the division.
 _BOUNDS: dict[str, tuple[float, float]] = {
     "exponent": (0.0, 20.0),
-    "d0_m": (0.0, 1e3),
+    "d0_m": (1e-3, 1e3),
     "min_distance_m": (0.0, 1e3),
     "shadow_sigma_db": (0.0, 100.0),
-    "shadow_decorr_m": (0.0, 1e5),
-    "shadow_decorr_s": (0.0, 1e9),
+    "shadow_decorr_m": (1e-3, 1e5),
+    "shadow_decorr_s": (1e-3, 1e9),
     "rician_k_los_db": (-100.0, 100.0),
     "rician_k_nlos_db": (-100.0, 100.0),
     "rx_sensitivity_dbm": (-200.0, 100.0),
@@ -159,7 +161,10 @@ _BOUNDS: dict[str, tuple[float, float]] = {
 }
 _CLOSED_BELOW = frozenset(
     {
+        "d0_m",
         "shadow_sigma_db",
+        "shadow_decorr_m",
+        "shadow_decorr_s",
         "dropout",
         "weak_dropout",
         "rician_k_los_db",
