@@ -3,6 +3,7 @@ recording or in its rtt/ folder, and attached to the replayed scans by timestamp
 
 from __future__ import annotations
 
+import csv
 import itertools
 import logging
 import math
@@ -18,10 +19,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from driverwom.config import load_config
-from driverwom.errors import RecordingError
+from driverwom.errors import DriverWomError, RecordingError
 from driverwom.io import CSV, XML, RangedRecording, open_writers, read_scans
 from driverwom.io.base import MAX_LINE_CHARS
-from driverwom.io.rtt import MAX_RANGE_M, RttReader, RttSidecar, RttWriter, rtt_path, sidecar_for
+from driverwom.io.rtt import (
+    MAX_RANGE_M,
+    RTT_HEADER,
+    RttReader,
+    RttSidecar,
+    RttWriter,
+    rtt_path,
+    sidecar_for,
+)
 from driverwom.radios.replay import ReplayRadio
 from driverwom.scan import Range, Reading, Scan
 
@@ -55,6 +64,96 @@ def test_writer_round_trip_and_beside_lookup(tmp_path: Path) -> None:
         (10.5, Range("02:00:5E:00:00:01", 7.25, 0.1)),
         (10.5, Range("02:00:5E:00:00:02", 3.0, None)),
     ]
+
+
+def test_the_extra_columns_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "w.rtt.csv"
+    full = Range("02:00:5E:00:00:01", 7.25, 0.3, 48_364.5, -60.5, 8, 7)
+    bare = Range("02:00:5E:00:00:02", 3.0)
+    with RttWriter(path) as w:
+        w.write(10.5, [full, bare])
+    assert path.read_text().splitlines() == [
+        "timestamp,mac,distance_m,std_m,rtt_ps,rssi_dbm,attempts,successes",
+        "10.500000,02:00:5E:00:00:01,7.250,0.300,48364.5,-60.5,8,7",
+        "10.500000,02:00:5E:00:00:02,3.000,,,,0,0",
+    ]
+    assert list(RttReader(path)) == [(10.5, full), (10.5, bare)]
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    st.lists(
+        st.builds(
+            Range,
+            st.just("02:00:5E:00:00:01"),
+            st.integers(-(10**9), 10**9).map(lambda mm: mm / 1000),
+            st.none() | st.integers(0, 10**9).map(lambda mm: mm / 1000),
+            st.none() | st.integers(-(10**11), 10**11).map(lambda dps: dps / 10),
+            st.none() | st.integers(-400, 200).map(lambda half: half / 2),
+            st.integers(0, 2**32 - 1),
+            st.integers(0, 2**32 - 1),
+        ),
+        max_size=5,
+    )
+)
+def test_any_range_the_writer_takes_reads_back_equal(
+    tmp_path_factory: pytest.TempPathFactory, ranges: list[Range]
+) -> None:
+    path = tmp_path_factory.mktemp("rtt") / "w.rtt.csv"
+    with RttWriter(path) as w:
+        w.write(1.5, ranges)
+    assert list(RttReader(path)) == [(1.5, r) for r in ranges]
+
+
+def test_shared_format_readers_read_ours_unchanged(tmp_path: Path) -> None:
+    """Readers of the datasets' four columns: by name (csv.DictReader, pandas) or by position."""
+    path = tmp_path / "w.rtt.csv"
+    with RttWriter(path) as w:
+        w.write(10.5, [Range("02:00:5E:00:00:01", 7.25, 0.3, 48_364.0, -60.0, 8, 8)])
+    with path.open(newline="") as f:
+        (row,) = csv.DictReader(f)
+    assert {k: row[k] for k in ("timestamp", "mac", "distance_m", "std_m")} == {
+        "timestamp": "10.500000",
+        "mac": "02:00:5E:00:00:01",
+        "distance_m": "7.250",
+        "std_m": "0.300",
+    }
+    first_four = [line.split(",")[:4] for line in path.read_text().splitlines()]
+    assert first_four[0] == ["timestamp", "mac", "distance_m", "std_m"]
+    assert first_four[1] == ["10.500000", "02:00:5E:00:00:01", "7.250", "0.300"]
+
+
+def test_the_header_names_the_columns(tmp_path: Path) -> None:
+    path = tmp_path / "x.rtt.csv"
+    path.write_text(
+        "timestamp,mac,distance_m,std_m,successes,lci,rtt_ps\n"  # reordered, one unknown
+        "1,02:00:5E:00:00:01,2.5,,6,ff00,16000\n"
+        "2,02:00:5E:00:00:01,2.5,\n"  # trailing columns left out: unknown
+    )
+    assert list(RttReader(path)) == [
+        (1.0, Range("02:00:5E:00:00:01", 2.5, None, 16000.0, None, 0, 6)),
+        (2.0, Range("02:00:5E:00:00:01", 2.5)),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        ("timestamp,distance_m,mac,std_m\n", r":1: header must begin timestamp,mac,"),
+        (f"{RTT_HEADER}\n1,02:00:5E:00:00:01,1,,1,2,3,4,5\n", r":2: expected timestamp,"),
+        (f"{RTT_HEADER}\n1,02:00:5E:00:00:01,1,,nan,,,\n", r":2: rtt_ps 'nan' is outside"),
+        (f"{RTT_HEADER}\n1,02:00:5E:00:00:01,1,,2e10,,,\n", r":2: rtt_ps '2e10' is outside"),
+        (f"{RTT_HEADER}\n1,02:00:5E:00:00:01,1,,,-300,,\n", r":2: RSSI '-300' is outside"),
+        (f"{RTT_HEADER}\n1,02:00:5E:00:00:01,1,,,,-1,\n", r":2: attempts '-1' is not a count"),
+        (f"{RTT_HEADER}\n1,02:00:5E:00:00:01,1,,,,,8.0\n", r":2: successes '8.0' is not a"),
+        (f"{RTT_HEADER}\n1,02:00:5E:00:00:01,1,,,,,4294967296\n", r":2: successes '4294"),
+    ],
+)
+def test_bad_extra_columns_name_file_and_line(tmp_path: Path, text: str, problem: str) -> None:
+    path = tmp_path / "x.rtt.csv"
+    path.write_text(text)
+    with pytest.raises(RecordingError, match=r"x\.rtt\.csv" + problem):
+        list(RttReader(path))
 
 
 @pytest.mark.parametrize(
@@ -124,11 +223,11 @@ def test_csv_and_xml_with_ranges_share_one_sidecar_and_keep_their_bytes(
         assert strip_time(ranged) == strip_time(unranged)
     assert not (plain / "walk.rtt.csv").exists()
     assert (tmp_path / "walk.rtt.csv").read_text().splitlines() == [
-        "timestamp,mac,distance_m,std_m",
-        f"1210228150.500000,{MACS[0]},4.500,0.100",
-        f"1210228150.500000,{MACS[2]},7.250,",
-        f"1210228150.700000,{MACS[0]},6.500,0.100",
-        f"1210228150.700000,{MACS[2]},7.250,",
+        "timestamp,mac,distance_m,std_m,rtt_ps,rssi_dbm,attempts,successes",
+        f"1210228150.500000,{MACS[0]},4.500,0.100,,,0,0",
+        f"1210228150.500000,{MACS[2]},7.250,,,,0,0",
+        f"1210228150.700000,{MACS[0]},6.500,0.100,,,0,0",
+        f"1210228150.700000,{MACS[2]},7.250,,,,0,0",
     ]
     for suffix in (".csv", ".xml"):
         assert list(read_scans(tmp_path / f"walk{suffix}")) == scans
@@ -150,6 +249,30 @@ def test_a_rerun_without_ranges_removes_the_old_sidecar(tmp_path: Path) -> None:
     write(CSV, tmp_path / "walk.csv", [replace(s, ranges=()) for s in ranged_scans()])
     assert not (tmp_path / "walk.rtt.csv").exists()
     assert all(not s.ranges for s in read_scans(tmp_path / "walk.csv"))
+
+
+@pytest.mark.parametrize("ranged", [True, False])
+def test_overwriting_a_recording_removes_its_sidecar_in_rtt_too(
+    tmp_path: Path, ranged: bool
+) -> None:
+    """The datasets' layout: walk.csv with rtt/walk.rtt.csv. A new walk.csv in its place must
+    not replay the old ranges, whether it brings ranges of its own or none."""
+    write(CSV, tmp_path / "walk.csv", ranged_scans())
+    (tmp_path / "rtt").mkdir()
+    (tmp_path / "walk.rtt.csv").rename(tmp_path / "rtt" / "walk.rtt.csv")
+    assert rtt_path(tmp_path / "walk.csv") == tmp_path / "rtt" / "walk.rtt.csv"
+    new = [replace(s, ranges=s.ranges[:1] if ranged else ()) for s in ranged_scans()]
+    write(CSV, tmp_path / "walk.csv", new)
+    assert not (tmp_path / "rtt" / "walk.rtt.csv").exists()
+    assert (tmp_path / "walk.rtt.csv").exists() == ranged
+    assert list(read_scans(tmp_path / "walk.csv")) == new
+
+
+def test_a_directory_in_place_of_the_stale_sidecar_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "rtt" / "walk.rtt.csv").mkdir(parents=True)
+    (tmp_path / "walk.csv").write_text("")
+    with pytest.raises(DriverWomError, match=r"rtt/walk\.rtt\.csv: not a regular file"):
+        RttSidecar(tmp_path / "walk.csv")
 
 
 def test_an_output_that_is_no_regular_file_gets_no_sidecar() -> None:
@@ -294,6 +417,21 @@ def test_an_output_whose_sidecar_is_the_replayed_one_is_refused(tmp_path: Path) 
     assert refused.returncode == 2 and "Traceback" not in refused.stderr
     assert refused.stderr.count("\n") == 1 and "walk.rtt.csv: it is the input" in refused.stderr
     assert (tmp_path / "walk.rtt.csv").read_bytes() == before
+
+
+def test_an_output_that_would_remove_the_replayed_sidecar_in_rtt_is_refused(
+    tmp_path: Path,
+) -> None:
+    write(XML, tmp_path / "walk.xml", ranged_scans())
+    (tmp_path / "rtt").mkdir()
+    (tmp_path / "walk.rtt.csv").rename(tmp_path / "rtt" / "walk.rtt.csv")
+    before = (tmp_path / "rtt" / "walk.rtt.csv").read_bytes()
+    refused = driverwom(
+        "-w", f"replay:{tmp_path / 'walk.xml'}", "-C", "8", "-o", str(tmp_path / "walk.csv")
+    )
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert refused.stderr.count("\n") == 1 and "rtt.csv: it is the input" in refused.stderr
+    assert (tmp_path / "rtt" / "walk.rtt.csv").read_bytes() == before
 
 
 def test_the_writer_leaves_out_what_the_reader_would_refuse(tmp_path: Path) -> None:

@@ -15,6 +15,7 @@ import pytest
 from driverwom.config import FtmParams, SiteConfig, load_config
 from driverwom.errors import RadioError
 from driverwom.io import CsvWriter, read_scans, write_rtt_csv
+from driverwom.io.rtt import RTT_HEADER
 from driverwom.radios.sim import SimRadio
 from driverwom.scan import Scan
 from driverwom.sim import Simulator, simulate
@@ -205,7 +206,11 @@ def test_the_scanner_writes_the_simulated_ranges_beside_the_recording(tmp_path: 
     scans = list(read_scans(out))
     assert len(scans) == 40 and sum(len(s.ranges) for s in scans) > 20
     rows = (tmp_path / "walk.rtt.csv").read_text().splitlines()
-    assert rows[0] == "timestamp,mac,distance_m,std_m" and len(rows) > 20
+    assert rows[0] == RTT_HEADER and len(rows) > 20
+    # what a burst told beyond the shared four columns comes back too
+    ranged = [r for s in scans for r in s.ranges]
+    assert all(r.rtt_ps is not None and r.rssi_dbm is not None for r in ranged)
+    assert all(r.attempts > 0 and 0 < r.successes <= r.attempts for r in ranged)
 
 
 def test_a_simulated_recording_and_its_sidecar_read_back(

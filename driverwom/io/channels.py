@@ -20,7 +20,7 @@ from ..config import SiteConfig
 from ..errors import DriverWomError
 from .base import Listener
 from .csv import CsvWriter
-from .rtt import RttSidecar, sidecar_for
+from .rtt import RttSidecar, sidecar_for, sidecar_paths
 from .screen import ScreenWriter
 from .udp import DEFAULT_ADDRESS, DEFAULT_PORT, UdpWriter
 from .xml import XmlWriter
@@ -56,10 +56,10 @@ def output_paths(mask: int, output: str | None = None) -> dict[int, str]:
 
 
 def recording_outputs(mask: int, output: str | None = None) -> list[str]:
-    """Every file the ``-C`` mask may write: the recordings and their RTT sidecar, for the
-    check that no output is an input."""
+    """Every file the ``-C`` mask may write or remove: the recordings and their RTT sidecars
+    (a stale one is removed from either place), for the check that no output is an input."""
     paths = list(output_paths(mask, output).values())
-    sidecars = dict.fromkeys(str(sidecar_for(p)) for p in paths)
+    sidecars = dict.fromkeys(str(s) for p in paths for s in sidecar_paths(p))
     return [*paths, *sidecars]
 
 

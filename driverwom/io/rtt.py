@@ -7,8 +7,12 @@ recordings, so ranges live in a file of their own (the shared datasets' format):
     1664550000.000000,02:00:5E:00:00:01,7.836,0.072
 
 one row per scan and ranged AP, ``timestamp`` exactly the scan's, ``std_m`` empty where the
-source gives none. The sidecar is found beside the recording (``walk1.rtt.csv``) or in an
-``rtt/`` folder next to it (``rtt/walk1.rtt.csv``, as the datasets ship it).
+source gives none. Our writer adds what else a burst told (``EXTRA_COLUMNS``: round trip,
+signal, frames asked for and timed) as trailing columns named in the header, so a reader of
+the shared format by column name or by the first four positions reads our files unchanged;
+our reader takes its columns from the header (none: the shared four), empty = unknown. The
+sidecar is found beside the recording (``walk1.rtt.csv``) or in an ``rtt/`` folder next to it
+(``rtt/walk1.rtt.csv``, as the datasets ship it).
 
 ``RttSidecar`` is the recording channels' companion: the CSV and XML outputs get one, which
 writes ``<out>.rtt.csv`` beside them once the first range arrives.
@@ -31,30 +35,45 @@ from ..scan import MAX_RANGE_M, Range, Scan
 from . import values
 from .base import Listener, Reader, display_name, write_error
 
-RTT_HEADER = "timestamp,mac,distance_m,std_m"
+SHARED_COLUMNS = ("timestamp", "mac", "distance_m", "std_m")
+EXTRA_COLUMNS = ("rtt_ps", "rssi_dbm", "attempts", "successes")
+RTT_HEADER = ",".join(SHARED_COLUMNS + EXTRA_COLUMNS)
+# a round trip of MAX_RANGE_M each way is 6.7e9 ps; a count is the kernel's u32
+MAX_RTT_PS = 1e10
+MAX_COUNT = 2**32 - 1
 RTT_SUFFIX = ".rtt.csv"
 RTT_FOLDER = "rtt"
 RttRow = tuple[float, Range]
 
 __all__ = [
+    "EXTRA_COLUMNS",
     "MAX_RANGE_M",
+    "RTT_HEADER",
+    "SHARED_COLUMNS",
     "RttReader",
     "RttSidecar",
     "RttWriter",
     "rtt_path",
     "sidecar_for",
+    "sidecar_paths",
     "write_rtt_csv",
 ]
 
 
-def rtt_path(recording: str | Path) -> Path | None:
-    """The sidecar of ``recording``: ``<rec>.rtt.csv`` beside it, else ``rtt/<rec>.rtt.csv``;
-    None when neither exists (a recording without ranges). Anything there but a directory
-    counts (a FIFO, a link to a device): it is read and refused by the reader in one line
-    rather than silently ignored."""
+def sidecar_paths(recording: str | Path) -> tuple[Path, Path]:
+    """Where a sidecar of ``recording`` may be, in the order the reader looks: beside it
+    (``<rec>.rtt.csv``), then in ``rtt/`` next to it."""
     path = Path(recording)
     name = path.stem + RTT_SUFFIX
-    for candidate in (path.with_name(name), path.parent / RTT_FOLDER / name):
+    return path.with_name(name), path.parent / RTT_FOLDER / name
+
+
+def rtt_path(recording: str | Path) -> Path | None:
+    """The sidecar of ``recording``, the first of ``sidecar_paths`` that exists; None when
+    neither does (a recording without ranges). Anything there but a directory counts (a
+    FIFO, a link to a device): it is read and refused by the reader in one line rather than
+    silently ignored."""
+    for candidate in sidecar_paths(recording):
         if candidate.exists() and not candidate.is_dir():
             return candidate
     return None
@@ -62,18 +81,22 @@ def rtt_path(recording: str | Path) -> Path | None:
 
 def sidecar_for(recording: str | Path) -> Path:
     """Where a writer puts the sidecar of a new recording: beside it."""
-    path = Path(recording)
-    return path.with_name(path.stem + RTT_SUFFIX)
+    return sidecar_paths(recording)[0]
 
 
 class RttReader(Reader[RttRow]):
-    """``(timestamp, Range)`` rows in file order; blank, ``#`` and header lines are skipped,
-    anything else malformed is a ``RecordingError`` naming file and line. A last line without
-    its newline is what a killed writer leaves (rows are written whole, newline included):
-    it is skipped and ``truncated`` set, since a cut-off ``0.072`` would read as ``0.0``."""
+    """``(timestamp, Range)`` rows in file order; blank and ``#`` lines are skipped, a header
+    line names the columns of the rows after it (it must begin with the shared four; columns
+    it adds that this reader does not know are ignored, and a row may leave trailing ones
+    out), anything else malformed is a
+    ``RecordingError`` naming file and line. A last line without its newline is what a killed
+    writer leaves (rows are written whole, newline included): it is skipped and ``truncated``
+    set, since a cut-off ``0.072`` would read as ``0.0``."""
 
     def __iter__(self) -> Iterator[RttRow]:
         self.truncated = False
+        columns: dict[str, int] = {name: i for i, name in enumerate(SHARED_COLUMNS)}
+        width = len(SHARED_COLUMNS)
         lines = self._lines()
         try:
             for number, line in lines:
@@ -81,16 +104,26 @@ class RttReader(Reader[RttRow]):
                     self.truncated = bool(line.strip())
                     break
                 text = line.strip()
-                if not text or text.startswith("#") or text.lower().startswith("timestamp"):
+                if not text or text.startswith("#"):
                     continue
-                yield self._row(number, text)
+                if text.lower().startswith("timestamp"):
+                    columns, width = self._header(number, text)
+                    continue
+                yield self._row(number, text, columns, width)
         finally:
             lines.close()
 
-    def _row(self, number: int, text: str) -> RttRow:
+    def _header(self, number: int, text: str) -> tuple[dict[str, int], int]:
+        names = [name.strip().lower() for name in text.split(",")]
+        if tuple(names[: len(SHARED_COLUMNS)]) != SHARED_COLUMNS:
+            raise self._fail(number, f"header must begin {','.join(SHARED_COLUMNS)}")
+        return {name: i for i, name in enumerate(names) if name}, len(names)
+
+    def _row(self, number: int, text: str, columns: dict[str, int], width: int) -> RttRow:
         fields = text.split(",")
-        if len(fields) != 4:
-            raise self._fail(number, "expected timestamp,mac,distance_m,std_m")
+        if not len(SHARED_COLUMNS) <= len(fields) <= width:
+            names = sorted(columns, key=columns.__getitem__)
+            raise self._fail(number, f"expected {','.join(names)}")
         mac = normalize_mac(fields[1].strip())
         if mac is None:
             raise self._fail(number, f"not a MAC address: {fields[1][:40]!r}")
@@ -107,7 +140,19 @@ class RttReader(Reader[RttRow]):
             raise self._fail(number, f"distance_m not a range within ±{MAX_RANGE_M:g} m")
         if std is not None and not (math.isfinite(std) and 0 <= std <= MAX_RANGE_M):
             raise self._fail(number, f"std_m must be a finite spread >= 0, not {fields[3][:40]!r}")
-        return t, Range(mac, distance, std)
+
+        def extra(name: str) -> str:  # a trailing column the row leaves out is unknown
+            at = columns.get(name)
+            return "" if at is None or at >= len(fields) else fields[at].strip()
+
+        try:
+            rtt_ps = _bounded(extra("rtt_ps"), "rtt_ps", -MAX_RTT_PS, MAX_RTT_PS)
+            rssi = values.rssi(extra("rssi_dbm")) if extra("rssi_dbm") else None
+            attempts = _count(extra("attempts"), "attempts")
+            successes = _count(extra("successes"), "successes")
+        except ValueError as err:
+            raise self._fail(number, str(err)[:120]) from None
+        return t, Range(mac, distance, std, rtt_ps, rssi, attempts, successes)
 
     def by_timestamp(self) -> dict[float, tuple[Range, ...]]:
         """The ranges of each scan, keyed by its exact timestamp."""
@@ -145,18 +190,24 @@ class RttWriter:
             raise write_error(self.path, "ranges", err) from None
 
     def write(self, timestamp: float, ranges: Iterable[Range]) -> None:
-        """One scan's rows, flushed together; a distance or spread the format cannot hold
-        (not finite, beyond ``MAX_RANGE_M``; a timestamp the reader refuses) is left out rather
-        than written unreadable."""
+        """One scan's rows, flushed together; a distance the format cannot hold (not finite,
+        beyond ``MAX_RANGE_M``; a timestamp the reader refuses) leaves its row out, any other
+        value the reader would refuse is written empty (unknown) rather than unreadable."""
         if not (math.isfinite(timestamp) and abs(timestamp) <= values.TIMESTAMP_LIMIT_S):
             return
         rows = []
         for r in ranges:
             if not (math.isfinite(r.distance_m) and abs(r.distance_m) <= MAX_RANGE_M):
                 continue
-            ok_std = r.std_m is not None and math.isfinite(r.std_m) and 0 <= r.std_m <= MAX_RANGE_M
-            std = f"{r.std_m:.3f}" if ok_std else ""
-            rows.append(f"{timestamp:.6f},{r.mac},{r.distance_m:.3f},{std}\n")
+            std = _text(r.std_m, 0.0, MAX_RANGE_M, ".3f")
+            rtt = _text(r.rtt_ps, -MAX_RTT_PS, MAX_RTT_PS, ".1f")
+            rssi = _text(r.rssi_dbm, *values.RSSI_RANGE_DBM, ".1f")
+            attempts = r.attempts if 0 <= r.attempts <= MAX_COUNT else 0
+            successes = r.successes if 0 <= r.successes <= MAX_COUNT else 0
+            rows.append(
+                f"{timestamp:.6f},{r.mac},{r.distance_m:.3f},{std},{rtt},{rssi},"
+                f"{attempts},{successes}\n"
+            )
         self._write("".join(rows))
 
     def close(self) -> None:
@@ -194,31 +245,20 @@ class RttSidecar(Listener):
 
     Created only once a scan brings ranges, so a radio that cannot range leaves no empty
     sidecar beside every recording (and no ranging capability has to be known up front). A
-    sidecar already there belonged to the recording this one overwrites: it is removed at
-    start, or its ranges would be replayed with the new scans. A recording that is not a
-    regular file (``-o /dev/null``, a FIFO) gets no sidecar.
+    sidecar already in either place the reader looks (``sidecar_paths``) belonged to the
+    recording this one overwrites, or to one of its name deleted: it is removed at start, or
+    its ranges would be replayed with the new scans (the one in ``rtt/`` whenever this
+    recording brings none). A recording that is not a regular file (``-o /dev/null``, a
+    FIFO) gets no sidecar and removes none.
     """
 
     def __init__(self, recording: str | Path) -> None:
         self.path = str(sidecar_for(recording))
         self._writer: RttWriter | None = None
         self.enabled = _is_regular(recording)
-        if not self.enabled:
-            return
-        try:
-            mode = os.lstat(self.path).st_mode
-        except FileNotFoundError:
-            return
-        except OSError as err:
-            raise write_error(self.path, "ranges", err) from None
-        if not (stat.S_ISREG(mode) or stat.S_ISLNK(mode)):
-            raise DriverWomError(
-                f"cannot write ranges file {display_name(self.path)}: not a regular file"
-            )
-        try:
-            os.unlink(self.path)
-        except OSError as err:
-            raise write_error(self.path, "ranges", err) from None
+        if self.enabled:
+            for stale in sidecar_paths(recording):
+                _remove_stale(str(stale))
 
     def on_scan(self, scan: Scan) -> None:
         if not scan.ranges or not self.enabled:
@@ -230,6 +270,48 @@ class RttSidecar(Listener):
     def close(self) -> None:
         if self._writer is not None:
             self._writer.close()
+
+
+def _remove_stale(path: str) -> None:
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    except OSError as err:
+        raise write_error(path, "ranges", err) from None
+    if not (stat.S_ISREG(mode) or stat.S_ISLNK(mode)):
+        raise DriverWomError(f"cannot write ranges file {display_name(path)}: not a regular file")
+    try:
+        os.unlink(path)
+    except OSError as err:
+        raise write_error(path, "ranges", err) from None
+
+
+def _text(value: float | None, low: float, high: float, spec: str) -> str:
+    """``value`` as written, empty when unknown or outside what the reader accepts."""
+    if value is None or not (math.isfinite(value) and low <= value <= high):
+        return ""
+    return format(value, spec)
+
+
+def _bounded(text: str, what: str, low: float, high: float) -> float | None:
+    if not text:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{what} {text[:40]!r} is not a number") from None
+    if not (math.isfinite(value) and low <= value <= high):
+        raise ValueError(f"{what} {text[:40]!r} is outside {low:g}..{high:g}")
+    return value
+
+
+def _count(text: str, what: str) -> int:
+    if not text:
+        return 0
+    if not (text.isascii() and text.isdigit()) or len(text) > 10 or int(text) > MAX_COUNT:
+        raise ValueError(f"{what} {text[:40]!r} is not a count 0..{MAX_COUNT}")
+    return int(text)
 
 
 def _is_regular(path: str | Path) -> bool:
