@@ -11,7 +11,13 @@ events. The kernel answers synchronously inside ``send``; a triggered scan ends 
 Peer measurement (Wi-Fi RTT) too, when ``pmsr_capa`` is set: GET_WIPHY's split dump carries the
 capabilities, PEER_MEASUREMENT_START is parsed with the radio's own ``pmsr_msg`` class and
 answered ``ftm_s`` later with one RESULT per peer (from ``ftm_distance_mm`` or ``ftm_failing``)
-and a COMPLETE, unicast to the requesting socket as net/wireless/pmsr.c does.
+and a COMPLETE, unicast to the requesting socket as net/wireless/pmsr.c does. As there, the
+request belongs to that socket: closing it aborts the request (``pmsr_aborts``), and a START
+refused EINVAL names what it refused in an extended ack when the socket asked for those
+(NETLINK_EXT_ACK): a peer's frequency the wiphy lacks (``pmsr_unknown_mhz``, "Unknown
+channel", offset of that peer's NL80211_ATTR_WIPHY_FREQ), the shared FTM preamble
+(``pmsr_bad_preamble``, "FTM: invalid preamble"), or nothing (``pmsr_unnamed_mhz``, as
+cfg80211's "(extension) channel is disabled" or a driver's own EINVAL).
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from pyroute2.netlink import (
     CTRL_CMD_GETFAMILY,
     CTRL_CMD_NEWFAMILY,
     GENL_ID_CTRL,
+    NETLINK_EXT_ACK,
     NLM_F_ACK,
     NLM_F_DUMP,
     NLM_F_MULTI,
@@ -179,15 +186,49 @@ def with_header(message: bytes, seq: int, pid: int, flags: int = NLM_F_MULTI) ->
     return _HDR.pack(length, mtype, flags, seq, pid) + message[16:]
 
 
-def error_reply(request: bytes, code: int) -> bytes:
-    """NLMSG_ERROR as the kernel sends it: pyroute2's nlmsgerr + the offending request."""
+NLM_F_ACK_TLVS, NLMSGERR_ATTR_MSG, NLMSGERR_ATTR_OFFS = 0x200, 1, 2
+
+
+def error_reply(
+    request: bytes, code: int, reason: str | None = None, offset: int | None = None
+) -> bytes:
+    """NLMSG_ERROR as the kernel sends it: pyroute2's nlmsgerr + the offending request, and
+    with ``reason`` (an extended ack) its words and the offending attribute's offset."""
     _length, _type, _flags, seq, pid = _HDR.unpack_from(request)
     err = nlmsgerr()
-    err["header"] = {"type": NLMSG_ERROR, "flags": 0, "sequence_number": seq, "pid": pid}
+    flags = 0 if reason is None else NLM_F_ACK_TLVS
+    err["header"] = {"type": NLMSG_ERROR, "flags": flags, "sequence_number": seq, "pid": pid}
     err["error"] = -code
     err.encode()
-    data = bytes(err.data[:20]) + request
+    data = bytes(err.data[:20]) + request + bytes(-len(request) % 4)
+    if reason is not None:
+        text = reason.encode() + b"\0"
+        data += struct.pack("=HH", 4 + len(text), NLMSGERR_ATTR_MSG) + text
+        data += bytes(-len(data) % 4)
+        if offset is not None:
+            data += struct.pack("=HHI", 8, NLMSGERR_ATTR_OFFS, offset)
     return struct.pack("=I", len(data)) + data[4:]
+
+
+def start_peer_spans(request: bytes) -> list[dict[int, int]]:
+    """Per peer of a PEER_MEASUREMENT_START, in order: attribute type -> its offset in the
+    request, for the peer nest itself (0), its CHAN's WIPHY_FREQ (38) and its FTM PREAMBLE (2)."""
+    (top,) = [(b, e) for t, b, e in _attr_spans(request, 20, len(request)) if t == 273]
+    (peers,) = [(b, e) for t, b, e in _attr_spans(request, *top) if t == 5]
+    found = []
+    for _index, begin, end in _attr_spans(request, *peers):
+        spans = {0: begin - 4}
+        for kind, b, e in _attr_spans(request, begin, end):
+            if kind == 2:  # CHAN
+                spans.update({t: b2 - 4 for t, b2, _ in _attr_spans(request, b, e) if t == 38})
+            elif kind == 3:  # REQ -> DATA -> FTM -> PREAMBLE
+                for _t, db, de in _attr_spans(request, b, e):
+                    for _t2, fb, fe in _attr_spans(request, db, de):
+                        for t3, pb, _pe in _attr_spans(request, fb, fe):
+                            if t3 == 2:
+                                spans[2] = pb - 4
+        found.append(spans)
+    return found
 
 
 def done_reply(seq: int, pid: int, code: int = 0) -> bytes:
@@ -284,18 +325,28 @@ class FakeNetlinkEnd(socket.socket):
     def bind(self, address: object) -> None:  # netlink (pid, groups): nothing to bind here
         pass
 
+    ext_ack = False
+
     def setsockopt(self, level: int, option: int, value: object = None) -> None:  # type: ignore[override]
+        if level == SOL_NETLINK and option == NETLINK_EXT_ACK:
+            self.ext_ack = bool(value)
+            return
         if level == SOL_NETLINK:
             self.kernel.memberships.append(value)
             return
         super().setsockopt(level, option, value)  # type: ignore[arg-type]
+
+    def close(self) -> None:
+        if self.fileno() != -1:
+            self.kernel.release(self.peer)  # as NETLINK_URELEASE: its measurement is aborted
+        super().close()
 
     def sendto(self, data: bytes, address: object) -> int:  # type: ignore[override]
         return self.send(data)
 
     def send(self, data: bytes, flags: int = 0) -> int:  # type: ignore[override]
         sent = super().send(data, flags)
-        self.kernel.serve(self.peer)
+        self.kernel.serve(self.peer, self.ext_ack)
         return sent
 
 
@@ -345,6 +396,7 @@ class FakeKernel:
         self.memberships: list[object] = []
         self.running_scan: list[int] | None = None  # MHz of the running scan, [] = all channels
         self.ends: list[tuple[FakeNetlinkEnd, socket.socket]] = []
+        self.ext_ack = False  # whether the socket of the request being answered asked for them
         # peer measurement: None = a wiphy without it (GET_WIPHY has no PEER_MEASUREMENTS)
         self.pmsr_capa: list | None = None
         self.wiphy_errors: deque[int] = deque()  # errno per coming GET_WIPHY
@@ -354,7 +406,12 @@ class FakeKernel:
         self.ftm_outcome = "complete"  # or "hang": no result, no COMPLETE, later STARTs EBUSY
         self.ftm_distance_mm: dict[str, int] = {}  # mac -> what a success reports
         self.ftm_failing: dict[str, tuple[int, int | None]] = {}  # mac -> (status, reason)
-        self.pmsr_running = False
+        self.pmsr_running: socket.socket | None = None  # the far end of the START's socket
+        self.pmsr_aborts = 0  # requests aborted because their socket closed
+        self.pmsr_unknown_mhz: set[int] = set()  # channels a START's peer may not name
+        self.pmsr_unnamed_mhz: set[int] = set()  # ... refused without naming it
+        self.pmsr_bad_preamble = False  # refuse the FTM preamble every peer shares
+        self.pmsr_refusals: list[tuple[int, str]] = []  # (errno, reason) of each refused START
         self.pmsr_starts: list[list[str]] = []  # the peers (macs) of each accepted START
         self.cookie = 0
         # captured kernel messages to answer with instead of built ones (their family id and
@@ -405,9 +462,17 @@ class FakeKernel:
 
     # request handling
 
-    def serve(self, far: socket.socket) -> None:
+    def serve(self, far: socket.socket, ext_ack: bool = False) -> None:
         with self.lock:
+            self.ext_ack = ext_ack
             self._serve(far)
+
+    def release(self, far: socket.socket) -> None:
+        """The radio closed the socket whose far end is ``far``: its measurement is aborted."""
+        with self.lock:
+            if self.pmsr_running is far:
+                self.pmsr_running = None
+                self.pmsr_aborts += 1
 
     def _serve(self, far: socket.socket) -> None:
         while True:
@@ -498,19 +563,24 @@ class FakeKernel:
         code = self.pmsr_errors.popleft() if self.pmsr_errors else self.always_refuse_pmsr
         if code == 0 and not self.interface_present:
             code = errno.ENODEV
-        if code == 0 and self.pmsr_running:
-            code = errno.EBUSY
         msg = pmsr_msg(request)
         msg.decode()
         peers = msg.get_attr("NL80211_ATTR_PEER_MEASUREMENTS").get_attr("NL80211_PMSR_ATTR_PEERS")
         max_peers = dict(self.pmsr_capa or []).get("NL80211_PMSR_ATTR_MAX_PEERS", 8)
         if code == 0 and not 0 < len(peers) <= max_peers:
             code = errno.EINVAL
+        if code == 0:  # cfg80211 parses every peer before the driver sees the request
+            refusal = self.refuse_peers(request, peers)
+            if refusal is not None:
+                return refusal
+        if code == 0 and self.pmsr_running is not None:
+            code = errno.EBUSY
         if code:
+            self.pmsr_refusals.append((code, ""))
             return error_reply(request, code)
         macs = [p.get_attr("NL80211_PMSR_PEER_ATTR_ADDR").upper() for p in peers]
         self.pmsr_starts.append(macs)
-        self.pmsr_running = True
+        self.pmsr_running = far
         self.cookie += 1
         if self.ftm_outcome != "hang":
             timer = threading.Timer(self.ftm_s, self.finish_pmsr, (far, macs, self.cookie))
@@ -519,8 +589,29 @@ class FakeKernel:
             self.timers.append(timer)
         return error_reply(request, 0)  # the ACK (the cookie rides in extack, not asked for)
 
+    def refuse_peers(self, request: bytes, peers: list) -> bytes | None:
+        """EINVAL as pmsr_parse_peer / pmsr_parse_ftm would give it, or None to go on."""
+        spans = start_peer_spans(request)
+        for peer, at in zip(peers, spans, strict=True):
+            mhz = peer.get_attr("NL80211_PMSR_PEER_ATTR_CHAN").get_attr("NL80211_ATTR_WIPHY_FREQ")
+            if mhz in self.pmsr_unknown_mhz:
+                return self.refuse(request, "Unknown channel", at[38])
+            if mhz in self.pmsr_unnamed_mhz:
+                return self.refuse(request, "(extension) channel is disabled", None)
+            if self.pmsr_bad_preamble:
+                return self.refuse(request, "FTM: invalid preamble", at[2])
+        return None
+
+    def refuse(self, request: bytes, reason: str, offset: int | None) -> bytes:
+        self.pmsr_refusals.append((errno.EINVAL, reason))
+        if not self.ext_ack:
+            return error_reply(request, errno.EINVAL)
+        return error_reply(request, errno.EINVAL, reason, offset)
+
     def finish_pmsr(self, far: socket.socket, macs: list[str], cookie: int) -> None:
         with self.lock:
+            if self.pmsr_running is not far:
+                return  # aborted meanwhile: its socket closed
             messages = []
             if self.ftm_replay is not None:
                 messages, macs = [ours(m, 0, 0) for m in self.ftm_replay], []
@@ -552,7 +643,7 @@ class FakeKernel:
                 ["NL80211_ATTR_COOKIE", cookie],
             ]
             messages.append(pmsr_message(CMD_PEER_MEASUREMENT_COMPLETE, done))
-            self.pmsr_running = False
+            self.pmsr_running = None
             with contextlib.suppress(OSError):  # the radio closed its socket: nobody to tell
                 for message in messages:
                     far.send(message)

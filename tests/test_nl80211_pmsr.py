@@ -12,10 +12,10 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from nl80211_fake_kernel import pmsr_capture, pmsr_expected
+from nl80211_fake_kernel import error_reply, pmsr_capture, pmsr_expected, start_peer_spans
 
 from driverwom.radios.nl80211 import pmsr
-from driverwom.radios.nl80211.decode import MalformedMessage, split_messages
+from driverwom.radios.nl80211.decode import MalformedMessage, ext_ack, split_messages, status_code
 from driverwom.radios.nl80211.pmsr import (
     FtmCapability,
     FtmPeer,
@@ -321,6 +321,47 @@ def test_start_request_in_the_kernels_layout() -> None:
         "00:07:0e:15:a4:90",
         "00:17:31:d6:94:f5",
     ]
+
+
+def three_peer_start() -> bytes:
+    settings = FtmSettings(width=pmsr.CHAN_WIDTH_20_NOHT, preamble=1, ftms_per_burst=8)
+    peers = [FtmPeer(AP1, 2437), FtmPeer(AP2, 2400), FtmPeer(AP1, 5180)]
+    return encode(pmsr.CMD_PEER_MEASUREMENT_START, start_attrs(3, peers, settings), seq=9)
+
+
+def test_a_refusal_naming_a_peers_channel_blames_that_peer() -> None:
+    """The offsets are the kernel's (NL_SET_ERR_MSG_ATTR: the attribute's header, counted from
+    the request's nlmsghdr), found here independently of the code under test."""
+    buf = three_peer_start()
+    spans = start_peer_spans(buf)
+    assert [pmsr.peer_of_channel(buf, at[38]) for at in spans] == [0, 1, 2]  # WIPHY_FREQ
+    assert [pmsr.peer_of_channel(buf, at[2]) for at in spans] == [None] * 3  # the preamble
+    assert [pmsr.peer_of_channel(buf, at[0]) for at in spans] == [None] * 3  # the peer nest
+    assert pmsr.peer_of_channel(buf, 0) is None and pmsr.peer_of_channel(buf, 10**6) is None
+
+
+@pytest.mark.parametrize("offset", [None, 24])
+def test_an_extended_ack_says_why_and_where(offset: int | None) -> None:
+    request = three_peer_start()
+    reply = error_reply(request, 22, "Unknown channel", offset)
+    (msg,) = split_messages(reply)
+    assert status_code(reply, msg) == 22
+    assert ext_ack(reply, msg) == ("Unknown channel", offset)
+    plain = error_reply(request, 22)
+    assert ext_ack(plain, split_messages(plain)[0]) == ("", None)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_cut_off_or_flipped_extended_acks_raise_only_malformed(data: st.DataObject) -> None:
+    reply = bytearray(error_reply(three_peer_start(), 22, "Unknown channel", 24))
+    at = data.draw(st.integers(20, len(reply) - 1))
+    reply[at] = data.draw(st.integers(0, 255))
+    try:
+        for msg in split_messages(bytes(reply)):
+            ext_ack(bytes(reply), msg)
+    except MalformedMessage:
+        pass
 
 
 def test_a_20_mhz_ht_channel_says_its_width_and_centre() -> None:

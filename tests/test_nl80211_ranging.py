@@ -151,6 +151,29 @@ def test_a_refused_start_is_retried_after_an_interval() -> None:
     assert s.due(0.1, FREQS)
 
 
+def test_a_rejected_ap_is_left_out_until_its_channel_changes() -> None:
+    s = scheduler()
+    s.reject(0.0, FtmPeer(B, 2437), "the kernel refused its channel")
+    assert [p.bssid for p in s.due(1.0, FREQS)] == [A, C]
+    moved = {**FREQS, B: 2462}
+    assert [p.bssid for p in s.due(1.0, moved)] == [A, B, C]
+    s.started(1.0, s.due(1.0, moved))
+    assert s.aps[B].refused_mhz is None
+
+
+def test_isolated_peers_are_asked_alone_until_accepted_alone() -> None:
+    s = scheduler()
+    s.isolate(0.0, [FtmPeer(A, 2412), FtmPeer(B, 2437)])
+    first = s.due(1.0, FREQS)
+    assert first == [FtmPeer(A, 2412)]
+    s.started(1.0, first)
+    s.complete(1.0)
+    second = s.due(2.0, FREQS)
+    assert second == [FtmPeer(B, 2437)]
+    s.reject(2.0, second[0], "refused")
+    assert {p.bssid for p in s.due(3.0, FREQS)} == {A, C}  # together again, without B
+
+
 def test_results_for_aps_not_asked_for_are_ignored() -> None:
     s = scheduler()
     assert not s.result(0.0, result(bytes(6)))
@@ -331,6 +354,81 @@ def test_no_support_is_one_warning_and_rssi_as_before(
     assert len(kernel.pmsr_starts) == 0
 
 
+def refused_channel_radio(kernel: FakeKernel, caplog, **kernel_settings) -> list[Scan]:
+    """AP_8242 (2437 MHz) and AP_8252 (2462 MHz) configured <FTM/>; the kernel refuses 2462."""
+    kernel.pmsr_capa = ftm_capability()
+    kernel.ftm_distance_mm = {AP_8242: 7_000, AP_8252: 9_000}
+    for name, value in kernel_settings.items():
+        setattr(kernel, name, value)
+    with caplog.at_level(logging.WARNING, LOGGER):
+        radio = radio_on(kernel, ftm_site(AP_8242, AP_8252))
+        try:
+            rows = rows_until(radio, lambda rows: len(ranged(rows)) >= 8)
+        finally:
+            radio.close()
+    assert radio.stats.ranging == "ranging" and radio.stats.errors == 0
+    assert {r.mac for r in ranged(rows)} == {AP_8242}
+    assert radio.stats.ranging_refused == 1
+    assert "2462 MHz" in radio.stats.ranging_aps[AP_8252]["refused"]
+    assert radio.stats.ranging_aps[AP_8242]["refused"] == ""
+    assert all(AP_8252 not in peers for peers in kernel.pmsr_starts)
+    return rows
+
+
+def test_a_channel_the_kernel_refuses_drops_that_ap_alone(kernel: FakeKernel, caplog) -> None:
+    """cfg80211 names the peer's NL80211_ATTR_WIPHY_FREQ in its extended ack."""
+    refused_channel_radio(kernel, caplog, pmsr_unknown_mhz={2462})
+    (warning,) = warnings_of(caplog)
+    assert warning == (
+        f"wlo1: no Wi-Fi RTT ranging to {AP_8252}: the kernel refused its channel, 2462 MHz "
+        "(Invalid argument: Unknown channel); ranging the other 1 FTM APs"
+    )
+    assert kernel.pmsr_refusals == [(errno.EINVAL, "Unknown channel")]  # asked once
+
+
+def test_a_refusal_naming_no_peer_is_found_by_asking_each_alone(kernel: FakeKernel, caplog) -> None:
+    refused_channel_radio(kernel, caplog, pmsr_unnamed_mhz={2462})
+    (warning,) = warnings_of(caplog)
+    assert f"to {AP_8252}: the kernel refused its channel, 2462 MHz" in warning
+    assert "(extension) channel is disabled" in warning
+    # both together, refused; each alone: AP_8242 accepted, AP_8252 refused; then AP_8242 only
+    assert len(kernel.pmsr_refusals) == 2
+    assert kernel.pmsr_starts[0] == [AP_8242]
+
+
+def test_a_refusal_of_the_shared_settings_is_the_cards(kernel: FakeKernel, caplog) -> None:
+    kernel.pmsr_capa = ftm_capability()
+    kernel.pmsr_bad_preamble = True
+    with caplog.at_level(logging.WARNING, LOGGER):
+        radio = radio_on(kernel, ftm_site(AP_8242, AP_8252))
+        try:
+            rows = rows_until(radio, lambda rows: len(rows) >= 10)
+        finally:
+            radio.close()
+    (warning,) = warnings_of(caplog)
+    assert "refused it (Invalid argument: FTM: invalid preamble)" in warning
+    assert "RSSI only" in warning and radio.stats.ranging == "unsupported"
+    assert not ranged(rows) and len(kernel.pmsr_refusals) == 1
+
+
+def test_an_ap_refused_on_one_channel_is_ranged_on_its_next(kernel: FakeKernel, caplog) -> None:
+    kernel.pmsr_capa = ftm_capability()
+    kernel.pmsr_unknown_mhz = {2462}
+    kernel.ftm_distance_mm = {AP_8242: 7_000, AP_8252: 9_000}
+    with caplog.at_level(logging.WARNING, LOGGER):
+        radio = radio_on(kernel, ftm_site(AP_8242, AP_8252))
+        try:
+            rows_until(radio, lambda _: radio.stats.ranging_refused == 1)
+            moved = bytes.fromhex(AP_8252.replace(":", ""))
+            kernel.cache[moved].freq_mhz = 2412  # the AP changed channel; the scans see it
+            rows = rows_until(radio, lambda rows: AP_8252 in {r.mac for r in ranged(rows)})
+        finally:
+            radio.close()
+    assert radio.stats.ranging_refused == 1 and len(warnings_of(caplog)) == 1
+    assert radio.stats.ranging_aps[AP_8252]["refused"] == ""
+    assert any(r.mac == AP_8242 for r in ranged(rows))
+
+
 def test_a_busy_kernel_is_asked_again(kernel: FakeKernel) -> None:
     kernel.pmsr_capa = ftm_capability()
     kernel.pmsr_errors.extend([errno.EBUSY] * 3)
@@ -363,18 +461,29 @@ def test_a_failing_ap_is_backed_off_while_the_other_is_ranged(kernel: FakeKernel
     assert radio.stats.errors == 0
 
 
-def test_a_measurement_that_never_ends_does_not_stall_the_scans(kernel: FakeKernel) -> None:
+def test_a_measurement_that_never_ends_is_aborted_and_ranging_goes_on(kernel: FakeKernel) -> None:
+    """The kernel ends a request only when the socket that started it closes: the radio gives
+    up after its timeout, reopens its ranging socket (the scans' stays) and ranges again."""
     kernel.pmsr_capa = ftm_capability()
     kernel.ftm_outcome = "hang"
     kernel.ftm_distance_mm = {AP_8242: 7_000}
     radio = tuned_radio(kernel, ftm_site(AP_8242), RANGING_TIMEOUT_S=0.3)
     try:
         before = radio.stats.completed
-        rows = rows_until(radio, lambda rows: radio.stats.ranging_timeouts >= 1, limit_s=8)
+        rows = rows_until(radio, lambda rows: radio.stats.ranging_timeouts >= 2, limit_s=8)
         assert radio.stats.completed > before + 3  # scans completed meanwhile
         assert sum(1 for row in rows if row.readings) > len(rows) / 2
+        # each request given up was aborted, so the next START was accepted, not refused busy
+        assert kernel.pmsr_aborts >= 2 and len(kernel.pmsr_starts) >= 2
+        assert radio.stats.ranging_busy == 0
+        kernel.ftm_outcome = "complete"
+        rows_until(radio, lambda rows: len(ranged(rows)) >= 2)
     finally:
         radio.close()
+    st = radio.stats
+    assert st.ranging == "ranging" and st.errors == 0 and st.mode == "scanning"
+    assert len(kernel.commands("NL80211_CMD_GET_WIPHY")) == 1  # one session: the scans went on
+    assert kernel.open_ends() == 0
 
 
 def test_ranging_resumes_when_the_device_comes_back(kernel: FakeKernel) -> None:

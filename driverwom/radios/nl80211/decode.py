@@ -25,6 +25,12 @@ NLMSG_ERROR = 2
 NLMSG_DONE = 3
 NLMSG_MIN_TYPE = 0x10  # below: netlink control messages (NOOP, ERROR, DONE, OVERRUN)
 NLA_TYPE_MASK = 0x3FFF  # strips NLA_F_NESTED / NLA_F_NET_BYTEORDER
+# extended acks (NETLINK_EXT_ACK): an NLMSG_ERROR flagged ACK_TLVS carries attributes after
+# the request it echoes (only its header, if CAPPED): the kernel's words and where it stopped
+NLM_F_CAPPED = 0x100
+NLM_F_ACK_TLVS = 0x200
+NLMSGERR_ATTR_MSG = 1
+NLMSGERR_ATTR_OFFS = 2  # u32: the offending attribute's offset from the request's nlmsghdr
 
 NL80211_ATTR_IFINDEX = 3
 NL80211_ATTR_BSS = 47
@@ -110,6 +116,27 @@ def status_code(buf: bytes, msg: Message) -> int:
             return 0  # very old kernels: DONE without payload
         raise MalformedMessage("NLMSG_ERROR without an error code")
     return -_S32.unpack_from(buf, msg.offset + NLMSG_HDRLEN)[0]
+
+
+def ext_ack(buf: bytes, msg: Message) -> tuple[str, int | None]:
+    """An NLMSG_ERROR's extended ack: the kernel's message ("" if none) and the offset in the
+    request of the attribute it refused (None if it named none)."""
+    if msg.type != NLMSG_ERROR or not msg.flags & NLM_F_ACK_TLVS:
+        return "", None
+    start = msg.offset + NLMSG_HDRLEN + 4  # the error code
+    if start + NLMSG_HDRLEN > msg.end:
+        raise MalformedMessage("extended ack without the request's header")
+    echoed = NLMSG_HDRLEN if msg.flags & NLM_F_CAPPED else _U32.unpack_from(buf, start)[0]
+    start += (echoed + 3) & ~3
+    if echoed < NLMSG_HDRLEN or start > msg.end:
+        raise MalformedMessage("extended ack whose echoed request overruns it")
+    text, offset = "", None
+    for atype, begin, stop in attributes(buf, start, msg.end):
+        if atype == NLMSGERR_ATTR_MSG:
+            text = bytes(buf[begin:stop]).split(b"\0", 1)[0].decode("utf-8", "replace")
+        elif atype == NLMSGERR_ATTR_OFFS and stop - begin == 4:
+            offset = _U32.unpack_from(buf, begin)[0]
+    return text, offset
 
 
 def genl_cmd(buf: bytes, msg: Message) -> int:

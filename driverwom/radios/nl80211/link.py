@@ -9,7 +9,14 @@ replies to the raw decoder and keeps the multicast scan events (sequence 0) for 
 Peer-measurement results arrive the same way (sequence 0, unicast to this socket) and are kept
 beside them, decoded by ``pmsr.py``.
 
-Errors arrive as pyroute2's ``NetlinkError(code)``; a missing reply as ``LinkTimeout``.
+Errors arrive as ``Refused``, a pyroute2 ``NetlinkError(code)`` that also holds what the
+extended ack said (on a link with ``enable_ext_ack``); a missing reply as ``LinkTimeout``.
+
+Peer measurements are owned by the socket that started them: net/wireless/pmsr.c has no
+command to abort one, but aborts every request of a socket when it closes
+(``cfg80211_release_pmsr`` on NETLINK_URELEASE). The radio therefore ranges on a link of its
+own, so that giving up on a measurement the kernel never ends (closing that link) costs the
+scans nothing.
 
 pyroute2 0.9 keeps its socket per thread: the same ``NL80211`` object used from another thread
 silently opens a fresh, unbound socket there, outside the ``scan`` group, so requests still
@@ -24,7 +31,7 @@ import struct
 import time
 from typing import Any, NamedTuple
 
-from pyroute2.netlink import NLM_F_ACK, NLM_F_DUMP, NLM_F_REQUEST
+from pyroute2.netlink import NETLINK_EXT_ACK, NLM_F_ACK, NLM_F_DUMP, NLM_F_REQUEST, SOL_NETLINK
 from pyroute2.netlink.exceptions import NetlinkError
 from pyroute2.netlink.nl80211 import (
     NL80211_NAMES,
@@ -39,6 +46,7 @@ from .decode import (
     MalformedMessage,
     Message,
     decode_bss_messages,
+    ext_ack,
     genl_cmd,
     split_messages,
     status_code,
@@ -56,6 +64,7 @@ from .pmsr import (
     PmsrCapability,
     decode_capability,
     decode_event,
+    peer_of_channel,
     pmsr_msg,
     start_attrs,
 )
@@ -80,6 +89,18 @@ _SEQ_PID = struct.Struct("=II")  # nlmsghdr bytes 8..16
 
 class LinkTimeout(Exception):
     """The kernel did not answer a request in time."""
+
+
+class Refused(NetlinkError):
+    """A request the kernel refused: ``code`` (errno), and from the extended ack its words
+    (``reason``, "" without) and the offset of the attribute it refused (None without).
+    A refused PEER_MEASUREMENT_START says which of its peers' channels that is (``peer``)."""
+
+    def __init__(self, code: int, reason: str = "", offset: int | None = None) -> None:
+        super().__init__(code, reason or None)
+        self.reason = reason
+        self.offset = offset
+        self.peer: int | None = None
 
 
 class ScanEvent(NamedTuple):
@@ -112,10 +133,15 @@ class Nl80211Link:
         self.measurements: list[PeerResult | MeasurementComplete] = []
         self.malformed_measurements = 0  # measurement events whose bytes did not add up
         self._seq = 0
+        self._sent: bytes | bytearray = b""  # the last request sent: refusals point into it
         self._encodings: dict[tuple[int, int, str, str], bytes] = {}
 
     def close(self) -> None:
         self.sock.close()
+
+    def enable_ext_ack(self) -> None:
+        """Ask for extended acks: refusals then say why and which attribute (kernel >= 4.12)."""
+        self._raw.setsockopt(SOL_NETLINK, NETLINK_EXT_ACK, 1)
 
     # -- requests -------------------------------------------------------------------------------
 
@@ -170,13 +196,20 @@ class Nl80211Link:
     def start_ranging(self, ifindex: int, peers: list[FtmPeer], settings: FtmSettings) -> None:
         """PEER_MEASUREMENT_START: the results come later, in ``take_measurements``."""
         attrs = start_attrs(ifindex, peers, settings)
-        self._request(CMD_PEER_MEASUREMENT_START, attrs, NLM_F_ACK, pmsr_msg)
+        try:
+            self._request(CMD_PEER_MEASUREMENT_START, attrs, NLM_F_ACK, pmsr_msg)
+        except Refused as exc:
+            if exc.offset is not None:
+                exc.peer = peer_of_channel(bytes(self._sent), exc.offset)
+            raise
 
-    def wait_readable(self, timeout: float) -> bool:
-        """Block until the kernel sends something (an event) or ``timeout`` s pass."""
-        if self.events or self.measurements:
+    def wait_readable(self, timeout: float, *others: Nl80211Link) -> bool:
+        """Block until the kernel sends something (an event) to this link or ``others``, or
+        ``timeout`` s pass."""
+        links = (self, *others)
+        if any(link.events or link.measurements for link in links):
             return True
-        return bool(select.select([self._raw.fileno()], [], [], timeout)[0])
+        return bool(select.select([link._raw.fileno() for link in links], [], [], timeout)[0])
 
     def poll_events(self) -> list[ScanEvent]:
         """Scan events received so far, including any waiting in the socket; clears the list."""
@@ -228,6 +261,7 @@ class Nl80211Link:
         seq = self._seq
         data = self._encoded(cmd, attrs, flags, cls)
         _SEQ_PID.pack_into(data, 8, seq, self._epid)
+        self._sent = data
         self._raw.send(data)
         replies: list[tuple[bytes, list[Message]]] = []
         deadline = time.monotonic() + self.reply_timeout
@@ -244,7 +278,7 @@ class Nl80211Link:
                 if m.type in (NLMSG_ERROR, NLMSG_DONE):
                     code = status_code(buf, m)
                     if code:
-                        raise NetlinkError(code)
+                        raise Refused(code, *ext_ack(buf, m))
                     return replies
 
     def _route(self, buf: bytes, expect_seq: int | None) -> list[Message]:

@@ -28,7 +28,15 @@ from typing import Any, NamedTuple
 from pyroute2.netlink import genlmsg, nla
 
 from ...scan import Range
-from .decode import GENL_HDRLEN, NLMSG_HDRLEN, MalformedMessage, Message, attributes, genl_cmd
+from .decode import (
+    GENL_HDRLEN,
+    NLMSG_HDRLEN,
+    MalformedMessage,
+    Message,
+    attributes,
+    genl_cmd,
+    split_messages,
+)
 
 # enum nl80211_commands
 CMD_GET_WIPHY = 1
@@ -465,6 +473,32 @@ def start_attrs(ifindex: int, peers: Iterable[FtmPeer], settings: FtmSettings) -
         ["NL80211_ATTR_TIMEOUT", settings.timeout_ms],
         ["NL80211_ATTR_PEER_MEASUREMENTS", {"attrs": [["NL80211_PMSR_ATTR_PEERS", peer_list]]}],
     ]
+
+
+PMSR_ATTR_PEERS = 5
+PMSR_PEER_ATTR_CHAN = 2
+
+
+def peer_of_channel(request: bytes, offset: int) -> int | None:
+    """Which peer (0-based, in request order) a START's refusal points into the channel of.
+
+    net/wireless/pmsr.c parses each peer's NL80211_PMSR_PEER_ATTR_CHAN with
+    nl80211_parse_chandef, whose refusals of the frequency ("Unknown channel", "Channel is
+    disabled") name that peer's attribute in the extended ack: that AP's channel is the
+    trouble, not the card. An offset anywhere else (the FTM settings every peer shares, the
+    peer count) or None names no peer's channel."""
+    msg = split_messages(request)[0]
+    top = _top_level(request, msg, ATTR_PEER_MEASUREMENTS)
+    if top is None:
+        return None
+    for atype, begin, stop in attributes(request, *top):
+        if atype != PMSR_ATTR_PEERS:
+            continue
+        for index, (_number, peer_begin, peer_stop) in enumerate(attributes(request, begin, stop)):
+            for kind, chan_begin, chan_stop in attributes(request, peer_begin, peer_stop):
+                if kind == PMSR_PEER_ATTR_CHAN and chan_begin - 4 <= offset < chan_stop:
+                    return index
+    return None
 
 
 # -- results -----------------------------------------------------------------------------------

@@ -22,8 +22,13 @@ then on, and any AP unheard for ``RESCAN_ALL_S`` triggers another full scan (it 
 APs configured with ``<FTM/>`` are also ranged (Wi-Fi RTT, ``ranging.py`` decides which and
 when): a peer measurement is started whenever none is running and a period has passed, beside
 the scans rather than instead of them, and each burst's range goes into the next row's
-``ranges``. A card or driver without FTM ranging, or a refusal to start one, costs one warning
-and leaves the radio as it was: RSSI only.
+``ranges``. Measurements go over a socket of their own (the kernel aborts a measurement only
+when the socket that started it closes): one the kernel never ends is given up after
+``RANGING_TIMEOUT_S`` and aborted by reopening that socket, and the scans go on. A card or
+driver without FTM ranging, or a refusal of the card's (EOPNOTSUPP, EPERM, settings it will
+not take), costs one warning and leaves the radio as it was: RSSI only. A refusal of one AP's
+channel (EINVAL naming that peer's channel in the extended ack) drops that AP, with one
+warning naming it, and ranges the others.
 
 The constructor triggers the first scan, so that a radio that can never scan (interface down,
 an access point's own interface: EOPNOTSUPP) fails there, in one line, before any output file
@@ -61,6 +66,7 @@ from .link import (
     REPLY_TIMEOUT_S,
     LinkTimeout,
     Nl80211Link,
+    Refused,
     ScanEvent,
 )
 from .pmsr import FtmPeer, FtmSettings, MeasurementComplete, PeerResult
@@ -103,9 +109,10 @@ class Nl80211Stats:
     ranging: str = "off"
     ranging_requests: int = 0  # PEER_MEASUREMENT_STARTs the kernel accepted
     ranging_completed: int = 0  # ... that ended with PEER_MEASUREMENT_COMPLETE
-    ranging_timeouts: int = 0  # ... given up without it
+    ranging_timeouts: int = 0  # ... given up without it, and aborted (socket reopened)
     ranging_busy: int = 0  # starts refused with EBUSY (retried)
     ranging_errors: int = 0  # other failed starts and garbled results
+    ranging_refused: int = 0  # APs dropped: the kernel refused their channel
     ranges: int = 0  # bursts that gave a range
     range_failures: int = 0  # bursts that did not (refused, timeout, failure, no result)
     ranging_aps: dict[str, dict[str, Any]] = field(default_factory=dict)  # the same, per AP
@@ -187,8 +194,14 @@ class Nl80211Radio(Radio):
         self._ftm_aps = [_bssid(ap.mac) for ap in config if ap.ftm is not None]
         self._ftm_settings: FtmSettings | None = None
         self._ranging: RangingScheduler | None = None
+        self._ranging_link: Nl80211Link | None = None  # the measurements' own socket
         for bssid in self._ftm_aps:  # every key now: the daemon reads this dict meanwhile
-            self.stats.ranging_aps[_mac(bssid)] = {"ranges": 0, "failures": 0, "last_failure": ""}
+            self.stats.ranging_aps[_mac(bssid)] = {
+                "ranges": 0,
+                "failures": 0,
+                "last_failure": "",
+                "refused": "",
+            }
         self._halt = threading.Event()  # set by close(), or when the radio thread ends
         self._failure: BaseException | None = None  # what ended the radio thread, for the rows
         self._first_read = threading.Event()
@@ -212,7 +225,9 @@ class Nl80211Radio(Radio):
         """pyroute2's nl80211 socket; tests substitute one whose other end is a fake kernel."""
         return NL80211()
 
-    def _open_link(self) -> Nl80211Link:
+    def _open_link(self, scan_events: bool = True) -> Nl80211Link:
+        """A bound nl80211 link, in the ``scan`` group unless for measurements (``scan_events``
+        False: those ask for extended acks instead, to learn which peer a refusal is of)."""
         try:
             sock = self._new_socket()
         except OSError as exc:
@@ -220,8 +235,12 @@ class Nl80211Radio(Radio):
         try:
             sock.asyncore.module_err_level = "debug"  # ENOENT is explained below, in one line
             sock.bind()
-            sock.add_membership("scan")
-            return Nl80211Link(sock, self.REPLY_TIMEOUT_S)
+            if scan_events:
+                sock.add_membership("scan")
+            link = Nl80211Link(sock, self.REPLY_TIMEOUT_S)
+            if not scan_events:
+                link.enable_ext_ack()
+            return link
         except NetlinkError as exc:
             sock.close()
             if exc.code == errno.ENOENT:
@@ -389,20 +408,26 @@ class Nl80211Radio(Radio):
 
     def _serve(self, link: Nl80211Link, ifindex: int) -> None:
         """Trigger as soon as a scan ends, read the cache when it changed or a period passed."""
-        self._setup_ranging(link, ifindex)
-        next_read = time.monotonic()
-        while not self._halt.is_set():
-            ended = self._take_events(link, ifindex)
-            now = time.monotonic()
-            self._range(link, ifindex, now)
-            if not self._dump_only:
-                self._maybe_trigger(link, ifindex, now)
-            if ended or now >= next_read:
-                self._read_cache(link, ifindex)
+        try:
+            self._setup_ranging(link, ifindex)
+            next_read = time.monotonic()
+            while not self._halt.is_set():
+                ended = self._take_events(link, ifindex)
                 now = time.monotonic()
-                next_read = now + self.period
-            wake = next_read if self._scan_deadline is None else min(next_read, self._scan_deadline)
-            link.wait_readable(max(0.0, wake - now))
+                self._range(ifindex, now)
+                if not self._dump_only:
+                    self._maybe_trigger(link, ifindex, now)
+                if ended or now >= next_read:
+                    self._read_cache(link, ifindex)
+                    now = time.monotonic()
+                    next_read = now + self.period
+                wake = next_read
+                if self._scan_deadline is not None:
+                    wake = min(wake, self._scan_deadline)
+                others = () if self._ranging_link is None else (self._ranging_link,)
+                link.wait_readable(max(0.0, wake - now), *others)
+        finally:
+            self._close_ranging_link()
 
     def _take_events(self, link: Nl80211Link, ifindex: int) -> bool:
         """Handle the scan events received; True if a scan of this interface ended."""
@@ -558,7 +583,8 @@ class Nl80211Radio(Radio):
     # -- ranging (the radio thread) ---------------------------------------------------------------
 
     def _setup_ranging(self, link: Nl80211Link, ifindex: int) -> None:
-        """Learn, once per session, whether and how the card ranges to the FTM APs."""
+        """Learn, once per session, whether and how the card ranges to the FTM APs, and open
+        the measurements' socket."""
         if self._ranging is not None:
             self._ranging.abandon()  # a new socket: the kernel dropped the old one's request
         if not self._ftm_aps or self.stats.ranging in ("unsupported", "denied"):
@@ -578,6 +604,11 @@ class Nl80211Radio(Radio):
         settings = FtmSettings.for_card(capability)
         if isinstance(settings, str):
             self._ranging_off("unsupported", f"the card cannot range here: {settings}")
+            return
+        try:
+            self._ranging_link = self._open_link(scan_events=False)
+        except RadioError as exc:
+            self._ranging_off("unsupported", f"cannot open its socket ({exc})")
             return
         self._ftm_settings = settings
         if self._ranging is None:
@@ -600,6 +631,7 @@ class Nl80211Radio(Radio):
 
     def _ranging_off(self, mode: str, reason: str) -> None:
         self.stats.ranging = mode
+        self._close_ranging_link()
         log.warning(
             "%s: no Wi-Fi RTT ranging to the %d APs configured with <FTM/>: %s; RSSI only",
             self.ifname,
@@ -607,11 +639,23 @@ class Nl80211Radio(Radio):
             reason,
         )
 
-    def _range(self, link: Nl80211Link, ifindex: int, now: float) -> None:
-        """Book the results that arrived; start the next measurement if one is due."""
-        events = link.take_measurements()  # taken even when not ranging: none may pile up
-        scheduler, settings = self._ranging, self._ftm_settings
-        if scheduler is None or settings is None or self.stats.ranging != "ranging":
+    def _close_ranging_link(self) -> None:
+        if self._ranging_link is not None:
+            link, self._ranging_link = self._ranging_link, None
+            link.close()
+
+    def _range(self, ifindex: int, now: float) -> None:
+        """Book the results that arrived; give up on (abort) a measurement past its deadline;
+        start the next measurement if one is due."""
+        link, scheduler, settings = self._ranging_link, self._ranging, self._ftm_settings
+        if link is None or scheduler is None or settings is None:
+            return
+        try:
+            link.poll_events()  # routes the results, unicast to this socket, to its list
+        except RUN_TIME_ERRORS:  # e.g. ENOBUFS: results lost; the deadline covers them
+            self.stats.ranging_errors += 1
+        events = link.take_measurements()
+        if self.stats.ranging != "ranging":
             return
         for event in events:
             if isinstance(event, MeasurementComplete):
@@ -624,10 +668,21 @@ class Nl80211Radio(Radio):
         link.malformed_measurements = 0
         if scheduler.expired(now):
             self.stats.ranging_timeouts += 1
-        peers = scheduler.due(now, self._freq_mhz)
-        if peers:
+            link = self._abort_ranging()
+        peers = scheduler.due(now, self._freq_mhz) if link is not None else []
+        if link is not None and peers:
             self._start_ranging(link, ifindex, scheduler, settings, peers, now)
         self._ranging_stats(scheduler)
+
+    def _abort_ranging(self) -> Nl80211Link | None:
+        """Abort the measurement in flight the only way nl80211 offers: close the socket that
+        started it (the kernel then aborts it, and a new START is refused busy until it has)."""
+        self._close_ranging_link()
+        try:
+            self._ranging_link = self._open_link(scan_events=False)
+        except RadioError as exc:
+            self._ranging_off("unsupported", f"cannot reopen its socket ({exc})")
+        return self._ranging_link
 
     def _start_ranging(
         self,
@@ -645,8 +700,11 @@ class Nl80211Radio(Radio):
                 self.stats.ranging_busy += 1
             elif exc.code in TRIGGER_DENIED:
                 self._ranging_off("denied", "no permission to range (needs CAP_NET_ADMIN)")
+            elif exc.code == errno.EINVAL and isinstance(exc, Refused):
+                self._invalid(scheduler, exc, peers, now)
+                return
             elif exc.code in (errno.EOPNOTSUPP, errno.EINVAL):
-                self._ranging_off("unsupported", f"the driver refused it ({os.strerror(exc.code)})")
+                self._ranging_off("unsupported", f"the driver refused it ({_why(exc)})")
             else:
                 self._check_gone(exc)
                 self.stats.ranging_errors += 1
@@ -658,6 +716,38 @@ class Nl80211Radio(Radio):
             return
         scheduler.started(now, peers)
         self.stats.ranging_requests += 1
+
+    def _invalid(
+        self, scheduler: RangingScheduler, exc: Refused, peers: list[FtmPeer], now: float
+    ) -> None:
+        """EINVAL to a START: whose? net/wireless/pmsr.c refuses a peer's channel naming it in
+        the extended ack (that AP is dropped), anything it shares with every peer (the FTM
+        settings, the peer count) naming that (the card's: ranging off). A refusal naming
+        nothing (the driver's, or a channel cfg80211 finds unusable) is split up: its peers are
+        asked alone, and a lone peer's is that AP's once the card has accepted a request."""
+        if exc.peer is not None and exc.peer < len(peers):
+            self._reject(scheduler, peers[exc.peer], exc, now)
+        elif exc.offset is not None:
+            self._ranging_off("unsupported", f"the driver refused it ({_why(exc)})")
+        elif len(peers) > 1:
+            scheduler.isolate(now, peers)
+        elif scheduler.accepted:
+            self._reject(scheduler, peers[0], exc, now)
+        else:
+            self._ranging_off("unsupported", f"the driver refused it ({_why(exc)})")
+
+    def _reject(self, scheduler: RangingScheduler, peer: FtmPeer, exc: Refused, now: float) -> None:
+        why = f"the kernel refused its channel, {peer.freq_mhz} MHz ({_why(exc)})"
+        scheduler.reject(now, peer, why)
+        self.stats.ranging_refused += 1
+        others = sum(1 for ap in scheduler.aps.values() if ap.refused_mhz is None)
+        log.warning(
+            "%s: no Wi-Fi RTT ranging to %s: %s; ranging the other %d FTM APs",
+            self.ifname,
+            _mac(peer.bssid),
+            why,
+            others,
+        )
 
     def _book(self, scheduler: RangingScheduler, result: PeerResult, now: float) -> None:
         if scheduler.result(now, result) and result.range is not None:
@@ -673,11 +763,18 @@ class Nl80211Radio(Radio):
                 "ranges": ap.ranges,
                 "failures": ap.failures,
                 "last_failure": ap.last_failure,
+                "refused": "" if ap.refused_mhz is None else ap.last_failure,
             }
 
     def _check_gone(self, exc: BaseException) -> None:
         if isinstance(exc, NetlinkError) and exc.code in DEVICE_GONE:
             raise _DeviceGone(DEVICE_GONE[exc.code])
+
+
+def _why(exc: NetlinkError) -> str:
+    """The errno in words, and the kernel's own if its extended ack gave some."""
+    reason = getattr(exc, "reason", "")
+    return os.strerror(exc.code) + (f": {reason}" if reason else "")
 
 
 def _bssid(mac: str) -> bytes:

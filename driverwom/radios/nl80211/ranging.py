@@ -10,6 +10,12 @@ skipped for ``backoff_base_s``, doubled per further consecutive failure up to ``
 (or longer, if a busy peer asked for it); one success clears it. A request the kernel never
 completes is given up after ``timeout_s``. Nothing here waits: the scan loop stays in charge of
 time, and the clock is the caller's (tests inject theirs).
+
+An AP the kernel will not even start a measurement to (its channel refused: ``reject``) is
+dropped while its channel stays the one refused, and tried again if the scans find it on
+another. A refusal that names no peer, of a request to several, cannot say whose it is:
+``isolate`` has each of those peers asked alone from then on, until the kernel accepts it
+alone (the caller decides whose a lone peer's refusal is).
 """
 
 from __future__ import annotations
@@ -29,6 +35,8 @@ class ApRanging:
     consecutive: int = 0  # failures since the last success: the back-off exponent
     next_try: float = 0.0  # not before this (the caller's clock)
     last_failure: str = ""
+    refused_mhz: int | None = None  # the channel the kernel refused to range it on
+    solo: bool = False  # to be asked alone: a refusal of a request with it named nobody
 
 
 @dataclass
@@ -44,6 +52,7 @@ class RangingScheduler:
     _deadline: float = field(init=False, default=0.0)
     _last_start: float = field(init=False, default=-1e300)
     _rotation: int = field(init=False, default=0)
+    accepted: bool = field(init=False, default=False)  # the kernel started one of ours
 
     def __post_init__(self) -> None:
         self.aps = {bssid: ApRanging() for bssid in self.bssids}
@@ -53,23 +62,44 @@ class RangingScheduler:
         if self.in_flight is not None or now - self._last_start < self.interval_s:
             return []
         count = len(self.bssids)
-        chosen: list[FtmPeer] = []
+        ready: list[tuple[int, FtmPeer]] = []  # (rotation step, peer) of each AP due now
         for step in range(count):
             bssid = self.bssids[(self._rotation + step) % count]
-            if self.aps[bssid].next_try <= now and bssid in freq_mhz:
-                chosen.append(FtmPeer(bssid, freq_mhz[bssid]))
-                if len(chosen) == self.max_peers:
-                    self._rotation = (self._rotation + step + 1) % count
-                    break
-        return chosen
+            ap, mhz = self.aps[bssid], freq_mhz.get(bssid)
+            if ap.next_try <= now and mhz is not None and mhz != ap.refused_mhz:
+                ready.append((step, FtmPeer(bssid, mhz)))
+        alone = [(step, peer) for step, peer in ready if self.aps[peer.bssid].solo][:1]
+        chosen = alone or ready[: self.max_peers]
+        if alone or len(chosen) == self.max_peers:
+            self._rotation = (self._rotation + chosen[-1][0] + 1) % count
+        return [peer for _step, peer in chosen]
 
     def started(self, now: float, peers: list[FtmPeer]) -> None:
         self.in_flight = {peer.bssid: False for peer in peers}
         self._deadline = now + self.timeout_s
         self._last_start = now
+        self.accepted = True
+        for peer in peers:  # accepted on this channel: a refusal on another is history
+            self.aps[peer.bssid].refused_mhz = None
+        if len(peers) == 1:
+            self.aps[peers[0].bssid].solo = False
 
     def refused(self, now: float) -> None:
         """The kernel would not start it (busy): try again after an interval."""
+        self._last_start = now
+
+    def reject(self, now: float, peer: FtmPeer, why: str) -> None:
+        """The kernel refused to range to ``peer`` on its channel: drop it while it stays."""
+        ap = self.aps[peer.bssid]
+        ap.refused_mhz = peer.freq_mhz
+        ap.solo = False
+        ap.last_failure = why
+        self._last_start = now
+
+    def isolate(self, now: float, peers: list[FtmPeer]) -> None:
+        """A refusal of ``peers`` named none of them: ask each alone from now on."""
+        for peer in peers:
+            self.aps[peer.bssid].solo = True
         self._last_start = now
 
     def result(self, now: float, result: PeerResult) -> bool:
