@@ -1,5 +1,6 @@
 """Cost of ``driverwom evaluate`` on the conference-room site (10 walks, leave-one-out), of the
-default combination per scan, and of the fix-fed Kalman rows in lockstep against filterpy.
+evaluation's default combination per scan (the fused grid where the recordings have ranges)
+beside the RSSI grid, and of the fix-fed Kalman rows in lockstep against filterpy.
 
     .venv/bin/python bench/bench_evaluate.py [SITE_DIR]
 """
@@ -8,7 +9,9 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -22,8 +25,10 @@ from driverwom.positioning.filters import run_each
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from helpers.paths import DatasetsMissing, shared_datasets
 
+T = TypeVar("T")
 
-def timed(fn):
+
+def timed(fn: Callable[[], T]) -> tuple[T, float]:
     start = time.perf_counter()
     value = fn()
     return value, time.perf_counter() - start
@@ -57,33 +62,41 @@ def main() -> None:
     )
     print(f"calibrate x{len(recordings):<2} {t_cal:7.2f} s  (leave-one-out fits)")
 
-    # the default combination on every walk with its leave-one-out fit, as evaluate scores it
-    # (evaluate_recording: the radio map chosen from the training walks, the offset prior)
-    t_default = 0.0
+    # the evaluation's default (the fused grid where the recordings have ranges: default_for)
+    # beside the RSSI grid, on every walk with its leave-one-out fit, as evaluate scores them
+    # (evaluate_recording: the radio map chosen from the training walks, the offset prior);
+    # the two take turns per walk, so a loaded host slows both alike
+    default = ev.default_for(recordings)
+    rows_timed = dict.fromkeys([ev.DEFAULT, default], 0.0)
     for i, (rec, fit) in enumerate(zip(recordings, fits, strict=True)):
         train = recordings[:i] + recordings[i + 1 :]
-        _, dt = timed(
-            lambda r=rec, f=fit, t=train: ev.evaluate_recording(
-                r, f.apply(config), [ev.DEFAULT], f.offset_sd_db, t
-            )
+        for combination in rows_timed:
+            start = time.perf_counter()
+            ev.evaluate_recording(rec, fit.apply(config), [combination], fit.offset_sd_db, train)
+            rows_timed[combination] += time.perf_counter() - start
+    for combination, seconds in rows_timed.items():
+        what = "RSSI grid" if combination == ev.DEFAULT else "fused grid"
+        role = " = the evaluation's default here" if combination == default else ""
+        print(
+            f"{what} {combination.label}{role}: {seconds / scans * 1e6:.0f} us/scan, choosing "
+            f"the radio map included ({scans / seconds:.0f} scans/s)"
         )
-        t_default += dt
-    print(
-        f"default {ev.DEFAULT.label}: {t_default / scans * 1e6:.0f} us/scan, choosing the "
-        f"radio map included ({scans / t_default:.0f} scans/s)"
-    )
+    if default != ev.DEFAULT:
+        ratio = rows_timed[default] / rows_timed[ev.DEFAULT]
+        print(f"  the recordings have ranges: the default costs {ratio:.2f}x the RSSI grid")
+    t_default = rows_timed[default]
 
     # evaluate's fix-fed Kalman rows: in lockstep, as evaluate runs them, against one filterpy
     # filter per row (the per-scan reference), on the longest walk
     rec, fit = max(zip(recordings, fits, strict=True), key=lambda pair: len(pair[0]))
-    site = fit.apply(config)
+    fitted = fit.apply(config)
     anchors = np.array([ap.position for ap in config.aps])
     distances = {}
     fixes = []
     for c in ev.combinations():
         if c.filter == "kalman":
             if c.model not in distances:
-                distances[c.model] = pathloss.distances(site, c.model, rec.rssi, rec.freq)
+                distances[c.model] = pathloss.distances(fitted, c.model, rec.rssi, rec.freq)
             d, sigma = distances[c.model]
             fixes.append(trilateration.solve_batch(c.method, anchors, d, sigma=sigma))
     _, t_rows = timed(
@@ -115,10 +128,10 @@ def main() -> None:
         f"({scans * len(rows) / t_all:.0f} scan-combinations/s, {jobs} worker process(es))"
     )
     print(
-        f"the default row alone, in this one process: {t_default:.2f} s; all "
-        f"{len(rows)} rows with {jobs} worker process(es): {t_all:.2f} s"
+        f"the default row ({result.default.label}) alone, in this one process: "
+        f"{t_default:.2f} s; all {len(rows)} rows with {jobs} worker process(es): {t_all:.2f} s"
     )
-    print(report.summary(list(rows.values())))
+    print(report.summary(list(rows.values()), result.default))
 
 
 if __name__ == "__main__":
