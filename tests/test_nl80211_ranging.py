@@ -212,6 +212,39 @@ def test_never_more_than_one_request_or_max_peers(events: list, max_peers: int) 
             assert ap.next_try <= now + 4.0 + 1e-9
 
 
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.sampled_from(["start", "reject", "isolate", "done"]), st.floats(0, 3)),
+        max_size=40,
+    ),
+    st.integers(1, 3),
+)
+def test_refused_and_isolated_aps_keep_to_their_rules(events: list, max_peers: int) -> None:
+    s = scheduler(max_peers=max_peers, backoff_max_s=4.0)
+    now = 0.0
+    for action, step in events:
+        now += step
+        if s.in_flight is not None:
+            if action == "done":
+                s.complete(now)
+            else:
+                s.expired(now)
+            continue
+        peers = s.due(now, FREQS)
+        if not peers:
+            continue
+        solo = [p for p in peers if s.aps[p.bssid].solo]
+        assert len(peers) <= max_peers and (not solo or peers == solo[:1])
+        assert all(s.aps[p.bssid].refused_mhz != p.freq_mhz for p in peers)
+        if action == "reject":
+            s.reject(now, peers[0], "refused")
+        elif action == "isolate":
+            s.isolate(now, peers)
+        else:
+            s.started(now, peers)
+
+
 # -- the radio -------------------------------------------------------------------------------
 
 

@@ -21,6 +21,7 @@ again; ranges are taken beside the scans, by driverwom itself when its radio ran
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import re
@@ -128,7 +129,12 @@ ranger=$!"""
     starts = "\n".join(f"start_ap {ap.ifname} {ap.channel} ftm_responder=1" for ap in SITE)
     # while driverwom starts (tens of seconds of imports) the receiver stands: capture then, as
     # long as driverwom does not range itself (one measurement at a time per radio: EBUSY)
+    # one peer on a channel the wiphy lacks: the kernel's extended ack must name that peer
+    good, bad = SITE[0], SITE[1]
+    refusal = f"{hwsim_mac(good.ifname)}@{CHANNEL_MHZ[good.channel]} {hwsim_mac(bad.ifname)}@2400"
     capture = f"""
+$PY {here / "guest_pmsr_refusal.py"} $ifc {refusal} >{g(folder)}/refusal.json \
+    2>{g(folder)}/refusal.err || say "refusal probe failed"
 $PY {here / "guest_pmsr_capture.py"} {g(folder)} $ifc {peers} >{g(folder)}/capture.json
 iw dev $ifc measurement ftm_request {g(folder / "ftm.txt")} >{g(folder)}/iw-once.txt 2>&1
 say "captured"
@@ -184,6 +190,7 @@ grep -q "driverwom exit 0" /tmp/ftm-dw.rc
         "t0": float(json.loads((folder / "walk.json").read_text())["t0"]),
         "ifname": ready["ifname"],
         "capture": json.loads((folder / "capture.json").read_text()),
+        "refusal": folder / "refusal.json",
         "medium": [json.loads(line) for line in (folder / "ranges.jsonl").read_text().splitlines()],
         "stats": json.loads((folder / "stats.json").read_text()),
         "err": run.err,
@@ -260,6 +267,18 @@ def test_the_ranging_radio_advertises_peer_measurement(ftm: dict) -> None:
     assert struct.unpack("=I", top[1])[0] == 8  # max peers, as the medium created the radio
     assert 1 in ftm_capa and 2 in ftm_capa  # ASAP and non-ASAP
     assert struct.unpack("=I", ftm_capa[5])[0] == 0b111  # legacy, HT, VHT preambles
+
+
+def test_the_kernel_names_the_peer_whose_channel_it_refuses(ftm: dict) -> None:
+    """What the radio's per-AP EINVAL rests on: pmsr_parse_peer -> nl80211_parse_chandef
+    refuses the second peer's 2400 MHz ("Unknown channel") naming its attribute, and the
+    offset lies inside that peer's channel nest of the request driverwom sent."""
+    text = ftm["refusal"].read_text()
+    err = (ftm["folder"] / "refusal.err").read_text()
+    assert text.strip(), f"the probe printed nothing: {err[-500:]}"
+    got = json.loads(text)
+    assert got["errno"] == errno.EINVAL and got["peer"] == 1, got
+    assert got["reason"] == "Unknown channel" and got["offset"] > 0, got
 
 
 def test_ranges_reach_userspace_unchanged(ftm: dict, summary: list[str]) -> None:
