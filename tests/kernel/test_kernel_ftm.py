@@ -15,8 +15,8 @@ were measured. One guest job plays it all: the medium's receiver stands at the l
 corner while driverwom starts recording the scans from the receiver's interface (meanwhile the
 raw nl80211 bytes are captured, as ``tests/fixtures/pmsr`` were, and ``iw`` ranges once), then
 (SIGUSR1 to the medium) stands ``STAND_S`` more, walks ``LOOP`` once and stands at the corner
-again; ranges are taken beside the scans, by driverwom itself when its radio ranges (a
-``.rtt.csv`` sidecar beside the recording), else by ``iw`` in a loop.
+again; ranges are taken beside the scans by driverwom itself (a ``.rtt.csv`` sidecar beside
+the recording).
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ import statistics
 import struct
 import time
 from collections.abc import Iterator
-from importlib.util import find_spec
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,7 @@ from kernel_site import CHANNEL_MHZ, SPREAD, hwsim_mac, write_config
 from driverwom.config import load_config
 from driverwom.io import read_scans
 from driverwom.io.csv import CsvReader
+from driverwom.io.rtt import RttReader, rtt_path
 from driverwom.positioning import DEFAULT_METHOD, FUSED_GRID_METHOD
 from driverwom.positioning.engine import Engine
 
@@ -54,7 +54,6 @@ P1M_DBM, EXPONENT, RSSI_SD_DB = -40.0, 2.5, 2.0
 FAIL, OUTLIER, OUTLIER_M = 0.05, 0.05, 4.0
 UNKNOWN_PEER = "02:00:00:00:03:00"  # a radio, but no AP of the site: its bursts fail
 GUEST_LIMIT_S = 360  # a loaded host: imports alone took 40 s
-DRIVERWOM_RANGES = find_spec("driverwom.radios.nl80211.ranging") is not None
 CMD_PMSR_RESULT, CMD_PMSR_COMPLETE, ATTR_PEER_MEASUREMENTS = 132, 133, 273
 
 
@@ -116,19 +115,9 @@ def ftm(pmsr_guest: harness.Guest, summary: list[str]) -> Iterator[dict]:
     walk_end = waypoints()[-1][0]
     g = guest.guest_path
     here = harness.HERE
-    ranging = (
-        ""
-        if DRIVERWOM_RANGES
-        else f"""
-( while [ -e /tmp/ftm-ranging ]; do
-    echo "T $(date +%s.%N)"; iw dev $ifc measurement ftm_request {g(folder / "ftm.txt")}
-    echo "E $(date +%s.%N)"
-  done ) >/tmp/ftm-iw-walk.txt 2>&1 &
-ranger=$!"""
-    )
     starts = "\n".join(f"start_ap {ap.ifname} {ap.channel} ftm_responder=1" for ap in SITE)
-    # while driverwom starts (tens of seconds of imports) the receiver stands: capture then, as
-    # long as driverwom does not range itself (one measurement at a time per radio: EBUSY)
+    # before driverwom starts (tens of seconds of imports) and ranges itself: one measurement
+    # at a time per radio (EBUSY), so the capture and iw's request come first
     # one peer on a channel the wiphy lacks: the kernel's extended ack must name that peer
     good, bad = SITE[0], SITE[1]
     refusal = f"{hwsim_mac(good.ifname)}@{CHANNEL_MHZ[good.channel]} {hwsim_mac(bad.ifname)}@2400"
@@ -157,10 +146,8 @@ wait_count /tmp/medium/ready.json ifname 1 60 || {{ cat /tmp/medium.err >&2; exi
 ifc=$(sed 's/.*"ifname": "\\([^"]*\\)".*/\\1/' /tmp/medium/ready.json)
 ip link set $ifc up
 say "medium ready, $ifc ranges"
-{capture if DRIVERWOM_RANGES else recorder}
-{recorder if DRIVERWOM_RANGES else capture}
-touch /tmp/ftm-ranging
-{ranging}
+{capture}
+{recorder}
 wait_count /tmp/ftm-walk.csv '^[0-9]' 10 120 || say "driverwom: no rows in time"
 kill -USR1 $medium
 wait_count /tmp/medium/walk.json t0 1 10
@@ -169,11 +156,8 @@ say "walking"
 sleep $((t0 + {math.ceil(walk_end) + 1} - $(date +%s)))
 say "walked"
 stop_pid $dw driverwom 20 >/tmp/ftm-dw.rc
-rm -f /tmp/ftm-ranging
-{"" if DRIVERWOM_RANGES else "wait $ranger"}
 stop_pid $medium medium 10
 cp /tmp/ftm-walk.* /tmp/ftm-dw.log /tmp/medium/* /tmp/medium.err {g(folder)}/ 2>/dev/null
-cp /tmp/ftm-iw-walk.txt {g(folder)}/ 2>/dev/null
 stop_all_aps
 say "done"
 grep -q "driverwom exit 0" /tmp/ftm-dw.rc
@@ -351,19 +335,12 @@ def test_walk_ranges_follow_the_truth(ftm: dict, summary: list[str]) -> None:
     """The ranges taken beside 10 Hz scanning while the receiver walks, against the truth."""
     site = Site.load(ftm["folder"] / "site.json")
     macs = {hwsim_mac(ap.ifname): i for i, ap in enumerate(SITE)}
-    if DRIVERWOM_RANGES:
-        from driverwom.io.rtt import RttReader, rtt_path
-
-        sidecar = rtt_path(ftm["folder"] / "ftm-walk.csv")
-        assert sidecar is not None, "driverwom ranges, but wrote no .rtt.csv beside its CSV"
-        ranges: list[dict[str, Any]] = [
-            {"t": t, "peer": r.mac, "status": 0, "dist_mm": round(r.distance_m * 1000)}
-            for t, r in RttReader(sidecar)
-        ]
-        source = "driverwom"
-    else:
-        ranges = iw_ranges((ftm["folder"] / "ftm-iw-walk.txt").read_text())
-        source = "iw"
+    sidecar = rtt_path(ftm["folder"] / "ftm-walk.csv")
+    assert sidecar is not None, "driverwom ranges, but wrote no .rtt.csv beside its CSV"
+    ranges: list[dict[str, Any]] = [
+        {"t": t, "peer": r.mac, "status": 0, "dist_mm": round(r.distance_m * 1000)}
+        for t, r in RttReader(sidecar)
+    ]
     ok = [r for r in ranges if r["status"] == 0 and r["dist_mm"] is not None and r["peer"] in macs]
     errors = [
         r["dist_mm"] / 1000 - BIAS_M - truth_m(site, ftm["t0"], r["t"], macs[r["peer"]]) for r in ok
@@ -378,7 +355,7 @@ def test_walk_ranges_follow_the_truth(ftm: dict, summary: list[str]) -> None:
         if ftm["t0"] + STAND_S <= r["t"] <= ftm["t0"] + waypoints()[-1][0]
     ]
     summary.append(
-        f"ftm walk ({source}): {len(ok)} ranges in {span:.0f} s = "
+        f"ftm walk (driverwom): {len(ok)} ranges in {span:.0f} s = "
         f"{len(ok) / max(span, 1e-9):.1f}/s "
         f"beside the scans ({len(walked)} while walking), {success:.0%} of bursts succeeded; "
         f"error after the bias: median {statistics.median(errors):+.2f} m, |.| median "
