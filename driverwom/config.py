@@ -12,9 +12,10 @@ stages need beyond it is optional and additive:
   ITU model's tables.
 * per AP: ``<Freq>`` (channel centre, Hz, as in listing B.1), ``<Floors>`` (floors/walls between
   AP and the usual receiver area, ITU n), ``<PathLoss model=... exponent=... d0=... pl0=...
-  sigma=.../>`` (fitted by ``driverwom calibrate``), ``<FTM bias=... sd=.../>`` (the AP answers
-  802.11mc fine timing measurement; its range bias and spread in metres, fitted by
-  ``calibrate``, both optional).
+  sigma=.../>`` (fitted by ``driverwom calibrate``), ``<FTM bias=... sd=... short_sd=...
+  long_sd=.../>`` (the AP answers 802.11mc fine timing measurement; its range bias, spread and
+  the spreads of ranges short and long of the bias, in metres, fitted by ``calibrate``, all
+  optional).
 * site level: ``<PathLoss model="log-distance" .../>`` (one fit for every AP, written by
   ``calibrate`` next to the per-AP ones: the ``log-distance-global`` model),
   ``<FTM bias=... sd=.../>`` (the range model of every AP without one of its own),
@@ -81,10 +82,14 @@ class PathLossParams:
 @dataclass(frozen=True, slots=True)
 class FtmParams:
     """An AP that answers fine timing measurement, and its calibrated range model (metres):
-    measured range = true distance + ``bias``, spread ``sd``; None = the model's default."""
+    measured range = true distance + ``bias``, spread ``sd``; ``short_sd`` and ``long_sd`` the
+    spreads of the ranges shorter and longer than that (multipath only lengthens a range, so
+    the two differ); None = the model's default (for the two sides: ``sd``)."""
 
     bias: float | None = None
     sd: float | None = None
+    short_sd: float | None = None
+    long_sd: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -400,6 +405,8 @@ class _Parser:
         return FtmParams(
             bias=self.attr_number(node, "bias", where, FTM_BIAS_RANGE_M),
             sd=self.attr_number(node, "sd", where, FTM_SD_RANGE_M),
+            short_sd=self.attr_number(node, "short_sd", where, FTM_SD_RANGE_M),
+            long_sd=self.attr_number(node, "long_sd", where, FTM_SD_RANGE_M),
         )
 
     def wall(self, node: etree._Element) -> Wall:

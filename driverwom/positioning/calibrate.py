@@ -42,7 +42,7 @@ from ..config import SIGMA_RANGE_DB as CONFIG_SIGMA_RANGE_DB
 from ..errors import DriverWomError, RecordingError
 from .dataset import Recording, spots
 from .pathloss import NEAR_FIELD_M, link_loss_db
-from .ranging import OWN, RangeCalibration, fit_ranges
+from .ranging import OWN, RangeCalibration, RangeFit, fit_ranges
 
 D0_M = 1.0
 MIN_SAMPLES_PER_AP = 30  # heard scans below which an AP gets the common fit
@@ -264,8 +264,9 @@ def write_calibrated_config(
     ``<PathLoss>`` replaced by its fit, the pooled fit as the site's own ``<PathLoss>``, the
     measured offset spread on ``<Receiver>``, ``<RadioMap file=...>`` naming
     ``radio_map_file`` (relative to ``target``; an old one is dropped when None) and, with
-    ranges, each AP's own ``<FTM bias sd>`` and the site-wide one (an AP without an own fit
-    keeps a bare ``<FTM/>`` if it had one: it answers FTM, on the site-wide model)."""
+    ranges, each AP's own ``<FTM bias sd short_sd long_sd>`` and the site-wide one (an AP
+    without an own fit keeps a bare ``<FTM/>`` if it had one: it answers FTM, on the
+    site-wide model)."""
     parser = etree.XMLParser(remove_blank_text=False, resolve_entities=False, no_network=True)
     try:
         tree = etree.fromstring(source, parser).getroottree()
@@ -282,13 +283,13 @@ def write_calibrated_config(
         if calibration.ranging is not None:
             own = ranges.get(mac)
             if own is not None and own.source == OWN:
-                _put(node, "FTM", {"bias": _format(own.bias), "sd": _format(own.sd)})
+                _put(node, "FTM", _ftm_attrs(own))
             elif node.find("FTM") is not None:
                 _put(node, "FTM", {})
     _put_pathloss(root, calibration.pooled)
     if calibration.ranging is not None:
         site = calibration.ranging.site
-        _put(root, "FTM", {"bias": _format(site.bias), "sd": _format(site.sd)})
+        _put(root, "FTM", _ftm_attrs(site))
     if calibration.offset_sd_db is not None:
         receiver = root.find("Receiver")
         if receiver is None:
@@ -303,6 +304,15 @@ def write_calibrated_config(
             out.write(_serialize(tree))
     except OSError as err:
         raise DriverWomError(f"cannot write {target}: {err.strerror}") from None
+
+
+def _ftm_attrs(fit: RangeFit) -> dict[str, str]:
+    return {
+        "bias": _format(fit.bias),
+        "sd": _format(fit.sd),
+        "short_sd": _format(fit.short_sd),
+        "long_sd": _format(fit.long_sd),
+    }
 
 
 def _put_pathloss(node: etree._Element, fit: ApFit) -> None:

@@ -433,12 +433,13 @@ class GridFilter(Filter):
         model (``ranging``), None when there is no model or nothing usable was ranged."""
         if rtt is None or self.ranging is None:
             return None
-        corrected, sigma = self.ranging.prepare(*rtt)
+        corrected, _ = self.ranging.prepare(*rtt)
         if not np.isfinite(corrected).any():
             return None
         if self._range_dist is None:
             self._range_dist = self.ranging.distances(self.grid.points)
-        return self.ranging.log_likelihood(corrected, sigma, self._range_dist[:, cells])
+        short, long = self.ranging.sides(*rtt)
+        return self.ranging.log_likelihood(corrected, short, long, self._range_dist[:, cells])
 
     def update(
         self,

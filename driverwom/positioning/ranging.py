@@ -15,6 +15,12 @@ timestamps were, not how wrong the multipath made them, and is far too small. So
 * **heavy tails**: every likelihood is Student-t with ``STUDENT_NU`` degrees of freedom scaled
   by that spread, so a range off by tens of metres costs a few log-units instead of
   overruling every other AP; ``gauss-newton`` on ranges down-weights them (Huber) the same way;
+* **skew**: a late path lengthens a range, nothing shortens it (no echo arrives before the
+  direct path), so the errors are not symmetric about the bias. The grid's likelihood is a
+  two-piece Student-t with the bias as its median and each side scaled by the spread
+  ``calibrate`` measured on that side (``short_sd``, ``long_sd``: the scaled median absolute
+  deviation of the residuals below and above the bias, each the MAD again for a symmetric
+  error, so where nothing says otherwise it is the symmetric model);
 * **implausible ranges** (not finite, or beyond ``REACH_FACTOR`` times the largest distance
   the site's grid can hold) are dropped before anything sees them: no receiver on the site can
   have measured them.
@@ -51,29 +57,51 @@ MAD_TO_SD = 1.4826  # the scaled median absolute deviation of a Gaussian is its 
 
 @dataclass(frozen=True)
 class RangeModel:
-    """Every configured AP's range bias and spread (n,), its height above the receiver's plane
-    (n,) and the longest plausible range (m)."""
+    """Every configured AP's range bias and spread (n,), the spreads of ranges short and long
+    of the bias (n,), its position (n, 3) and the longest plausible range (m)."""
 
     bias: np.ndarray
     sd: np.ndarray
     anchors: np.ndarray  # (n, 3) metres
     reach_m: float
     nu: float = STUDENT_NU
+    short_sd: np.ndarray | None = None  # None: ``sd``
+    long_sd: np.ndarray | None = None
 
     @classmethod
     def of(cls, site: SiteConfig) -> RangeModel:
         """From the APs' ``<FTM>`` elements, each missing value from the site's ``<FTM>``,
-        then the defaults."""
+        then the defaults (a side's spread: the AP's ``sd``)."""
         site_ftm = site.ftm or FtmParams()
         site_bias = DEFAULT_BIAS_M if site_ftm.bias is None else site_ftm.bias
         site_sd = DEFAULT_SD_M if site_ftm.sd is None else site_ftm.sd
         own = [ap.ftm or FtmParams() for ap in site.aps]
         anchors = np.array([ap.position for ap in site.aps], dtype=float).reshape(-1, 3)
+        sd = np.array([site_sd if f.sd is None else f.sd for f in own], dtype=float)
+
+        def side(name: str) -> np.ndarray:
+            """One side's spread per AP: its own, else the site's where the AP has no ``sd``
+            of its own either (a site-wide model is taken whole), else its ``sd``."""
+            site_side = getattr(site_ftm, name)
+            return np.array(
+                [
+                    getattr(f, name)
+                    if getattr(f, name) is not None
+                    else site_side
+                    if f.sd is None and site_side is not None
+                    else s
+                    for f, s in zip(own, sd, strict=True)
+                ],
+                dtype=float,
+            )
+
         return cls(
             bias=np.array([site_bias if f.bias is None else f.bias for f in own], dtype=float),
-            sd=np.array([site_sd if f.sd is None else f.sd for f in own], dtype=float),
+            sd=sd,
             anchors=anchors,
             reach_m=site_reach(anchors),
+            short_sd=side("short_sd"),
+            long_sd=side("long_sd"),
         )
 
     def prepare(
@@ -84,10 +112,26 @@ class RangeModel:
         d = np.asarray(ranges, dtype=float)
         with np.errstate(invalid="ignore"):
             ok = np.isfinite(d) & (np.abs(d) <= self.reach_m)
-            reported = np.zeros_like(d) if std is None else np.asarray(std, dtype=float)
-            reported = np.where(np.isfinite(reported) & (reported > 0), reported, 0.0)
-        sigma = np.maximum(reported, self.sd)
+        sigma = np.maximum(self._reported(d, std), self.sd)
         return np.where(ok, d - self.bias, np.nan), np.where(ok, sigma, np.nan)
+
+    @staticmethod
+    def _reported(d: np.ndarray, std: np.ndarray | None) -> np.ndarray:
+        if std is None:
+            return np.zeros_like(d)
+        reported = np.asarray(std, dtype=float)
+        with np.errstate(invalid="ignore"):
+            return np.where(np.isfinite(reported) & (reported > 0), reported, 0.0)
+
+    def sides(
+        self, ranges: np.ndarray, std: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The sigmas (..., n) of a range short and long of the model: each side's calibrated
+        spread, widened to the reported std where that is larger."""
+        reported = self._reported(np.asarray(ranges, dtype=float), std)
+        short = self.sd if self.short_sd is None else self.short_sd
+        long = self.sd if self.long_sd is None else self.long_sd
+        return np.maximum(reported, short), np.maximum(reported, long)
 
     def horizontal(self, corrected: np.ndarray) -> np.ndarray:
         """Bias-corrected 3-D ranges (..., n) as distances in the x-y plane, for the 2-D
@@ -98,18 +142,30 @@ class RangeModel:
         return np.where(np.isnan(corrected), np.nan, np.sqrt(np.maximum(flat, MIN_RANGE_M**2)))
 
     def log_likelihood(
-        self, corrected: np.ndarray, sigma: np.ndarray, dist: np.ndarray
+        self,
+        corrected: np.ndarray,
+        short: np.ndarray,
+        long: np.ndarray,
+        dist: np.ndarray,
     ) -> np.ndarray:
-        """Student-t log-likelihood of one scan's prepared ranges (n,) at points whose 3-D
-        distances to the APs are ``dist`` (n, k); 0 everywhere when nothing was ranged."""
+        """Log-likelihood of one scan's prepared ranges (n,) at points whose 3-D distances to
+        the APs are ``dist`` (n, k); 0 everywhere when nothing was ranged.
+
+        Each range is a two-piece Student-t about the cell's distance: half its mass on
+        either side, scaled by ``short`` (n,) where the range is shorter than the distance
+        and by ``long`` (n,) where it is longer. Multipath delays the first detected path
+        and never advances it, so a range well short of a cell speaks against the cell more
+        than one as long past it; the calibrated bias is the median, so each half keeps half
+        the mass, and each side's scale is what ``calibrate`` measured on that side."""
         ranged = np.flatnonzero(np.isfinite(corrected))
         if not len(ranged):
             return np.zeros(dist.shape[1])
-        s = sigma[ranged]
-        r = (corrected[ranged, None] - dist[ranged]) / s[:, None]
-        return -0.5 * (self.nu + 1.0) * np.log1p(np.square(r) / self.nu).sum(axis=0) - float(
-            np.log(s).sum()
-        )
+        r = corrected[ranged, None] - dist[ranged]
+        scale = np.where(r < 0, short[ranged, None], long[ranged, None])
+        z = r / scale
+        return -0.5 * (self.nu + 1.0) * np.log1p(np.square(z) / self.nu).sum(axis=0) - np.log(
+            scale
+        ).sum(axis=0)
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         """3-D distances (n, k) from every AP to points (k, 2) in the receiver's plane z = 0."""
@@ -145,9 +201,11 @@ class RangeFit:
     bias: float  # m
     sd: float  # m, floored at MIN_SD_M
     source: str  # "per-AP" | "site-wide (...)"
+    short_sd: float  # m, the spread of the residuals below the bias, floored as sd
+    long_sd: float  # m, above it
 
     def params(self) -> FtmParams:
-        return FtmParams(bias=self.bias, sd=self.sd)
+        return FtmParams(bias=self.bias, sd=self.sd, short_sd=self.short_sd, long_sd=self.long_sd)
 
 
 @dataclass(frozen=True)
@@ -178,17 +236,32 @@ def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
     return float(v[np.searchsorted(cum, 0.5 * cum[-1])])
 
 
+def _spread(deviation: np.ndarray, weight: np.ndarray) -> float:
+    """The scaled (weighted) median of absolute deviations, within what a config holds and
+    floored at ``MIN_SD_M``; ``MIN_SD_M`` when there are none (every residual on one side)."""
+    if not len(deviation):
+        return MIN_SD_M
+    sd = MAD_TO_SD * _weighted_median(np.abs(deviation), weight)
+    return float(np.clip(sd, max(MIN_SD_M, FTM_SD_RANGE_M[0]), FTM_SD_RANGE_M[1]))
+
+
 def _fit(mac: str, name: str, residual: np.ndarray, weight: np.ndarray, source: str) -> RangeFit:
+    """Bias (the median), spread (MAD) and each side's spread: the half of the residuals
+    below the median and the half above, each's scaled median absolute deviation from it,
+    which for a symmetric error is the MAD again."""
     bias = _weighted_median(residual, weight)
-    sd = MAD_TO_SD * _weighted_median(np.abs(residual - bias), weight)
+    deviation = residual - bias
+    short, long = deviation < 0, deviation > 0
     return RangeFit(
         mac=mac,
         name=name,
         n=len(residual),
         spots=float(weight.sum()),
         bias=bias,
-        sd=float(np.clip(sd, max(MIN_SD_M, FTM_SD_RANGE_M[0]), FTM_SD_RANGE_M[1])),
+        sd=_spread(deviation, weight),
         source=source,
+        short_sd=_spread(deviation[short], weight[short]),
+        long_sd=_spread(deviation[long], weight[long]),
     )
 
 
@@ -250,15 +323,19 @@ def fit_ranges(config: SiteConfig, recordings: Sequence[Recording]) -> RangeCali
 
 def format_range_fits(calibration: RangeCalibration) -> str:
     """The range-model table ``driverwom calibrate`` prints."""
-    header = f"{'AP':<18} {'MAC':<17} {'ranges':>7} {'spots':>6} {'bias m':>7} {'sd m':>6}  fit"
+    header = (
+        f"{'AP':<18} {'MAC':<17} {'ranges':>7} {'spots':>6} {'bias m':>7} {'sd m':>6} "
+        f"{'short':>6} {'long':>6}  fit"
+    )
     lines = [header, "-" * len(header)]
     for f in (*(f for f in calibration.aps if f is not None), calibration.site):
         lines.append(
             f"{f.name:<18.18} {f.mac:<17} {f.n:>7} {f.spots:>6.0f} {f.bias:>7.2f} "
-            f"{f.sd:>6.2f}  {f.source}"
+            f"{f.sd:>6.2f} {f.short_sd:>6.2f} {f.long_sd:>6.2f}  {f.source}"
         )
     lines.append(
-        f"RTT range model: measured = true distance + bias; APs ranged from fewer than "
+        f"RTT range model: measured = true distance + bias, short / long: the spreads below "
+        f"and above it; APs ranged from fewer than "
         f"{MIN_SPOTS:g} positions get the site-wide fit"
     )
     return "\n".join(lines)
