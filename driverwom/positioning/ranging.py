@@ -161,11 +161,12 @@ class RangeModel:
         if not len(ranged):
             return np.zeros(dist.shape[1])
         r = corrected[ranged, None] - dist[ranged]
-        scale = np.where(r < 0, short[ranged, None], long[ranged, None])
-        z = r / scale
-        return -0.5 * (self.nu + 1.0) * np.log1p(np.square(z) / self.nu).sum(axis=0) - np.log(
-            scale
-        ).sum(axis=0)
+        s, g = short[ranged, None], long[ranged, None]
+        below = r < 0
+        # per AP two constants, chosen per cell: no division or log over the cells
+        e2 = np.square(r) * np.where(below, 1.0 / (self.nu * s * s), 1.0 / (self.nu * g * g))
+        log_scale = np.where(below, np.log(s), np.log(g)).sum(axis=0)
+        return -0.5 * (self.nu + 1.0) * np.log1p(e2).sum(axis=0) - log_scale
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         """3-D distances (n, k) from every AP to points (k, 2) in the receiver's plane z = 0."""
