@@ -22,6 +22,7 @@ stages need beyond it is optional and additive:
   ``<Receiver gain="2" offset_sd="4"/>`` (GainRx, dBi; how much whole recordings'
   RSSI levels differ, dB, measured by ``calibrate``), ``<RadioMap file="site.radiomap.csv"/>``
   (the path-loss model's residual map learnt by ``calibrate``, relative to the config),
+  ``<RangeMap file="site.rangemap.csv"/>`` (the same for the RTT range model),
   ``<Walls>`` of ``<Wall x1 y1 x2 y2
   loss/>`` (the simulated radio's wall losses), ``<Zones>`` of ``<Zone name>`` polygons of
   ``<Point x y/>``, and ``<Places>`` of named ``<Place name x y [z]/>`` points.
@@ -145,6 +146,7 @@ class SiteConfig:
     rx_gain_dbi: float = DEFAULT_RX_GAIN_DBI
     rx_offset_sd_db: float | None = None
     radio_map: str | None = None  # path of the residual radio map (CSV)
+    range_map: str | None = None  # path of the residual range map (CSV)
     pathloss: PathLossParams | None = None  # the site-wide fit (root <PathLoss>), if any
     ftm: FtmParams | None = None  # site-wide range model (root <FTM>), for APs without their own
     walls: tuple[Wall, ...] = ()
@@ -293,7 +295,8 @@ class _Parser:
             environment=environment,
             rx_gain_dbi=rx_gain,
             rx_offset_sd_db=rx_offset_sd,
-            radio_map=self.radio_map(root.find("RadioMap")),
+            radio_map=self.map_file(root.find("RadioMap"), "RadioMap"),
+            range_map=self.map_file(root.find("RangeMap"), "RangeMap"),
             pathloss=self.site_pathloss(root.find("PathLoss")),
             ftm=self.ftm(root.find("FTM"), "AP-config"),
             walls=tuple(self.wall(w) for w in root.iterfind("Walls/Wall")),
@@ -365,12 +368,12 @@ class _Parser:
             line=node.sourceline,
         )
 
-    def radio_map(self, node: etree._Element | None) -> str | None:
+    def map_file(self, node: etree._Element | None, tag: str) -> str | None:
         if node is None:
             return None
         name = (node.get("file") or "").strip()
         if not name:
-            raise self.fail(node, "RadioMap @file", "missing attribute")
+            raise self.fail(node, f"{tag} @file", "missing attribute")
         return str(Path(self.path).parent / name)
 
     def site_pathloss(self, node: etree._Element | None) -> PathLossParams | None:

@@ -10,13 +10,13 @@ from ..config import config_bytes, parse_config
 from ..errors import DriverWomError
 from ..io.base import refuse_overwrite
 from ..io.truth import truth_path
-from ..positioning import DEFAULT_MODEL
+from ..positioning import DEFAULT_MODEL, rangemap
 from ..positioning.calibrate import calibrate as fit_site
 from ..positioning.calibrate import format_fits, samples, write_calibrated_config
 from ..positioning.dataset import expand_paths, load_recording
 from ..positioning.pathloss import LinkBudget
 from ..positioning.radiomap import learn
-from ..positioning.ranging import format_range_fits
+from ..positioning.ranging import RangeModel, format_range_fits
 from ..runtime import UserError
 from .options import site_config_option
 from .progress import progress_bar
@@ -54,9 +54,15 @@ def calibrate(
         config = parse_config(source, config_path)
         paths = expand_paths(recordings)
         radio_map = Path(output).with_suffix(".radiomap.csv")
+        range_map = Path(output).with_suffix(".rangemap.csv")
         refuse_overwrite(
-            [output, radio_map],
-            [config_path, *paths, *map(truth_path, paths), *filter(None, [config.radio_map])],
+            [output, radio_map, range_map],
+            [
+                config_path,
+                *paths,
+                *map(truth_path, paths),
+                *filter(None, [config.radio_map, config.range_map]),
+            ],
         )
         with progress_bar("calibrate", len(paths) + 2, "step") as bar:
             loaded = []
@@ -65,18 +71,34 @@ def calibrate(
                 bar.update(1)
             result = fit_site(config, loaded)
             bar.update(1)
-            learnt = learn(LinkBudget(result.apply(config), DEFAULT_MODEL), loaded)
+            calibrated = result.apply(config)
+            learnt = learn(LinkBudget(calibrated, DEFAULT_MODEL), loaded)
+            excess = None
+            if result.ranging is not None:
+                excess = rangemap.learn(RangeModel.of(calibrated), loaded)
             bar.update(1)
         if learnt is not None:
             learnt.save_csv(radio_map, config.macs())
+        if excess is not None:
+            excess.save_csv(range_map, config.macs(), value=rangemap.VALUE)
         write_calibrated_config(
-            source, result, output, radio_map.name if learnt is not None else None
+            source,
+            result,
+            output,
+            radio_map.name if learnt is not None else None,
+            range_map.name if excess is not None else None,
         )
     except DriverWomError as error:
         raise UserError(error) from None
     click.echo(format_fits(result))
     if result.ranging is not None:
         click.echo(format_range_fits(result.ranging))
+        click.echo(
+            f"range map: {range_map}"
+            if excess is not None
+            else "no range map: left out in turn, the recordings' ranges positioned worse "
+            "with the others' map than without it"
+        )
     if learnt is not None:
         click.echo(f"wrote {output} and its radio map {radio_map}")
     else:

@@ -258,12 +258,14 @@ def write_calibrated_config(
     calibration: Calibration,
     target: str | Path,
     radio_map_file: str | None = None,
+    range_map_file: str | None = None,
 ) -> None:
     """Copy the config ``source`` (its bytes as read once, so a config from a pipe can be
     copied too: comments, order, unknown elements and all) with each ``<AP>``'s
     ``<PathLoss>`` replaced by its fit, the pooled fit as the site's own ``<PathLoss>``, the
     measured offset spread on ``<Receiver>``, ``<RadioMap file=...>`` naming
-    ``radio_map_file`` (relative to ``target``; an old one is dropped when None) and, with
+    ``radio_map_file`` (relative to ``target``; an old one is dropped when None), the same
+    ``<RangeMap>`` for ``range_map_file`` and, with
     ranges, each AP's own ``<FTM bias sd short_sd long_sd>`` and the site-wide one (an AP
     without an own fit keeps a bare ``<FTM/>`` if it had one: it answers FTM, on the
     site-wide model)."""
@@ -299,6 +301,10 @@ def write_calibrated_config(
         root.remove(old)
     if radio_map_file is not None:
         _append(root, "RadioMap").set("file", radio_map_file)
+    for old in root.findall("RangeMap"):
+        root.remove(old)
+    if range_map_file is not None:
+        _append(root, "RangeMap").set("file", range_map_file)
     try:
         with open(target, "wb") as out:
             out.write(_serialize(tree))

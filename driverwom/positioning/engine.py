@@ -28,7 +28,7 @@ from .filters import (
 )
 from .pathloss import LinkBudget
 from .radiomap import site_map
-from .ranging import RangeModel
+from .rangemap import site_model
 from .recent import MAX_AGE_S, SPEED_MS, RecentReadings, clean_ages, inflate_sigma
 from .rttfix import FUSED_METHOD, RangeSolver
 from .rttfix import METHODS as RTT_METHODS
@@ -92,8 +92,8 @@ class Engine:
     (the grid fed the ranges too: the default where the site's APs answer FTM, see
     ``default_method``), ``rtt`` / ``plain-rtt`` (trilateration on the ranges alone, completed
     from a memory of ranges like the RSSI's) and ``fused`` (ranges and RSSI distances in one
-    solve), all with the site's range model (``ranging.RangeModel.of``). Every other method
-    ignores them.
+    solve), all with the site's range model (``rangemap.site_model``: with its range map).
+    Every other method ignores them.
     """
 
     def __init__(
@@ -144,7 +144,7 @@ class Engine:
         self.column = {ap.mac: j for j, ap in enumerate(site.aps)}
         self.trilaterator = Trilaterator(self.anchors, dim)
         self.recent = RecentReadings(len(site.aps), max_age_s, min_aps=dim + 1)
-        self.ranging = RangeModel.of(site)
+        self.ranging = site_model(site)
         self.range_solver = RangeSolver(self.ranging, dim) if method in RTT_METHODS else None
         self.recent_ranges = RecentReadings(len(site.aps), max_age_s, min_aps=dim + 1)
         if not speed_ms >= 0:

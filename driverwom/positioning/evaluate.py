@@ -35,6 +35,7 @@ on the same recordings as the path loss. The default then is the fused grid
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections import Counter
@@ -53,6 +54,7 @@ from . import (
     DEFAULT_MODEL,
     FIX_DEFAULT_METHOD,
     pathloss,
+    rangemap,
     trilateration,
 )
 from .blas import one_blas_thread
@@ -259,7 +261,11 @@ def evaluate_recording(
     times its age."""
     anchors = np.array([ap.position for ap in config.aps])
     solver = trilateration.Trilaterator(anchors, 2)  # keeps each heard-AP subset's geometry
-    ranging = RangeModel.of(config)
+    # the grid's range map as its radio map: learnt from the calibration recordings, else
+    # the config's own
+    ranging = rangemap.site_model(config)
+    if map_recordings and any(c.method == FUSED_GRID_METHOD for c in wanted):
+        ranging = dataclasses.replace(ranging, range_map=rangemap.learn(ranging, map_recordings))
     ranges = _Ranges(rec, ranging, max_age_s, speed_ms)
     tracks: list[Track] = []
     fix_fed: dict[type[Filter], _FixRows] = {}

@@ -437,7 +437,7 @@ class GridFilter(Filter):
         if not np.isfinite(corrected).any():
             return None
         if self._range_dist is None:
-            self._range_dist = self.ranging.distances(self.grid.points)
+            self._range_dist = self.ranging.expected(self.grid.points)
         short, long = self.ranging.sides(*rtt)
         return self.ranging.log_likelihood(corrected, short, long, self._range_dist[:, cells])
 

@@ -44,7 +44,8 @@ if TYPE_CHECKING:
 LENGTH_M = 2.0
 PRIOR_WEIGHT = 1.0
 BIN_M = 0.5
-CSV_HEADER = ("x", "y", "mac", "residual_db")
+RESIDUAL = "residual_db"  # the value column: dB here, metres in a range map (``rangemap``)
+CSV_HEADER = ("x", "y", "mac", RESIDUAL)
 CV_SCANS = 30  # scans of each held-out recording that decide whether the map is kept
 CV_CELL_M = 1.0  # the map test's candidate positions: a comparison of metre-scale errors
 CV_MAX_CELLS = 1500
@@ -53,7 +54,7 @@ _KEY_BITS, _KEY_OFFSET = 24, 2**23  # bin (i, j) -> ((i + offset) << bits) | (j 
 # Bounds of a map row: the config's coordinate limit, and for a residual ten times what any
 # RSSI within the recordings' range against a model within the config's ranges can give.
 RESIDUAL_LIMIT_DB = 1e4
-_BOUNDS = ((0, "x", COORD_LIMIT_M), (1, "y", COORD_LIMIT_M), (3, "residual_db", RESIDUAL_LIMIT_DB))
+_BOUNDS = ((0, COORD_LIMIT_M), (1, COORD_LIMIT_M), (3, RESIDUAL_LIMIT_DB))
 
 
 @dataclass(frozen=True)
@@ -112,10 +113,11 @@ class RadioMap:
         den = heard.astype(float) @ w.T
         return (num / (PRIOR_WEIGHT + den)).astype(np.float32)
 
-    def save_csv(self, path: str | Path, macs: Sequence[str]) -> None:
+    def save_csv(self, path: str | Path, macs: Sequence[str], value: str = RESIDUAL) -> None:
+        """Write the bins, one row per AP and bin, the residual in a column named ``value``."""
         with open(path, "w", newline="") as f:
             out = csv.writer(f)
-            out.writerow(CSV_HEADER)
+            out.writerow((*CSV_HEADER[:3], value))
             for j, mac in enumerate(macs):
                 for (x, y), r in zip(self.points, self.residual_db[j], strict=True):
                     if np.isfinite(r):
@@ -123,7 +125,12 @@ class RadioMap:
 
     @classmethod
     def load_csv(
-        cls, path: str | Path, macs: Sequence[str], length_m: float = LENGTH_M
+        cls,
+        path: str | Path,
+        macs: Sequence[str],
+        length_m: float = LENGTH_M,
+        value: str = RESIDUAL,
+        what: str = "radio map",
     ) -> RadioMap:
         """Read what ``save_csv`` wrote; rows of APs not in ``macs`` are ignored. The map is
         part of the site's config, so whatever is wrong with it is a ``ConfigError`` naming
@@ -131,7 +138,7 @@ class RadioMap:
         column = {mac: j for j, mac in enumerate(macs)}
         cells: dict[tuple[float, float], int] = {}
         entries: list[tuple[int, int, float]] = []
-        for x, y, mac, r in _MapRows(path):
+        for x, y, mac, r in _MapRows(path, value, what):
             if mac in column:
                 k = cells.setdefault((x, y), len(cells))
                 entries.append((column[mac], k, r))
@@ -146,8 +153,13 @@ class _MapRows(Reader[tuple[float, float, str, float]]):
     """The rows of a radio map CSV, streamed line by line (``Reader._lines``), so a device or
     a file without line ends given as the map is refused instead of read whole."""
 
+    def __init__(self, path: str | Path, value: str = RESIDUAL, what: str = "radio map") -> None:
+        super().__init__(path)
+        self.header = [*CSV_HEADER[:3], value]
+        self.what = what
+
     def _fail(self, line: int | None, problem: str) -> ConfigError:
-        return ConfigError(display_name(self.path), line, "radio map", one_line(problem))
+        return ConfigError(display_name(self.path), line, self.what, one_line(problem))
 
     def __iter__(self) -> Iterator[tuple[float, float, str, float]]:
         lines = self._lines()
@@ -157,14 +169,15 @@ class _MapRows(Reader[tuple[float, float, str, float]]):
             except RecordingError as err:  # only opening raises it: the rest is our _fail's
                 problem = getattr(err.__cause__, "strerror", None) or str(err)
                 raise self._fail(None, f"cannot read: {problem}") from None
-            if header is None or _fields(header[1]) != list(CSV_HEADER):
-                raise self._fail(1, f"not a radio map (expected header {','.join(CSV_HEADER)})")
+            if header is None or _fields(header[1]) != self.header:
+                expected = ",".join(self.header)
+                raise self._fail(1, f"not a {self.what} (expected header {expected})")
             for number, text in lines:
                 fields = _fields(text)
-                if len(fields) != len(CSV_HEADER):
+                if len(fields) != len(self.header):
                     raise self._fail(number, f"bad row {text.strip()[:80]!r}")
                 try:
-                    x, y, r = (_number(fields[k], what, limit) for k, what, limit in _BOUNDS)
+                    x, y, r = (_number(fields[k], self.header[k], limit) for k, limit in _BOUNDS)
                 except ValueError as err:
                     raise self._fail(number, str(err)) from None
                 yield x, y, fields[2].upper(), r
@@ -231,7 +244,7 @@ def learn(link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap | None:
     full = RadioMap._from_bins([b for _, b in per_recording], n)
     if len(per_recording) < 2:
         return full
-    cells = _cells(link)
+    cells = _cells(link.anchors)
     d = np.linalg.norm(cells[:, None] - link.anchors[None, :, :2], axis=2)  # (c, n)
     mu = link.mean_rssi(d, link.frequencies_mhz(None, d.shape)).T  # (n, c)
     weight = 1.0 / np.square(link.sigma_db)
@@ -249,9 +262,9 @@ def learn(link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap | None:
     return full if with_map < without else None
 
 
-def _cells(link: LinkBudget) -> np.ndarray:
-    """Candidate positions for the map test: the APs' box plus ``CV_MARGIN_M``."""
-    xy = link.anchors[:, :2]
+def _cells(anchors: np.ndarray) -> np.ndarray:
+    """Candidate positions for a map test: the APs' box plus ``CV_MARGIN_M``."""
+    xy = anchors[:, :2]
     low, high = xy.min(axis=0) - CV_MARGIN_M, xy.max(axis=0) + CV_MARGIN_M
     cell = max(CV_CELL_M, float(np.sqrt(np.prod(high - low) / CV_MAX_CELLS)))
     gx, gy = np.meshgrid(np.arange(low[0], high[0], cell), np.arange(low[1], high[1], cell))

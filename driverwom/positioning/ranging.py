@@ -38,12 +38,16 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..config import FTM_BIAS_RANGE_M, FTM_SD_RANGE_M, FtmParams, SiteConfig
 from .dataset import Recording, spots
 from .grid import MARGIN_FRACTION, MARGIN_M
+
+if TYPE_CHECKING:
+    from .radiomap import RadioMap
 
 STUDENT_NU = 4.0  # as the grid's RSSI likelihood: the customary robust choice
 DEFAULT_BIAS_M = 0.0
@@ -67,6 +71,8 @@ class RangeModel:
     nu: float = STUDENT_NU
     short_sd: np.ndarray | None = None  # None: ``sd``
     long_sd: np.ndarray | None = None
+    # where the ranges come out longer than the bias says (``rangemap``), metres per AP
+    range_map: RadioMap | None = None
 
     @classmethod
     def of(cls, site: SiteConfig) -> RangeModel:
@@ -173,6 +179,14 @@ class RangeModel:
         xy = np.asarray(points, dtype=float)[:, :2]
         flat = np.linalg.norm(xy[None, :, :] - self.anchors[:, None, :2], axis=2)
         return np.hypot(flat, self.anchors[:, 2:3])
+
+    def expected(self, points: np.ndarray) -> np.ndarray:
+        """What the bias-corrected ranges (n, k) should read at points (k, 2): the 3-D
+        distance, plus the range map's excess path where there is one."""
+        dist = self.distances(points)
+        if self.range_map is None:
+            return dist
+        return dist + self.range_map.correction(np.asarray(points, dtype=float)[:, :2])
 
 
 def site_reach(anchors: np.ndarray) -> float:

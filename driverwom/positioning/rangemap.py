@@ -1,0 +1,125 @@
+"""A residual range map: where, and by how much, an AP's ranges come out longer than the range
+model says.
+
+An FTM range is long by the excess path of the first path the card detects: through a wall,
+around a pillar, off a reflector when the direct path is blocked. That excess is set by the
+walls between the receiver and the AP, so it is a property of the position, the same on
+every visit, which a bias per AP cannot hold (the walks' residuals stay correlated over tens
+of seconds, and whole routes read metres apart). It is what the residual radio map
+(``radiomap``) is for RSSI, learnt the same way from the calibration recordings and with the
+same constants (``radiomap.LENGTH_M``, ``PRIOR_WEIGHT``, ``BIN_M``: the decorrelation of the
+building's obstruction, not fitted): per AP the residual ``range - bias - true distance`` of
+every calibration range, one value per ``BIN_M`` bin of the truth (the bin's median: a burst
+locked on a late echo must not move it), smoothed by kernel regression that fades to no
+correction away from surveyed ground. The grid adds the map to each cell's distance.
+
+As for the radio map, a map helps only where the scored ground was surveyed and the excess is
+correlated over the distance between them; so ``learn`` keeps it only if, leaving each
+calibration recording out in turn, the single-scan maximum-likelihood positions from its
+ranges come out better with the others' map than without.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..config import SiteConfig
+from .radiomap import _KEY_BITS, _KEY_OFFSET, BIN_M, CV_SCANS, RadioMap, _cells
+from .ranging import RangeModel
+
+if TYPE_CHECKING:
+    from .dataset import Recording
+
+MIN_RANGED = 3  # ranges a held-out scan needs to take part in the map test (a 2-D fix)
+VALUE = "excess_m"  # the CSV's value column: metres a range reads long at that bin
+WHAT = "range map"
+
+
+def site_model(site: SiteConfig) -> RangeModel:
+    """The site's range model with the range map ``calibrate`` wrote for it (``<RangeMap>``),
+    if any: what the daemon and an uncalibrated evaluation position with."""
+    model = RangeModel.of(site)
+    if site.range_map is None:
+        return model
+    return dataclasses.replace(
+        model, range_map=RadioMap.load_csv(site.range_map, site.macs(), value=VALUE, what=WHAT)
+    )
+
+
+def _bins(model: RangeModel, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+    """The truth's bin (one integer) of every ranged scan (m,) and its residuals (m, n)
+    against ``model`` (NaN: not ranged, or implausible); empty without ranges."""
+    n = len(model.bias)
+    if rec.rtt is None:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, n))
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(rec.rtt) & (np.abs(rec.rtt) <= model.reach_m)
+    true = np.linalg.norm(rec.truth[:, None, :] - model.anchors[None], axis=2)
+    residual = np.where(ok, rec.rtt - model.bias - true, np.nan)
+    ranged = ok.any(axis=1)
+    k = np.round(rec.truth[ranged, :2] / BIN_M).astype(np.int64) + _KEY_OFFSET
+    return (k[:, 0] << _KEY_BITS) | k[:, 1], residual[ranged]
+
+
+def _from_bins(parts: Sequence[tuple[np.ndarray, np.ndarray]], n: int) -> RadioMap:
+    """Each bin's median residual per AP (NaN where that AP was never ranged in it), in the
+    radio map's container: the smoothing is the same, only the unit (metres) differs."""
+    parts = [p for p in parts if len(p[0])]
+    if not parts:
+        return RadioMap(np.zeros((0, 2)), np.zeros((n, 0)))
+    keys = np.concatenate([k for k, _ in parts])
+    residual = np.concatenate([r for _, r in parts])
+    order = np.argsort(keys, kind="stable")
+    keys, residual = keys[order], residual[order]
+    bins, start = np.unique(keys, return_index=True)
+    with warnings.catch_warnings():  # an AP never ranged in a bin: NaN, as meant
+        warnings.simplefilter("ignore", RuntimeWarning)
+        medians = np.stack([np.nanmedian(part, axis=0) for part in np.split(residual, start[1:])])
+    points = (
+        np.column_stack(
+            [(bins >> _KEY_BITS) - _KEY_OFFSET, (bins & (2**_KEY_BITS - 1)) - _KEY_OFFSET]
+        )
+        * BIN_M
+    )
+    return RadioMap(points.astype(float), medians.T)
+
+
+def learn(model: RangeModel, recordings: Sequence[Recording]) -> RadioMap | None:
+    """The range map of ``recordings`` against ``model``, if it is worth having (see the
+    module docstring); None without ranges, or when it makes the held-out positions worse.
+    With a single recording nothing can be left out, and the map is kept."""
+    n = len(model.bias)
+    per_recording = [(rec, bins) for rec in recordings if len((bins := _bins(model, rec))[0])]
+    if not per_recording:
+        return None
+    full = _from_bins([b for _, b in per_recording], n)
+    if len(per_recording) < 2:
+        return full
+    cells = _cells(model.anchors)
+    dist = model.distances(cells)  # (n, c); the model's own map is not the one tested
+    with_map = without = 0.0
+    for i, (rec, _) in enumerate(per_recording):
+        assert rec.rtt is not None
+        others = _from_bins([b for j, (_, b) in enumerate(per_recording) if j != i], n)
+        corrected, _ = model.prepare(rec.rtt, rec.rtt_std)
+        usable = np.isfinite(corrected).sum(axis=1) >= MIN_RANGED
+        if not usable.any():
+            continue
+        pick = np.flatnonzero(usable)
+        pick = pick[np.linspace(0, len(pick) - 1, min(CV_SCANS, len(pick))).astype(int)]
+        std = None if rec.rtt_std is None else rec.rtt_std[pick]
+        short, long = model.sides(rec.rtt[pick], std)
+        truth = rec.truth[pick, :2]
+        mapped = dist + others.correction(cells)
+        for k, scan in enumerate(pick):
+            args = (corrected[scan], short[k], long[k])
+            best = cells[np.argmax(model.log_likelihood(*args, dist))]
+            best_map = cells[np.argmax(model.log_likelihood(*args, mapped))]
+            without += float(np.linalg.norm(best - truth[k]))
+            with_map += float(np.linalg.norm(best_map - truth[k]))
+    return full if with_map < without else None
