@@ -22,7 +22,6 @@ ranges come out better with the others' map than without.
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -66,27 +65,42 @@ def _bins(model: RangeModel, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     return (k[:, 0] << _KEY_BITS) | k[:, 1], residual[ranged]
 
 
-def _from_bins(parts: Sequence[tuple[np.ndarray, np.ndarray]], n: int) -> RadioMap:
-    """Each bin's median residual per AP (NaN where that AP was never ranged in it), in the
-    radio map's container: the smoothing is the same, only the unit (metres) differs."""
-    parts = [p for p in parts if len(p[0])]
-    if not parts:
-        return RadioMap(np.zeros((0, 2)), np.zeros((n, 0)))
-    keys = np.concatenate([k for k, _ in parts])
-    residual = np.concatenate([r for _, r in parts])
-    order = np.argsort(keys, kind="stable")
-    keys, residual = keys[order], residual[order]
-    bins, start = np.unique(keys, return_index=True)
-    with warnings.catch_warnings():  # an AP never ranged in a bin: NaN, as meant
-        warnings.simplefilter("ignore", RuntimeWarning)
-        medians = np.stack([np.nanmedian(part, axis=0) for part in np.split(residual, start[1:])])
-    points = (
-        np.column_stack(
+class _Pool:
+    """Every calibration range's bin and residual, sorted once per AP by bin then value, so
+    that each bin's median with any one recording left out is a mask and a lookup, not a
+    sort per left-out recording."""
+
+    def __init__(self, parts: Sequence[tuple[np.ndarray, np.ndarray]], n: int) -> None:
+        keys = np.concatenate([k for k, _ in parts])
+        residual = np.concatenate([r for _, r in parts])
+        source = np.repeat(np.arange(len(parts)), [len(k) for k, _ in parts])
+        self.n = n
+        self.by_ap: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        for j in range(n):
+            ranged = np.isfinite(residual[:, j])
+            k, v = keys[ranged], residual[ranged, j]
+            order = np.lexsort((v, k))
+            self.by_ap.append((k[order], v[order], source[ranged][order]))
+
+    def map(self, leave_out: int | None = None) -> RadioMap:
+        """Each bin's median residual per AP (NaN where that AP was never ranged in it),
+        without recording ``leave_out``, in the radio map's container: the smoothing is the
+        same, only the unit (metres) differs."""
+        columns = []
+        for k, v, source in self.by_ap:
+            if leave_out is not None:
+                keep = source != leave_out
+                k, v = k[keep], v[keep]
+            mine, start, count = np.unique(k, return_index=True, return_counts=True)
+            columns.append((mine, 0.5 * (v[start + (count - 1) // 2] + v[start + count // 2])))
+        bins = np.unique(np.concatenate([mine for mine, _ in columns]))
+        medians = np.full((self.n, len(bins)), np.nan)
+        for j, (mine, middle) in enumerate(columns):
+            medians[j, np.searchsorted(bins, mine)] = middle
+        points = np.column_stack(
             [(bins >> _KEY_BITS) - _KEY_OFFSET, (bins & (2**_KEY_BITS - 1)) - _KEY_OFFSET]
         )
-        * BIN_M
-    )
-    return RadioMap(points.astype(float), medians.T)
+        return RadioMap(points.astype(float) * BIN_M, medians)
 
 
 def learn(model: RangeModel, recordings: Sequence[Recording]) -> RadioMap | None:
@@ -97,7 +111,8 @@ def learn(model: RangeModel, recordings: Sequence[Recording]) -> RadioMap | None
     per_recording = [(rec, bins) for rec in recordings if len((bins := _bins(model, rec))[0])]
     if not per_recording:
         return None
-    full = _from_bins([b for _, b in per_recording], n)
+    pool = _Pool([b for _, b in per_recording], n)
+    full = pool.map()
     if len(per_recording) < 2:
         return full
     cells = _cells(model.anchors)
@@ -105,7 +120,7 @@ def learn(model: RangeModel, recordings: Sequence[Recording]) -> RadioMap | None
     with_map = without = 0.0
     for i, (rec, _) in enumerate(per_recording):
         assert rec.rtt is not None
-        others = _from_bins([b for j, (_, b) in enumerate(per_recording) if j != i], n)
+        others = pool.map(leave_out=i)
         corrected, _ = model.prepare(rec.rtt, rec.rtt_std)
         usable = np.isfinite(corrected).sum(axis=1) >= MIN_RANGED
         if not usable.any():
@@ -114,12 +129,21 @@ def learn(model: RangeModel, recordings: Sequence[Recording]) -> RadioMap | None
         pick = pick[np.linspace(0, len(pick) - 1, min(CV_SCANS, len(pick))).astype(int)]
         std = None if rec.rtt_std is None else rec.rtt_std[pick]
         short, long = model.sides(rec.rtt[pick], std)
+        scans = (corrected[pick], short, long)
         truth = rec.truth[pick, :2]
-        mapped = dist + others.correction(cells)
-        for k, scan in enumerate(pick):
-            args = (corrected[scan], short[k], long[k])
-            best = cells[np.argmax(model.log_likelihood(*args, dist))]
-            best_map = cells[np.argmax(model.log_likelihood(*args, mapped))]
-            without += float(np.linalg.norm(best - truth[k]))
-            with_map += float(np.linalg.norm(best_map - truth[k]))
+        without += _ml_errors(model, scans, dist, cells, truth)
+        with_map += _ml_errors(model, scans, dist + others.correction(cells), cells, truth)
     return full if with_map < without else None
+
+
+def _ml_errors(
+    model: RangeModel,
+    scans: tuple[np.ndarray, np.ndarray, np.ndarray],
+    expected: np.ndarray,
+    cells: np.ndarray,
+    truth: np.ndarray,
+) -> float:
+    """The summed horizontal errors of each scan's most likely cell: ``scans`` the prepared
+    ranges and their sides (s, n), ``expected`` the ranges each cell should read (n, c)."""
+    ll = model.log_likelihoods(*scans, expected)
+    return float(np.linalg.norm(cells[np.argmax(ll, axis=1)] - truth, axis=1).sum())

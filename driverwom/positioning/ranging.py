@@ -167,12 +167,28 @@ class RangeModel:
         if not len(ranged):
             return np.zeros(dist.shape[1])
         r = corrected[ranged, None] - dist[ranged]
-        s, g = short[ranged, None], long[ranged, None]
+        return self._two_piece(r, short[ranged, None], long[ranged, None])
+
+    def log_likelihoods(
+        self, corrected: np.ndarray, short: np.ndarray, long: np.ndarray, dist: np.ndarray
+    ) -> np.ndarray:
+        """``log_likelihood`` of many scans at once: prepared ranges and their sides (s, n)
+        (NaN: not ranged) at the same points ``dist`` (n, k) -> (s, k)."""
+        ranged = np.isfinite(corrected)[:, :, None]
+        r = np.where(ranged, corrected[:, :, None] - dist[None], 0.0)
+        one = np.ones_like(short)  # an unranged AP: residual 0 at scale 1 adds nothing
+        s = np.where(ranged[:, :, 0], short, one)[:, :, None]
+        g = np.where(ranged[:, :, 0], long, one)[:, :, None]
+        return self._two_piece(r, s, g)
+
+    def _two_piece(self, r: np.ndarray, s: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """The two-piece Student-t log-density of residuals ``r`` (..., n, k) with the short
+        and long scales ``s``, ``g`` (..., n, 1), summed over the APs (axis -2)."""
         below = r < 0
         # per AP two constants, chosen per cell: no division or log over the cells
         e2 = np.square(r) * np.where(below, 1.0 / (self.nu * s * s), 1.0 / (self.nu * g * g))
-        log_scale = np.where(below, np.log(s), np.log(g)).sum(axis=0)
-        return -0.5 * (self.nu + 1.0) * np.log1p(e2).sum(axis=0) - log_scale
+        log_scale = np.where(below, np.log(s), np.log(g)).sum(axis=-2)
+        return -0.5 * (self.nu + 1.0) * np.log1p(e2).sum(axis=-2) - log_scale
 
     def distances(self, points: np.ndarray) -> np.ndarray:
         """3-D distances (n, k) from every AP to points (k, 2) in the receiver's plane z = 0."""
