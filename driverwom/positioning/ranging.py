@@ -154,8 +154,9 @@ class RangeModel:
         long: np.ndarray,
         dist: np.ndarray,
     ) -> np.ndarray:
-        """Log-likelihood of one scan's prepared ranges (n,) at points whose 3-D distances to
-        the APs are ``dist`` (n, k); 0 everywhere when nothing was ranged.
+        """Log-likelihood of one scan's prepared ranges (n,) at points whose ranges should read
+        ``dist`` (n, k: the 3-D distances, plus the range map's excess where there is one);
+        0 everywhere when nothing was ranged.
 
         Each range is a two-piece Student-t about the cell's distance: half its mass on
         either side, scaled by ``short`` (n,) where the range is shorter than the distance
