@@ -12,15 +12,17 @@ stages need beyond it is optional and additive:
   ITU model's tables.
 * per AP: ``<Freq>`` (channel centre, Hz, as in listing B.1), ``<Floors>`` (floors/walls between
   AP and the usual receiver area, ITU n), ``<PathLoss model=... exponent=... d0=... pl0=...
-  sigma=.../>`` (fitted by ``driverwom calibrate``), ``<FTM bias=... sd=.../>`` (the AP answers
-  802.11mc fine timing measurement; its range bias and spread in metres, fitted by
-  ``calibrate``, both optional).
+  sigma=.../>`` (fitted by ``driverwom calibrate``), ``<FTM bias=... sd=... short_sd=...
+  long_sd=.../>`` (the AP answers 802.11mc fine timing measurement; its range bias, spread and
+  the spreads of ranges short and long of the bias, in metres, fitted by ``calibrate``, all
+  optional).
 * site level: ``<PathLoss model="log-distance" .../>`` (one fit for every AP, written by
   ``calibrate`` next to the per-AP ones: the ``log-distance-global`` model),
   ``<FTM bias=... sd=.../>`` (the range model of every AP without one of its own),
   ``<Receiver gain="2" offset_sd="4"/>`` (GainRx, dBi; how much whole recordings'
   RSSI levels differ, dB, measured by ``calibrate``), ``<RadioMap file="site.radiomap.csv"/>``
   (the path-loss model's residual map learnt by ``calibrate``, relative to the config),
+  ``<RangeMap file="site.rangemap.csv"/>`` (the same for the RTT range model),
   ``<Walls>`` of ``<Wall x1 y1 x2 y2
   loss/>`` (the simulated radio's wall losses), ``<Zones>`` of ``<Zone name>`` polygons of
   ``<Point x y/>``, and ``<Places>`` of named ``<Place name x y [z]/>`` points.
@@ -81,10 +83,14 @@ class PathLossParams:
 @dataclass(frozen=True, slots=True)
 class FtmParams:
     """An AP that answers fine timing measurement, and its calibrated range model (metres):
-    measured range = true distance + ``bias``, spread ``sd``; None = the model's default."""
+    measured range = true distance + ``bias``, spread ``sd``; ``short_sd`` and ``long_sd`` the
+    spreads of the ranges shorter and longer than that (multipath only lengthens a range, so
+    the two differ); None = the model's default (for the two sides: ``sd``)."""
 
     bias: float | None = None
     sd: float | None = None
+    short_sd: float | None = None
+    long_sd: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +146,7 @@ class SiteConfig:
     rx_gain_dbi: float = DEFAULT_RX_GAIN_DBI
     rx_offset_sd_db: float | None = None
     radio_map: str | None = None  # path of the residual radio map (CSV)
+    range_map: str | None = None  # path of the residual range map (CSV)
     pathloss: PathLossParams | None = None  # the site-wide fit (root <PathLoss>), if any
     ftm: FtmParams | None = None  # site-wide range model (root <FTM>), for APs without their own
     walls: tuple[Wall, ...] = ()
@@ -288,7 +295,8 @@ class _Parser:
             environment=environment,
             rx_gain_dbi=rx_gain,
             rx_offset_sd_db=rx_offset_sd,
-            radio_map=self.radio_map(root.find("RadioMap")),
+            radio_map=self.map_file(root.find("RadioMap"), "RadioMap"),
+            range_map=self.map_file(root.find("RangeMap"), "RangeMap"),
             pathloss=self.site_pathloss(root.find("PathLoss")),
             ftm=self.ftm(root.find("FTM"), "AP-config"),
             walls=tuple(self.wall(w) for w in root.iterfind("Walls/Wall")),
@@ -360,12 +368,12 @@ class _Parser:
             line=node.sourceline,
         )
 
-    def radio_map(self, node: etree._Element | None) -> str | None:
+    def map_file(self, node: etree._Element | None, tag: str) -> str | None:
         if node is None:
             return None
         name = (node.get("file") or "").strip()
         if not name:
-            raise self.fail(node, "RadioMap @file", "missing attribute")
+            raise self.fail(node, f"{tag} @file", "missing attribute")
         return str(Path(self.path).parent / name)
 
     def site_pathloss(self, node: etree._Element | None) -> PathLossParams | None:
@@ -400,6 +408,8 @@ class _Parser:
         return FtmParams(
             bias=self.attr_number(node, "bias", where, FTM_BIAS_RANGE_M),
             sd=self.attr_number(node, "sd", where, FTM_SD_RANGE_M),
+            short_sd=self.attr_number(node, "short_sd", where, FTM_SD_RANGE_M),
+            long_sd=self.attr_number(node, "long_sd", where, FTM_SD_RANGE_M),
         )
 
     def wall(self, node: etree._Element) -> Wall:
