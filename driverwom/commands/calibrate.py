@@ -19,7 +19,7 @@ from ..positioning.radiomap import learn
 from ..positioning.ranging import RangeModel, format_range_fits
 from ..runtime import UserError
 from .options import site_config_option
-from .progress import progress_bar
+from .progress import progress_bar, write_plots
 
 
 @click.command("calibrate")
@@ -109,12 +109,4 @@ def calibrate(
     if plots_dir:
         from ..plots.plotset import calibration_plots
 
-        plots = calibration_plots(config, result, samples(config, loaded))
-        with progress_bar("plots", len(plots.figures), "figure") as bar:
-            try:
-                index = plots.write(plots_dir, bar.update)
-            except OSError as err:
-                raise UserError(
-                    DriverWomError(f"cannot write plots to {plots_dir}: {err}")
-                ) from None
-        click.echo(f"wrote {len(plots.figures)} figures and {index}")
+        write_plots(calibration_plots(config, result, samples(config, loaded)), plots_dir)

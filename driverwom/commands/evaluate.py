@@ -17,7 +17,7 @@ from ..positioning import report
 from ..positioning.dataset import load_recordings
 from ..runtime import UserError
 from .options import site_config_option
-from .progress import progress_bar
+from .progress import progress_bar, write_plots
 
 
 def _plots_for(ctx: click.Context, param: click.Parameter, value: str) -> str:
@@ -154,12 +154,5 @@ def evaluate(
     if plots_dir:
         from ..plots.plotset import evaluation_plots
 
-        plots = evaluation_plots(config, evaluation, parse_plots_for(plots_for, default))
-        with progress_bar("plots", len(plots.figures), "figure") as bar:
-            try:
-                index = plots.write(plots_dir, bar.update)
-            except OSError as err:
-                raise UserError(
-                    DriverWomError(f"cannot write plots to {plots_dir}: {err}")
-                ) from None
-        click.echo(f"wrote {len(plots.figures)} figures and {index}")
+        selected = parse_plots_for(plots_for, default)
+        write_plots(evaluation_plots(config, evaluation, selected), plots_dir)

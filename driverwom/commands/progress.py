@@ -1,11 +1,20 @@
-"""The progress bar of the long-running commands (evaluate, calibrate)."""
+"""The progress bar of the long-running commands (evaluate, calibrate), and the figure writing
+they share under it."""
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import click
+
+from ..errors import DriverWomError
+from ..runtime import UserError
+
+if TYPE_CHECKING:
+    from ..plots.plotset import PlotSet
 
 
 @contextmanager
@@ -24,3 +33,14 @@ def progress_bar(desc: str, total: int, unit: str) -> Iterator[Any]:
         delay=1.0,
     ) as bar:
         yield bar
+
+
+def write_plots(plots: PlotSet, directory: str) -> None:
+    """Writes ``plots`` into ``directory`` under a progress bar; a folder that cannot be
+    written is one line naming it, not a traceback halfway through the figures."""
+    with progress_bar("plots", len(plots.figures), "figure") as bar:
+        try:
+            index = plots.write(directory, bar.update)
+        except OSError as err:
+            raise UserError(DriverWomError(f"cannot write plots to {directory}: {err}")) from None
+    click.echo(f"wrote {len(plots.figures)} figures and {index}")
