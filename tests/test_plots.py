@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner, Result
 from helpers.paths import FLOOR8, ROOT
-from helpers.plotting import WANTED
+from helpers.plotting import RTT_GRID, WANTED
 from matplotlib.colors import same_color
 from matplotlib.figure import Figure
 from matplotlib.text import Text
@@ -109,6 +109,21 @@ def test_each_filter_says_what_it_can_fail_at(plots_evaluation: ev.Evaluation) -
         assert "trilateration failed" in titles[c] and c.filter not in titles[c].split("\n")[1]
     for c in WANTED[3:]:
         assert "trilateration failed" in titles[c] and f"{c.filter} on" in titles[c]
+
+
+def test_the_grid_titles_say_what_it_was_fed(plots_ranged_evaluation: ev.Evaluation) -> None:
+    config = load_config(FLOOR8)
+    result = plots_ranged_evaluation.results[0]
+
+    def title(c: ev.Combination) -> str:
+        return str(recording_figure(config, result, c).axes[0].get_title())
+
+    assert "on the whole scan's RSSI (no trilateration)" in title(ev.DEFAULT)
+    fused = title(ev.FUSED_DEFAULT)
+    assert "on the RSSI and the RTT ranges (no trilateration)" in fused
+    assert "whole scan" not in fused
+    alone = title(RTT_GRID)
+    assert "on the RTT ranges alone" in alone and "Path loss" not in alone
 
 
 def test_cdf_lines_are_the_json_numbers(plots_evaluation: ev.Evaluation) -> None:

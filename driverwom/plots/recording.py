@@ -3,8 +3,9 @@ the AP layout, (b) the error over time.
 
 What a row can fail at depends on what its filter consumes: a fix-fed filter (``raw``,
 ``kalman``) and a range-fed one (``ekf-rssi``, started by a method) have a trilateration that
-fails on some scans; a filter that positions from the whole scan (the grid) has no
-trilateration at all, only scans before it has an estimate. The titles say which.
+fails on some scans; a filter that positions from the whole scan (the grid: its RSSI, with
+``grid+rtt`` the RTT ranges too) has no trilateration at all, only scans before it has an
+estimate. The titles say which, and what the grid was fed.
 """
 
 from __future__ import annotations
@@ -15,8 +16,14 @@ from matplotlib.figure import Figure
 
 from ..config import SiteConfig
 from ..positioning.dataset import Recording
-from ..positioning.evaluate import Combination, RecordingResult, Track, horizontal_errors
-from ..positioning.filters import Consumes, filter_class
+from ..positioning.evaluate import (
+    RTT_MODEL,
+    Combination,
+    RecordingResult,
+    Track,
+    horizontal_errors,
+)
+from ..positioning.filters import FUSED_GRID_METHOD, Consumes, filter_class
 from .common import draw_site, finite_mean, metres, standing
 
 FIX_COLOR = "tab:blue"
@@ -28,12 +35,20 @@ def _missing(positions: np.ndarray, n: int) -> str:
     return f"no position in {k} of {n} scans" if k else f"a position in all {n} scans"
 
 
+def _grid_input(c: Combination) -> str:
+    """What a filter positioning from the whole scan is fed: the fused method adds the RTT
+    ranges to the RSSI, and the RTT model has no RSSI to give it."""
+    if c.method != FUSED_GRID_METHOD:
+        return "the whole scan's RSSI"
+    return "the RTT ranges alone" if c.model == RTT_MODEL else "the RSSI and the RTT ranges"
+
+
 def _map_title(track: Track, n: int) -> str:
     c = track.combination
     cls = filter_class(c.filter)
-    head = f'Path loss "{c.model}"'
+    head = f'No path loss (model "{c.model}")' if c.model == RTT_MODEL else f'Path loss "{c.model}"'
     if cls.consumes is Consumes.RSSI:
-        return f"{head}, {c.filter} on the whole scan (no trilateration):\n" + _missing(
+        return f"{head}, {c.filter} on {_grid_input(c)} (no trilateration):\n" + _missing(
             track.positions, n
         )
     k = int(np.sum(~np.isfinite(track.raw_positions[:, 0])))

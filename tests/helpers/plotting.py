@@ -8,6 +8,7 @@ from pathlib import Path
 from driverwom.config import load_config
 from driverwom.positioning import evaluate as ev
 from driverwom.positioning.dataset import load_recordings
+from driverwom.positioning.filters import FUSED_GRID_METHOD
 from helpers.paths import FLOOR8
 from helpers.recordings import write_sim_recording
 
@@ -21,9 +22,12 @@ WANTED = [
 ]
 
 
-# with ranges: the default (fused), the RSSI default it is compared with, the baseline and
-# the plain RTT solver
-RANGED_WANTED = [ev.BASELINE, ev.DEFAULT, ev.FUSED_DEFAULT, ev.PLAIN_RTT]
+# the grid fed the RTT ranges alone (the RTT model has no RSSI)
+RTT_GRID = ev.Combination(ev.RTT_MODEL, FUSED_GRID_METHOD, ev.DEFAULT.filter)
+
+# with ranges: the default (fused), the RSSI default it is compared with, the baseline, the
+# plain RTT solver and the grid on the ranges alone
+RANGED_WANTED = [ev.BASELINE, ev.DEFAULT, ev.FUSED_DEFAULT, ev.PLAIN_RTT, RTT_GRID]
 
 
 def write_sim_site(directory: Path) -> Path:
