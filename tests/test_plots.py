@@ -8,15 +8,18 @@ fused grid), the RSSI default drawn out beside it."""
 from __future__ import annotations
 
 import fcntl
+import io
 import os
 import pty
 import re
+import select
 import struct
 import subprocess
 import sys
 import termios
 import time
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 import pytest
@@ -343,16 +346,35 @@ def test_calibrate_cli_writes_fit_figures_and_index(plots_sim_dir: Path, tmp_pat
     assert "global" in index
 
 
+class Clock:
+    """tqdm's clock, moved on by the test rather than slept through: a second passes at once."""
+
+    def __init__(self) -> None:
+        self.now = time.time()
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def _written(terminal: IO[str], master: int) -> str:
+    """What reached the terminal so far, without waiting for more."""
+    terminal.flush()
+    out = b""
+    while select.select([master], [], [], 0)[0]:
+        out += os.read(master, 4096)
+    return out.decode()
+
+
 def test_progress_bar_only_on_a_terminal_and_after_a_second(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import io
-
+    clock = Clock()
+    monkeypatch.setattr("tqdm.std.time", clock)  # every bar reads the time through it
     quiet = io.StringIO()
     monkeypatch.setattr(sys, "stderr", quiet)
     with progress.progress_bar("work", 2, "step") as bar:
         bar.update(1)
-        time.sleep(1.1)
+        clock.now += 1.1
         bar.update(1)
     assert quiet.getvalue() == ""
     master, slave = pty.openpty()
@@ -362,12 +384,14 @@ def test_progress_bar_only_on_a_terminal_and_after_a_second(
     try:
         monkeypatch.setattr(sys, "stderr", terminal)
         with progress.progress_bar("work", 3, "step") as bar:
+            clock.now += 0.9
             bar.update(1)
-            time.sleep(1.1)
+            early = _written(terminal, master)
+            clock.now += 0.2
             bar.update(1)
-        terminal.flush()
-        shown = os.read(master, 4096).decode()
+        shown = _written(terminal, master)
     finally:
         terminal.close()
         os.close(master)
+    assert early == "", "a bar within the first second"
     assert "work" in shown and "2/3" in shown, shown
