@@ -11,6 +11,8 @@ from helpers.paths import DatasetsMissing, dataset_recordings, shared_datasets
 from hypothesis import settings
 
 if TYPE_CHECKING:
+    from helpers.plotting import WrittenPlots
+
     from driverwom.positioning.evaluate import Evaluation
 
 # CI (CI=true) draws the same examples every run, so a green run stays green; a developer's runs
@@ -59,6 +61,16 @@ def plots_ranged_evaluation(plots_ranged_dir: Path) -> Evaluation:
     from helpers.plotting import RANGED_WANTED, evaluate_sim_site
 
     return evaluate_sim_site(plots_ranged_dir, RANGED_WANTED)
+
+
+@pytest.fixture(scope="session")
+def plots_written(plots_ranged_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> WrittenPlots:
+    """One ``evaluate --plots`` run on the ranged site (where "the default" is the fused
+    grid, so the command has to pass the evaluation's default on): the folder the command's
+    tests and the browser test read."""
+    from helpers.plotting import evaluate_plots_cli
+
+    return evaluate_plots_cli(plots_ranged_dir, tmp_path_factory.mktemp("plots_cli") / "plots")
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:

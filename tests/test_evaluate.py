@@ -151,27 +151,6 @@ def test_plans_never_calibrate_on_the_scored_recording(sim_dir):
         ev.calibration_plan(recs[:1], recs[:1], "auto")
 
 
-def test_plots_are_written_for_default_and_the_report_four(sim_dir, tmp_path):
-    result = CliRunner().invoke(
-        evaluate_command,
-        [
-            "-c",
-            str(FLOOR8),
-            str(sim_dir / "static.csv"),
-            "--plots",
-            str(tmp_path / "png"),
-            "--plots-for",
-            "default,report",
-            "--no-recordings",
-        ],
-    )
-    assert result.exit_code == 0, result.output
-    pngs = sorted((tmp_path / "png").glob("*.png"))
-    wanted = {ev.DEFAULT, *ev.REPORT_COMBINATIONS}
-    assert len(pngs) == len(wanted) + 3  # and the CDF, the bars and the site map
-    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000 for p in pngs)
-
-
 @pytest.mark.parametrize(
     "args, message",
     [

@@ -18,21 +18,21 @@ import subprocess
 import sys
 import termios
 import time
+from collections.abc import Collection
 from pathlib import Path
 from typing import IO
 
 import numpy as np
 import pytest
-from click.testing import CliRunner, Result
+from click.testing import CliRunner
 from helpers.paths import FLOOR8, ROOT
-from helpers.plotting import RTT_GRID, WANTED
+from helpers.plotting import RTT_GRID, WANTED, WrittenPlots
 from matplotlib.colors import same_color
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
 from driverwom.commands import progress
 from driverwom.commands.calibrate import calibrate as calibrate_command
-from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
 from driverwom.plots.calibration import ap_fit_figure
 from driverwom.plots.common import slug
@@ -62,49 +62,69 @@ def assert_no_nan(fig: Figure) -> None:
     assert not bad, bad
 
 
-def test_every_figure_is_drawn_and_no_label_says_nan(plots_evaluation: ev.Evaluation) -> None:
+def _per_recording(recording: str, c: ev.Combination) -> str:
+    """The file name of ``c``'s figure on ``recording``."""
+    return f"{slug(recording)}_{slug(c.model)}_{slug(c.method)}_{slug(c.filter)}.png"
+
+
+@pytest.fixture(scope="module")
+def figures(plots_evaluation: ev.Evaluation) -> dict[str, Figure]:
+    """Every figure of the evaluation's plot set by file name, built once and never rendered:
+    their artists are what these tests check (writing them is the command's test's part)."""
     plots = evaluation_plots(load_config(FLOOR8), plots_evaluation, WANTED)
-    names = [name for name, _ in plots.figures]
+    return {name: draw() for name, draw in plots.figures}
+
+
+def test_every_figure_is_drawn_and_no_label_says_nan(figures: dict[str, Figure]) -> None:
+    names = list(figures)
     assert names[:2] == ["summary_cdf.png", "summary_bars.png"]
     assert sum(n.startswith("map_") for n in names) == 1  # one folder: one recording set
     assert len(names) == 3 + 2 * len(WANTED)
-    for _, draw in plots.figures:
-        assert_no_nan(draw())
+    for fig in figures.values():
+        assert_no_nan(fig)
 
 
-def _no_position(result: ev.RecordingResult, combination: ev.Combination) -> ev.RecordingResult:
-    """``result`` with ``combination``'s track never positioned (every scan NaN)."""
+def _no_position(
+    result: ev.RecordingResult, combinations: Collection[ev.Combination]
+) -> ev.RecordingResult:
+    """``result`` with the tracks of ``combinations`` never positioned (every scan NaN)."""
     tracks = []
     for t in result.tracks:
-        if t.combination == combination:
+        if t.combination in combinations:
             nothing = np.full_like(t.positions, np.nan)
-            t = ev.Track(combination, nothing, np.full(len(nothing), np.nan), nothing.copy())
+            t = ev.Track(t.combination, nothing, np.full(len(nothing), np.nan), nothing.copy())
         tracks.append(t)
     return ev.RecordingResult(result.recording, result.calibrated_on, tracks)
 
 
-@pytest.mark.parametrize("combination", WANTED, ids=lambda c: c.label)
 def test_a_row_without_any_position_is_labelled_so_not_nan(
-    plots_evaluation: ev.Evaluation, combination: ev.Combination
+    plots_evaluation: ev.Evaluation,
 ) -> None:
     config = load_config(FLOOR8)
-    empty = _no_position(plots_evaluation.results[0], combination)
-    fig = recording_figure(config, empty, combination)
-    assert_no_nan(fig)
-    n = len(empty.recording)
-    joined = "\n".join(texts(fig))
-    assert f"no position in {n} of {n} scans" in joined or f"failed {n} times out of {n}" in joined
-    assert "no position" in joined
+    result = plots_evaluation.results[0]
+    n = len(result.recording)
+    # every kind of filter's figure of a row that never positioned
+    for c in WANTED:
+        fig = recording_figure(config, _no_position(result, WANTED), c)
+        assert_no_nan(fig)
+        joined = "\n".join(texts(fig))
+        assert "no position" in joined, c
+        assert (
+            f"no position in {n} of {n} scans" in joined or f"failed {n} times out of {n}" in joined
+        )
+    # the summary figures where it is the default (drawn out), beside rows that did position
+    empty = _no_position(result, [ev.DEFAULT])
     bars = bars_figure(ev.Evaluation([empty]).aggregate(), ev.DEFAULT)
     assert_no_nan(bars)
     assert "no position in any scan" in "\n".join(texts(bars))
     assert_no_nan(cdf_figure(pooled_errors([empty]), ev.DEFAULT))
 
 
-def test_each_filter_says_what_it_can_fail_at(plots_evaluation: ev.Evaluation) -> None:
-    config = load_config(FLOOR8)
-    result = plots_evaluation.results[0]
-    titles = {c: "\n".join(texts(recording_figure(config, result, c))) for c in WANTED}
+def test_each_filter_says_what_it_can_fail_at(
+    plots_evaluation: ev.Evaluation, figures: dict[str, Figure]
+) -> None:
+    recording = plots_evaluation.results[0].recording.name
+    titles = {c: "\n".join(texts(figures[_per_recording(recording, c)])) for c in WANTED}
     grid = titles[ev.DEFAULT]
     assert "trilateration" in grid and "no trilateration" in grid and "failed" not in grid
     assert re.search(r"(no position in \d+|a position in all \d+) of|scans", grid)
@@ -189,45 +209,28 @@ def _pngs(directory: Path) -> list[str]:
     return sorted(p.name for p in directory.glob("*.png"))
 
 
-def _evaluate_point(site: Path, out: Path, *extra: str) -> Result:
-    """``evaluate --plots`` scoring one short recording, calibrated on the other: what is
-    checked here is what the command writes, so the evaluation is kept small."""
-    return CliRunner().invoke(
-        evaluate_command,
-        [
-            "-c",
-            str(FLOOR8),
-            str(site / "point.csv"),
-            "--calibrate-on",
-            str(site / "hall.csv"),
-            "--plots",
-            str(out),
-            "--no-recordings",
-            "-j",
-            "1",
-            *extra,
-        ],
-    )
-
-
 def test_evaluate_cli_writes_summary_limited_per_recording_figures_and_index(
-    plots_sim_dir: Path, tmp_path: Path
+    plots_written: WrittenPlots,
 ) -> None:
-    out = tmp_path / "plots"
-    result = _evaluate_point(plots_sim_dir, out)
-    assert result.exit_code == 0, result.output
+    assert plots_written.exit_code == 0, plots_written.output
+    out = plots_written.directory
     names = _pngs(out)
     per_recording = [n for n in names if not n.startswith(("summary_", "map_"))]
-    # by default only the default and the baseline get a figure per recording
+    # by default only the default and the baseline get a figure per recording; with ranges
+    # that default is the evaluation's own, the fused grid
     assert per_recording == sorted(
-        f"point_{slug(c.model)}_{slug(c.method)}_{slug(c.filter)}.png"
-        for c in (ev.DEFAULT, ev.BASELINE)
+        _per_recording("point", c) for c in (ev.FUSED_DEFAULT, ev.BASELINE)
     ), names
     assert {"summary_cdf.png", "summary_bars.png"} <= set(names)
+    assert len(names) == len(per_recording) + 3  # and one site map
+    for name in names:
+        png = (out / name).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000, name
     index = (out / "index.html").read_text()
     assert set(re.findall(r'<img src="([^"]+)"', index)) == set(names)
     assert "<table>" in index and "default" in index and "nan" not in index.lower()
-    assert f"wrote {len(names)} figures" in result.output
+    assert f"Where the default is off: {ev.FUSED_DEFAULT.label}" in index
+    assert f"wrote {len(names)} figures" in plots_written.output
 
 
 def test_with_ranges_the_figures_draw_out_the_fused_default_and_the_rssi_one(
@@ -272,8 +275,7 @@ def test_with_ranges_maps_table_and_plots_for_follow_the_evaluations_default(
     )
     names = [name for name, _ in plots.figures]
     per_recording = [n for n in names if not n.startswith(("summary_", "map_"))]
-    stem = f"{slug(fused.model)}_{slug(fused.method)}_{slug(fused.filter)}.png"
-    assert per_recording == [f"{r.recording.name}_{stem}" for r in evaluation.results]
+    assert per_recording == [_per_recording(r.recording.name, fused) for r in evaluation.results]
     titles = [s.title for s in plots.sections]
     assert f"Where the default is off: {fused.label}" in titles
     (site_map,) = [draw for name, draw in plots.figures if name.startswith("map_")]
@@ -286,21 +288,6 @@ def test_with_ranges_maps_table_and_plots_for_follow_the_evaluations_default(
     assert [cls for cls, _ in classes] == ["baseline", "default", "rssi-default"]
     assert ">grid+rtt<" in classes[1][1] and ">grid<" in classes[2][1]
     assert f"default {fused.label}" in plots.sections[0].fragment
-
-
-def test_evaluate_cli_on_ranges_plots_the_fused_default(
-    plots_ranged_dir: Path, tmp_path: Path
-) -> None:
-    out = tmp_path / "plots"
-    result = _evaluate_point(plots_ranged_dir, out, "--plots-for", "default")
-    assert result.exit_code == 0, result.output
-    fused = ev.FUSED_DEFAULT
-    per_recording = [n for n in _pngs(out) if not n.startswith(("summary_", "map_"))]
-    assert per_recording == [
-        f"point_{slug(fused.model)}_{slug(fused.method)}_{slug(fused.filter)}.png"
-    ]
-    index = (out / "index.html").read_text()
-    assert f"Where the default is off: {fused.label}" in index
 
 
 def test_bad_plots_for_is_one_line_and_exit_2(plots_sim_dir: Path, tmp_path: Path) -> None:

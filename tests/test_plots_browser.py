@@ -1,5 +1,6 @@
-"""The plots folder's ``index.html`` opened from the file system in a real browser (headless
-Chromium, Debian's ``chromium``): every image loads and the page renders to a screenshot.
+"""The ``index.html`` of the plots folder ``evaluate --plots`` wrote, opened from the file system
+in a real browser (headless Chromium, Debian's ``chromium``): every image loads and the page
+renders to a screenshot.
 
 Starting Chromium is most of these tests' time, so one launch serves them all: it loads the
 page, waits out its loading in virtual time, then dumps the DOM and takes the screenshot."""
@@ -14,12 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from helpers.paths import FLOOR8
-from helpers.plotting import WANTED
-
-from driverwom.config import load_config
-from driverwom.plots.plotset import evaluation_plots
-from driverwom.positioning.evaluate import Evaluation
+from helpers.plotting import WrittenPlots
 
 # the page itself has no script; this probe, appended to a copy, reports what loaded
 PROBE = """<script>
@@ -82,13 +78,16 @@ class Rendered:
 
 
 @pytest.fixture(scope="module")
-def rendered(chromium: str, plots_evaluation: Evaluation, tmp_path_factory) -> Rendered:
+def rendered(chromium: str, plots_written: WrittenPlots, tmp_path_factory) -> Rendered:
+    """The folder ``evaluate --plots`` wrote, copied (the probe goes beside the index without
+    touching the folder other tests read) and rendered."""
+    assert plots_written.exit_code == 0, plots_written.output
     directory = tmp_path_factory.mktemp("plots_browser")
-    plots = evaluation_plots(load_config(FLOOR8), plots_evaluation, WANTED)
-    index = plots.write(directory / "plots")
-    pngs = list((directory / "plots").glob("*.png"))
-    assert len(pngs) == len(plots.figures)
+    plots = Path(shutil.copytree(plots_written.directory, directory / "plots"))
+    pngs = list(plots.glob("*.png"))
+    assert pngs
     # the probe only sets an attribute: the page looks the same with it
+    index = plots / "index.html"
     probe = index.with_name("probe.html")
     probe.write_text(index.read_text().replace("</body>", PROBE + "</body>"))
     shot = directory / "index.png"

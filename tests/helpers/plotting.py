@@ -1,10 +1,16 @@
-"""What the plot tests share: the combinations they draw and small simulated evaluations, one
-without RTT ranges and one with them (where the evaluation's default is the fused grid)."""
+"""What the plot tests share: the combinations they draw, small simulated evaluations, one
+without RTT ranges and one with them (where the evaluation's default is the fused grid), and
+one ``evaluate --plots`` run. Writing a PNG is most of a plot test's time, so the figures are
+drawn in memory where that is what is checked, and the command runs once."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
+from click.testing import CliRunner
+
+from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
 from driverwom.positioning import evaluate as ev
 from driverwom.positioning.dataset import load_recordings
@@ -50,3 +56,34 @@ def evaluate_sim_site(directory: Path, wanted: list[ev.Combination] = WANTED) ->
     return ev.evaluate(
         config, load_recordings(config, [directory]), cv="leave-one-out", wanted=wanted
     )
+
+
+@dataclass(frozen=True)
+class WrittenPlots:
+    """What one ``evaluate --plots`` run left: its plots folder, exit code and output."""
+
+    directory: Path
+    exit_code: int
+    output: str
+
+
+def evaluate_plots_cli(site: Path, directory: Path) -> WrittenPlots:
+    """``evaluate --plots`` with the default ``--plots-for``, in-process, scoring the site's
+    shorter recording (``point``) calibrated on the other: what is checked on it is what the
+    command writes, so the evaluation is kept small."""
+    result = CliRunner().invoke(
+        evaluate_command,
+        [
+            "-c",
+            str(FLOOR8),
+            str(site / "point.csv"),
+            "--calibrate-on",
+            str(site / "hall.csv"),
+            "--plots",
+            str(directory),
+            "--no-recordings",
+            "-j",
+            "1",
+        ],
+    )
+    return WrittenPlots(directory, result.exit_code, result.output)
