@@ -203,6 +203,8 @@ def test_plots_for_parses_aliases_and_labels_and_names_a_bad_item() -> None:
     ]
     with pytest.raises(ValueError, match="'sideways'"):
         parse_plots_for("default,sideways")
+    with pytest.raises(ValueError, match="'itu / grid / kalman'"):
+        parse_plots_for("baseline,itu / grid / kalman")
 
 
 def _pngs(directory: Path) -> list[str]:

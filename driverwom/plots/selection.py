@@ -8,6 +8,8 @@ parsed again against it once the evaluation has picked it.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 from ..positioning import evaluate as ev
 from ..positioning.evaluate import Combination
 
@@ -25,23 +27,31 @@ def parse_plots_for(spec: str, default: Combination = ev.DEFAULT) -> list[Combin
     ``none``) or combination labels ``model/method/filter``; ValueError names the first item
     that is neither. The RTT and fused rows count as known everywhere (``all`` names them too): a
     figure is drawn only where its combination was evaluated."""
-    known = ev.combinations(ranges=True)
     aliases = {"default": (default,), **ALIASES}
-    by_label = {"".join(c.label.split()): c for c in known}
     chosen: list[Combination] = []
     for raw in spec.split(","):
         item = raw.strip()
         if item in ("", "none"):
             continue
         if item == "all":
-            chosen.extend(known)
+            chosen.extend(ev.combinations(ranges=True))
         elif item in aliases:
             chosen.extend(aliases[item])
-        elif "".join(item.split()) in by_label:
-            chosen.append(by_label["".join(item.split())])
         else:
-            raise ValueError(
-                f"{item!r}: expected {', '.join(aliases)}, all, none or a combination "
-                f"model/method/filter, e.g. {ev.DEFAULT.label.replace(' ', '')}"
-            )
+            chosen.append(_labelled(item, aliases))
     return list(dict.fromkeys(chosen))
+
+
+def _labelled(item: str, aliases: Iterable[str]) -> Combination:
+    """The combination ``item`` is the label of, spaces aside. Only a label of three parts is
+    looked up: listing the combinations imports every filter's module (SciPy's among them),
+    which a mistyped alias need not wait for."""
+    label = "".join(item.split())
+    if label.count("/") == 2:
+        for c in ev.combinations(ranges=True):
+            if "".join(c.label.split()) == label:
+                return c
+    raise ValueError(
+        f"{item!r}: expected {', '.join(aliases)}, all, none or a combination "
+        f"model/method/filter, e.g. {ev.DEFAULT.label.replace(' ', '')}"
+    )
