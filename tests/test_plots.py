@@ -27,9 +27,12 @@ import pytest
 from click.testing import CliRunner
 from helpers.paths import FLOOR8, ROOT
 from helpers.plotting import RTT_GRID, WANTED, WrittenPlots
+from matplotlib.artist import Artist
+from matplotlib.axis import Axis
 from matplotlib.colors import same_color
 from matplotlib.figure import Figure
 from matplotlib.text import Text
+from matplotlib.ticker import FixedLocator
 
 from driverwom.commands import progress
 from driverwom.commands.calibrate import calibrate as calibrate_command
@@ -54,7 +57,26 @@ from driverwom.positioning.dataset import load_recordings
 
 
 def texts(fig: Figure) -> list[str]:
-    return [t.get_text() for t in fig.findobj(Text) if t.get_text()]
+    """Every label of a figure that is built but not drawn, without making the tick artists
+    it does not have yet (``findobj`` would, and that was most of these tests' time): an axis
+    gives its label and the labels of the ticks the figure placed itself; automatic ticks are
+    numbers formatted only when drawn, from finite limits."""
+    found: list[str] = []
+
+    def walk(artist: Artist) -> None:
+        if isinstance(artist, Axis):
+            found.extend((artist.label.get_text(), artist.offsetText.get_text()))
+            locator = artist.get_major_locator()
+            if isinstance(locator, FixedLocator):
+                found.extend(artist.get_major_formatter().format_ticks(locator.locs))
+            return
+        if isinstance(artist, Text):
+            found.append(artist.get_text())
+        for child in artist.get_children():
+            walk(child)
+
+    walk(fig)
+    return [t for t in found if t]
 
 
 def assert_no_nan(fig: Figure) -> None:
