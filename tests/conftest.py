@@ -42,7 +42,7 @@ def plots_sim_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def plots_evaluation(plots_sim_dir: Path) -> Evaluation:
-    """Its evaluation, shared by every plot test module (evaluating it is their slowest step)."""
+    """Its evaluation, shared by every plot test module."""
     from helpers.plotting import evaluate_sim_site
 
     return evaluate_sim_site(plots_sim_dir)

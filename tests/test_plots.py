@@ -3,7 +3,10 @@ index, no label ever says nan, each filter's figure says what it can fail at, th
 are the JSON's numbers, the fit figures draw the fitted line, ``--plots-for`` limits the
 per-recording figures, and the progress bar stays off the log. Where the recordings have RTT
 ranges, "the default" in every figure, table and ``--plots-for`` is the evaluation's own (the
-fused grid), the RSSI default drawn out beside it."""
+fused grid), the RSSI default drawn out beside it.
+
+Writing a PNG is most of a plot test's time, so the figures are checked as built, in memory,
+and each command writes its folder once (``evaluate``'s is the one the browser test opens)."""
 
 from __future__ import annotations
 
