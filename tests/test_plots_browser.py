@@ -78,7 +78,9 @@ class Rendered:
 
 
 @pytest.fixture(scope="module")
-def rendered(chromium: str, plots_written: WrittenPlots, tmp_path_factory) -> Rendered:
+def rendered(
+    chromium: str, plots_written: WrittenPlots, tmp_path_factory: pytest.TempPathFactory
+) -> Rendered:
     """The folder ``evaluate --plots`` wrote, copied (the probe goes beside the index without
     touching the folder other tests read) and rendered."""
     assert plots_written.exit_code == 0, plots_written.output
