@@ -3,33 +3,42 @@ index, no label ever says nan, each filter's figure says what it can fail at, th
 are the JSON's numbers, the fit figures draw the fitted line, ``--plots-for`` limits the
 per-recording figures, and the progress bar stays off the log. Where the recordings have RTT
 ranges, "the default" in every figure, table and ``--plots-for`` is the evaluation's own (the
-fused grid), the RSSI default drawn out beside it."""
+fused grid), the RSSI default drawn out beside it.
+
+Writing a PNG is most of a plot test's time, so the figures are checked as built, in memory,
+and each command writes its folder once (``evaluate``'s is the one the browser test opens)."""
 
 from __future__ import annotations
 
 import fcntl
+import io
 import os
 import pty
 import re
+import select
 import struct
 import subprocess
 import sys
 import termios
 import time
+from collections.abc import Collection
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 import pytest
-from click.testing import CliRunner, Result
+from click.testing import CliRunner
 from helpers.paths import FLOOR8, ROOT
-from helpers.plotting import WANTED
+from helpers.plotting import RTT_GRID, WANTED, WrittenPlots
+from matplotlib.artist import Artist
+from matplotlib.axis import Axis
 from matplotlib.colors import same_color
 from matplotlib.figure import Figure
 from matplotlib.text import Text
+from matplotlib.ticker import FixedLocator
 
 from driverwom.commands import progress
 from driverwom.commands.calibrate import calibrate as calibrate_command
-from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
 from driverwom.plots.calibration import ap_fit_figure
 from driverwom.plots.common import slug
@@ -51,7 +60,26 @@ from driverwom.positioning.dataset import load_recordings
 
 
 def texts(fig: Figure) -> list[str]:
-    return [t.get_text() for t in fig.findobj(Text) if t.get_text()]
+    """Every label of a figure that is built but not drawn, without making the tick artists
+    it does not have yet (``findobj`` would, and that was most of these tests' time): an axis
+    gives its label and the labels of the ticks the figure placed itself; automatic ticks are
+    numbers formatted only when drawn, from finite limits."""
+    found: list[str] = []
+
+    def walk(artist: Artist) -> None:
+        if isinstance(artist, Axis):
+            found.extend((artist.label.get_text(), artist.offsetText.get_text()))
+            locator = artist.get_major_locator()
+            if isinstance(locator, FixedLocator):
+                found.extend(artist.get_major_formatter().format_ticks(locator.locs))
+            return
+        if isinstance(artist, Text):
+            found.append(artist.get_text())
+        for child in artist.get_children():
+            walk(child)
+
+    walk(fig)
+    return [t for t in found if t]
 
 
 def assert_no_nan(fig: Figure) -> None:
@@ -59,49 +87,69 @@ def assert_no_nan(fig: Figure) -> None:
     assert not bad, bad
 
 
-def test_every_figure_is_drawn_and_no_label_says_nan(plots_evaluation: ev.Evaluation) -> None:
+def _per_recording(recording: str, c: ev.Combination) -> str:
+    """The file name of ``c``'s figure on ``recording``."""
+    return f"{slug(recording)}_{slug(c.model)}_{slug(c.method)}_{slug(c.filter)}.png"
+
+
+@pytest.fixture(scope="module")
+def figures(plots_evaluation: ev.Evaluation) -> dict[str, Figure]:
+    """Every figure of the evaluation's plot set by file name, built once and never rendered:
+    their artists are what these tests check (writing them is the command's test's part)."""
     plots = evaluation_plots(load_config(FLOOR8), plots_evaluation, WANTED)
-    names = [name for name, _ in plots.figures]
+    return {name: draw() for name, draw in plots.figures}
+
+
+def test_every_figure_is_drawn_and_no_label_says_nan(figures: dict[str, Figure]) -> None:
+    names = list(figures)
     assert names[:2] == ["summary_cdf.png", "summary_bars.png"]
     assert sum(n.startswith("map_") for n in names) == 1  # one folder: one recording set
     assert len(names) == 3 + 2 * len(WANTED)
-    for _, draw in plots.figures:
-        assert_no_nan(draw())
+    for fig in figures.values():
+        assert_no_nan(fig)
 
 
-def _no_position(result: ev.RecordingResult, combination: ev.Combination) -> ev.RecordingResult:
-    """``result`` with ``combination``'s track never positioned (every scan NaN)."""
+def _no_position(
+    result: ev.RecordingResult, combinations: Collection[ev.Combination]
+) -> ev.RecordingResult:
+    """``result`` with the tracks of ``combinations`` never positioned (every scan NaN)."""
     tracks = []
     for t in result.tracks:
-        if t.combination == combination:
+        if t.combination in combinations:
             nothing = np.full_like(t.positions, np.nan)
-            t = ev.Track(combination, nothing, np.full(len(nothing), np.nan), nothing.copy())
+            t = ev.Track(t.combination, nothing, np.full(len(nothing), np.nan), nothing.copy())
         tracks.append(t)
     return ev.RecordingResult(result.recording, result.calibrated_on, tracks)
 
 
-@pytest.mark.parametrize("combination", WANTED, ids=lambda c: c.label)
 def test_a_row_without_any_position_is_labelled_so_not_nan(
-    plots_evaluation: ev.Evaluation, combination: ev.Combination
+    plots_evaluation: ev.Evaluation,
 ) -> None:
     config = load_config(FLOOR8)
-    empty = _no_position(plots_evaluation.results[0], combination)
-    fig = recording_figure(config, empty, combination)
-    assert_no_nan(fig)
-    n = len(empty.recording)
-    joined = "\n".join(texts(fig))
-    assert f"no position in {n} of {n} scans" in joined or f"failed {n} times out of {n}" in joined
-    assert "no position" in joined
+    result = plots_evaluation.results[0]
+    n = len(result.recording)
+    # every kind of filter's figure of a row that never positioned
+    for c in WANTED:
+        fig = recording_figure(config, _no_position(result, WANTED), c)
+        assert_no_nan(fig)
+        joined = "\n".join(texts(fig))
+        assert "no position" in joined, c
+        assert (
+            f"no position in {n} of {n} scans" in joined or f"failed {n} times out of {n}" in joined
+        )
+    # the summary figures where it is the default (drawn out), beside rows that did position
+    empty = _no_position(result, [ev.DEFAULT])
     bars = bars_figure(ev.Evaluation([empty]).aggregate(), ev.DEFAULT)
     assert_no_nan(bars)
     assert "no position in any scan" in "\n".join(texts(bars))
     assert_no_nan(cdf_figure(pooled_errors([empty]), ev.DEFAULT))
 
 
-def test_each_filter_says_what_it_can_fail_at(plots_evaluation: ev.Evaluation) -> None:
-    config = load_config(FLOOR8)
-    result = plots_evaluation.results[0]
-    titles = {c: "\n".join(texts(recording_figure(config, result, c))) for c in WANTED}
+def test_each_filter_says_what_it_can_fail_at(
+    plots_evaluation: ev.Evaluation, figures: dict[str, Figure]
+) -> None:
+    recording = plots_evaluation.results[0].recording.name
+    titles = {c: "\n".join(texts(figures[_per_recording(recording, c)])) for c in WANTED}
     grid = titles[ev.DEFAULT]
     assert "trilateration" in grid and "no trilateration" in grid and "failed" not in grid
     assert re.search(r"(no position in \d+|a position in all \d+) of|scans", grid)
@@ -109,6 +157,21 @@ def test_each_filter_says_what_it_can_fail_at(plots_evaluation: ev.Evaluation) -
         assert "trilateration failed" in titles[c] and c.filter not in titles[c].split("\n")[1]
     for c in WANTED[3:]:
         assert "trilateration failed" in titles[c] and f"{c.filter} on" in titles[c]
+
+
+def test_the_grid_titles_say_what_it_was_fed(plots_ranged_evaluation: ev.Evaluation) -> None:
+    config = load_config(FLOOR8)
+    result = plots_ranged_evaluation.results[0]
+
+    def title(c: ev.Combination) -> str:
+        return str(recording_figure(config, result, c).axes[0].get_title())
+
+    assert "on the whole scan's RSSI (no trilateration)" in title(ev.DEFAULT)
+    fused = title(ev.FUSED_DEFAULT)
+    assert "on the RSSI and the RTT ranges (no trilateration)" in fused
+    assert "whole scan" not in fused
+    alone = title(RTT_GRID)
+    assert "on the RTT ranges alone" in alone and "Path loss" not in alone
 
 
 def test_cdf_lines_are_the_json_numbers(plots_evaluation: ev.Evaluation) -> None:
@@ -165,51 +228,36 @@ def test_plots_for_parses_aliases_and_labels_and_names_a_bad_item() -> None:
     ]
     with pytest.raises(ValueError, match="'sideways'"):
         parse_plots_for("default,sideways")
+    with pytest.raises(ValueError, match="'itu / grid / kalman'"):
+        parse_plots_for("baseline,itu / grid / kalman")
 
 
 def _pngs(directory: Path) -> list[str]:
     return sorted(p.name for p in directory.glob("*.png"))
 
 
-def _evaluate_point(site: Path, out: Path, *extra: str) -> Result:
-    """``evaluate --plots`` scoring one short recording, calibrated on the other: what is
-    checked here is what the command writes, so the evaluation is kept small."""
-    return CliRunner().invoke(
-        evaluate_command,
-        [
-            "-c",
-            str(FLOOR8),
-            str(site / "point.csv"),
-            "--calibrate-on",
-            str(site / "hall.csv"),
-            "--plots",
-            str(out),
-            "--no-recordings",
-            "-j",
-            "1",
-            *extra,
-        ],
-    )
-
-
 def test_evaluate_cli_writes_summary_limited_per_recording_figures_and_index(
-    plots_sim_dir: Path, tmp_path: Path
+    plots_written: WrittenPlots,
 ) -> None:
-    out = tmp_path / "plots"
-    result = _evaluate_point(plots_sim_dir, out)
-    assert result.exit_code == 0, result.output
+    assert plots_written.exit_code == 0, plots_written.output
+    out = plots_written.directory
     names = _pngs(out)
     per_recording = [n for n in names if not n.startswith(("summary_", "map_"))]
-    # by default only the default and the baseline get a figure per recording
+    # by default only the default and the baseline get a figure per recording; with ranges
+    # that default is the evaluation's own, the fused grid
     assert per_recording == sorted(
-        f"point_{slug(c.model)}_{slug(c.method)}_{slug(c.filter)}.png"
-        for c in (ev.DEFAULT, ev.BASELINE)
+        _per_recording("point", c) for c in (ev.FUSED_DEFAULT, ev.BASELINE)
     ), names
     assert {"summary_cdf.png", "summary_bars.png"} <= set(names)
+    assert len(names) == len(per_recording) + 3  # and one site map
+    for name in names:
+        png = (out / name).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000, name
     index = (out / "index.html").read_text()
     assert set(re.findall(r'<img src="([^"]+)"', index)) == set(names)
     assert "<table>" in index and "default" in index and "nan" not in index.lower()
-    assert f"wrote {len(names)} figures" in result.output
+    assert f"Where the default is off: {ev.FUSED_DEFAULT.label}" in index
+    assert f"wrote {len(names)} figures" in plots_written.output
 
 
 def test_with_ranges_the_figures_draw_out_the_fused_default_and_the_rssi_one(
@@ -254,8 +302,7 @@ def test_with_ranges_maps_table_and_plots_for_follow_the_evaluations_default(
     )
     names = [name for name, _ in plots.figures]
     per_recording = [n for n in names if not n.startswith(("summary_", "map_"))]
-    stem = f"{slug(fused.model)}_{slug(fused.method)}_{slug(fused.filter)}.png"
-    assert per_recording == [f"{r.recording.name}_{stem}" for r in evaluation.results]
+    assert per_recording == [_per_recording(r.recording.name, fused) for r in evaluation.results]
     titles = [s.title for s in plots.sections]
     assert f"Where the default is off: {fused.label}" in titles
     (site_map,) = [draw for name, draw in plots.figures if name.startswith("map_")]
@@ -268,21 +315,6 @@ def test_with_ranges_maps_table_and_plots_for_follow_the_evaluations_default(
     assert [cls for cls, _ in classes] == ["baseline", "default", "rssi-default"]
     assert ">grid+rtt<" in classes[1][1] and ">grid<" in classes[2][1]
     assert f"default {fused.label}" in plots.sections[0].fragment
-
-
-def test_evaluate_cli_on_ranges_plots_the_fused_default(
-    plots_ranged_dir: Path, tmp_path: Path
-) -> None:
-    out = tmp_path / "plots"
-    result = _evaluate_point(plots_ranged_dir, out, "--plots-for", "default")
-    assert result.exit_code == 0, result.output
-    fused = ev.FUSED_DEFAULT
-    per_recording = [n for n in _pngs(out) if not n.startswith(("summary_", "map_"))]
-    assert per_recording == [
-        f"point_{slug(fused.model)}_{slug(fused.method)}_{slug(fused.filter)}.png"
-    ]
-    index = (out / "index.html").read_text()
-    assert f"Where the default is off: {fused.label}" in index
 
 
 def test_bad_plots_for_is_one_line_and_exit_2(plots_sim_dir: Path, tmp_path: Path) -> None:
@@ -328,16 +360,35 @@ def test_calibrate_cli_writes_fit_figures_and_index(plots_sim_dir: Path, tmp_pat
     assert "global" in index
 
 
+class Clock:
+    """tqdm's clock, moved on by the test rather than slept through: a second passes at once."""
+
+    def __init__(self) -> None:
+        self.now = time.time()
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def _written(terminal: IO[str], master: int) -> str:
+    """What reached the terminal so far, without waiting for more."""
+    terminal.flush()
+    out = b""
+    while select.select([master], [], [], 0)[0]:
+        out += os.read(master, 4096)
+    return out.decode()
+
+
 def test_progress_bar_only_on_a_terminal_and_after_a_second(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import io
-
+    clock = Clock()
+    monkeypatch.setattr("tqdm.std.time", clock)  # every bar reads the time through it
     quiet = io.StringIO()
     monkeypatch.setattr(sys, "stderr", quiet)
     with progress.progress_bar("work", 2, "step") as bar:
         bar.update(1)
-        time.sleep(1.1)
+        clock.now += 1.1
         bar.update(1)
     assert quiet.getvalue() == ""
     master, slave = pty.openpty()
@@ -347,12 +398,14 @@ def test_progress_bar_only_on_a_terminal_and_after_a_second(
     try:
         monkeypatch.setattr(sys, "stderr", terminal)
         with progress.progress_bar("work", 3, "step") as bar:
+            clock.now += 0.9
             bar.update(1)
-            time.sleep(1.1)
+            early = _written(terminal, master)
+            clock.now += 0.2
             bar.update(1)
-        terminal.flush()
-        shown = os.read(master, 4096).decode()
+        shown = _written(terminal, master)
     finally:
         terminal.close()
         os.close(master)
+    assert early == "", "a bar within the first second"
     assert "work" in shown and "2/3" in shown, shown
