@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from helpers.paths import FLOOR8, ROOT
-from helpers.plotting import RTT_GRID, WANTED, WrittenPlots
+from helpers.plotting import RTT_GRID, WANTED, WrittenPlots, evaluate_plots_cli
 from matplotlib.artist import Artist
 from matplotlib.axis import Axis
 from matplotlib.colors import same_color
@@ -409,3 +409,17 @@ def test_progress_bar_only_on_a_terminal_and_after_a_second(
         os.close(master)
     assert early == "", "a bar within the first second"
     assert "work" in shown and "2/3" in shown, shown
+
+
+def test_a_plots_folder_that_cannot_be_written_is_one_line_naming_it(
+    plots_sim_dir: Path, tmp_path: Path
+) -> None:
+    taken = tmp_path / "a-file"
+    taken.write_text("not a folder\n")
+    inside = taken / "plots"  # click lets it through (it does not exist); mkdir cannot make it
+    result = evaluate_plots_cli(plots_sim_dir, inside)
+    assert result.exit_code == 1, result.output  # an output that cannot be written
+    # at once, before the evaluation: one line, no summary table
+    assert result.output.endswith(f"cannot write plots to {inside}: Not a directory\n")
+    assert result.output.count("\n") == 1, result.output
+    assert taken.read_text() == "not a folder\n"

@@ -19,7 +19,7 @@ from ..positioning.radiomap import learn
 from ..positioning.ranging import RangeModel, format_range_fits
 from ..runtime import UserError
 from .options import site_config_option
-from .progress import progress_bar, write_plots
+from .progress import make_plots_folder, progress_bar, write_plots
 
 
 @click.command("calibrate")
@@ -64,6 +64,8 @@ def calibrate(
                 *filter(None, [config.radio_map, config.range_map]),
             ],
         )
+        if plots_dir:
+            make_plots_folder(plots_dir)
         with progress_bar("calibrate", len(paths) + 2, "step") as bar:
             loaded = []
             for path in paths:

@@ -17,7 +17,7 @@ from ..positioning import report
 from ..positioning.dataset import load_recordings
 from ..runtime import UserError
 from .options import site_config_option
-from .progress import progress_bar, write_plots
+from .progress import make_plots_folder, progress_bar, write_plots
 
 
 def _plots_for(ctx: click.Context, param: click.Parameter, value: str) -> str:
@@ -108,6 +108,8 @@ def evaluate(
         if json_path:
             read = [r.path for r in (*recordings, *training)]
             refuse_overwrite([json_path], [config_path, *read, *map(truth_path, read)])
+        if plots_dir:
+            make_plots_folder(plots_dir)
         wanted = ev.combinations(ev.has_ranges(recordings))
         scored = len(ev.calibration_plan(recordings, training, cv))
         with progress_bar("evaluate", scored * len(wanted), "combination") as bar:

@@ -3,9 +3,12 @@ they share under it."""
 
 from __future__ import annotations
 
+import errno
+import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import click
@@ -35,12 +38,27 @@ def progress_bar(desc: str, total: int, unit: str) -> Iterator[Any]:
         yield bar
 
 
+def make_plots_folder(directory: str) -> None:
+    """Creates the plots folder before the long run that fills it: a folder that cannot be
+    made or written fails in one line at once, not after minutes of evaluation."""
+    try:
+        Path(directory).mkdir(parents=True, exist_ok=True)
+        if not os.access(directory, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+    except OSError as err:
+        raise _cannot_write(directory, err) from None
+
+
 def write_plots(plots: PlotSet, directory: str) -> None:
-    """Writes ``plots`` into ``directory`` under a progress bar; a folder that cannot be
-    written is one line naming it, not a traceback halfway through the figures."""
+    """Writes ``plots`` into ``directory`` under a progress bar; a file that cannot be
+    written (a full disk) is one line naming the folder, not a traceback halfway through."""
     with progress_bar("plots", len(plots.figures), "figure") as bar:
         try:
             index = plots.write(directory, bar.update)
         except OSError as err:
-            raise UserError(DriverWomError(f"cannot write plots to {directory}: {err}")) from None
+            raise UserError(_cannot_write(directory, err)) from None
     click.echo(f"wrote {len(plots.figures)} figures and {index}")
+
+
+def _cannot_write(directory: str, err: OSError) -> DriverWomError:
+    return DriverWomError(f"cannot write plots to {directory}: {err.strerror or err}")
