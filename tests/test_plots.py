@@ -58,6 +58,10 @@ from driverwom.positioning import report
 from driverwom.positioning.calibrate import calibrate, samples
 from driverwom.positioning.dataset import load_recordings
 
+# the plot tests share session fixtures (an evaluation, a written plots folder): one worker
+# builds them once instead of each worker its own
+pytestmark = pytest.mark.xdist_group("plots")
+
 
 def texts(fig: Figure) -> list[str]:
     """Every label of a figure that is built but not drawn, without making the tick artists

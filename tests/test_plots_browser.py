@@ -17,6 +17,10 @@ from pathlib import Path
 import pytest
 from helpers.plotting import WrittenPlots
 
+# the plot tests share session fixtures (an evaluation, a written plots folder): one worker
+# builds them once instead of each worker its own
+pytestmark = pytest.mark.xdist_group("plots")
+
 # the page itself has no script; this probe, appended to a copy, reports what loaded
 PROBE = """<script>
 window.addEventListener("load", () => {
