@@ -92,13 +92,7 @@ class RadioMap:
         counts = np.column_stack([np.bincount(inverse, heard[:, j], len(bins)) for j in range(n)])
         with np.errstate(invalid="ignore", divide="ignore"):
             means = np.where(counts > 0, sums / counts, np.nan)
-        points = (
-            np.column_stack(
-                [(bins >> _KEY_BITS) - _KEY_OFFSET, (bins & (2**_KEY_BITS - 1)) - _KEY_OFFSET]
-            )
-            * BIN_M
-        )
-        return cls(points.astype(float), means.T)
+        return cls(bin_points(bins), means.T)
 
     def correction(self, cells: np.ndarray) -> np.ndarray:
         """Per AP the model's correction (dB, float32) at ``cells`` (c, 2): add it to the
@@ -220,8 +214,28 @@ def _residual_bins(link: LinkBudget, rec: Recording) -> tuple[np.ndarray, np.nda
     if not np.isfinite(residual).any():
         return np.zeros(0, dtype=np.int64), np.zeros((0, rec.rssi.shape[1]))
     residual -= np.nanmean(residual)  # the recording's receiver offset
-    k = np.round(rec.truth[:, :2] / BIN_M).astype(np.int64) + _KEY_OFFSET
-    return (k[:, 0] << _KEY_BITS) | k[:, 1], residual  # one int per bin: a fast np.unique
+    return bin_keys(rec.truth), residual
+
+
+def bin_keys(positions: np.ndarray) -> np.ndarray:
+    """The ``BIN_M`` bin of each position (m, 2+) in the x-y plane, encoded as one integer
+    (a fast ``np.unique``); ``bin_points`` decodes it."""
+    k = np.round(np.asarray(positions)[:, :2] / BIN_M).astype(np.int64) + _KEY_OFFSET
+    return (k[:, 0] << _KEY_BITS) | k[:, 1]
+
+
+def bin_points(keys: np.ndarray) -> np.ndarray:
+    """The centres (k, 2) metres of the bins ``bin_keys`` encoded."""
+    i, j = (keys >> _KEY_BITS) - _KEY_OFFSET, (keys & (2**_KEY_BITS - 1)) - _KEY_OFFSET
+    ij = np.column_stack([i, j])
+    return (ij * BIN_M).astype(float)
+
+
+def held_out_scans(usable: np.ndarray) -> np.ndarray:
+    """Indices of up to ``CV_SCANS`` of the ``usable`` (m,) scans of a held-out recording,
+    spread evenly over it: the scans a map test positions."""
+    pick = np.flatnonzero(usable)
+    return pick[np.linspace(0, len(pick) - 1, min(CV_SCANS, len(pick))).astype(int)]
 
 
 def learn(link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap | None:
@@ -244,7 +258,7 @@ def learn(link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap | None:
     full = RadioMap._from_bins([b for _, b in per_recording], n)
     if len(per_recording) < 2:
         return full
-    cells = _cells(link.anchors)
+    cells = candidate_cells(link.anchors)
     d = np.linalg.norm(cells[:, None] - link.anchors[None, :, :2], axis=2)  # (c, n)
     mu = link.mean_rssi(d, link.frequencies_mhz(None, d.shape)).T  # (n, c)
     weight = 1.0 / np.square(link.sigma_db)
@@ -254,15 +268,14 @@ def learn(link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap | None:
         heard = np.isfinite(rec.rssi).sum(axis=1) >= 3
         if not heard.any():
             continue
-        pick = np.flatnonzero(heard)
-        pick = pick[np.linspace(0, len(pick) - 1, min(CV_SCANS, len(pick))).astype(int)]
+        pick = held_out_scans(heard)
         rssi, truth = rec.rssi[pick], rec.truth[pick, :2]
         without += _ml_errors(rssi, mu, weight, cells, truth).sum()
         with_map += _ml_errors(rssi, mu + others.correction(cells), weight, cells, truth).sum()
     return full if with_map < without else None
 
 
-def _cells(anchors: np.ndarray) -> np.ndarray:
+def candidate_cells(anchors: np.ndarray) -> np.ndarray:
     """Candidate positions for a map test: the APs' box plus ``CV_MARGIN_M``."""
     xy = anchors[:, :2]
     low, high = xy.min(axis=0) - CV_MARGIN_M, xy.max(axis=0) + CV_MARGIN_M

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..config import SiteConfig
-from .radiomap import _KEY_BITS, _KEY_OFFSET, BIN_M, CV_SCANS, RadioMap, _cells
+from .radiomap import RadioMap, bin_keys, bin_points, candidate_cells, held_out_scans
 from .ranging import RangeModel
 
 if TYPE_CHECKING:
@@ -61,8 +61,7 @@ def _bins(model: RangeModel, rec: Recording) -> tuple[np.ndarray, np.ndarray]:
     true = np.linalg.norm(rec.truth[:, None, :] - model.anchors[None], axis=2)
     residual = np.where(ok, rec.rtt - model.bias - true, np.nan)
     ranged = ok.any(axis=1)
-    k = np.round(rec.truth[ranged, :2] / BIN_M).astype(np.int64) + _KEY_OFFSET
-    return (k[:, 0] << _KEY_BITS) | k[:, 1], residual[ranged]
+    return bin_keys(rec.truth[ranged]), residual[ranged]
 
 
 class _Pool:
@@ -97,10 +96,7 @@ class _Pool:
         medians = np.full((self.n, len(bins)), np.nan)
         for j, (mine, middle) in enumerate(columns):
             medians[j, np.searchsorted(bins, mine)] = middle
-        points = np.column_stack(
-            [(bins >> _KEY_BITS) - _KEY_OFFSET, (bins & (2**_KEY_BITS - 1)) - _KEY_OFFSET]
-        )
-        return RadioMap(points.astype(float) * BIN_M, medians)
+        return RadioMap(bin_points(bins), medians)
 
 
 def learn(model: RangeModel, recordings: Sequence[Recording]) -> RadioMap | None:
@@ -115,7 +111,7 @@ def learn(model: RangeModel, recordings: Sequence[Recording]) -> RadioMap | None
     full = pool.map()
     if len(per_recording) < 2:
         return full
-    cells = _cells(model.anchors)
+    cells = candidate_cells(model.anchors)
     dist = model.distances(cells)  # (n, c); the model's own map is not the one tested
     with_map = without = 0.0
     for i, (rec, _) in enumerate(per_recording):
@@ -125,8 +121,7 @@ def learn(model: RangeModel, recordings: Sequence[Recording]) -> RadioMap | None
         usable = np.isfinite(corrected).sum(axis=1) >= MIN_RANGED
         if not usable.any():
             continue
-        pick = np.flatnonzero(usable)
-        pick = pick[np.linspace(0, len(pick) - 1, min(CV_SCANS, len(pick))).astype(int)]
+        pick = held_out_scans(usable)
         std = None if rec.rtt_std is None else rec.rtt_std[pick]
         short, long = model.sides(rec.rtt[pick], std)
         scans = (corrected[pick], short, long)
