@@ -700,8 +700,11 @@ class Nl80211Radio(Radio):
                 self.stats.ranging_busy += 1
             elif exc.code in TRIGGER_DENIED:
                 self._ranging_off("denied", "no permission to range (needs CAP_NET_ADMIN)")
-            elif exc.code == errno.EINVAL and isinstance(exc, Refused):
-                self._invalid(scheduler, exc, peers, now)
+            elif (
+                exc.code == errno.EINVAL
+                and isinstance(exc, Refused)
+                and self._refused_per_ap(scheduler, exc, peers, now)
+            ):
                 return
             elif exc.code in (errno.EOPNOTSUPP, errno.EINVAL):
                 self._ranging_off("unsupported", f"the driver refused it ({_why(exc)})")
@@ -717,24 +720,26 @@ class Nl80211Radio(Radio):
         scheduler.started(now, peers)
         self.stats.ranging_requests += 1
 
-    def _invalid(
+    def _refused_per_ap(
         self, scheduler: RangingScheduler, exc: Refused, peers: list[FtmPeer], now: float
-    ) -> None:
-        """EINVAL to a START: whose? net/wireless/pmsr.c refuses a peer's channel naming it in
-        the extended ack (that AP is dropped), anything it shares with every peer (the FTM
-        settings, the peer count) naming that (the card's: ranging off). A refusal naming
-        nothing (the driver's, or a channel cfg80211 finds unusable) is split up: its peers are
-        asked alone, and a lone peer's is that AP's once the card has accepted a request."""
+    ) -> bool:
+        """EINVAL to a START: whose? True when it is handled as the APs': net/wireless/pmsr.c
+        refuses a peer's channel naming it in the extended ack (that AP is dropped); a refusal
+        naming nothing (the driver's, or a channel cfg80211 finds unusable) is split up, its
+        peers asked alone, and a lone peer's is that AP's once the card has accepted a request.
+        False when it is the card's: the ack names what every peer shares (the FTM settings,
+        the peer count), or a lone peer is refused before any request was accepted."""
         if exc.peer is not None and exc.peer < len(peers):
             self._reject(scheduler, peers[exc.peer], exc, now)
         elif exc.offset is not None:
-            self._ranging_off("unsupported", f"the driver refused it ({_why(exc)})")
+            return False
         elif len(peers) > 1:
             scheduler.isolate(now, peers)
         elif scheduler.accepted:
             self._reject(scheduler, peers[0], exc, now)
         else:
-            self._ranging_off("unsupported", f"the driver refused it ({_why(exc)})")
+            return False
+        return True
 
     def _reject(self, scheduler: RangingScheduler, peer: FtmPeer, exc: Refused, now: float) -> None:
         why = f"the kernel refused its channel, {peer.freq_mhz} MHz ({_why(exc)})"
