@@ -32,6 +32,7 @@ Every problem is reported as a ``ConfigError`` naming file, line and field.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from collections.abc import Callable, Iterator
@@ -39,11 +40,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import overload
 
+import numpy as np
 from lxml import etree
+from numpy.typing import ArrayLike
 
 from .errors import ConfigError
 from .runtime.exits import one_line
 from .runtime.files import read_bounded
+
+log = logging.getLogger(__name__)
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 ENVIRONMENTS = ("residential", "office", "commercial")
@@ -57,6 +62,11 @@ FREQ_RANGE_HZ = (1e8, 1e11)
 # Physical bounds of the fields: wide enough for any real site, narrow enough that nothing
 # downstream (distances, link budgets, dB sums) can overflow or lose all precision.
 COORD_LIMIT_M = 1e5  # |x|, |y|, |z|: a 100 km site
+# an AP farther than both of these from the APs' middle cannot be heard beside the others: it is
+# a placeholder position (a dataset's 10000, 10000) or another building's, and a position grid
+# stretched to cover it would have cells of tens of metres. Indoor WLAN reaches about 100 m.
+FAR_AP_MIN_M = 100.0
+FAR_AP_FACTOR = 10.0  # times the median AP's distance from the middle
 GAIN_RANGE_DBI = (-50.0, 50.0)
 POWER_RANGE_DBM = (-100.0, 100.0)
 FLOORS_MAX = 100
@@ -440,6 +450,40 @@ class _Parser:
         )
 
 
+def outlying(positions: ArrayLike) -> np.ndarray:
+    """Which of these AP positions ((n, 2+) metres) lie far outside the others: beyond
+    ``FAR_AP_MIN_M`` and ``FAR_AP_FACTOR`` times the median distance from the coordinate-wise
+    median. Medians, so a far AP cannot move the middle it is measured from; at most half the
+    APs can be outlying, and of two APs neither is. Whatever frames the site (the position
+    grid, the map tests' cells, the plots, the simulated walk) leaves these out."""
+    xy = np.asarray(positions, dtype=float)
+    if xy.ndim != 2 or len(xy) < 3:
+        return np.zeros(len(xy), dtype=bool)
+    distances = np.hypot(*(xy[:, :2] - np.median(xy[:, :2], axis=0)).T)
+    return np.asarray(distances > max(FAR_AP_MIN_M, FAR_AP_FACTOR * np.median(distances)))
+
+
+def _warn_outlying(config: SiteConfig) -> None:
+    """One warning per far AP at load, where its position was written: the position grid
+    leaves it out of the area it covers, which the user should know and may want to fix."""
+    far = outlying([ap.position for ap in config.aps])
+    for ap, is_far in zip(config.aps, far, strict=True):
+        if is_far:
+            log.warning(
+                "%s:%s: AP %s (%s) at x=%g y=%g m lies outside the other APs' area (over %g m"
+                " and %g times the usual AP's distance from their middle): positions are looked"
+                " for around the others only",
+                config.path,
+                ap.line if ap.line is not None else "?",
+                ap.name or ap.mac,
+                ap.mac,
+                ap.x,
+                ap.y,
+                FAR_AP_MIN_M,
+                FAR_AP_FACTOR,
+            )
+
+
 def load_config(path: str | Path) -> SiteConfig:
     """Read and check a site config; raises ``ConfigError`` with file, line and field."""
     return parse_config(config_bytes(path), str(path))
@@ -464,7 +508,9 @@ def parse_config(data: bytes, path: str = "<config>") -> SiteConfig:
     except etree.XMLSyntaxError as e:
         line = e.lineno if e.lineno else None
         raise ConfigError(path, line, "XML", one_line(e.msg or str(e))) from None
-    return _Parser(path).parse(root)
+    config = _Parser(path).parse(root)
+    _warn_outlying(config)
+    return config
 
 
 def _check(

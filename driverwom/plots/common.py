@@ -14,7 +14,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from ..config import SiteConfig
+from ..config import SiteConfig, outlying
 
 DPI = 90
 AP_COLOR = "tab:red"
@@ -36,9 +36,11 @@ def slug(text: str) -> str:
 
 
 def view(config: SiteConfig, extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The (low, high) x-y corners of a map framing the APs and ``extra`` points (the truth),
-    with a margin: estimates far off the site are clipped rather than shrinking it."""
+    """The (low, high) x-y corners of a map framing the APs (far ones left out) and ``extra``
+    points (the truth), with a margin: estimates far off the site are clipped rather than
+    shrinking it."""
     aps = np.array([ap.position for ap in config.aps])[:, :2]
+    aps = aps[~outlying(aps)]
     points = aps if extra is None or not len(extra) else np.vstack([aps, extra[:, :2]])
     low, high = points.min(axis=0), points.max(axis=0)
     margin = max(2.0, 0.1 * float((high - low).max()))

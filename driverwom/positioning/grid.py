@@ -82,6 +82,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..config import outlying
 from .filters import Consumes, Estimates, Filter, FilterContext, Rtt
 from .pathloss import CALIBRATED_MODELS, NEAR_FIELD_M, LinkBudget
 from .radiomap import RadioMap
@@ -145,16 +146,24 @@ def normal_cdf(z: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.copysign(erf, z))
 
 
+def site_box(anchors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (x, y) corners of where a receiver is looked for: the APs' box plus margin. An AP
+    far outside the others (``config.outlying``) is left out of the box: the receiver is not
+    where it alone would be heard, and covering it would coarsen every cell."""
+    xy = np.asarray(anchors, dtype=float)[:, :2]
+    xy = xy[~outlying(xy)]
+    low, high = xy.min(axis=0), xy.max(axis=0)
+    margin = max(MARGIN_M, MARGIN_FRACTION * float(np.linalg.norm(high - low)))
+    return low - margin, high + margin
+
+
 class Grid:
-    """Cell centres over the APs' box plus margin, at ``cell_m`` or coarser (``max_cells``)."""
+    """Cell centres over ``site_box``, at ``cell_m`` or coarser (``max_cells``)."""
 
     def __init__(
         self, anchors: np.ndarray, cell_m: float = CELL_M, max_cells: int = MAX_CELLS
     ) -> None:
-        xy = np.asarray(anchors, dtype=float)[:, :2]
-        low, high = xy.min(axis=0), xy.max(axis=0)
-        margin = max(MARGIN_M, MARGIN_FRACTION * float(np.linalg.norm(high - low)))
-        low, high = low - margin, high + margin
+        low, high = site_box(anchors)
         extent = high - low
         cell = max(cell_m, math.sqrt(float(extent[0] * extent[1]) / max_cells))
         self.shape = (max(1, int(extent[1] // cell)), max(1, int(extent[0] // cell)))  # rows=y

@@ -44,7 +44,7 @@ import numpy as np
 
 from ..config import FTM_BIAS_RANGE_M, FTM_SD_RANGE_M, FtmParams, SiteConfig
 from .dataset import Recording, spots
-from .grid import MARGIN_FRACTION, MARGIN_M
+from .grid import site_box
 
 if TYPE_CHECKING:
     from .radiomap import RadioMap
@@ -208,15 +208,14 @@ class RangeModel:
 
 def site_reach(anchors: np.ndarray) -> float:
     """The longest range a receiver on the site can plausibly measure: ``REACH_FACTOR`` times
-    the farthest any point of the grid (the APs' box grown by its margin, at z = 0) is from
-    an AP."""
+    the farthest any point of the grid (``site_box``, at z = 0) is from an AP the grid
+    covers. An AP outside it is ranged from the box too, which this does not allow for: its
+    position is a placeholder or another building's, and a range to it is no evidence."""
     if not len(anchors):
         return 0.0
-    xy = anchors[:, :2]
-    diagonal = float(np.linalg.norm(xy.max(axis=0) - xy.min(axis=0)))
-    margin = max(MARGIN_M, MARGIN_FRACTION * diagonal)
+    low, high = site_box(anchors)
     height = float(np.max(np.abs(anchors[:, 2])))
-    return REACH_FACTOR * float(np.hypot(diagonal + 2.0 * margin, height))
+    return REACH_FACTOR * float(np.linalg.norm([*(high - low), height]))
 
 
 # --- calibration --------------------------------------------------------------------------
