@@ -17,6 +17,7 @@ from ..positioning.dataset import expand_paths, load_recording
 from ..positioning.pathloss import LinkBudget
 from ..positioning.radiomap import learn
 from ..positioning.ranging import RangeModel, format_range_fits
+from ..positioning.truthcheck import warn_doubtful_truths
 from ..runtime import UserError
 from .options import site_config_option
 from .progress import make_plots_folder, progress_bar, write_plots
@@ -71,6 +72,7 @@ def calibrate(
             for path in paths:
                 loaded.append(load_recording(config, path))
                 bar.update(1)
+            warn_doubtful_truths(loaded, config, "calibrated on")
             result = fit_site(config, loaded)
             bar.update(1)
             calibrated = result.apply(config)

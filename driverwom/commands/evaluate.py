@@ -15,6 +15,7 @@ from ..plots.selection import DEFAULT_PLOTS_FOR, parse_plots_for
 from ..positioning import evaluate as ev
 from ..positioning import report
 from ..positioning.dataset import load_recordings
+from ..positioning.truthcheck import warn_doubtful_truths
 from ..runtime import UserError
 from .options import site_config_option
 from .progress import make_plots_folder, progress_bar, write_plots
@@ -110,6 +111,8 @@ def evaluate(
             refuse_overwrite([json_path], [config_path, *read, *map(truth_path, read)])
         if plots_dir:
             make_plots_folder(plots_dir)
+        warn_doubtful_truths(recordings, config, "scored")
+        warn_doubtful_truths(training, config, "calibrated on")
         wanted = ev.combinations(ev.has_ranges(recordings))
         scored = len(ev.calibration_plan(recordings, training, cv))
         with progress_bar("evaluate", scored * len(wanted), "combination") as bar:
