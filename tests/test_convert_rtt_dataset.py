@@ -49,3 +49,45 @@ def test_a_site_without_walks_is_one_line(tmp_path: Path) -> None:
     done = convert("Atlantis", tmp_path)
     assert done.returncode != 0
     assert done.stderr.strip().count("\n") == 0 and "no walks" in done.stderr
+
+
+STATIC = SOURCE / "static" / "database_office_test.csv"  # 3 rows of point (0, 0), 2 of (0, 4)
+OFFICE_APS = ["AP1=0.6,3", "AP2=6.6,-0.6", "AP3=9,3.6", "AP4=12,-0.6", "AP5=15,3"]
+
+
+def convert_static(out: Path, *aps: str) -> subprocess.CompletedProcess[str]:
+    tool = ROOT / "tools" / "convert_static_rtt_dataset.py"
+    ap_args = [arg for ap in aps for arg in ("--ap", ap)]
+    return subprocess.run(
+        [sys.executable, str(tool), str(STATIC), "office-static", str(out), *ap_args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )  # fmt: skip
+
+
+def test_the_static_points_are_the_shared_office_points(tmp_path: Path) -> None:
+    done = convert_static(tmp_path, *OFFICE_APS)
+    assert done.returncode == 0, done.stderr
+    shared = shared_datasets() / "office-static"
+    assert (tmp_path / "config.xml").read_bytes() == (shared / "config.xml").read_bytes()
+    config = load_config(tmp_path / "config.xml")
+    for point, scans in (("point_0_0", 3), ("point_0_4", 2)):
+        ours = (tmp_path / f"{point}.csv").read_text().splitlines()
+        assert len(ours) == 3 + scans
+        assert ours == (shared / f"{point}.csv").read_text().splitlines()[: 3 + scans]
+        truth = f"{point}.truth.csv"
+        assert (tmp_path / truth).read_bytes() == (shared / truth).read_bytes()
+        ours = (tmp_path / "rtt" / f"{point}.rtt.csv").read_text().splitlines()
+        theirs = (shared / "rtt" / f"{point}.rtt.csv").read_text().splitlines()
+        assert len(ours) == 1 + 5 * scans and ours == theirs[: len(ours)]
+        rec = load_recording(config, tmp_path / f"{point}.csv")
+        assert len(rec) == scans and rec.static and rec.has_rtt
+
+
+def test_a_bad_ap_position_is_one_line(tmp_path: Path) -> None:
+    for bad in ("AP1=0,zz", "AP9=1,2"):
+        done = convert_static(tmp_path, bad)
+        assert done.returncode == 2 if "zz" in bad else done.returncode != 0
+        assert done.stderr.strip().splitlines()[-1].count(bad.split("=")[0]) == 1
+        assert "Traceback" not in done.stderr

@@ -18,13 +18,21 @@ from __future__ import annotations
 import argparse
 import csv
 import re
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from driverwom_files import (
+    SIDECAR_HEADER,
+    TRUTH_HEADER,
+    config_xml,
+    mac,
+    scan_cell,
+    scan_header,
+    write_lines,
+)
+
 EPOCH = 1664550000  # 2022-09-30 15:00 UTC: the shared files' first recording
 STEP_S = 3600  # one hour between recordings, so no two share a timestamp
-NOMINAL = "0, 2, 20, 5180000000"  # z, GainTx, PowerTx, Freq: not published by the source
 
 
 @dataclass(frozen=True)
@@ -43,16 +51,6 @@ class Walk:
             return float(row[i]), float(row[i + 1])
         x, y = row[len(self.header) - 1].strip("[]").split(",")
         return float(x), float(y)
-
-
-def number(value: float) -> str:
-    """A coordinate or RSSI as the shared files write it: ``20``, not ``20.0``."""
-    text = repr(float(value))
-    return text[:-2] if text.endswith(".0") else text
-
-
-def mac(ap: str) -> str:
-    return f"02:00:5E:00:00:{int(ap[2:]):02X}"
 
 
 def read_walks(site_dir: Path) -> list[Walk]:
@@ -90,32 +88,6 @@ def heard(walks: list[Walk], aps: dict[str, tuple[float, float]]) -> list[str]:
     return kept
 
 
-def write_config(
-    out: Path, site: str, aps: dict[str, tuple[float, float]], kept: list[str]
-) -> None:
-    lines = [
-        '<?xml version="1.0" ?>',
-        f"<!-- {site}: AP positions from haiyaoyu/RTT-Indoor-localization-data-set (MIT);"
-        " Z, gain, power nominal -->",
-        "<AP-config>",
-    ]
-    for ap in kept:
-        x, y = aps[ap]
-        lines += [
-            "  <AP>",
-            f"    <ID>{mac(ap)}</ID>",
-            f"    <Name>{ap}</Name>",
-            f"    <Desc>{ap} of the source dataset</Desc>",
-            f"    <X>{number(x)}</X>",
-            f"    <Y>{number(y)}</Y>",
-            "    <Z>0</Z>",
-            "    <AntenneGain>2</AntenneGain>",
-            "    <Power>20</Power>",
-            "  </AP>",
-        ]
-    (out / "config.xml").write_text("\n".join([*lines, "</AP-config>"]) + "\n")
-
-
 def write_walk(
     out: Path,
     site: str,
@@ -124,38 +96,24 @@ def write_walk(
     aps: dict[str, tuple[float, float]],
     kept: list[str],
 ) -> None:
-    created = time.asctime(time.gmtime(start))
-    columns = ", ".join(
-        f"x_{j}, y_{j}, z_{j}, GainTx_{j}, PowerTx_{j}, Freq_{j}, RSSI_{j}, GainRx_{j}"
-        for j in range(len(kept))
-    )
-    scans = [
-        f'# CVS output of AP scan created at: {created} Comment: "{site} walk {walk.name}"',
-        "# " + " ".join(f"{mac(ap)} [{ap}]" for ap in kept),
-        f"TimeStamp, {columns} #endLine",
-    ]
-    truth = ["timestamp,x,y,z"]
-    ranges = ["timestamp,mac,distance_m,std_m"]
+    scans = scan_header(start, f"{site} walk {walk.name}", kept)
+    truth = [TRUTH_HEADER]
+    ranges = [SIDECAR_HEADER]
     for row in walk.rows:
         stamp = f"{start + float(row[0]) / 1000:.6f}"
         cells = [stamp]
         for ap in kept:
             i = walk.column(ap, "RTT Distance (m)")
             distance, std, rssi = float(row[i]), float(row[i + 1]), float(row[i + 2])
-            x, y = aps[ap]
-            heard_as = "" if rssi == 0 else number(rssi)
-            cells.append(f"{number(x)}, {number(y)}, {NOMINAL}, {heard_as}, 2")
+            cells.append(scan_cell(aps[ap], None if rssi == 0 else rssi))
             if distance != 0:
                 ranges.append(f"{stamp},{mac(ap)},{distance:.3f},{std:.3f}")
         scans.append(", ".join(cells) + " #endLine")
         x, y = walk.truth(row)
         truth.append(f"{stamp},{x:g},{y:g},0")
-    for path, lines in (
-        (out / f"{walk.name}.csv", scans),
-        (out / f"{walk.name}.truth.csv", truth),
-        (out / "rtt" / f"{walk.name}.rtt.csv", ranges),
-    ):
-        path.write_text("\n".join(lines) + "\n")
+    write_lines(out / f"{walk.name}.csv", scans)
+    write_lines(out / f"{walk.name}.truth.csv", truth)
+    write_lines(out / "rtt" / f"{walk.name}.rtt.csv", ranges)
 
 
 def convert(clone: Path, site: str, out: Path) -> list[str]:
@@ -167,7 +125,11 @@ def convert(clone: Path, site: str, out: Path) -> list[str]:
     aps = read_aps(site_dir, site)
     kept = heard(walks, aps)
     (out / "rtt").mkdir(parents=True, exist_ok=True)
-    write_config(out, site, aps, kept)
+    comment = (
+        f"{site}: AP positions from haiyaoyu/RTT-Indoor-localization-data-set (MIT);"
+        " Z, gain, power nominal"
+    )
+    (out / "config.xml").write_text(config_xml(comment, {ap: aps[ap] for ap in kept}))
     for i, walk in enumerate(walks):
         write_walk(out, site, walk, EPOCH + STEP_S * i, aps, kept)
     return [w.name for w in walks]
