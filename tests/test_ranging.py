@@ -193,13 +193,44 @@ def test_ranges_alone_position_the_grid(walks: list[Recording]) -> None:
     config = dataclasses.replace(site(), ftm=FtmParams(bias=BIAS_M, sd=SPREAD_M))
     link = LinkBudget(config, "log-distance")
     grid = GridFilter(link, link.anchors, ranging=RangeModel.of(config))
-    rec = walks[2]
+    assert ranges_alone(grid, walks[2]) < 1.0
+
+
+def ranges_alone(grid: GridFilter, rec: Recording) -> float:
+    """The mean error of ``grid`` fed ``rec``'s ranges only, after its first 20 scans."""
     assert rec.rtt is not None and rec.rtt_std is not None
-    err = []
-    for i in range(len(rec)):
-        pos, _ = grid.update(rec.timestamps[i], None, None, (rec.rtt[i], rec.rtt_std[i]))
-        err.append(np.linalg.norm(pos - rec.truth[i, :2]))
-    assert np.nanmean(err[20:]) < 1.0
+    err = [
+        np.linalg.norm(grid.update(t, None, None, (r, s))[0] - truth[:2])
+        for t, r, s, truth in zip(rec.timestamps, rec.rtt, rec.rtt_std, rec.truth, strict=True)
+    ]
+    return float(np.nanmean(err[20:]))
+
+
+def test_where_no_bias_was_calibrated_the_grid_learns_the_common_offset(
+    walks: list[Recording],
+) -> None:
+    """Every range reads ``BIAS_M`` long and nothing was calibrated: the grid estimates that
+    offset with the position (its belief per cell, prior ``DEFAULT_SD_M``), and positions
+    better than taking the ranges at face value."""
+    link = LinkBudget(site(), "log-distance")
+    model = RangeModel.of(site())
+    assert not model.calibrated and model.offset_prior_sd() == DEFAULT_SD_M
+    learning = GridFilter(link, link.anchors, ranging=model)
+    trusting = GridFilter(link, link.anchors, ranging=dataclasses.replace(model, calibrated=True))
+    learnt, trusted = ranges_alone(learning, walks[2]), ranges_alone(trusting, walks[2])
+    assert learnt < 0.8 * trusted
+    assert learning.range_offset == pytest.approx(BIAS_M, abs=0.6)
+    assert trusting.range_offset == 0.0
+
+
+def test_a_calibrated_bias_is_taken_as_measured() -> None:
+    """Where calibrate fitted the biases there is no offset to learn: the grid is the one
+    that was scored, whatever the ranges."""
+    config = dataclasses.replace(site(), ftm=FtmParams(bias=BIAS_M, sd=SPREAD_M))
+    model = RangeModel.of(config)
+    assert model.calibrated and model.offset_prior_sd() == 0.0
+    link = LinkBudget(config, "log-distance")
+    assert GridFilter(link, link.anchors, ranging=model).range_offset_var0 == 0.0
 
 
 def test_fused_evaluation_beats_rssi_and_plain_rtt_and_is_the_default(

@@ -27,7 +27,13 @@ multiplies it by the likelihood of the whole scan, cell by cell:
 **RTT ranges** (``update``'s ``rtt``, with a ``ranging.RangeModel``): a second, independent
 likelihood multiplied in cell by cell, Student-t on each bias-corrected range against the
 cell's 3-D distance to the AP (``RangeModel.log_likelihood``). A scan with ranges and no RSSI
-still updates; a scan without ranges is exactly the RSSI filter.
+still updates; a scan without ranges is exactly the RSSI filter. Where no range bias was
+calibrated, an offset common to every range (the receiver's chipset, the building's typical
+excess path: metres, and unknown) is a nuisance like the RSSI offset: a Gaussian belief per
+cell, prior ``RangeModel.offset_prior_sd``, updated in closed form by one robust step per
+scan and carried by the blur. It does not relax with time: a device's offset is a constant
+of the device, and what varies with the place is the heavy tail's (or a calibrated range
+map's) to explain.
 
 Motion (the prediction step) is diffusion: a separable Gaussian blur whose standard deviation is
 ``speed_ms * dt`` per axis, dt from the real timestamps, ``speed_ms`` a physical bound on how
@@ -114,6 +120,7 @@ MAX_CACHED_CHANNEL_SETS = 64  # heard-channel patterns a GridFilter keeps consta
 # proportion to the posterior's extent (a small part of the grid on a walk) instead of the site's
 PRUNE = 1e-12
 MIN_OFFSET_VAR = 1e-3  # dB^2: keeps 1 / var finite where the offset is pinned down
+MIN_RANGE_OFFSET_VAR = 1e-4  # m^2: the same for the range offset
 
 # Abramowitz & Stegun 7.1.26 coefficients: erf to 1.5e-7, numpy only (scipy is too heavy an
 # import for the daemon for one function)
@@ -256,6 +263,7 @@ class GridFilter(Filter):
         # RTT ranges: each AP's 3-D distance to every cell, computed on the first range
         self.ranging = ranging
         self._range_dist: np.ndarray | None = None
+        self.range_offset_var0 = 0.0 if ranging is None else ranging.offset_prior_sd() ** 2
         self.reset()
 
     def reset(self) -> None:
@@ -264,6 +272,10 @@ class GridFilter(Filter):
         # the receiver offset given each cell: mean and variance (dB, dB^2)
         self.cell_offset = np.zeros(cells, dtype=np.float32)
         self.cell_offset_var = np.full(cells, self.offset_var0, dtype=np.float32)
+        # the receiver's common range offset given each cell (m, m^2), as the RSSI one
+        self.cell_range_offset = np.zeros(cells, dtype=np.float32)
+        self.cell_range_offset_var = np.full(cells, self.range_offset_var0, dtype=np.float32)
+        self._ranged = False  # no range yet: nothing to carry, the filter is the RSSI one
         self.sensitivity = self.sensitivity0  # dBm; inf (nothing heard): silence says nothing
         self.scans = 0
         self.missed = np.zeros(len(self.sigma))  # scans in which each AP was not heard
@@ -276,6 +288,11 @@ class GridFilter(Filter):
     def offset(self) -> float:
         """The receiver offset's posterior mean (dB)."""
         return float(self.posterior @ self.cell_offset)
+
+    @property
+    def range_offset(self) -> float:
+        """The common range offset's posterior mean (m; 0 where biases were calibrated)."""
+        return float(self.posterior @ self.cell_range_offset)
 
     # -- prediction --------------------------------------------------------------------
     def _predict(self, t: float) -> None:
@@ -320,26 +337,30 @@ class GridFilter(Filter):
             )
             by, bx = by[dst[0], src[0]], bx[src[1], dst[1]]
             out = np.zeros(g.shape)
-            if self.offset_var0 > 0:
+            beliefs = self._beliefs()
+            if beliefs:
                 pb = p[src]
-                b = self.cell_offset.reshape(g.shape)[src]
-                v = self.cell_offset_var.reshape(g.shape)[src]
-                # the three moments side by side: two plain matrix products instead of a
-                # stacked one (numpy loops a stacked matmul in Python-sized pieces)
-                rs, cd = pb.shape[0], bx.shape[1]
-                right = np.vstack([pb, pb * b, pb * (v + b * b)]) @ bx  # (3 rs, cd)
+                # the mass and each belief's first two moments side by side: two plain
+                # matrix products instead of a stacked one (numpy loops a stacked matmul in
+                # Python-sized pieces)
+                rows = [pb]
+                for mean, var, _ in beliefs:
+                    b = mean.reshape(g.shape)[src]
+                    v = var.reshape(g.shape)[src]
+                    rows += [pb * b, pb * (v + b * b)]
+                k, rs, cd = len(rows), pb.shape[0], bx.shape[1]
+                right = np.vstack(rows) @ bx  # (k rs, cd)
                 moved = (
-                    (by @ right.reshape(3, rs, cd).transpose(1, 0, 2).reshape(rs, 3 * cd))
-                    .reshape(-1, 3, cd)
+                    (by @ right.reshape(k, rs, cd).transpose(1, 0, 2).reshape(rs, k * cd))
+                    .reshape(-1, k, cd)
                     .transpose(1, 0, 2)
                 )
                 out[dst] = moved[0]
                 inv = 1.0 / np.maximum(moved[0], 1e-300)  # no mass reached: b = v = 0
-                b = moved[1] * inv
-                self.cell_offset.reshape(g.shape)[dst] = b
-                self.cell_offset_var.reshape(g.shape)[dst] = np.maximum(
-                    moved[2] * inv - b * b, MIN_OFFSET_VAR
-                )
+                for i, (mean, var, floor) in enumerate(beliefs):
+                    b = moved[1 + 2 * i] * inv
+                    mean.reshape(g.shape)[dst] = b
+                    var.reshape(g.shape)[dst] = np.maximum(moved[2 + 2 * i] * inv - b * b, floor)
             else:
                 out[dst] = by @ p[src] @ bx
             self.posterior = out.ravel()
@@ -348,6 +369,18 @@ class GridFilter(Filter):
             var = self.cell_offset_var
             np.add(var, np.float32(self.offset_drift * dt), out=var)
             np.minimum(var, np.float32(self.offset_var0), out=var)
+
+    def _beliefs(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """The per-cell nuisance beliefs the blur carries with the mass: (mean, variance,
+        variance floor) of the receiver's RSSI offset and of its range offset, where used."""
+        beliefs = []
+        if self.offset_var0 > 0:
+            beliefs.append((self.cell_offset, self.cell_offset_var, MIN_OFFSET_VAR))
+        if self.range_offset_var0 > 0 and self._ranged:
+            beliefs.append(
+                (self.cell_range_offset, self.cell_range_offset_var, MIN_RANGE_OFFSET_VAR)
+            )
+        return beliefs
 
     def _mass_box(self) -> tuple[tuple[int, int], tuple[int, int]]:
         """First and last row, first and last column holding mass: from the cells the last
@@ -437,18 +470,42 @@ class GridFilter(Filter):
         ``MISS_PRIOR_SCANS`` scans."""
         return (self.missed + self.p_miss * MISS_PRIOR_SCANS) / (self.scans + MISS_PRIOR_SCANS)
 
-    def range_log_likelihood(self, rtt: Rtt | None, cells: np.ndarray) -> np.ndarray | None:
-        """The Student-t log-likelihood of a scan's RTT ranges at ``cells`` under the range
-        model (``ranging``), None when there is no model or nothing usable was ranged."""
+    def range_log_likelihood(
+        self, rtt: Rtt | None, cells: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The two-piece Student-t log-likelihood of a scan's RTT ranges at ``cells`` under
+        the range model (``ranging``), and the receiver's range offset's posterior mean and
+        variance given each of them; None when there is no model or nothing usable was
+        ranged.
+
+        The offset is profiled as the RSSI one is: given a cell the residuals are linear in
+        it, so one robust (Student-t EM) step from the cell's belief weighs each range, the
+        weighted mean shrunk to the belief is the new one, and the likelihood at it pays the
+        prior's penalty and the Laplace volume term."""
         if rtt is None or self.ranging is None:
             return None
         corrected, _ = self.ranging.prepare(*rtt)
-        if not np.isfinite(corrected).any():
+        ranged = np.flatnonzero(np.isfinite(corrected))
+        if not len(ranged):
             return None
         if self._range_dist is None:
             self._range_dist = self.ranging.expected(self.grid.points)
         short, long = self.ranging.sides(*rtt)
-        return self.ranging.log_likelihood(corrected, short, long, self._range_dist[:, cells])
+        dist = self._range_dist[:, cells]
+        b0 = self.cell_range_offset[cells].astype(float)
+        v0 = self.cell_range_offset_var[cells].astype(float)
+        if self.range_offset_var0 <= 0:
+            return self.ranging.log_likelihood(corrected, short, long, dist), b0, v0
+        r = corrected[ranged, None] - dist[ranged]  # residuals before the offset (m, k)
+        e = r - b0
+        scale = np.where(e < 0, short[ranged, None], long[ranged, None])
+        nu = self.ranging.nu
+        w = (nu + 1.0) / (nu * scale * scale + e * e)  # the Student-t's EM weights, 1 / m^2
+        info = 1.0 / v0 + w.sum(axis=0)
+        b = (b0 / v0 + (w * r).sum(axis=0)) / info
+        ll = self.ranging.log_likelihood(corrected, short, long, dist + b)
+        ll -= 0.5 * (np.square(b - b0) / v0 + np.log(v0 * info))
+        return ll, b, 1.0 / info
 
     def update(
         self,
@@ -480,7 +537,7 @@ class GridFilter(Filter):
             ll, b, v = self.log_likelihood(rssi, freq_hz, alive)
         ll = ll.astype(float)
         if ranged is not None:
-            ll = ll + ranged
+            ll = ll + ranged[0]
         if not np.all(np.isfinite(ll)):  # e.g. a reading of +inf dBm slipped through
             self.status = "predicted: scan not usable"
             return self.output()
@@ -491,6 +548,10 @@ class GridFilter(Filter):
         post[alive] = weighted / weighted.sum()
         self.posterior = post
         self.cell_offset[alive], self.cell_offset_var[alive] = b[keep], v[keep]
+        if ranged is not None and self.range_offset_var0 > 0:
+            self._ranged = True
+            self.cell_range_offset[alive] = ranged[1][keep]
+            self.cell_range_offset_var[alive] = np.maximum(ranged[2][keep], MIN_RANGE_OFFSET_VAR)
         self._alive = alive
         self.status = ""
         return self.output()

@@ -73,6 +73,17 @@ class RangeModel:
     long_sd: np.ndarray | None = None
     # where the ranges come out longer than the bias says (``rangemap``), metres per AP
     range_map: RadioMap | None = None
+    calibrated: bool = False  # some bias came from the config (``calibrate``), not a default
+
+    def offset_prior_sd(self) -> float:
+        """The prior spread of an offset common to every range, which the grid estimates
+        with the position where no bias was calibrated: a receiver's own ranging offset (its
+        chipset's calibration, which differs between devices by metres) plus the typical
+        excess path of the building, as unknown as an uncalibrated range (``DEFAULT_SD_M``).
+        Where ``calibrate`` fitted the biases there is none (0): they are what it measured
+        and the range map takes the places, and the offset, free, would trade places for
+        itself."""
+        return 0.0 if self.calibrated else DEFAULT_SD_M
 
     @classmethod
     def of(cls, site: SiteConfig) -> RangeModel:
@@ -102,6 +113,7 @@ class RangeModel:
             )
 
         return cls(
+            calibrated=site_ftm.bias is not None or any(f.bias is not None for f in own),
             bias=np.array([site_bias if f.bias is None else f.bias for f in own], dtype=float),
             sd=sd,
             anchors=anchors,
