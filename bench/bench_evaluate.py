@@ -64,22 +64,24 @@ def main() -> None:
 
     # the evaluation's default (the fused grid where the recordings have ranges: default_for)
     # beside the RSSI grid, on every walk with its leave-one-out fit, as evaluate scores them
-    # (evaluate_recording: the radio map chosen from the training walks, the offset prior);
-    # the two take turns per walk, so a loaded host slows both alike
+    # (the maps learnt from the training walks, the offset prior); the two take turns per
+    # walk, so a loaded host slows both alike
     default = ev.default_for(recordings)
     rows_timed = dict.fromkeys([ev.DEFAULT, default], 0.0)
     for i, (rec, fit) in enumerate(zip(recordings, fits, strict=True)):
         train = recordings[:i] + recordings[i + 1 :]
+        fitted = fit.apply(config)
         for combination in rows_timed:
             start = time.perf_counter()
-            ev.evaluate_recording(rec, fit.apply(config), [combination], fit.offset_sd_db, train)
+            maps = ev.Maps.learn(fitted, train, [combination])
+            ev.evaluate_recording(rec, fitted, [combination], fit.offset_sd_db, maps)
             rows_timed[combination] += time.perf_counter() - start
     for combination, seconds in rows_timed.items():
         what = "RSSI grid" if combination == ev.DEFAULT else "fused grid"
         role = " = the evaluation's default here" if combination == default else ""
         print(
-            f"{what} {combination.label}{role}: {seconds / scans * 1e6:.0f} us/scan, choosing "
-            f"the radio map included ({scans / seconds:.0f} scans/s)"
+            f"{what} {combination.label}{role}: {seconds / scans * 1e6:.0f} us/scan, learning "
+            f"its maps included ({scans / seconds:.0f} scans/s)"
         )
     if default != ev.DEFAULT:
         ratio = rows_timed[default] / rows_timed[ev.DEFAULT]

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import subprocess
+from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -16,10 +18,19 @@ from helpers.recordings import write_sim_recording
 from driverwom.commands.evaluate import evaluate as evaluate_command
 from driverwom.config import load_config
 from driverwom.errors import DriverWomError
-from driverwom.positioning import DEFAULT_FILTER, DEFAULT_METHOD, DEFAULT_MODEL, Engine, report
+from driverwom.positioning import (
+    DEFAULT_FILTER,
+    DEFAULT_METHOD,
+    DEFAULT_MODEL,
+    Engine,
+    rangemap,
+    report,
+)
 from driverwom.positioning import evaluate as ev
+from driverwom.positioning.blas import one_blas_thread
+from driverwom.positioning.calibrate import calibrate
 from driverwom.positioning.dataset import Recording, load_recordings
-from driverwom.sim import simulate
+from driverwom.sim import SimParams, simulate
 
 ROW_KEYS = {
     "model",
@@ -297,3 +308,71 @@ def test_evaluate_positions_a_swept_radio_as_the_daemon_does():
         daemon = np.array([[(e := engine.update(s)).x, e.y] for s in sim.scans])
         assert np.isfinite(track.positions[20:]).all()  # positions from the second second on
         np.testing.assert_allclose(track.positions, daemon, atol=1e-6)
+
+
+# the rows that position with a learnt map: the RSSI grid (radio map), the fused grid (both)
+MAP_ROWS = [ev.DEFAULT, ev.FUSED_DEFAULT]
+
+
+@pytest.fixture(scope="module")
+def ranged_walks(tmp_path_factory) -> list[Recording]:
+    """Three hallway walks whose APs all answer FTM, so the grid rows have both maps to learn."""
+    directory = tmp_path_factory.mktemp("ranged")
+    for k in range(3):
+        write_sim_recording(
+            directory,
+            f"walk{k}",
+            scenario="hallway",
+            n_scans=150,
+            seed=k,
+            params=SimParams(ftm="all"),
+        )
+    return load_recordings(load_config(FLOOR8), [directory])
+
+
+def test_a_shared_calibration_learns_its_maps_once(ranged_walks, monkeypatch):
+    """Learning a map is a leave-one-out test over the calibration recordings: one
+    calibration set scoring several recordings learns each map once, not once per scored
+    recording."""
+    learnt: Counter[str] = Counter()
+
+    def counted(name: str, learn: Callable) -> Callable:
+        def learn_counted(*args, **kwargs):
+            learnt[name] += 1
+            return learn(*args, **kwargs)
+
+        return learn_counted
+
+    monkeypatch.setattr(ev, "learn", counted("radio map", ev.learn))
+    monkeypatch.setattr(rangemap, "learn", counted("range map", rangemap.learn))
+    config = load_config(FLOOR8)
+    result = ev.evaluate(config, ranged_walks, calibrate_on=ranged_walks[:1], wanted=MAP_ROWS)
+    assert len(result.results) == 2
+    assert learnt == {"radio map": 1, "range map": 1}
+
+
+@pytest.mark.parametrize("plan", [{"calibrate_on": 1}, {"cv": "leave-one-out"}])
+def test_maps_learnt_once_position_as_maps_learnt_per_recording(ranged_walks, plan):
+    """The shared maps (pickled to the worker processes) give every scored recording the
+    positions it gets from maps learnt for it alone, bit for bit."""
+    config = load_config(FLOOR8)
+    if "calibrate_on" in plan:
+        shared = ev.evaluate(
+            config, ranged_walks, calibrate_on=ranged_walks[:1], wanted=MAP_ROWS, jobs=2
+        )
+    else:
+        shared = ev.evaluate(config, ranged_walks, cv="leave-one-out", wanted=MAP_ROWS, jobs=2)
+    by_path = {r.path: r for r in ranged_walks}
+    for result in shared.results:
+        train = [by_path[p] for p in result.calibrated_on]
+        with one_blas_thread():  # as evaluate runs: BLAS sums in one order
+            fit = calibrate(config, train)
+            fitted = fit.apply(config)
+            maps = ev.Maps.learn(fitted, train, MAP_ROWS)
+            offset = config.rx_offset_sd_db if fit.offset_sd_db is None else fit.offset_sd_db
+            alone = ev.evaluate_recording(result.recording, fitted, MAP_ROWS, offset, maps)
+        if len(train) == 1:  # nothing to leave out: both maps are kept, and so used
+            assert maps.radio_map is not None and maps.range_map is not None
+        for a, b in zip(alone, result.tracks, strict=True):
+            assert a.combination == b.combination
+            np.testing.assert_array_equal(a.positions, b.positions)

@@ -58,7 +58,7 @@ from . import (
     trilateration,
 )
 from .blas import one_blas_thread
-from .calibrate import Calibration, calibrate
+from .calibrate import calibrate
 from .dataset import Recording
 from .filters import FILTERS, FUSED_GRID_METHOD, Consumes, Filter, FilterContext, filter_class
 from .radiomap import RadioMap, learn, site_map
@@ -224,17 +224,42 @@ def horizontal_errors(positions: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.linalg.norm(positions[:, :2] - truth[:, :2], axis=1)
 
 
-def _radio_map(
-    link: pathloss.LinkBudget,
-    config: SiteConfig,
-    model: str,
-    map_recordings: Sequence[Recording],
-) -> RadioMap | None:
-    """The default model's grid learns its map from the calibration recordings; without
-    any, every model takes the config's own."""
-    if not map_recordings:
+@dataclass(frozen=True)
+class Maps:
+    """The maps the grid rows position with, learnt from one set of calibration recordings:
+    the default model's radio map and the fused grid's range map (each None where its test
+    dropped it, or where ``wanted`` has no row that uses it). Each learning is a
+    leave-one-out test over the calibration recordings, so a set shared by several scored
+    recordings learns them once, not once per scored recording."""
+
+    radio_map: RadioMap | None = None
+    range_map: RadioMap | None = None
+
+    @classmethod
+    def learn(
+        cls, config: SiteConfig, recordings: Sequence[Recording], wanted: Sequence[Combination]
+    ) -> Maps:
+        """The maps of ``recordings`` against ``config``'s (calibrated) models, for the rows
+        of ``wanted`` that use them: the radio map learnt against ``DEFAULT_MODEL`` (the map
+        is part of the default, as ``calibrate`` writes it; the other models' grid rows go
+        without), the range map for the fused grid."""
+        radio = any(
+            c.model == DEFAULT_MODEL and filter_class(c.filter).consumes is Consumes.RSSI
+            for c in wanted
+        )
+        fused = any(c.method == FUSED_GRID_METHOD for c in wanted)
+        return cls(
+            learn(pathloss.LinkBudget(config, DEFAULT_MODEL), recordings) if radio else None,
+            rangemap.learn(rangemap.site_model(config), recordings) if fused else None,
+        )
+
+
+def _radio_map(config: SiteConfig, model: str, maps: Maps | None) -> RadioMap | None:
+    """The default model's grid takes the learnt map; without learnt maps, every model takes
+    the config's own (``site_map``: the default model's only)."""
+    if maps is None:
         return site_map(config, model)
-    return learn(link, map_recordings) if model == DEFAULT_MODEL else None
+    return maps.radio_map if model == DEFAULT_MODEL else None
 
 
 def evaluate_recording(
@@ -242,16 +267,16 @@ def evaluate_recording(
     config: SiteConfig,
     wanted: Sequence[Combination],
     offset_sd_db: float | None = None,
-    map_recordings: Sequence[Recording] = (),
+    maps: Maps | None = None,
     max_age_s: float = MAX_AGE_S,
     speed_ms: float = SPEED_MS,
 ) -> list[Track]:
     """Tracks of ``wanted`` on ``rec``; ``config`` carries the (calibrated) per-AP and global
     parameters (no baseline track without a global fit), ``offset_sd_db`` the receiver offset
-    spread calibration measured (for the grid on the models it fitted), ``map_recordings`` the
-    calibration recordings the default model's grid learns its radio map from (none: the
-    config's ``<RadioMap>``, which ``calibrate`` learnt against ``DEFAULT_MODEL``). The map is
-    part of the default, as ``calibrate`` writes it; the other models' grid rows go without.
+    spread calibration measured (for the grid on the models it fitted), ``maps`` the maps
+    ``Maps.learn`` learnt from the calibration recordings for ``wanted`` (none: the config's
+    own ``<RadioMap>``, which ``calibrate`` learnt against ``DEFAULT_MODEL``, and
+    ``<RangeMap>``).
 
     Each row's filter is fed what it declares it consumes: the RSSI, the distances, or a
     method's fixes. Fix-fed rows of one filter are run together, across models and methods
@@ -261,11 +286,9 @@ def evaluate_recording(
     times its age."""
     anchors = np.array([ap.position for ap in config.aps])
     solver = trilateration.Trilaterator(anchors, 2)  # keeps each heard-AP subset's geometry
-    # the grid's range map as its radio map: learnt from the calibration recordings, else
-    # the config's own
     ranging = rangemap.site_model(config)
-    if map_recordings and any(c.method == FUSED_GRID_METHOD for c in wanted):
-        ranging = dataclasses.replace(ranging, range_map=rangemap.learn(ranging, map_recordings))
+    if maps is not None:
+        ranging = dataclasses.replace(ranging, range_map=maps.range_map)
     ranges = _Ranges(rec, ranging, max_age_s, speed_ms)
     tracks: list[Track] = []
     fix_fed: dict[type[Filter], _FixRows] = {}
@@ -281,7 +304,7 @@ def evaluate_recording(
         classes = {c: filter_class(c.filter) for c in combos}
         radio_map = None
         if not rtt_only and any(cls.consumes is Consumes.RSSI for cls in classes.values()):
-            radio_map = _radio_map(link, config, model, map_recordings)
+            radio_map = _radio_map(config, model, maps)
         distances: tuple[np.ndarray, np.ndarray] | None = None
         fixes: dict[str, trilateration.BatchResult] = {}
         # the RSSI-fed rows first, as they always came: the rows' order is the JSON's
@@ -476,12 +499,13 @@ def _evaluate(
     jobs: int,
 ) -> Evaluation:
     plan = calibration_plan(recordings, calibrate_on, cv)
-    # a calibration several recordings share (--calibrate-on, k-fold) is fitted once here;
-    # each leave-one-out fold's own one in the worker that scores it, in parallel
+    # a calibration several recordings share (--calibrate-on, k-fold) is fitted once here,
+    # with its maps; each leave-one-out fold's own one in the worker that scores it, in
+    # parallel
     trains = {_key(train): train for _, train in plan}
     uses = Counter(_key(train) for _, train in plan)
     shared = {
-        key: calibrate(config, train) for key, train in trains.items() if key and uses[key] > 1
+        key: _fit(config, train, wanted) for key, train in trains.items() if key and uses[key] > 1
     }
     tasks = [(rec, config, train, shared.get(_key(train)), wanted) for rec, train in plan]
 
@@ -514,22 +538,41 @@ def _key(train: Sequence[Recording]) -> tuple[str, ...]:
     return tuple(r.path for r in train)
 
 
+@dataclass(frozen=True)
+class _Fit:
+    """What one set of calibration recordings gives every recording scored with it: the
+    calibrated config, the receiver offset spread and the learnt maps (picklable, for the
+    worker processes)."""
+
+    config: SiteConfig
+    offset_sd_db: float | None
+    maps: Maps | None  # None: the config's own
+
+
+def _fit(config: SiteConfig, train: Sequence[Recording], wanted: Sequence[Combination]) -> _Fit:
+    """The parameters calibrated on ``train`` and the maps learnt from it for ``wanted``
+    (no ``train``: the config's own)."""
+    measured = config.rx_offset_sd_db  # a config written by calibrate
+    if not train:
+        return _Fit(config, measured, None)
+    calibration = calibrate(config, train)
+    fitted = calibration.apply(config)
+    if calibration.offset_sd_db is not None:
+        measured = calibration.offset_sd_db
+    return _Fit(fitted, measured, Maps.learn(fitted, train, wanted))
+
+
 def _score(
     rec: Recording,
     config: SiteConfig,
     train: Sequence[Recording],
-    calibration: Calibration | None,
+    fit: _Fit | None,
     wanted: Sequence[Combination],
 ) -> list[Track]:
-    """``rec``'s tracks with the parameters calibrated on ``train`` (``calibration`` if it was
-    fitted already; none: the config's own)."""
-    measured = config.rx_offset_sd_db  # a config written by calibrate
-    if train:
-        calibration = calibration or calibrate(config, train)
-        config = calibration.apply(config)
-        if calibration.offset_sd_db is not None:
-            measured = calibration.offset_sd_db
-    return evaluate_recording(rec, config, wanted, measured, train)
+    """``rec``'s tracks with the parameters calibrated on ``train`` (``fit`` if that was
+    done already)."""
+    fit = fit or _fit(config, train, wanted)
+    return evaluate_recording(rec, fit.config, wanted, fit.offset_sd_db, fit.maps)
 
 
 __all__ = [
@@ -541,6 +584,7 @@ __all__ = [
     "RTT_COMBINATIONS",
     "Combination",
     "Evaluation",
+    "Maps",
     "RecordingResult",
     "Row",
     "Track",
