@@ -32,8 +32,9 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
+# the benches find the datasets through tests/helpers, as the tests do
 typecheck: $(STAMP)
-	$(BIN)/mypy
+	MYPYPATH=tests $(BIN)/mypy driverwom bench
 
 ## golden: re-pin tests/golden/evaluate.json; only for a change meant to move the numbers
 golden: $(STAMP)

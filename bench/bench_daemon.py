@@ -37,9 +37,10 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
+import zenoh
 
 from driverwom import bus, payloads
 
@@ -117,7 +118,7 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
     arrivals: list[tuple[float, str, bytes]] = []
     recording = threading.Event()
 
-    def on_sample(sample) -> None:  # zenoh thread: stamp and store, nothing else
+    def on_sample(sample: zenoh.Sample) -> None:  # zenoh thread: stamp and store, nothing else
         if recording.is_set():
             arrivals.append((time.time(), str(sample.key_expr), sample.payload.to_bytes()))
 
@@ -151,7 +152,7 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
                 session.declare_subscriber(bus.all_keys(ROBOT), on_sample)
                 time.sleep(WARMUP_S)
                 if daemon.poll() is not None:
-                    raise SystemExit(daemon.stderr.read())
+                    raise SystemExit(daemon.communicate()[1])
                 cpu0, t0 = cpu_seconds(daemon.pid), time.monotonic()
                 recording.set()
                 time.sleep(window_s)
@@ -198,7 +199,7 @@ def run_daemon(extra: list[str], window_s: float) -> dict[str, float]:
     }
 
 
-def query_status(session) -> dict:
+def query_status(session: zenoh.Session) -> dict[str, Any]:
     """The daemon's status reply, or {} when none came within 2 s."""
     for reply in session.get(bus.status_key(ROBOT), timeout=2.0):
         if reply.ok is not None:
@@ -212,18 +213,22 @@ def handoff_ms(n: int = 500) -> list[float]:
     from driverwom.daemon.engine_thread import EngineThread
     from driverwom.daemon.estimates import EngineStage, EstimateListener
     from driverwom.daemon.health import Health
+    from driverwom.positioning.engine import Estimate
     from driverwom.scan import Scan
+
+    nan = float("nan")
+    nowhere = Estimate(0.0, False, nan, nan, nan, np.full((2, 2), nan), "", (), None, "")
 
     arrived = threading.Event()
     handed: list[float] = []
     ms: list[float] = []
 
     class Free:
-        def update(self, scan):
-            return SimpleNamespace(zone=None)  # all the stage reads; the listener only stamps
+        def update(self, scan: Scan) -> Estimate:
+            return nowhere  # made once: the listener only stamps
 
     class Stamp(EstimateListener):
-        def on_estimate(self, scan, estimate) -> None:
+        def on_estimate(self, scan: Scan, estimate: Estimate) -> None:
             ms.append((time.perf_counter() - handed[-1]) * 1000)
             arrived.set()
 

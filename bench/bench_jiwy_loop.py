@@ -28,6 +28,7 @@ import tempfile
 import threading
 import time
 from collections import Counter
+from collections.abc import Iterator
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
@@ -54,7 +55,7 @@ def jiwyd_config(tmp: Path, spin_us: float | None = None) -> Path:
 
 
 @contextmanager
-def walking_target():
+def walking_target() -> Iterator[int]:
     """A positioning daemon stand-in: liveliness token + 10 Hz positions of a walker."""
     port = free_port()
     overrides = {
@@ -206,21 +207,22 @@ def measure(config: Path, rounds: int, seconds: float) -> tuple[dict, dict | Non
     ratios: list[float] = []
     for i in range(rounds):
         order = ("jiwyd", "cyclictest") if i % 2 == 0 else ("cyclictest", "jiwyd")
-        got: dict[str, dict | None] = {}
+        mine: dict = {}
+        other: dict | None = None
         for name in order:
-            got[name] = run_jiwyd(config, seconds) if name == "jiwyd" else run_cyclictest(seconds)
-        ours.append(got["jiwyd"])
-        if got["cyclictest"] is not None:
-            theirs.append(got["cyclictest"])
-            ratios.append(
-                percentile(got["jiwyd"]["hist"], 0.999)
-                / percentile(got["cyclictest"]["hist"], 0.999)
-            )
+            if name == "jiwyd":
+                mine = run_jiwyd(config, seconds)
+            else:
+                other = run_cyclictest(seconds)
+        ours.append(mine)
+        if other is not None:
+            theirs.append(other)
+            ratios.append(percentile(mine["hist"], 0.999) / percentile(other["hist"], 0.999))
     return pooled(ours), (pooled(theirs) if theirs else None), ratios
 
 
 @contextmanager
-def stress(workers: int = 2):
+def stress(workers: int = 2) -> Iterator[None]:
     proc = subprocess.Popen(
         ["stress-ng", "--cpu", str(workers), "--quiet"],
         stdout=subprocess.DEVNULL,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import struct
 import timeit
+from collections.abc import Callable
 from pathlib import Path
 
 from pyroute2.common import load_dump
@@ -53,7 +54,9 @@ def build_dump(wanted: list[bytes]) -> bytes:
     return b"".join(parts)
 
 
-def read_period(dump: bytes, wanted: frozenset[bytes], fresh: FreshnessFilter) -> tuple:
+def read_period(
+    dump: bytes, wanted: frozenset[bytes], fresh: FreshnessFilter
+) -> tuple[Reading, ...]:
     """What the radio does per period after the socket read; every BSS counts as new."""
     now = boottime_ns()
     entries = decode_dump(dump, wanted)
@@ -61,10 +64,11 @@ def read_period(dump: bytes, wanted: frozenset[bytes], fresh: FreshnessFilter) -
     return tuple(
         Reading(b.mac, b.signal_mbm / 100, b.freq_mhz * 1_000_000, "", age / 1e9)
         for b, age in fresh.fresh(entries, now)
+        if b.signal_mbm is not None and b.freq_mhz is not None  # as the radio skips them
     )
 
 
-def per_call_us(func, number: int) -> float:
+def per_call_us(func: Callable[[], object], number: int) -> float:
     return min(timeit.repeat(func, number=number, repeat=5)) / number * 1e6
 
 

@@ -12,24 +12,33 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
+from functools import partial
+from typing import TypeVar
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from driverwom.config import parse_config
 from driverwom.positioning import Engine, Trilaterator, model_for
+from driverwom.positioning.grid import GridFilter
 from driverwom.positioning.pathloss import lognormal_sigma_m
 from driverwom.positioning.trilateration import METHODS
 from driverwom.scan import Reading, Scan
+
+T = TypeVar("T")
 
 SCANS = 10_000
 SCIPY_SCANS = 500  # scipy runs one scan at a time: a sample gives its rate
 ENGINE_SCANS = 300
 SIGMA_DB, SLOPE = 6.0, 30.0
 HUBER_K = 1.5
+FREQ_HZ = 2_437_000_000  # every AP's channel (6)
 
 
-def simulate(rng):
+def simulate(
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     aps = np.array(
         [
             [0, 0, 2.5],
@@ -55,13 +64,13 @@ def simulate(rng):
     return aps, truth, d, lognormal_sigma_m(d, s)
 
 
-def timed(fn):
+def timed(fn: Callable[[], T]) -> tuple[T, float]:
     t0 = time.process_time()
     out = fn()
     return out, time.process_time() - t0
 
 
-def scipy_fix(anchors, d, sigma):
+def scipy_fix(anchors: np.ndarray, d: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     heard = np.isfinite(d)
     a, dd, ss = anchors[heard, :2], d[heard], sigma[heard]
     start = a.mean(axis=0)
@@ -71,13 +80,13 @@ def scipy_fix(anchors, d, sigma):
     return res.x
 
 
-def engine_rate():
+def engine_rate() -> list[tuple[str, str, float]]:
     xml = (
         b"""<AP-config>"""
         + b"".join(
             b"<AP><ID>00:00:00:00:00:0%d</ID><X>%g</X><Y>%g</Y><Z>2.5</Z>"
-            b"<AntenneGain>2</AntenneGain><Power>20</Power><Freq>2437000000</Freq></AP>"
-            % (i + 1, x, y)
+            b"<AntenneGain>2</AntenneGain><Power>20</Power><Freq>%d</Freq></AP>"
+            % (i + 1, x, y, FREQ_HZ)
             for i, (x, y) in enumerate([(0, 0), (20, -2), (40, 0), (42, 15)])
         )
         + b"</AP-config>"
@@ -90,17 +99,18 @@ def engine_rate():
         readings = []
         for ap in site.aps:
             d = math.hypot(ap.x - p[0], ap.y - p[1])
-            loss = float(model_for(ap, site, "itu").loss_db(d, 2437.0)) + rng.normal(0, 4)
-            readings.append(Reading(ap.mac, 24.0 - loss, ap.freq_hz))
+            loss = float(model_for(ap, site, "itu").loss_db(d, FREQ_HZ / 1e6)) + rng.normal(0, 4)
+            readings.append(Reading(ap.mac, 24.0 - loss, FREQ_HZ))
         scans.append(Scan(1000.0 + 0.1 * i, tuple(readings)))
     rows = []
     for method in METHODS:
         for filt in ("raw", "kalman", "ekf-rssi"):
             engine = Engine(site, "itu", method, filt)
-            _, dt = timed(lambda e=engine: [e.update(s) for s in scans])
+            _, dt = timed(partial(list, map(engine.update, scans)))
             rows.append((method, filt, dt / ENGINE_SCANS * 1e6))
     engine = Engine(site, "itu", "grid", "bayes-grid")  # the default: no trilateration
     _, dt = timed(lambda: [engine.update(s) for s in scans])
+    assert isinstance(engine.filter, GridFilter)
     rows.append(("grid", f"bayes-grid ({engine.filter.grid.cells} cells)", dt / ENGINE_SCANS * 1e6))
     return rows
 
@@ -113,7 +123,7 @@ def main() -> None:
     print(f"{'solver':18s} {'fixes':>6s} {'mean err':>9s} {'pos/s':>11s}")
     results = {}
     for method in METHODS:
-        res, dt = timed(lambda m=method: tri.solve(m, d, sigma=sigma))
+        res, dt = timed(partial(tri.solve, method, d, sigma=sigma))
         err = np.linalg.norm(res.positions - truth, axis=1)[res.ok]
         results[method] = (res, dt)
         print(f"{method:18s} {res.ok.sum():6d} {err.mean():8.2f}m {SCANS / dt:11.0f}")
