@@ -188,7 +188,7 @@ def test_no_wlan_here_is_one_line_and_nonzero() -> None:
     [
         (["-c", "missing.xml", "-w", "sim"], 2, "missing.xml: file: No such file"),
         (["-c", FLOOR8, "-w", "replay:/nonexistent.csv"], None, "/nonexistent.csv"),
-        (["-c", FLOOR8, "-w", "sim:nosuchscenario", "-l", "1"], 3, "nosuchscenario"),
+        (["-c", FLOOR8, "-w", "sim:nosuchscenario", "-l", "1"], 2, "nosuchscenario"),
         (["-c", FLOOR8, "-w", "sim", "-C", "16"], 2, "-C"),
         (["-w", "sim"], 2, "missing -c"),
     ],

@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from helpers.daemon import zenoh_file
+from helpers.zenoh_peers import free_port
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from lxml import etree
@@ -90,6 +92,43 @@ def test_a_bad_period_is_a_usage_error(value: str) -> None:
 )
 def test_bad_numbers_on_the_command_line_are_usage_errors(args: list[str]) -> None:
     one_line(run("-c", str(FLOOR8), "-w", "sim", *args), 2)
+
+
+# a -w sim: spec the simulator cannot take is a bad command line (exit 2, naming the option
+# and its bounds); a radio that cannot deliver scans stays exit 3
+BAD_SIM_SPECS = [
+    ("sim:walk,ftm_outlier=7", "sim: ftm_outlier=7.0 is out of range (0..1)"),
+    ("sim:walk,dwell_s=1e-6", "sim: dwell_s=1e-06 is out of range (0.001..10)"),
+    ("sim:walk,shadow_sigma_db=inf", "sim: option shadow_sigma_db='inf' is not a finite number"),
+    ("sim:walk,ftm_outlier=0.9,ftm_absurd=0.2", "add up to more than 1"),
+    ("sim:walk,bogus=1", "sim: unknown option 'bogus'"),
+    ("sim:lift", "sim: unknown scenario 'lift'"),
+    ("sim:static,place=kitchen", "sim: no <Place> named 'kitchen'"),
+    ("sim:walk,seed=-1", "sim: seed=-1 must be >= 0"),
+]
+
+
+@pytest.mark.parametrize(("spec", "needle"), BAD_SIM_SPECS)
+def test_a_bad_sim_spec_is_a_usage_error_naming_the_option(
+    tmp_path: Path, spec: str, needle: str
+) -> None:
+    out = tmp_path / "out.csv"
+    one_line(run("-c", str(FLOOR8), "-w", spec, "-C", "8", "-o", str(out), "-l", "1"), 2, needle)
+    assert not out.exists()
+
+
+def test_the_daemon_takes_the_scanners_sim_spec_check(tmp_path: Path) -> None:
+    zenoh = zenoh_file(tmp_path, free_port())
+    spec, needle = BAD_SIM_SPECS[0]
+    one_line(run("daemon", "-c", str(FLOOR8), "-w", spec, "--zenoh", str(zenoh)), 2, needle)
+
+
+@pytest.mark.parametrize("command", [[], ["daemon"]])
+def test_a_radio_that_cannot_scan_stays_exit_3(tmp_path: Path, command: list[str]) -> None:
+    """Not a command-line mistake: an interface name is only known to be wrong when opened."""
+    zenoh = ["--zenoh", str(zenoh_file(tmp_path, free_port()))] if command else []
+    result = run(*command, "-c", str(FLOOR8), "-w", "nosuchif0", *zenoh, "-l", "1")
+    one_line(result, 3, "nosuchif0")
 
 
 def recording(tmp: Path, rows: int = 5) -> Path:

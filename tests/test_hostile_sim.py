@@ -1,5 +1,5 @@
 """Hostile ``-w sim:...`` options: any value of any field is refused in one line
-(``RadioError``, exit 3) or simulates finite scans promptly (no overflow, no endless walk)."""
+(``SimSpecError``, exit 2) or simulates finite scans promptly (no overflow, no endless walk)."""
 
 from __future__ import annotations
 
@@ -15,9 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from driverwom.config import load_config
-from driverwom.errors import RadioError
 from driverwom.radios.sim import SimRadio
-from driverwom.sim import SimParams
+from driverwom.sim import SimParams, SimSpecError
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = load_config(ROOT / "etc/driverwom/floor8.xml")
@@ -58,7 +57,7 @@ def test_any_sim_option_is_refused_or_simulates_finite_scans(
     with deadline(10, spec):
         try:
             radio = SimRadio(CONFIG, spec, period=0.001)
-        except RadioError as err:
+        except SimSpecError as err:
             assert str(err).startswith("sim: ") and "\n" not in str(err)
             return
         scans = radio.scans(threading.Event())

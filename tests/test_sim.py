@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from driverwom.config import load_config, parse_config
-from driverwom.errors import RadioError
 from driverwom.positioning.pathloss import free_space_pl0
 from driverwom.sim import (
     DEFAULT_T0,
     SimParams,
+    SimSpecError,
     Simulator,
     parse_spec,
     simulate,
@@ -253,7 +253,7 @@ def test_static_place_option_and_centroid_fallback(floor8):
     no_places = parse_config(site(ap("00:00:00:00:00:01", 0, 0) + ap("00:00:00:00:00:02", 4, 2)))
     r = simulate(no_places, n_scans=3)
     np.testing.assert_allclose(r.truth[:, 1:], [[2.0, 1.0, 1.0]] * 3)
-    with pytest.raises(RadioError, match="no <Place> named 'kitchen'"):
+    with pytest.raises(SimSpecError, match="no <Place> named 'kitchen'"):
         simulate(floor8, "static,place=kitchen", n_scans=3)
 
 
@@ -335,14 +335,14 @@ def test_spec_syntax():
         ("walk,shadow_sigma_db=nan", "is not a finite number"),
     ],
 )
-def test_bad_specs_are_one_line_radio_errors(text, message):
-    with pytest.raises(RadioError, match=message) as info:
+def test_bad_specs_are_one_line_usage_errors(text, message):
+    with pytest.raises(SimSpecError, match=message) as info:
         parse_spec(text)
     assert "\n" not in str(info.value)
 
 
 def test_hallway_needs_two_places():
-    with pytest.raises(RadioError, match="two APs"):
+    with pytest.raises(SimSpecError, match="two APs"):
         simulate(ONE_AP, "hallway", n_scans=1)
 
 
@@ -373,8 +373,8 @@ def test_ten_thousand_scans(floor8):
 
 
 @pytest.mark.parametrize(("seed", "period"), [(-1, 0.1), (1.5, 0.1), (0, 0.0), (0, -1.0)])
-def test_bad_seed_or_period_is_a_radio_error(floor8, seed, period):
-    with pytest.raises(RadioError, match=r"seed|period"):
+def test_bad_seed_or_period_is_a_usage_error(floor8, seed, period):
+    with pytest.raises(SimSpecError, match=r"seed|period"):
         Simulator(floor8, "walk", seed=seed, period=period)
 
 

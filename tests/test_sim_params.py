@@ -13,9 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from driverwom.config import load_config
-from driverwom.errors import RadioError
 from driverwom.radios.sim import SimRadio
-from driverwom.sim import SimParams
+from driverwom.sim import SimParams, SimSpecError
 from driverwom.sim.params import _BOUNDS, _CLOSED_BELOW
 
 CONFIG = load_config(Path(__file__).resolve().parents[1] / "etc/driverwom/floor8.xml")
@@ -29,12 +28,12 @@ def in_bounds(name: str) -> st.SearchStrategy[float]:
 
 
 def simulate_quietly(spec: str) -> None:
-    """Three scans of ``spec`` with every warning an error; a RadioError is one line."""
+    """Three scans of ``spec`` with every warning an error; a SimSpecError is one line."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         try:
             radio = SimRadio(CONFIG, spec, period=0.05)
-        except RadioError as err:  # a combination refused (walk speeds crossed, ...)
+        except SimSpecError as err:  # a combination refused (walk speeds crossed, ...)
             assert str(err).startswith("sim: ") and "\n" not in str(err), spec
             return
         for _, scan in zip(range(3), radio.scans(threading.Event()), strict=False):
@@ -61,7 +60,7 @@ def test_just_outside_the_bounds_is_a_one_line_error(name: str) -> None:
     low, high = _BOUNDS[name]
     below = math.nextafter(low, -math.inf) if name in _CLOSED_BELOW else low
     for value in (below, math.nextafter(high, math.inf)):
-        with pytest.raises(RadioError, match=rf"^sim: {name}=.* is out of range") as err:
+        with pytest.raises(SimSpecError, match=rf"^sim: {name}=.* is out of range") as err:
             SimParams().with_options({name: repr(value)})
         assert "\n" not in str(err.value)
 
@@ -69,7 +68,7 @@ def test_just_outside_the_bounds_is_a_one_line_error(name: str) -> None:
 @pytest.mark.parametrize("name", ["d0_m", "shadow_decorr_m", "shadow_decorr_s"])
 @pytest.mark.parametrize("value", ["1e-320", "5e-324", "0.0009"])
 def test_a_vanishing_divisor_is_refused(name: str, value: str) -> None:
-    with pytest.raises(RadioError, match=rf"^sim: {name}={value} is out of range \(0\.001\.\."):
+    with pytest.raises(SimSpecError, match=rf"^sim: {name}={value} is out of range \(0\.001\.\."):
         SimParams().with_options({name: value})
 
 

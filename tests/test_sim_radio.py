@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from driverwom.config import load_config
-from driverwom.errors import RadioError, RecordingError
+from driverwom.errors import RecordingError
 from driverwom.radios import open_radio
 from driverwom.radios.sim import SimRadio
 from driverwom.scanner import run_scan_loop
-from driverwom.sim import simulate
+from driverwom.sim import SimSpecError, simulate
 
 FLOOR8 = Path(__file__).resolve().parents[1] / "etc" / "driverwom" / "floor8.xml"
 PERIOD = 0.01
@@ -90,7 +90,7 @@ def test_the_spec_seed_and_the_argument_seed(floor8):
 
 
 def test_unknown_scenario_lists_the_known_ones(floor8):
-    with pytest.raises(RadioError, match="unknown scenario 'lift'; known: static, hallway, walk"):
+    with pytest.raises(SimSpecError, match="unknown scenario 'lift'; known: static, hallway, walk"):
         open_radio("sim:lift", floor8)
 
 

@@ -13,12 +13,11 @@ import numpy as np
 import pytest
 
 from driverwom.config import FtmParams, SiteConfig, load_config
-from driverwom.errors import RadioError
 from driverwom.io import CsvWriter, read_scans, write_rtt_csv
 from driverwom.io.rtt import RTT_HEADER
 from driverwom.radios.sim import SimRadio
 from driverwom.scan import Scan
-from driverwom.sim import Simulator, simulate
+from driverwom.sim import SimSpecError, Simulator, simulate
 from driverwom.sim.ranging import FTMS_PER_BURST, SPEED_OF_LIGHT_M_S
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -175,7 +174,7 @@ def test_an_ap_out_of_reach_is_never_ranged(floor8: SiteConfig) -> None:
     ],
 )
 def test_bad_ftm_options_are_one_line(floor8: SiteConfig, spec: str, message: str) -> None:
-    with pytest.raises(RadioError, match=message.replace("(", r"\(")):
+    with pytest.raises(SimSpecError, match=message.replace("(", r"\(")):
         Simulator(floor8, spec)
 
 

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from driverwom.config import load_config, parse_config
-from driverwom.errors import RadioError
-from driverwom.sim import SimParams, simulate
+from driverwom.sim import SimParams, SimSpecError, simulate
 from driverwom.sim.simulator import Simulator
 from driverwom.sim.sweep import ChannelSweep
 
@@ -89,7 +88,7 @@ def test_the_schedule_does_not_depend_on_how_rows_are_asked_for(floor8):
     ],
 )
 def test_bad_sweep_options_are_one_line(floor8, spec, message):
-    with pytest.raises(RadioError) as info:
+    with pytest.raises(SimSpecError) as info:
         Simulator(floor8, spec)
     assert str(info.value) == message
 

@@ -22,7 +22,7 @@ them: biased, noisy, with long outliers, not in every scan (``ranging``).
 
 from ..io.rtt import write_rtt_csv
 from ..io.truth import TruthWriter, write_truth_csv
-from .params import SimParams
+from .params import SimParams, SimSpecError
 from .scenarios import SCENARIOS
 from .simulator import DEFAULT_T0, SimulatedRecording, Simulator, simulate
 from .spec import SimSpec, parse_spec
@@ -32,6 +32,7 @@ __all__ = [
     "SCENARIOS",
     "SimParams",
     "SimSpec",
+    "SimSpecError",
     "SimulatedRecording",
     "Simulator",
     "TruthWriter",

@@ -13,7 +13,17 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from ..errors import RadioError
+from ..errors import DriverWomError, ExitCode
+
+
+class SimSpecError(DriverWomError):
+    """A ``-w sim:...`` spec the simulated radio cannot take (an unknown scenario or option,
+    a value outside its bounds, a scenario the site cannot hold; or a bad seed or period
+    passed beside it): a bad command line, not a radio that fails to deliver scans, so it
+    exits as every other bad option does."""
+
+    exit_code = ExitCode.USAGE
+
 
 # 2.4 GHz channels 6, 1, 11 (the three that do not overlap, figure 3.3(a)), handed out in this
 # order to APs without <Freq>; channel 6 first so a lone AP gets the 2437 MHz the models assume.
@@ -78,33 +88,33 @@ class SimParams:
 
     def __post_init__(self) -> None:
         if self.sweep not in SWEEPS:
-            raise RadioError(f"sim: sweep={self.sweep!r}: expected one of {', '.join(SWEEPS)}")
+            raise SimSpecError(f"sim: sweep={self.sweep!r}: expected one of {', '.join(SWEEPS)}")
         if self.ftm not in FTM_MODES:
-            raise RadioError(f"sim: ftm={self.ftm!r}: expected one of {', '.join(FTM_MODES)}")
+            raise SimSpecError(f"sim: ftm={self.ftm!r}: expected one of {', '.join(FTM_MODES)}")
         for name, (low, high) in _BOUNDS.items():
             value = getattr(self, name)
             if value is None:
                 continue
             rayleigh = name.startswith("rician_k") and value == -math.inf
             if not (low < value <= high or (value == low and name in _CLOSED_BELOW) or rayleigh):
-                raise RadioError(f"sim: {name}={value} is out of range ({low:g}..{high:g})")
+                raise SimSpecError(f"sim: {name}={value} is out of range ({low:g}..{high:g})")
         if self.walk_speed_min > self.walk_speed_max:
-            raise RadioError(
+            raise SimSpecError(
                 f"sim: walk_speed_min={self.walk_speed_min} is above "
                 f"walk_speed_max={self.walk_speed_max}"
             )
         if self.ftm_bias_min_m > self.ftm_bias_max_m:
-            raise RadioError(
+            raise SimSpecError(
                 f"sim: ftm_bias_min_m={self.ftm_bias_min_m} is above "
                 f"ftm_bias_max_m={self.ftm_bias_max_m}"
             )
         if self.ftm_outlier + self.ftm_absurd > 1:
-            raise RadioError(
+            raise SimSpecError(
                 f"sim: ftm_outlier={self.ftm_outlier} and ftm_absurd={self.ftm_absurd} add up "
                 "to more than 1"
             )
         if self.sweep_jitter_s > self.dwell_s:
-            raise RadioError(
+            raise SimSpecError(
                 f"sim: sweep_jitter_s={self.sweep_jitter_s} is above dwell_s={self.dwell_s}"
             )
 
@@ -114,7 +124,7 @@ class SimParams:
         changes: dict[str, Any] = {}
         for key, text in options.items():
             if key not in known:
-                raise RadioError(
+                raise SimSpecError(
                     f"sim: unknown option {key!r}; known: seed, speed, {', '.join(known)}"
                 )
             changes[key] = _convert(key, text, getattr(self, key))
@@ -192,8 +202,8 @@ def _convert(key: str, text: str, current: object) -> object:
     try:
         value = float(text) + 0.0  # -0 is 0: numpy's uniform(-j, j) refuses j = -0.0
     except ValueError:
-        raise RadioError(f"sim: option {key}={text!r} is not a number") from None
+        raise SimSpecError(f"sim: option {key}={text!r} is not a number") from None
     rayleigh = key.startswith("rician_k") and value == -math.inf  # K = 0: pure scatter
     if not (math.isfinite(value) or rayleigh):
-        raise RadioError(f"sim: option {key}={text!r} is not a finite number")
+        raise SimSpecError(f"sim: option {key}={text!r} is not a finite number")
     return value

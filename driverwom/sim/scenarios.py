@@ -21,8 +21,7 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ..config import SiteConfig, Zone, outlying
-from ..errors import RadioError
-from .params import SimParams
+from .params import SimParams, SimSpecError
 
 
 class Scenario(ABC):
@@ -53,7 +52,7 @@ class Static(Scenario):
             matches = [p for p in places if p.name.casefold() == wanted]
             if not matches:
                 known = ", ".join(repr(p.name) for p in places) or "none"
-                raise RadioError(f"sim: no <Place> named {self.params.place!r}; known: {known}")
+                raise SimSpecError(f"sim: no <Place> named {self.params.place!r}; known: {known}")
             places = tuple(matches)
         if places:  # a place's z is used when the config gives one (non-zero)
             return np.array([places[0].x, places[0].y, places[0].z or height])
@@ -87,7 +86,7 @@ class Hallway(Scenario):
         self.end = np.array([ends[0].x, ends[0].y, height])
         self.length = float(np.linalg.norm(self.end - self.start))
         if self.length == 0:
-            raise RadioError("sim: the hallway scenario needs two APs at different places")
+            raise SimSpecError("sim: the hallway scenario needs two APs at different places")
 
     def positions(self, t: np.ndarray) -> np.ndarray:
         travelled = np.mod(np.asarray(t, float) * self.params.hallway_speed, 2 * self.length)

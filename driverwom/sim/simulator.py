@@ -11,11 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import SiteConfig
-from ..errors import RadioError
 from ..scan import Reading, Scan
 from .channel import Channel
 from .environment import RadioEnvironment
-from .params import SimParams
+from .params import SimParams, SimSpecError
 from .ranging import RangeDraws, Ranging, ranged_aps
 from .scenarios import SCENARIOS
 from .spec import SimSpec, parse_spec
@@ -50,9 +49,9 @@ class Simulator:
         given = self.spec.seed if self.spec.seed is not None else seed
         self.seed = DEFAULT_SEED if given is None else given
         if not (isinstance(self.seed, int | np.integer) and self.seed >= 0):
-            raise RadioError(f"sim: seed {self.seed!r} must be an integer >= 0")
+            raise SimSpecError(f"sim: seed {self.seed!r} must be an integer >= 0")
         if not period > 0:
-            raise RadioError(f"sim: the scan period must be > 0 s, not {period}")
+            raise SimSpecError(f"sim: the scan period must be > 0 s, not {period}")
         self.period = period
         self.env = RadioEnvironment(config, self.spec.params)
         # a fifth child for ranging leaves the first four, and so the RSSI, as they were

@@ -15,8 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..errors import RadioError
-from .params import SimParams
+from .params import SimParams, SimSpecError
 from .scenarios import SCENARIOS
 
 DEFAULT_SCENARIO = "static"
@@ -30,18 +29,18 @@ class SimSpec:
 
 
 def parse_spec(text: str, params: SimParams | None = None) -> SimSpec:
-    """``"hallway,seed=3,speed=1.2"`` -> SimSpec; bad text raises a one-line ``RadioError``."""
+    """``"hallway,seed=3,speed=1.2"`` -> SimSpec; bad text raises a one-line ``SimSpecError``."""
     items = [item.strip() for item in text.split(",") if item.strip()]
     scenario = DEFAULT_SCENARIO
     if items and "=" not in items[0]:
         scenario = items.pop(0).casefold()
     if scenario not in SCENARIOS:
-        raise RadioError(f"sim: unknown scenario {scenario!r}; known: {', '.join(SCENARIOS)}")
+        raise SimSpecError(f"sim: unknown scenario {scenario!r}; known: {', '.join(SCENARIOS)}")
     options: dict[str, str] = {}
     for item in items:
         key, sep, value = (part.strip() for part in item.partition("="))
         if not sep or not key or not value:
-            raise RadioError(f"sim: option {item!r} is not key=value (e.g. sim:hallway,seed=3)")
+            raise SimSpecError(f"sim: option {item!r} is not key=value (e.g. sim:hallway,seed=3)")
         options[key.casefold()] = value
     seed = _seed(options.pop("seed")) if "seed" in options else None
     if "speed" in options:
@@ -53,9 +52,9 @@ def _seed(text: str) -> int:
     try:
         seed = int(text)
     except ValueError:
-        raise RadioError(f"sim: seed={text!r} is not an integer") from None
+        raise SimSpecError(f"sim: seed={text!r} is not an integer") from None
     if seed < 0:
-        raise RadioError(f"sim: seed={seed} must be >= 0")
+        raise SimSpecError(f"sim: seed={seed} must be >= 0")
     return seed
 
 
@@ -64,4 +63,4 @@ def _speed_fields(scenario: str, speed: str) -> dict[str, str]:
         return {"hallway_speed": speed}
     if scenario == "walk":
         return {"walk_speed_min": speed, "walk_speed_max": speed}
-    raise RadioError(f"sim: speed= applies to the hallway and walk scenarios, not {scenario}")
+    raise SimSpecError(f"sim: speed= applies to the hallway and walk scenarios, not {scenario}")
