@@ -35,18 +35,20 @@ from __future__ import annotations
 import logging
 import math
 import re
-from collections.abc import Callable, Iterator
+import statistics
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import overload
+from typing import TYPE_CHECKING, overload
 
-import numpy as np
 from lxml import etree
-from numpy.typing import ArrayLike
 
 from .errors import ConfigError
 from .runtime.exits import one_line
 from .runtime.files import read_bounded
+
+if TYPE_CHECKING:
+    import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -450,17 +452,28 @@ class _Parser:
         )
 
 
-def outlying(positions: ArrayLike) -> np.ndarray:
-    """Which of these AP positions ((n, 2+) metres) lie far outside the others: beyond
+def outlying(positions: Sequence[Sequence[float]]) -> list[bool]:
+    """Which of these AP positions ((x, y, ...) metres) lie far outside the others: beyond
     ``FAR_AP_MIN_M`` and ``FAR_AP_FACTOR`` times the median distance from the coordinate-wise
     median. Medians, so a far AP cannot move the middle it is measured from; at most half the
     APs can be outlying, and of two APs neither is. Whatever frames the site (the position
-    grid, the map tests' cells, the plots, the simulated walk) leaves these out."""
-    xy = np.asarray(positions, dtype=float)
-    if xy.ndim != 2 or len(xy) < 3:
-        return np.zeros(len(xy), dtype=bool)
-    distances = np.hypot(*(xy[:, :2] - np.median(xy[:, :2], axis=0)).T)
-    return np.asarray(distances > max(FAR_AP_MIN_M, FAR_AP_FACTOR * np.median(distances)))
+    grid, the map tests' cells, the plots, the simulated walk) leaves these out. Plain
+    Python: jiwyd loads configs too, and never numpy."""
+    if len(positions) < 3:
+        return [False] * len(positions)
+    mx = statistics.median(p[0] for p in positions)
+    my = statistics.median(p[1] for p in positions)
+    distances = [math.hypot(p[0] - mx, p[1] - my) for p in positions]
+    reach = max(FAR_AP_MIN_M, FAR_AP_FACTOR * statistics.median(distances))
+    return [d > reach for d in distances]
+
+
+def covered(positions: np.ndarray) -> np.ndarray:
+    """The rows of ``positions`` (n, 2+) that are not ``outlying``: what frames the site.
+    numpy is imported here, not with the module, for jiwyd's sake."""
+    import numpy as np
+
+    return positions[~np.array(outlying(positions.tolist()), dtype=bool)]
 
 
 def _warn_outlying(config: SiteConfig) -> None:

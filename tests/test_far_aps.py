@@ -16,7 +16,7 @@ from helpers.zenoh_peers import driverwom_cmd
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from driverwom.config import FAR_AP_MIN_M, outlying, parse_config
+from driverwom.config import FAR_AP_MIN_M, covered, outlying, parse_config
 from driverwom.positioning.grid import Grid, site_box
 from driverwom.positioning.radiomap import candidate_cells
 from driverwom.positioning.ranging import site_reach
@@ -35,8 +35,8 @@ def test_exactly_the_far_aps_are_outlying(near: list, far: list) -> None:
     if len(far) >= len(near):
         far = far[: len(near) - 1]
     aps = np.array(near + far)
-    flagged = outlying(aps)
-    assert flagged.tolist() == [False] * len(near) + [True] * len(far)
+    assert outlying(aps.tolist()) == [False] * len(near) + [True] * len(far)
+    np.testing.assert_array_equal(covered(aps), np.array(near))
 
 
 @settings(max_examples=100, deadline=None)
@@ -53,8 +53,7 @@ def test_a_far_ap_changes_neither_the_grid_nor_the_range_gate(near: list, far: t
 
 @given(st.lists(st.tuples(st.floats(-1e5, 1e5), st.floats(-1e5, 1e5)), max_size=20))
 def test_at_most_half_are_outlying_and_the_box_is_never_empty(points: list) -> None:
-    flagged = outlying(np.array(points).reshape(len(points), 2))
-    assert 2 * int(flagged.sum()) <= len(points)
+    assert 2 * sum(outlying(points)) <= len(points)
     if points:
         low, high = site_box(np.array(points))
         assert np.all(np.isfinite(low)) and np.all(high > low)
@@ -89,7 +88,7 @@ def test_loading_names_the_far_ap_its_file_and_line(caplog: pytest.LogCaptureFix
 def test_no_shared_site_has_an_outlying_ap() -> None:
     for config in sorted(shared_datasets().glob("*/config.xml")):
         aps = parse_config(config.read_bytes(), str(config)).aps
-        assert not outlying([ap.position for ap in aps]).any(), config
+        assert not any(outlying([ap.position for ap in aps])), config
 
 
 def test_evaluate_with_a_placeholder_ap_positions_as_without_it(tmp_path: Path) -> None:

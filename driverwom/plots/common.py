@@ -14,7 +14,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from ..config import SiteConfig, outlying
+from ..config import SiteConfig, covered
 
 DPI = 90
 AP_COLOR = "tab:red"
@@ -40,7 +40,7 @@ def view(config: SiteConfig, extra: np.ndarray | None = None) -> tuple[np.ndarra
     points (the truth), with a margin: estimates far off the site are clipped rather than
     shrinking it."""
     aps = np.array([ap.position for ap in config.aps])[:, :2]
-    aps = aps[~outlying(aps)]
+    aps = covered(aps)
     points = aps if extra is None or not len(extra) else np.vstack([aps, extra[:, :2]])
     low, high = points.min(axis=0), points.max(axis=0)
     margin = max(2.0, 0.1 * float((high - low).max()))

@@ -88,7 +88,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..config import outlying
+from ..config import covered
 from .filters import Consumes, Estimates, Filter, FilterContext, Rtt
 from .pathloss import CALIBRATED_MODELS, NEAR_FIELD_M, LinkBudget
 from .radiomap import RadioMap
@@ -158,7 +158,7 @@ def site_box(anchors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     far outside the others (``config.outlying``) is left out of the box: the receiver is not
     where it alone would be heard, and covering it would coarsen every cell."""
     xy = np.asarray(anchors, dtype=float)[:, :2]
-    xy = xy[~outlying(xy)]
+    xy = covered(xy)
     low, high = xy.min(axis=0), xy.max(axis=0)
     margin = max(MARGIN_M, MARGIN_FRACTION * float(np.linalg.norm(high - low)))
     return low - margin, high + margin

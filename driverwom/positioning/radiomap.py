@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..config import COORD_LIMIT_M, SiteConfig, outlying
+from ..config import COORD_LIMIT_M, SiteConfig, covered
 from ..errors import ConfigError, RecordingError
 from ..io.base import Reader, display_name
 from ..runtime.exits import one_line
@@ -278,7 +278,7 @@ def learn(link: LinkBudget, recordings: Sequence[Recording]) -> RadioMap | None:
 def candidate_cells(anchors: np.ndarray) -> np.ndarray:
     """Candidate positions for a map test: the APs' box (far ones left out) plus
     ``CV_MARGIN_M``."""
-    xy = anchors[~outlying(anchors), :2]
+    xy = covered(anchors)[:, :2]
     low, high = xy.min(axis=0) - CV_MARGIN_M, xy.max(axis=0) + CV_MARGIN_M
     cell = max(CV_CELL_M, float(np.sqrt(np.prod(high - low) / CV_MAX_CELLS)))
     gx, gy = np.meshgrid(np.arange(low[0], high[0], cell), np.arange(low[1], high[1], cell))

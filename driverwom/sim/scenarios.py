@@ -20,7 +20,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ..config import SiteConfig, Zone, outlying
+from ..config import SiteConfig, Zone, covered
 from .params import SimParams, SimSpecError
 
 
@@ -101,7 +101,7 @@ class RandomWalk(Scenario):
     def __init__(self, config: SiteConfig, params: SimParams, rng: np.random.Generator) -> None:
         super().__init__(config, params, rng)
         xy = np.array([(ap.x, ap.y) for ap in config.aps])
-        xy = xy[~outlying(xy)]  # a placeholder position would stretch the walk over kilometres
+        xy = covered(xy)  # a placeholder position would stretch the walk over kilometres
         centre = (xy.min(axis=0) + xy.max(axis=0)) / 2
         half = np.maximum((xy.max(axis=0) - xy.min(axis=0)) / 2, params.walk_min_extent_m / 2)
         self.low, self.high = centre - half, centre + half
