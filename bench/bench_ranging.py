@@ -7,7 +7,9 @@ once as the site's default where APs answer FTM (the grid fed RSSI and ranges, `
 and once as the RSSI grid on the same scans with the ranges left out. Rounds alternate between
 the two, so that a loaded host slows both alike; each side reports its best round. The
 simulator's cost is timed the same way, with ranges and without (``ftm=none``). Accuracy against
-the walk's truth is printed too, so the cost is set against what it buys.
+the walk's truth is printed too, so the cost is set against what it buys. A third side
+positions the same scans on the site with bare ``<FTM/>`` markers (no bias calibrated), where
+the grid learns the offset common to every range with the position.
 
     .venv/bin/python bench/bench_ranging.py
 """
@@ -34,9 +36,10 @@ ROUNDS = 5
 FTM = '<FTM bias="1.5" sd="1"/>'
 
 
-def ftm_site() -> SiteConfig:
-    """floor8 with every AP answering FTM, its range model calibrated."""
-    text = CONFIG.read_text().replace("</AP>", FTM + "</AP>")
+def ftm_site(ftm: str = FTM) -> SiteConfig:
+    """floor8 with every AP answering FTM, its range model calibrated (``FTM``) or not
+    (``<FTM/>``)."""
+    text = CONFIG.read_text().replace("</AP>", ftm + "</AP>")
     return parse_config(text.encode(), CONFIG.name)
 
 
@@ -73,7 +76,7 @@ def positions(site: SiteConfig, method: str, scans: list[Scan]) -> tuple[np.ndar
 
 
 def main() -> None:
-    site = ftm_site()
+    site, bare = ftm_site(), ftm_site("<FTM/>")
     ranged = SimParams()  # ftm="config": every AP
     sim_t = best_of_alternating(
         {"ranges": simulated(site, ranged), "rssi": simulated(site, replace(ranged, ftm="none"))}
@@ -86,15 +89,17 @@ def main() -> None:
         {
             "fused": lambda: positions(site, FUSED_GRID_METHOD, with_ranges)[1],
             "rssi": lambda: positions(site, GRID_METHOD, without)[1],
+            "learnt": lambda: positions(bare, FUSED_GRID_METHOD, with_ranges)[1],
         }
     )
     truth = walk.truth[:, 1:3]
     errors = {}
-    for name, method, scans in (
-        ("fused", FUSED_GRID_METHOD, with_ranges),
-        ("rssi", GRID_METHOD, without),
+    for name, config, method, scans in (
+        ("fused", site, FUSED_GRID_METHOD, with_ranges),
+        ("rssi", site, GRID_METHOD, without),
+        ("learnt", bare, FUSED_GRID_METHOD, with_ranges),
     ):
-        err = np.hypot(*(positions(site, method, scans)[0] - truth).T)
+        err = np.hypot(*(positions(config, method, scans)[0] - truth).T)
         errors[name] = (float(np.nanmean(err)), float(np.mean(np.isfinite(err))))
 
     us = 1e6 / SCANS
@@ -110,7 +115,13 @@ def main() -> None:
         f"  engine      grid+rtt    {engine_t['fused'] * us:7.1f} us/scan   grid      "
         f"{engine_t['rssi'] * us:7.1f} us/scan   ratio {engine_t['fused'] / engine_t['rssi']:.2f}"
     )
-    total = {k: sim_t["ranges" if k == "fused" else "rssi"] + engine_t[k] for k in engine_t}
+    learnt = engine_t["learnt"] / engine_t["fused"]
+    print(
+        f"  engine      bias learnt {engine_t['learnt'] * us:7.1f} us/scan   grid+rtt  "
+        f"{engine_t['fused'] * us:7.1f} us/scan   ratio {learnt:.2f}"
+        "  (the same scans on the site with bare <FTM/>)"
+    )
+    total = {k: sim_t["rssi" if k == "rssi" else "ranges"] + engine_t[k] for k in engine_t}
     print(
         f"  scan->position          {total['fused'] * us:7.1f} us/scan             "
         f"{total['rssi'] * us:7.1f} us/scan   ratio {total['fused'] / total['rssi']:.2f}"
@@ -118,9 +129,14 @@ def main() -> None:
         f"{total['rssi'] * 10 / SCANS * 100:.2f} % of one core)"
     )
     (f_mean, f_rate), (r_mean, r_rate) = errors["fused"], errors["rssi"]
+    l_mean, l_rate = errors["learnt"]
     print(
         f"  accuracy    grid+rtt mean {f_mean:.2f} m ({f_rate:.0%} fixes)   grid mean "
         f"{r_mean:.2f} m ({r_rate:.0%} fixes)   ratio {f_mean / r_mean:.2f}"
+    )
+    print(
+        f"  accuracy    bias learnt mean {l_mean:.2f} m ({l_rate:.0%} fixes), against the"
+        f" calibrated grid+rtt's {f_mean:.2f} m"
     )
 
 
