@@ -23,7 +23,7 @@ from driverwom.positioning.dataset import load_recordings
 from driverwom.positioning.filters import run_each
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from helpers.paths import DatasetsMissing, shared_datasets
+from helpers.paths import bench_site
 
 T = TypeVar("T")
 
@@ -34,18 +34,8 @@ def timed(fn: Callable[[], T]) -> tuple[T, float]:
     return value, time.perf_counter() - start
 
 
-def site_dir() -> Path:
-    """The site named on the command line, else the shared datasets' conference room."""
-    if len(sys.argv) > 1:
-        return Path(sys.argv[1])
-    try:
-        return shared_datasets() / "conference-room"
-    except DatasetsMissing as missing:
-        sys.exit(f"bench_evaluate: {missing}")
-
-
 def main() -> None:
-    site = site_dir()
+    site = bench_site("bench_evaluate")
     config = load_config(site / "config.xml")
     recordings, t_load = timed(lambda: load_recordings(config, [site]))
     scans = sum(len(r) for r in recordings)

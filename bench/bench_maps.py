@@ -26,19 +26,9 @@ from driverwom.positioning.dataset import Recording, load_recordings
 from driverwom.positioning.radiomap import RadioMap
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from helpers.paths import DatasetsMissing, shared_datasets
+from helpers.paths import bench_site
 
 ROUNDS = 5
-
-
-def site_dir() -> Path:
-    """The site named on the command line, else the shared datasets' conference room."""
-    if len(sys.argv) > 1:
-        return Path(sys.argv[1])
-    try:
-        return shared_datasets() / "conference-room"
-    except DatasetsMissing as missing:
-        sys.exit(f"bench_maps: {missing}")
 
 
 def best_of_alternating(
@@ -84,7 +74,7 @@ def bench_set(what: str, config_path: Path, train: Sequence[Recording], scored: 
 
 
 def main() -> None:
-    site = site_dir()
+    site = bench_site("bench_maps")
     config_path = site / "config.xml"
     recordings = load_recordings(load_config(config_path), [site])
     if len(recordings) < 3:

@@ -8,6 +8,7 @@ bench never disagree on which datasets they read.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -30,6 +31,17 @@ def shared_datasets() -> Path:
             f"checkout, or point {DATASETS_ENV} at them)"
         )
     return path
+
+
+def bench_site(program: str) -> Path:
+    """A bench's site: the folder named on its command line, else the shared datasets'
+    conference room; the datasets missing is one line naming ``program``."""
+    if len(sys.argv) > 1:
+        return Path(sys.argv[1])
+    try:
+        return shared_datasets() / "conference-room"
+    except DatasetsMissing as missing:
+        sys.exit(f"{program}: {missing}")
 
 
 def dataset_recordings(datasets: Path) -> list[Path]:
