@@ -67,6 +67,20 @@ def test_a_truth_on_the_far_side_of_the_site_is_doubted(m: int, seed: int) -> No
     assert found is not None and found.doubtful and found.scans_short > m // 2
 
 
+@settings(max_examples=40, deadline=None)
+@given(path_points, st.integers(0, 2**32 - 1), st.floats(0.05, 0.9))
+def test_garbage_ranges_below_zero_are_the_receivers_not_the_truths(
+    m: int, seed: int, garbage: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    truth = np.column_stack([rng.uniform(0, 30, m), rng.uniform(0, 20, m), np.zeros(m)])
+    rtt = ranges_from(truth, rng.exponential(1.0, (m, 4)))
+    bad = rng.random(rtt.shape) < garbage
+    rtt[bad] = -rng.uniform(0.1, 1e3, bad.sum())
+    found = check_truth(walk(rtt, truth), ANCHORS)
+    assert found is not None and found.short == 0 and found.ranges == int((~bad).sum())
+
+
 def test_no_ranges_no_check() -> None:
     rec = walk(np.full((5, 4), np.nan), np.zeros((5, 3)))
     assert check_truth(Recording(**{**rec.__dict__, "rtt": None}), ANCHORS) is None

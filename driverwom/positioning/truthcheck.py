@@ -30,7 +30,7 @@ DOUBTFUL_FRACTION = 0.02
 
 @dataclass(frozen=True)
 class TruthCheck:
-    ranges: int  # finite ranges in the recording
+    ranges: int  # finite, non-negative ranges in the recording
     short: int  # of them, shorter than the truth's 3-D distance to the AP by over SHORT_M
     scans_short: int  # scans with at least one such range
 
@@ -49,7 +49,9 @@ def check_truth(rec: Recording, anchors: np.ndarray) -> TruthCheck | None:
     if rec.rtt is None:
         return None
     distance = np.linalg.norm(rec.truth[:, None, :] - np.asarray(anchors)[None], axis=2)
-    ranged = np.isfinite(rec.rtt)
+    # a negative range (phones report them near an AP) is the receiver's error, not the truth's
+    with np.errstate(invalid="ignore"):
+        ranged = np.isfinite(rec.rtt) & (rec.rtt >= 0)
     short = ranged & (np.where(ranged, rec.rtt, np.inf) < distance - SHORT_M)
     return TruthCheck(int(ranged.sum()), int(short.sum()), int(short.any(axis=1).sum()))
 
