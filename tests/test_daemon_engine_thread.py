@@ -122,7 +122,10 @@ def test_a_fast_engine_at_10_hz_is_never_the_reason_a_scan_is_skipped(site, tmp_
     assert len(estimates) == health.engine_updates == loops - health.scans_skipped_by_engine
     assert stats.scans == loops
     scans = [s.timestamp for s in CsvReader(tmp_path / "run.csv")]
-    assert {round(e.timestamp, 3) for e in estimates} <= {round(t, 3) for t in scans}
+    # the CSV keeps microseconds, which at today's epoch is not a double's round trip: match
+    # each estimate to its row within that, not by rounding both (a scan on a half
+    # millisecond rounded one way in memory and the other way back from the file)
+    assert all(min(abs(e.timestamp - t) for t in scans) <= 2e-6 for e in estimates)
     assert estimates[-1].timestamp == pytest.approx(scans[-1], abs=1e-3)  # CSV: ms
 
 
