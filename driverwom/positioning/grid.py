@@ -472,11 +472,11 @@ class GridFilter(Filter):
 
     def range_log_likelihood(
         self, rtt: Rtt | None, cells: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None] | None:
         """The two-piece Student-t log-likelihood of a scan's RTT ranges at ``cells`` under
-        the range model (``ranging``), and the receiver's range offset's posterior mean and
-        variance given each of them; None when there is no model or nothing usable was
-        ranged.
+        the range model (``ranging``), and the range offset's posterior mean and variance
+        given each of them (None where biases were calibrated: no offset is estimated);
+        None when there is no model or nothing usable was ranged.
 
         The offset is profiled as the RSSI one is: given a cell the residuals are linear in
         it, so one robust (Student-t EM) step from the cell's belief weighs each range, the
@@ -492,10 +492,10 @@ class GridFilter(Filter):
             self._range_dist = self.ranging.expected(self.grid.points)
         short, long = self.ranging.sides(*rtt)
         dist = self._range_dist[:, cells]
+        if self.range_offset_var0 <= 0:
+            return self.ranging.log_likelihood(corrected, short, long, dist), None
         b0 = self.cell_range_offset[cells].astype(float)
         v0 = self.cell_range_offset_var[cells].astype(float)
-        if self.range_offset_var0 <= 0:
-            return self.ranging.log_likelihood(corrected, short, long, dist), b0, v0
         r = corrected[ranged, None] - dist[ranged]  # residuals before the offset (m, k)
         e = r - b0
         scale = np.where(e < 0, short[ranged, None], long[ranged, None])
@@ -505,7 +505,7 @@ class GridFilter(Filter):
         b = (b0 / v0 + (w * r).sum(axis=0)) / info
         ll = self.ranging.log_likelihood(corrected, short, long, dist + b)
         ll -= 0.5 * (np.square(b - b0) / v0 + np.log(v0 * info))
-        return ll, b, 1.0 / info
+        return ll, (b, 1.0 / info)
 
     def update(
         self,
@@ -548,10 +548,11 @@ class GridFilter(Filter):
         post[alive] = weighted / weighted.sum()
         self.posterior = post
         self.cell_offset[alive], self.cell_offset_var[alive] = b[keep], v[keep]
-        if ranged is not None and self.range_offset_var0 > 0:
+        if ranged is not None and ranged[1] is not None:
+            range_b, range_v = ranged[1]
             self._ranged = True
-            self.cell_range_offset[alive] = ranged[1][keep]
-            self.cell_range_offset_var[alive] = np.maximum(ranged[2][keep], MIN_RANGE_OFFSET_VAR)
+            self.cell_range_offset[alive] = range_b[keep]
+            self.cell_range_offset_var[alive] = np.maximum(range_v[keep], MIN_RANGE_OFFSET_VAR)
         self._alive = alive
         self.status = ""
         return self.output()
