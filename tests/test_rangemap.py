@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from helpers.recordings import ranged_walk
 
 from driverwom.commands.calibrate import calibrate as calibrate_command
 from driverwom.config import SiteConfig, load_config, parse_config
@@ -57,17 +58,7 @@ def walk(seed: int, excess: float = EXCESS_M, scans: int = 400) -> Recording:
     rng = np.random.default_rng(seed)
     xy = np.column_stack([rng.uniform(1, 19, scans), rng.uniform(1, 11, scans)])
     rtt = true_ranges(xy, excess) + rng.normal(0, 0.3, (scans, len(APS)))
-    n = len(APS)
-    return Recording(
-        path=f"walk{seed}.csv",
-        timestamps=np.arange(scans, dtype=float),
-        rssi=np.full((scans, n), np.nan),
-        freq=np.full((scans, n), 2.437e9),
-        truth=np.column_stack([xy, np.zeros(scans)]),
-        static=False,
-        rtt=rtt,
-        rtt_std=np.full((scans, n), np.nan),
-    )
+    return ranged_walk(f"walk{seed}.csv", np.column_stack([xy, np.zeros(scans)]), rtt)
 
 
 def test_the_map_learns_the_excess_where_it_is_and_nothing_elsewhere() -> None:

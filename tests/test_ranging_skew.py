@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from helpers.paths import FLOOR8
+from helpers.recordings import ranged_walk
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from lxml import etree
@@ -37,17 +38,7 @@ def recording(config: SiteConfig, late_m: float, seed: int = 0, scans: int = 400
     rtt = true + BIAS_M + rng.normal(0.0, SPREAD_M, true.shape)
     if late_m > 0:
         rtt += np.where(rng.random(true.shape) < 1 / 3, rng.exponential(late_m, true.shape), 0.0)
-    n = len(anchors)
-    return Recording(
-        path=f"walk{seed}.csv",
-        timestamps=np.arange(scans, dtype=float),
-        rssi=np.full((scans, n), np.nan),
-        freq=np.full((scans, n), 2.412e9),
-        truth=truth,
-        static=False,
-        rtt=rtt,
-        rtt_std=np.full((scans, n), np.nan),
-    )
+    return ranged_walk(f"walk{seed}.csv", truth, rtt, freq_hz=2.412e9)
 
 
 def test_late_paths_widen_the_long_side_only() -> None:

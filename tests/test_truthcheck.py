@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from helpers.paths import shared_datasets
+from helpers.recordings import ranged_walk
 from helpers.zenoh_peers import driverwom_cmd
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -21,17 +22,12 @@ ANCHORS = np.array([[0.0, 0.0, 2.0], [30.0, 0.0, 2.0], [30.0, 20.0, 2.0], [0.0, 
 
 
 def walk(rtt: np.ndarray, truth: np.ndarray) -> Recording:
-    m, n = rtt.shape
-    return Recording(
-        "walk.csv",
-        np.arange(m, dtype=float),
-        np.full((m, n), -60.0),
-        np.full((m, n), 2.437e9),
-        truth,
-        False,
-        rtt=rtt,
-        rtt_std=np.full((m, n), np.nan),
-    )
+    return ranged_walk("walk.csv", truth, rtt)
+
+
+def random_truth(rng: np.random.Generator, m: int) -> np.ndarray:
+    """``m`` points anywhere on the 30 x 20 m site, at z = 0."""
+    return np.column_stack([rng.uniform(0, 30, m), rng.uniform(0, 20, m), np.zeros(m)])
 
 
 def ranges_from(truth: np.ndarray, excess: np.ndarray) -> np.ndarray:
@@ -47,7 +43,7 @@ def test_ranges_that_only_read_long_or_noisy_never_doubt_the_truth(
     m: int, seed: int, missing: float
 ) -> None:
     rng = np.random.default_rng(seed)
-    truth = np.column_stack([rng.uniform(0, 30, m), rng.uniform(0, 20, m), np.zeros(m)])
+    truth = random_truth(rng, m)
     # multipath only lengthens; noise within the range model's spread either way
     excess = rng.exponential(3.0, (m, 4)) + rng.uniform(-0.99 * SHORT_M, 0.99 * SHORT_M, (m, 4))
     rtt = ranges_from(truth, excess)
@@ -73,7 +69,7 @@ def test_garbage_ranges_below_zero_are_the_receivers_not_the_truths(
     m: int, seed: int, garbage: float
 ) -> None:
     rng = np.random.default_rng(seed)
-    truth = np.column_stack([rng.uniform(0, 30, m), rng.uniform(0, 20, m), np.zeros(m)])
+    truth = random_truth(rng, m)
     rtt = ranges_from(truth, rng.exponential(1.0, (m, 4)))
     bad = rng.random(rtt.shape) < garbage
     rtt[bad] = -rng.uniform(0.1, 1e3, bad.sum())

@@ -7,12 +7,33 @@ import dataclasses
 import threading
 from pathlib import Path
 
+import numpy as np
+
 from driverwom.config import load_config
 from driverwom.io.csv import CsvWriter
+from driverwom.positioning.dataset import Recording
 from driverwom.radios import open_radio
 from driverwom.sim import SimParams, simulate, write_rtt_csv, write_truth_csv
 
 from .paths import FLOOR8
+
+
+def ranged_walk(
+    path: str, truth: np.ndarray, rtt: np.ndarray, freq_hz: float = 2.437e9
+) -> Recording:
+    """A walk in memory with only Wi-Fi RTT ranges (m, n) at its truth (m, 3), a scan a
+    second, no RSSI heard and no reported spreads: what the range tests build on."""
+    m, n = rtt.shape
+    return Recording(
+        path=path,
+        timestamps=np.arange(m, dtype=float),
+        rssi=np.full((m, n), np.nan),
+        freq=np.full((m, n), freq_hz),
+        truth=truth,
+        static=False,
+        rtt=rtt,
+        rtt_std=np.full((m, n), np.nan),
+    )
 
 
 def write_sim_recording(
