@@ -2,6 +2,9 @@
 set -u
 DW=${DW_VENV:?}/bin/driverwom
 PY=$DW_VENV/bin/python
+# a Python that stops answering SIGTERM is sent SIGABRT by stop_pid: with the fault handler
+# on, its stderr then says where every thread was (a hang in the guest cannot be attached to)
+export PYTHONFAULTHANDLER=1
 
 # start_ap IFACE CHANNEL [LINE...]: hostapd on IFACE (each LINE added to its config, e.g.
 # ftm_responder=1), waits until it beacons
@@ -69,14 +72,21 @@ alive() {
     [ "$state" != Z ]
 }
 
-# stop_pid PID NAME [SECONDS]: SIGTERM, SIGKILL if still running after SECONDS (default 10);
-# says how it ended. Prints the exit code on stdout as "NAME exit RC".
+# stop_pid PID NAME [SECONDS]: SIGTERM; if still running after SECONDS (default 10), SIGABRT
+# (a Python dumps its threads' stacks to its stderr, PYTHONFAULTHANDLER) and SIGKILL 2 s
+# later if that did not end it; says how it ended. Prints the exit code on stdout as
+# "NAME exit RC".
 stop_pid() {
     local pid=$1 name=$2 limit=${3:-10} rc
     kill -TERM "$pid" 2>/dev/null
     for _ in $(seq $((limit * 4))); do alive "$pid" || break; sleep 0.25; done
     if alive "$pid"; then
-        say "$name did not stop within $limit s of SIGTERM: SIGKILL"
+        say "$name did not stop within $limit s of SIGTERM: SIGABRT (stacks to its stderr)"
+        kill -ABRT "$pid" 2>/dev/null
+        for _ in $(seq 8); do alive "$pid" || break; sleep 0.25; done
+    fi
+    if alive "$pid"; then
+        say "$name still running: SIGKILL"
         kill -KILL "$pid" 2>/dev/null
     fi
     wait "$pid"
